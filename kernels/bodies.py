@@ -1,0 +1,242 @@
+"""Body-level kernels: force reset, integration, pebble positions, clock, timestep estimate, checks.
+
+Integration is the explicit central-difference (leap-frog) scheme of PFC (MODEL.md §5): velocities
+live at half steps, positions at whole steps. Translation of every body and rotation of spheres:
+
+    v(n+1/2) = v(n-1/2) + (F + F_d) / m dt,     x(n+1) = x(n) + v(n+1/2) dt,
+
+with F_d the local damping of Eq. 34-35 (sign taken from v(n-1/2)). Clumps integrate Euler's
+equations in the conservation form: the world angular momentum is kicked by the torque,
+L(n+1/2) = L(n-1/2) + (T + T_d) dt, and the orientation follows the free rotor in the principal
+frame by an exact splitting (:func:`warpdem.kernels.laws.free_rotor_step`).
+"""
+
+from __future__ import annotations
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from .features import Features
+from .laws import BODY_CLUMP, BODY_KINEMATIC, HALF, ZERO, free_rotor_step, local_damping
+
+# Key of the first failing body: step * 2^32 + body, reduced by atomic_min; NO_BAD_BODY when none.
+NO_BAD_BODY = 9223372036854775807
+STEP_SHIFT = wp.constant(wp.int64(4294967296))
+
+
+@functools.cache
+def make_body_kernels(features: Features) -> SimpleNamespace:
+    """Build the body kernels specialised on ``features`` (one Warp module per feature set)."""
+    clumps = features.clumps
+    kinematic = features.kinematic
+    damping = features.damping
+    track_energy = features.track_energy
+    moving_walls = features.moving_walls
+    module = f"warpdem_bodies_{features.key}"
+
+    def clear_forces(
+        body_mass: wp.array(dtype=wp.float64),
+        body_flags: wp.array(dtype=wp.int32),
+        gravity: wp.vec3d,
+        body_force: wp.array(dtype=wp.vec3d),
+        body_torque: wp.array(dtype=wp.vec3d),
+    ):
+        """Start each step's force sums with gravity (none on kinematic bodies: they only record)."""
+        b = wp.tid()
+        f = body_mass[b] * gravity
+        if wp.static(kinematic):
+            if body_flags[b] & BODY_KINEMATIC:
+                f = wp.vec3d(ZERO, ZERO, ZERO)
+        body_force[b] = f
+        body_torque[b] = wp.vec3d(ZERO, ZERO, ZERO)
+
+    def integrate_bodies(
+        body_mass: wp.array(dtype=wp.float64),
+        body_inv_mass: wp.array(dtype=wp.float64),
+        body_inertia: wp.array(dtype=wp.vec3d),
+        body_inv_inertia: wp.array(dtype=wp.vec3d),
+        body_flags: wp.array(dtype=wp.int32),
+        body_min_radius: wp.array(dtype=wp.float64),
+        body_force: wp.array(dtype=wp.vec3d),
+        body_torque: wp.array(dtype=wp.vec3d),
+        gravity: wp.vec3d,
+        damping_gamma: wp.float64,
+        dt_array: wp.array(dtype=wp.float64),
+        clock_step: wp.array(dtype=wp.int64),
+        body_q: wp.array(dtype=wp.vec3d),
+        body_rot: wp.array(dtype=wp.quatd),
+        body_v: wp.array(dtype=wp.vec3d),
+        body_w: wp.array(dtype=wp.vec3d),
+        body_momentum: wp.array(dtype=wp.vec3d),
+        first_bad: wp.array(dtype=wp.int64),
+        energy: wp.array(dtype=wp.float64),
+    ):
+        """Leap-frog step of one body; flags the first non-finite or runaway body of the run."""
+        b = wp.tid()
+        dt = dt_array[0]
+        flags = body_flags[b]
+        v_old = body_v[b]
+        w_old = body_w[b]
+        v_new = v_old
+        w_new = w_old
+        is_free = True
+        if wp.static(kinematic):
+            if flags & BODY_KINEMATIC:
+                is_free = False
+        if is_free:
+            force = body_force[b]
+            torque = body_torque[b]
+            if wp.static(damping):
+                force = force + local_damping(force, v_old, damping_gamma)
+                torque = torque + local_damping(torque, w_old, damping_gamma)
+            v_new = v_old + force * (body_inv_mass[b] * dt)
+            is_clump = False
+            if wp.static(clumps):
+                if flags & BODY_CLUMP:
+                    is_clump = True
+            if is_clump:
+                if wp.static(clumps):
+                    momentum = body_momentum[b] + torque * dt
+                    rot, w_new = free_rotor_step(body_rot[b], momentum, body_inv_inertia[b], dt)
+                    body_momentum[b] = momentum
+                    body_rot[b] = rot
+            else:
+                # A sphere's inertia is isotropic: omega changes by T / I, orientation is not tracked.
+                w_new = w_old + torque * (body_inv_inertia[b][0] * dt)
+            body_v[b] = v_new
+            body_w[b] = w_new
+        elif wp.static(clumps):
+            # Prescribed spin of a kinematic clump: rotate at its angular velocity.
+            if flags & BODY_CLUMP:
+                angle = wp.length(w_old) * dt
+                if angle > ZERO:
+                    spin = wp.quat_from_axis_angle(w_old / wp.length(w_old), angle)
+                    body_rot[b] = wp.normalize(spin * body_rot[b])
+        x_old = body_q[b]
+        x_new = x_old + v_new * dt
+        body_q[b] = x_new
+        if wp.static(track_energy):
+            # 1/2 m v(n-1/2).v(n+1/2) pairs with the potential at x(n) into the quantity that leap-frog
+            # conserves exactly for linear springs (see docs/verification.md, energy-drift).
+            if is_free:
+                inertia = body_inertia[b]
+                kinetic = HALF * body_mass[b] * wp.dot(v_old, v_new)
+                if wp.static(clumps):
+                    if flags & BODY_CLUMP:
+                        kinetic = kinetic + HALF * wp.dot(body_momentum[b], HALF * (w_old + w_new))
+                    else:
+                        kinetic = kinetic + HALF * inertia[0] * wp.dot(w_old, w_new)
+                else:
+                    kinetic = kinetic + HALF * inertia[0] * wp.dot(w_old, w_new)
+                wp.atomic_add(energy, 0, kinetic)
+                wp.atomic_add(energy, 2, -body_mass[b] * wp.dot(gravity, x_old))
+        # Blow-up guard (MODEL.md §6): a body must stay finite and move less than half its radius a step.
+        speed = wp.length(v_new)
+        bad = not (wp.isfinite(x_new) and wp.isfinite(v_new) and wp.isfinite(w_new))
+        if is_free and speed * dt > HALF * body_min_radius[b]:
+            bad = True
+        if bad:
+            wp.atomic_min(first_bad, 0, clock_step[0] * STEP_SHIFT + wp.int64(b))
+
+    def advance_clock(
+        dt_array: wp.array(dtype=wp.float64),
+        wall_velocity: wp.array(dtype=wp.vec3d),
+        clock_time: wp.array(dtype=wp.float64),
+        clock_step: wp.array(dtype=wp.int64),
+        wall_point: wp.array(dtype=wp.vec3d),
+    ):
+        """End of step: advance time, step count and the prescribed walls (one thread per wall)."""
+        w = wp.tid()
+        dt = dt_array[0]
+        if w == 0:
+            clock_time[0] = clock_time[0] + dt
+            clock_step[0] = clock_step[0] + wp.int64(1)
+        if wp.static(moving_walls):
+            wall_point[w] = wall_point[w] + wall_velocity[w] * dt
+
+    def update_particle_positions(
+        particle_body: wp.array(dtype=wp.int32),
+        particle_offset: wp.array(dtype=wp.vec3d),
+        body_q: wp.array(dtype=wp.vec3d),
+        body_rot: wp.array(dtype=wp.quatd),
+        particle_x: wp.array(dtype=wp.vec3d),
+    ):
+        """World position of each pebble from its body's pose (clump scenes only)."""
+        p = wp.tid()
+        b = particle_body[p]
+        particle_x[p] = body_q[b] + wp.quat_rotate(body_rot[b], particle_offset[p])
+
+    def critical_timestep(
+        body_mass: wp.array(dtype=wp.float64),
+        body_inertia: wp.array(dtype=wp.vec3d),
+        body_flags: wp.array(dtype=wp.int32),
+        body_nominal_stiffness: wp.array(dtype=wp.float64),
+        body_translational_stiffness: wp.array(dtype=wp.float64),
+        body_rotational_stiffness: wp.array(dtype=wp.float64),
+        dt_min: wp.array(dtype=wp.float64),
+    ):
+        """PFC's estimate (MODEL.md §6): min over free bodies of sqrt(m / K_t) and sqrt(I_min / K_r).
+
+        A body with no contacts yet still counts one contact with a like particle (its nominal
+        stiffness), so that two spheres about to collide get a step that resolves the collision.
+        """
+        b = wp.tid()
+        if wp.static(kinematic):
+            if body_flags[b] & BODY_KINEMATIC:
+                return
+        nominal = body_nominal_stiffness[b]
+        k_t = wp.max(body_translational_stiffness[b], nominal)
+        dt_b = wp.sqrt(body_mass[b] / k_t)
+        k_r = body_rotational_stiffness[b]
+        if k_r > ZERO:
+            inertia = body_inertia[b]
+            i_min = wp.min(inertia[0], wp.min(inertia[1], inertia[2]))
+            dt_b = wp.min(dt_b, wp.sqrt(i_min / k_r))
+        wp.atomic_min(dt_min, 0, dt_b)
+
+    def apply_timestep(
+        dt_min: wp.array(dtype=wp.float64),
+        safety: wp.float64,
+        dt_cap: wp.float64,
+        dt_array: wp.array(dtype=wp.float64),
+    ):
+        """dt = safety x the critical estimate, capped (the cap also serves scenes with no free body)."""
+        dt_array[0] = wp.min(safety * dt_min[0], dt_cap)
+
+    def kinetic_energy(
+        body_mass: wp.array(dtype=wp.float64),
+        body_inertia: wp.array(dtype=wp.vec3d),
+        body_flags: wp.array(dtype=wp.int32),
+        body_v: wp.array(dtype=wp.vec3d),
+        body_w: wp.array(dtype=wp.vec3d),
+        body_momentum: wp.array(dtype=wp.vec3d),
+        out: wp.array(dtype=wp.float64),
+    ):
+        """Total kinetic energy [J] of the free bodies at the current half step."""
+        b = wp.tid()
+        flags = body_flags[b]
+        if wp.static(kinematic):
+            if flags & BODY_KINEMATIC:
+                return
+        v = body_v[b]
+        w = body_w[b]
+        e = HALF * body_mass[b] * wp.dot(v, v)
+        rotational = HALF * body_inertia[b][0] * wp.dot(w, w)
+        if wp.static(clumps):
+            if flags & BODY_CLUMP:
+                rotational = HALF * wp.dot(body_momentum[b], w)
+        wp.atomic_add(out, 0, e + rotational)
+
+    kernels = {}
+    for fn in (clear_forces, integrate_bodies, advance_clock, critical_timestep, apply_timestep, kinetic_energy):
+        kernels[fn.__name__] = wp.kernel(fn, enable_backward=False, module=module)
+    if clumps:
+        kernels["update_particle_positions"] = wp.kernel(
+            update_particle_positions, enable_backward=False, module=module
+        )
+    return SimpleNamespace(**kernels)
+
+
+__all__ = ["make_body_kernels", "NO_BAD_BODY"]

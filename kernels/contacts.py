@@ -1,0 +1,268 @@
+"""Linear contact with series stiffness and Coulomb slip (MODEL.md §4.1, Eq. 2-7 and 18-19).
+
+One thread per candidate pair (particle-particle) or per particle (particle-wall). Forces and moments
+go straight into the bodies with atomics: a pebble's force acts on its clump with the lever arm from
+the clump's centre of mass to the contact point, so no separate pebble -> clump reduction is needed.
+
+Entity stiffnesses are precomputed per particle at ``finalize`` (k_n = 4 E R, k_s = 2 E R / (1 + nu),
+Eq. 18-19). A wall is an entity of its own material with the touching particle's radius, in series
+with the particle (so a wall of the particle's material halves the particle's stiffness, as a like
+particle would).
+"""
+
+from __future__ import annotations
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from .features import Features
+from .laws import (
+    FOUR,
+    HALF,
+    ONE,
+    TWO,
+    WALL_CYLINDER,
+    ZERO,
+    linear_contact_shear,
+    point_velocity,
+    series_stiffness,
+)
+
+
+@wp.func
+def wall_contact_geometry(kind: int, point: wp.vec3d, axis: wp.vec3d, radius: wp.float64, x: wp.vec3d):
+    """Distance [m] from a particle centre to a wall and the unit normal from the particle to the wall.
+
+    Plane: ``point`` on it, ``axis`` the unit normal pointing to the side where particles live.
+    Cylinder: ``point`` on the axis, ``axis`` its unit direction, ``radius`` its radius; particles live
+    inside.
+    """
+    if kind == WALL_CYLINDER:
+        rel = x - point
+        radial = rel - wp.dot(rel, axis) * axis
+        s = wp.length(radial)
+        n = wp.vec3d(ONE, ZERO, ZERO)
+        if s > ZERO:
+            n = radial / s
+        return radius - s, n
+    return wp.dot(x - point, axis), -axis
+
+
+@functools.cache
+def make_contact_kernels(features: Features) -> SimpleNamespace:
+    """Build the contact kernels specialised on ``features``."""
+    clumps = features.clumps
+    track_energy = features.track_energy
+    module = f"warpdem_contacts_c{int(clumps)}e{int(track_energy)}"
+
+    def pair_contact_forces(
+        particle_count: int,
+        pair_offsets: wp.array(dtype=wp.int32),
+        pair_i: wp.array(dtype=wp.int32),
+        pair_j: wp.array(dtype=wp.int32),
+        particle_x: wp.array(dtype=wp.vec3d),
+        particle_radius: wp.array(dtype=wp.float64),
+        particle_body: wp.array(dtype=wp.int32),
+        particle_kn: wp.array(dtype=wp.float64),
+        particle_ks: wp.array(dtype=wp.float64),
+        particle_friction: wp.array(dtype=wp.float64),
+        body_q: wp.array(dtype=wp.vec3d),
+        body_v: wp.array(dtype=wp.vec3d),
+        body_w: wp.array(dtype=wp.vec3d),
+        dt_array: wp.array(dtype=wp.float64),
+        pair_shear: wp.array(dtype=wp.vec3d),
+        body_force: wp.array(dtype=wp.vec3d),
+        body_torque: wp.array(dtype=wp.vec3d),
+        energy: wp.array(dtype=wp.float64),
+    ):
+        """Linear contact of one candidate pair; a pair that is apart forgets its shear force."""
+        t = wp.tid()
+        if t >= pair_offsets[particle_count]:
+            return
+        i = pair_i[t]
+        j = pair_j[t]
+        xi = particle_x[i]
+        xj = particle_x[j]
+        ri = particle_radius[i]
+        rj = particle_radius[j]
+        d = xj - xi
+        distance = wp.length(d)
+        overlap = ri + rj - distance
+        if overlap <= ZERO:
+            pair_shear[t] = wp.vec3d(ZERO, ZERO, ZERO)
+            return
+        n = d / distance
+        # Contact point at the middle of the overlap, on the line of centres (MODEL.md §2).
+        c = xi + n * (ri - HALF * overlap)
+        bi = i
+        bj = j
+        if wp.static(clumps):
+            bi = particle_body[i]
+            bj = particle_body[j]
+        xbi = body_q[bi]
+        xbj = body_q[bj]
+        v_rel = point_velocity(body_v[bj], body_w[bj], xbj, c) - point_velocity(body_v[bi], body_w[bi], xbi, c)
+        kn = series_stiffness(particle_kn[i], particle_kn[j])
+        ks = series_stiffness(particle_ks[i], particle_ks[j])
+        friction = wp.min(particle_friction[i], particle_friction[j])
+        normal_force = kn * overlap
+        shear = linear_contact_shear(pair_shear[t], n, v_rel, ks, normal_force, friction, dt_array[0])
+        pair_shear[t] = shear
+        force_on_j = normal_force * n + shear
+        wp.atomic_add(body_force, bj, force_on_j)
+        wp.atomic_sub(body_force, bi, force_on_j)
+        wp.atomic_add(body_torque, bj, wp.cross(c - xbj, force_on_j))
+        wp.atomic_sub(body_torque, bi, wp.cross(c - xbi, force_on_j))
+        if wp.static(track_energy):
+            potential = HALF * normal_force * overlap
+            if ks > ZERO:
+                potential = potential + HALF * wp.dot(shear, shear) / ks
+            wp.atomic_add(energy, 1, potential)
+
+    def wall_contact_forces(
+        wall_count: int,
+        wall_kind: wp.array(dtype=wp.int32),
+        wall_point: wp.array(dtype=wp.vec3d),
+        wall_axis: wp.array(dtype=wp.vec3d),
+        wall_radius: wp.array(dtype=wp.float64),
+        wall_velocity: wp.array(dtype=wp.vec3d),
+        wall_youngs_modulus: wp.array(dtype=wp.float64),
+        wall_poisson_ratio: wp.array(dtype=wp.float64),
+        wall_friction: wp.array(dtype=wp.float64),
+        particle_x: wp.array(dtype=wp.vec3d),
+        particle_radius: wp.array(dtype=wp.float64),
+        particle_body: wp.array(dtype=wp.int32),
+        particle_kn: wp.array(dtype=wp.float64),
+        particle_ks: wp.array(dtype=wp.float64),
+        particle_friction: wp.array(dtype=wp.float64),
+        body_q: wp.array(dtype=wp.vec3d),
+        body_v: wp.array(dtype=wp.vec3d),
+        body_w: wp.array(dtype=wp.vec3d),
+        dt_array: wp.array(dtype=wp.float64),
+        wall_shear: wp.array(dtype=wp.vec3d),
+        body_force: wp.array(dtype=wp.vec3d),
+        body_torque: wp.array(dtype=wp.vec3d),
+        energy: wp.array(dtype=wp.float64),
+    ):
+        """Linear contact of one particle with every wall (walls are few: a loop, not a search)."""
+        p = wp.tid()
+        x = particle_x[p]
+        r = particle_radius[p]
+        b = p
+        if wp.static(clumps):
+            b = particle_body[p]
+        for w in range(wall_count):
+            slot = p * wall_count + w
+            distance, n = wall_contact_geometry(wall_kind[w], wall_point[w], wall_axis[w], wall_radius[w], x)
+            overlap = r - distance
+            if overlap <= ZERO:
+                wall_shear[slot] = wp.vec3d(ZERO, ZERO, ZERO)
+                continue
+            c = x + n * (r - HALF * overlap)
+            xb = body_q[b]
+            # The wall is body B of the pair (normal from the particle to the wall).
+            v_rel = wall_velocity[w] - point_velocity(body_v[b], body_w[b], xb, c)
+            e_wall = wall_youngs_modulus[w]
+            kn = series_stiffness(particle_kn[p], FOUR * e_wall * r)
+            ks = series_stiffness(particle_ks[p], TWO * e_wall * r / (ONE + wall_poisson_ratio[w]))
+            friction = wp.min(particle_friction[p], wall_friction[w])
+            normal_force = kn * overlap
+            shear = linear_contact_shear(wall_shear[slot], n, v_rel, ks, normal_force, friction, dt_array[0])
+            wall_shear[slot] = shear
+            force_on_particle = -(normal_force * n + shear)
+            wp.atomic_add(body_force, b, force_on_particle)
+            wp.atomic_add(body_torque, b, wp.cross(c - xb, force_on_particle))
+            if wp.static(track_energy):
+                potential = HALF * normal_force * overlap
+                if ks > ZERO:
+                    potential = potential + HALF * wp.dot(shear, shear) / ks
+                wp.atomic_add(energy, 1, potential)
+
+    def pair_stiffness(
+        particle_count: int,
+        pair_offsets: wp.array(dtype=wp.int32),
+        pair_i: wp.array(dtype=wp.int32),
+        pair_j: wp.array(dtype=wp.int32),
+        particle_x: wp.array(dtype=wp.vec3d),
+        particle_radius: wp.array(dtype=wp.float64),
+        particle_body: wp.array(dtype=wp.int32),
+        particle_kn: wp.array(dtype=wp.float64),
+        particle_ks: wp.array(dtype=wp.float64),
+        body_q: wp.array(dtype=wp.vec3d),
+        body_translational_stiffness: wp.array(dtype=wp.float64),
+        body_rotational_stiffness: wp.array(dtype=wp.float64),
+    ):
+        """Sum each body's contact stiffness for the timestep estimate (MODEL.md §6).
+
+        K_t gets k_n + k_s of every touching contact, K_r gets (k_n + k_s) |c - x|^2: an upper bound of
+        the largest eigenvalue of each contact's stiffness, so the estimate errs on the safe side.
+        """
+        t = wp.tid()
+        if t >= pair_offsets[particle_count]:
+            return
+        i = pair_i[t]
+        j = pair_j[t]
+        xi = particle_x[i]
+        ri = particle_radius[i]
+        d = particle_x[j] - xi
+        distance = wp.length(d)
+        overlap = ri + particle_radius[j] - distance
+        if overlap <= ZERO:
+            return
+        c = xi + d * ((ri - HALF * overlap) / distance)
+        k = series_stiffness(particle_kn[i], particle_kn[j]) + series_stiffness(particle_ks[i], particle_ks[j])
+        bi = i
+        bj = j
+        if wp.static(clumps):
+            bi = particle_body[i]
+            bj = particle_body[j]
+        arm_i = c - body_q[bi]
+        arm_j = c - body_q[bj]
+        wp.atomic_add(body_translational_stiffness, bi, k)
+        wp.atomic_add(body_translational_stiffness, bj, k)
+        wp.atomic_add(body_rotational_stiffness, bi, k * wp.dot(arm_i, arm_i))
+        wp.atomic_add(body_rotational_stiffness, bj, k * wp.dot(arm_j, arm_j))
+
+    def wall_stiffness(
+        wall_count: int,
+        wall_kind: wp.array(dtype=wp.int32),
+        wall_point: wp.array(dtype=wp.vec3d),
+        wall_axis: wp.array(dtype=wp.vec3d),
+        wall_radius: wp.array(dtype=wp.float64),
+        wall_youngs_modulus: wp.array(dtype=wp.float64),
+        wall_poisson_ratio: wp.array(dtype=wp.float64),
+        particle_x: wp.array(dtype=wp.vec3d),
+        particle_radius: wp.array(dtype=wp.float64),
+        particle_body: wp.array(dtype=wp.int32),
+        particle_kn: wp.array(dtype=wp.float64),
+        particle_ks: wp.array(dtype=wp.float64),
+        body_q: wp.array(dtype=wp.vec3d),
+        body_translational_stiffness: wp.array(dtype=wp.float64),
+        body_rotational_stiffness: wp.array(dtype=wp.float64),
+    ):
+        """Wall contacts' share of each body's stiffness (see :func:`pair_stiffness`)."""
+        p = wp.tid()
+        x = particle_x[p]
+        r = particle_radius[p]
+        b = p
+        if wp.static(clumps):
+            b = particle_body[p]
+        for w in range(wall_count):
+            distance, n = wall_contact_geometry(wall_kind[w], wall_point[w], wall_axis[w], wall_radius[w], x)
+            overlap = r - distance
+            if overlap > ZERO:
+                e_wall = wall_youngs_modulus[w]
+                k = series_stiffness(particle_kn[p], FOUR * e_wall * r) + series_stiffness(
+                    particle_ks[p], TWO * e_wall * r / (ONE + wall_poisson_ratio[w])
+                )
+                arm = x + n * (r - HALF * overlap) - body_q[b]
+                wp.atomic_add(body_translational_stiffness, b, k)
+                wp.atomic_add(body_rotational_stiffness, b, k * wp.dot(arm, arm))
+
+    kernels = {
+        fn.__name__: wp.kernel(fn, enable_backward=False, module=module)
+        for fn in (pair_contact_forces, wall_contact_forces, pair_stiffness, wall_stiffness)
+    }
+    return SimpleNamespace(**kernels)

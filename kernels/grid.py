@@ -1,0 +1,125 @@
+"""Neighbour search: hash-grid candidate pairs with a Verlet skin, shear history carried across rebuilds.
+
+Candidate pairs are stored as a CSR list ordered by the first particle: ``pair_offsets[i]`` ..
+``pair_offsets[i + 1]`` hold the partners ``j > i`` of particle ``i`` whose gap is below the skin.
+Two passes (count, exclusive scan, fill) make the list deterministic and spatially coherent (it
+follows the particle order, which the builder sorts along a Morton curve), and let a new pair find
+its old shear force by scanning the old row of ``i`` (pair-key matching).
+
+The grid is built on the float64 positions themselves: warp-lang 1.19's ``wp.HashGrid`` takes
+``dtype=wp.float64`` and then accepts ``vec3d`` points and queries. (MODEL.md §8 describes the trap
+of querying a float32 grid with a ``vec3d`` point, which finds nothing; the ``grid-pairs`` case
+would catch it.)
+"""
+
+from __future__ import annotations
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from .features import Features
+
+
+@functools.cache
+def make_grid_kernels(features: Features) -> SimpleNamespace:
+    """Build the neighbour-search kernels specialised on ``features``."""
+    clumps = features.clumps
+    module = f"warpdem_grid_{int(clumps)}"
+
+    def skin_exceeded(
+        particle_x: wp.array(dtype=wp.vec3d),
+        particle_x_at_build: wp.array(dtype=wp.vec3d),
+        half_skin: wp.float64,
+        rebuild: wp.array(dtype=wp.int32),
+    ):
+        """Ask for a rebuild once any particle has moved more than half the skin since the last one.
+
+        Two particles approaching each other by at most skin/2 each cannot close a gap larger than the
+        skin, so no contact is missed until this flag fires.
+        """
+        p = wp.tid()
+        if wp.length(particle_x[p] - particle_x_at_build[p]) > half_skin:
+            rebuild[0] = 1
+
+    def count_candidates(
+        grid: wp.uint64,
+        particle_x: wp.array(dtype=wp.vec3d),
+        particle_radius: wp.array(dtype=wp.float64),
+        particle_body: wp.array(dtype=wp.int32),
+        radius_max: wp.float64,
+        skin: wp.float64,
+        counts: wp.array(dtype=wp.int32),
+    ):
+        """Number of partners j > i within gap < skin (pebbles of one clump never pair)."""
+        i = wp.tid()
+        xi = particle_x[i]
+        ri = particle_radius[i]
+        query = wp.hash_grid_query(grid, xi, ri + radius_max + skin)
+        j = int(0)
+        n = int(0)
+        while wp.hash_grid_query_next(query, j):
+            if j > i:
+                same_body = False
+                if wp.static(clumps):
+                    same_body = particle_body[i] == particle_body[j]
+                if not same_body:
+                    if wp.length(particle_x[j] - xi) < ri + particle_radius[j] + skin:
+                        n += 1
+        counts[i] = n
+
+    def fill_candidates(
+        grid: wp.uint64,
+        particle_x: wp.array(dtype=wp.vec3d),
+        particle_radius: wp.array(dtype=wp.float64),
+        particle_body: wp.array(dtype=wp.int32),
+        radius_max: wp.float64,
+        skin: wp.float64,
+        pair_offsets: wp.array(dtype=wp.int32),
+        old_pair_offsets: wp.array(dtype=wp.int32),
+        old_pair_j: wp.array(dtype=wp.int32),
+        old_pair_shear: wp.array(dtype=wp.vec3d),
+        pair_i: wp.array(dtype=wp.int32),
+        pair_j: wp.array(dtype=wp.int32),
+        pair_shear: wp.array(dtype=wp.vec3d),
+        overflow: wp.array(dtype=wp.int32),
+    ):
+        """Write the partners of i in query order; a pair that existed before keeps its shear force."""
+        i = wp.tid()
+        capacity = pair_j.shape[0]
+        xi = particle_x[i]
+        ri = particle_radius[i]
+        slot = pair_offsets[i]
+        old_start = old_pair_offsets[i]
+        old_end = old_pair_offsets[i + 1]
+        query = wp.hash_grid_query(grid, xi, ri + radius_max + skin)
+        j = int(0)
+        while wp.hash_grid_query_next(query, j):
+            if j > i:
+                same_body = False
+                if wp.static(clumps):
+                    same_body = particle_body[i] == particle_body[j]
+                if not same_body:
+                    if wp.length(particle_x[j] - xi) < ri + particle_radius[j] + skin:
+                        if slot < capacity:
+                            shear = wp.vec3d()
+                            for s in range(old_start, old_end):
+                                if old_pair_j[s] == j:
+                                    shear = old_pair_shear[s]
+                            pair_i[slot] = i
+                            pair_j[slot] = j
+                            pair_shear[slot] = shear
+                        else:
+                            overflow[0] = 1
+                        slot += 1
+
+    def count_rebuild(counter: wp.array(dtype=wp.int32)):
+        """Count rebuilds on the device (the decision to rebuild is taken there too)."""
+        counter[0] = counter[0] + 1
+
+    kernels = {
+        fn.__name__: wp.kernel(fn, enable_backward=False, module=module)
+        for fn in (skin_exceeded, count_candidates, fill_candidates, count_rebuild)
+    }
+    return SimpleNamespace(**kernels)

@@ -1,0 +1,368 @@
+"""ModelBuilder: Python lists in, a validated Model on a device out."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from warpdem.kernels.features import Features
+
+from .massprops import MassProperties, union_mass_properties
+from .materials import Material
+from .model import Model, Phase, WallKind
+from .validation import ValidationError, require_range, require_vector
+
+
+@dataclass
+class ClumpTemplate:
+    """Pebbles of a clump shape in the template's own frame (metres), before scaling."""
+
+    name: str
+    centers: np.ndarray  # (n, 3) m
+    radii: np.ndarray  # (n,) m
+    _mass_cache: dict = field(default_factory=dict, repr=False)
+
+    def mass_properties(self, scale: float, density: float) -> MassProperties:
+        """Union mass properties of the template scaled by ``scale`` with ``density`` [kg/m^3] (cached)."""
+        key = (float(scale), float(density))
+        if key not in self._mass_cache:
+            self._mass_cache[key] = union_mass_properties(self.centers * scale, self.radii * scale, density)
+        return self._mass_cache[key]
+
+
+@dataclass
+class _Body:
+    position: np.ndarray  # centre of mass, world
+    orientation: np.ndarray  # quaternion (x, y, z, w): principal frame -> world
+    velocity: np.ndarray
+    angular_velocity: np.ndarray
+    mass: float
+    inertia: np.ndarray  # principal moments
+    offsets: np.ndarray  # (k, 3) particle centres in the principal frame
+    radii: np.ndarray  # (k,)
+    material: int
+    phase: int
+    kinematic: bool
+    clump: bool
+
+
+def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions stored (x, y, z, w)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array([
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ])
+
+
+def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _matrix_to_quat(m: np.ndarray) -> np.ndarray:
+    """Rotation matrix -> unit quaternion (x, y, z, w) (Shepperd's method, stable for all rotations)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(m).as_quat()
+
+
+def morton_order(points: np.ndarray) -> np.ndarray:
+    """Permutation that sorts ``points`` (n, 3) along a 3-D Morton (Z-order) curve, 21 bits per axis."""
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) == 0:
+        return np.zeros(0, dtype=np.int64)
+    lo = points.min(axis=0)
+    span = np.maximum(points.max(axis=0) - lo, 1e-300)
+    cells = ((points - lo) / span * (2**21 - 1)).astype(np.uint64)
+
+    def spread(v: np.ndarray) -> np.ndarray:
+        # Insert two zero bits between the 21 bits of v (standard magic-number bit interleave).
+        v = v & np.uint64(0x1FFFFF)
+        v = (v | (v << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
+        v = (v | (v << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
+        v = (v | (v << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
+        v = (v | (v << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
+        v = (v | (v << np.uint64(2))) & np.uint64(0x1249249249249249)
+        return v
+
+    code = spread(cells[:, 0]) | (spread(cells[:, 1]) << np.uint64(1)) | (spread(cells[:, 2]) << np.uint64(2))
+    return np.argsort(code, kind="stable")
+
+
+class ModelBuilder:
+    """Collects materials, spheres, clumps and walls, then builds a :class:`Model` with :meth:`finalize`.
+
+    Indices returned by ``add_*`` are *builder* indices; the model stores bodies in Morton order, and
+    ``model.body_index(i)`` gives the stored index of builder body ``i``.
+
+    Example::
+
+        b = ModelBuilder(gravity=(0, 0, -9.81))
+        mortar = b.add_material(MORTAR_CA)
+        b.add_sphere((0, 0, 0.01), 1.33e-3, mortar)
+        b.add_plane((0, 0, 0), (0, 0, 1), mortar)
+        model = b.finalize("cpu")
+    """
+
+    def __init__(self, gravity=(0.0, 0.0, 0.0)):
+        self.gravity = require_vector("gravity [m/s^2]", gravity)
+        self.materials: list[Material] = []
+        self.templates: list[ClumpTemplate] = []
+        self._bodies: list[_Body] = []
+        self._walls: list[dict] = []
+
+    # -- materials and templates ----------------------------------------------------------------------
+    def add_material(self, material: Material) -> int:
+        """Register a material; returns its index."""
+        if not isinstance(material, Material):
+            raise ValidationError(f"material = {material!r} must be a warpdem.materials.Material")
+        self.materials.append(material)
+        return len(self.materials) - 1
+
+    def add_clump_template(self, centers, radii, name: str = "") -> int:
+        """Register a clump shape: pebble centres (n, 3) [m] and radii (n,) [m] in the template frame."""
+        centers = np.asarray(centers, dtype=np.float64)
+        radii = np.asarray(radii, dtype=np.float64)
+        label = f"clump template {len(self.templates)} '{name}'"
+        if centers.ndim != 2 or centers.shape[1] != 3 or len(centers) == 0:
+            raise ValidationError(f"{label}: centers has shape {centers.shape}; it must be (n, 3) with n >= 1")
+        if radii.shape != (len(centers),):
+            raise ValidationError(f"{label}: radii has shape {radii.shape}; it must be ({len(centers)},)")
+        if not np.all(np.isfinite(centers)):
+            raise ValidationError(f"{label}: centers contain non-finite values")
+        bad = np.flatnonzero(~(np.isfinite(radii) & (radii > 0)))
+        if len(bad):
+            raise ValidationError(f"{label}: pebble {bad[0]} radius = {radii[bad[0]]!r} m; allowed: (0, inf)")
+        if len(centers) > 1:
+            # A pebble must touch the rest of the clump: a clump of disjoint parts is almost surely a mistake.
+            d = np.linalg.norm(centers[:, None] - centers[None], axis=-1)
+            reach = radii[:, None] + radii[None]
+            np.fill_diagonal(d, np.inf)
+            lonely = np.flatnonzero(~np.any(d <= reach, axis=1))
+            if len(lonely):
+                raise ValidationError(f"{label}: pebble {lonely[0]} touches no other pebble of the clump")
+        self.templates.append(ClumpTemplate(name or f"template{len(self.templates)}", centers, radii))
+        return len(self.templates) - 1
+
+    # -- bodies ---------------------------------------------------------------------------------------
+    def _check_material(self, what: str, material: int) -> int:
+        if not (0 <= int(material) < len(self.materials)):
+            raise ValidationError(
+                f"{what}: material = {material!r}; allowed: a registered material index in [0, {len(self.materials) - 1}]"
+            )
+        return int(material)
+
+    def add_sphere(self, position, radius: float, material: int, velocity=(0.0, 0.0, 0.0),
+                   angular_velocity=(0.0, 0.0, 0.0), phase: int = Phase.OTHER, kinematic: bool = False) -> int:
+        """Add a free sphere; returns its builder body index.
+
+        Args:
+            position: centre [m]. radius: [m] > 0. material: index from :meth:`add_material`.
+            velocity: [m/s]; angular_velocity: [rad/s] (world frame).
+            phase: :class:`~warpdem.model.Phase`. kinematic: move at ``velocity`` regardless of forces.
+        """
+        i = len(self._bodies)
+        what = f"sphere {i}"
+        pos = require_vector(f"{what}: position [m]", position)
+        require_range(f"{what}: radius [m]", radius, low=0.0, low_inclusive=False)
+        mat = self.materials[self._check_material(what, material)]
+        mass = mat.density * 4.0 / 3.0 * np.pi * radius**3
+        inertia = np.full(3, 0.4 * mass * radius**2)
+        self._bodies.append(_Body(
+            pos, np.array([0.0, 0.0, 0.0, 1.0]), require_vector(f"{what}: velocity [m/s]", velocity),
+            require_vector(f"{what}: angular_velocity [rad/s]", angular_velocity), mass, inertia,
+            np.zeros((1, 3)), np.array([float(radius)]), int(material), int(phase), bool(kinematic), False,
+        ))
+        return i
+
+    def add_spheres(self, positions, radii, material: int, velocities=None, phase: int = Phase.OTHER,
+                    kinematic: bool = False) -> np.ndarray:
+        """Add many free spheres at once (positions (n, 3) [m], radii (n,) or scalar [m])."""
+        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+        radii = np.broadcast_to(np.asarray(radii, dtype=np.float64), (len(positions),))
+        velocities = np.zeros_like(positions) if velocities is None else np.asarray(velocities).reshape(-1, 3)
+        return np.array([
+            self.add_sphere(p, r, material, v, phase=phase, kinematic=kinematic)
+            for p, r, v in zip(positions, radii, velocities, strict=True)
+        ], dtype=np.int64)
+
+    def add_clump(self, template: int, position, material: int, orientation=(0.0, 0.0, 0.0, 1.0),
+                  scale: float = 1.0, velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0),
+                  phase: int = Phase.AGGREGATE, kinematic: bool = False) -> int:
+        """Add a rigid clump of a template's pebbles; returns its builder body index.
+
+        Args:
+            template: index from :meth:`add_clump_template`.
+            position: world position [m] of the clump's centre of mass.
+            material: its density sets mass and inertia, its E, nu, mu the pebbles' contacts.
+            orientation: unit quaternion (x, y, z, w) rotating the template frame to the world.
+            scale: length factor applied to the template (pebble centres and radii), > 0.
+            velocity [m/s], angular_velocity [rad/s] (world); phase; kinematic: as :meth:`add_sphere`.
+        """
+        i = len(self._bodies)
+        what = f"clump {i}"
+        if not (0 <= int(template) < len(self.templates)):
+            raise ValidationError(
+                f"{what}: template = {template!r}; allowed: a registered template index in [0, {len(self.templates) - 1}]"
+            )
+        require_range(f"{what}: scale", scale, low=0.0, low_inclusive=False)
+        q_user = require_vector(f"{what}: orientation (x, y, z, w)", orientation, 4)
+        norm = np.linalg.norm(q_user)
+        if abs(norm - 1.0) > 1e-6:
+            raise ValidationError(f"{what}: orientation = {tuple(orientation)} has norm {norm:.6g}; it must be 1")
+        tpl = self.templates[int(template)]
+        mat = self.materials[self._check_material(what, material)]
+        props = tpl.mass_properties(scale, mat.density)
+        axes = props.principal_axes  # columns: principal axes in the template frame
+        offsets = (tpl.centers * scale - props.center_of_mass) @ axes  # principal-frame coordinates
+        q_body = _quat_multiply(q_user / norm, _matrix_to_quat(axes))
+        self._bodies.append(_Body(
+            require_vector(f"{what}: position [m]", position), q_body / np.linalg.norm(q_body),
+            require_vector(f"{what}: velocity [m/s]", velocity),
+            require_vector(f"{what}: angular_velocity [rad/s]", angular_velocity),
+            props.mass, np.asarray(props.principal_moments, dtype=np.float64), offsets, tpl.radii * scale,
+            int(material), int(phase), bool(kinematic), len(offsets) > 1,
+        ))
+        return i
+
+    # -- walls ----------------------------------------------------------------------------------------
+    def add_plane(self, point, normal, material: int, velocity=(0.0, 0.0, 0.0)) -> int:
+        """Add an infinite plane through ``point`` [m]; ``normal`` points to where the particles are."""
+        i = len(self._walls)
+        what = f"wall {i} (plane)"
+        n = require_vector(f"{what}: normal", normal)
+        if np.linalg.norm(n) < 1e-12:
+            raise ValidationError(f"{what}: normal = {tuple(normal)} has zero length")
+        self._walls.append(dict(kind=WallKind.PLANE, point=require_vector(f"{what}: point [m]", point),
+                                axis=n / np.linalg.norm(n), radius=0.0,
+                                velocity=require_vector(f"{what}: velocity [m/s]", velocity),
+                                material=self._check_material(what, material)))
+        return i
+
+    def add_cylinder(self, point, axis, radius: float, material: int, velocity=(0.0, 0.0, 0.0)) -> int:
+        """Add an infinite cylinder surface (axis through ``point`` [m], ``radius`` [m]); particles live inside."""
+        i = len(self._walls)
+        what = f"wall {i} (cylinder)"
+        a = require_vector(f"{what}: axis", axis)
+        if np.linalg.norm(a) < 1e-12:
+            raise ValidationError(f"{what}: axis = {tuple(axis)} has zero length")
+        require_range(f"{what}: radius [m]", radius, low=0.0, low_inclusive=False)
+        self._walls.append(dict(kind=WallKind.CYLINDER, point=require_vector(f"{what}: point [m]", point),
+                                axis=a / np.linalg.norm(a), radius=float(radius),
+                                velocity=require_vector(f"{what}: velocity [m/s]", velocity),
+                                material=self._check_material(what, material)))
+        return i
+
+    @property
+    def body_count(self) -> int:
+        return len(self._bodies)
+
+    # -- finalize -------------------------------------------------------------------------------------
+    def finalize(self, device=None, spatial_sort: bool = True) -> Model:
+        """Validate and build the :class:`Model` on ``device`` ("cpu", "cuda", "cuda:0"; default: Warp's).
+
+        Args:
+            spatial_sort: store bodies in Morton order of their initial positions (faster kernels).
+        """
+        if not self._bodies:
+            raise ValidationError("the scene has no bodies: add spheres or clumps before finalize()")
+        device = wp.get_device(device)
+        order = morton_order(np.array([b.position for b in self._bodies])) if spatial_sort else (
+            np.arange(len(self._bodies)))
+        bodies = [self._bodies[k] for k in order]
+        n_bodies = len(bodies)
+        counts = np.array([len(b.radii) for b in bodies], dtype=np.int32)
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int32)
+        n_particles = int(counts.sum())
+
+        mats = self.materials
+        p_body = np.repeat(np.arange(n_bodies, dtype=np.int32), counts)
+        p_offset = np.concatenate([b.offsets for b in bodies])
+        p_radius = np.concatenate([b.radii for b in bodies])
+        p_material = np.repeat(np.array([b.material for b in bodies], dtype=np.int32), counts)
+        p_phase = np.repeat(np.array([b.phase for b in bodies], dtype=np.int32), counts)
+        e = np.array([m.youngs_modulus for m in mats])[p_material]
+        nu = np.array([m.poisson_ratio for m in mats])[p_material]
+        p_kn = 4.0 * e * p_radius
+        p_ks = 2.0 * e * p_radius / (1.0 + nu)
+        p_mu = np.array([m.friction for m in mats])[p_material]
+
+        mass = np.array([b.mass for b in bodies])
+        inertia = np.array([b.inertia for b in bodies])
+        kinematic = np.array([b.kinematic for b in bodies])
+        clump = np.array([b.clump for b in bodies])
+        flags = (kinematic.astype(np.int32) * 1) | (clump.astype(np.int32) * 2)
+        if np.any(~kinematic & ((mass <= 0) | np.any(inertia <= 0, axis=1))):
+            bad = int(order[np.flatnonzero(~kinematic & ((mass <= 0) | np.any(inertia <= 0, axis=1)))[0]])
+            raise ValidationError(f"body {bad}: mass or inertia is not positive")
+        inv_mass = np.where(kinematic, 0.0, 1.0 / mass)
+        inv_inertia = np.where(kinematic[:, None], 0.0, 1.0 / inertia)
+        # One contact with a like particle, k = (k_n + k_s) / 2 of the largest pebble: floor of the timestep.
+        nominal = np.maximum.reduceat(0.5 * (p_kn + p_ks), starts)
+        min_radius = np.minimum.reduceat(p_radius, starts)
+
+        rot = np.array([b.orientation for b in bodies])
+        pos = np.array([b.position for b in bodies])
+        vel = np.array([b.velocity for b in bodies])
+        omega = np.array([b.angular_velocity for b in bodies])
+        momentum = np.zeros_like(omega)
+        for k, b in enumerate(bodies):
+            r = _quat_to_matrix(b.orientation)
+            momentum[k] = r @ (b.inertia * (r.T @ b.angular_velocity))
+        particle_x = np.concatenate(
+            [b.position + b.offsets @ _quat_to_matrix(b.orientation).T for b in bodies]
+        )
+
+        walls = self._walls
+        n_walls = len(walls)
+        features = Features(
+            clumps=bool(np.any(counts > 1)),
+            walls=n_walls > 0,
+            moving_walls=any(np.any(w["velocity"] != 0) for w in walls),
+            kinematic=bool(np.any(kinematic)),
+        )
+
+        def arr(values, dtype, empty_shape=None):
+            values = np.asarray(values)
+            if values.size == 0:
+                values = np.zeros(empty_shape or (1,), dtype=values.dtype if values.dtype != object else float)
+            return wp.array(values, dtype=dtype, device=device)
+
+        wall_mats = [mats[w["material"]] for w in walls]
+        body_of_input = np.empty(n_bodies, dtype=np.int64)
+        body_of_input[order] = np.arange(n_bodies)
+        return Model(
+            device=device, features=features, body_count=n_bodies, particle_count=n_particles,
+            wall_count=n_walls, gravity=self.gravity.copy(), materials=list(mats),
+            radius_max=float(p_radius.max()),
+            body_mass=arr(mass, wp.float64), body_inv_mass=arr(inv_mass, wp.float64),
+            body_inertia=arr(inertia, wp.vec3d), body_inv_inertia=arr(inv_inertia, wp.vec3d),
+            body_flags=arr(flags, wp.int32), body_min_radius=arr(min_radius, wp.float64),
+            body_nominal_stiffness=arr(nominal, wp.float64),
+            body_particle_start=arr(starts, wp.int32), body_particle_count=arr(counts, wp.int32),
+            body_input_index=np.asarray(order, dtype=np.int64), body_of_input=body_of_input,
+            particle_body=arr(p_body, wp.int32), particle_offset=arr(p_offset, wp.vec3d),
+            particle_radius=arr(p_radius, wp.float64), particle_material=arr(p_material, wp.int32),
+            particle_phase=arr(p_phase, wp.int32), particle_kn=arr(p_kn, wp.float64),
+            particle_ks=arr(p_ks, wp.float64), particle_friction=arr(p_mu, wp.float64),
+            wall_kind=arr([int(w["kind"]) for w in walls], wp.int32),
+            wall_axis=arr([w["axis"] for w in walls], wp.vec3d, (1, 3)),
+            wall_radius=arr([w["radius"] for w in walls], wp.float64),
+            wall_velocity=arr([w["velocity"] for w in walls], wp.vec3d, (1, 3)),
+            wall_youngs_modulus=arr([m.youngs_modulus for m in wall_mats], wp.float64),
+            wall_poisson_ratio=arr([m.poisson_ratio for m in wall_mats], wp.float64),
+            wall_friction=arr([m.friction for m in wall_mats], wp.float64),
+            wall_point_initial=np.array([w["point"] for w in walls]).reshape(-1, 3),
+            initial=dict(body_q=pos, body_rot=rot, body_v=vel, body_w=omega, body_momentum=momentum,
+                         particle_x=particle_x),
+        )

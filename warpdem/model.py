@@ -1,0 +1,242 @@
+"""Model (what does not change per step) and State (what does), as struct-of-arrays on one device.
+
+Layout, after newton / warp.sim:
+
+* a **body** is a rigid body: a free sphere or a clump of pebbles; it carries mass, inertia, pose and
+  velocities;
+* a **particle** is a sphere that collides: a free sphere is a body with one particle at its centre,
+  a clump is a body with several. Contacts are found between particles and act on their bodies.
+
+Bodies are stored in spatially coherent (Morton) order, and each body's particles are contiguous;
+``Model.body_input_index`` maps back to the order in which the builder received them (a random order
+measured 2-3x slower in a prototype, so the order is the engine's, not the user's).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+import warp as wp
+
+from warpdem.kernels.features import Features
+
+
+class Phase(IntEnum):
+    """What a particle is made of; decides its colour in outputs and, with bonds, the contact class."""
+
+    MORTAR = 0
+    FINE_AGGREGATE = 1
+    AGGREGATE = 2
+    PLATEN = 3
+    OTHER = 4
+
+
+class WallKind(IntEnum):
+    """Wall geometry: an infinite plane, or the inside of an infinite cylinder surface."""
+
+    PLANE = 0
+    CYLINDER = 1
+
+
+@dataclass
+class Model:
+    """Static description of a scene on one device (SI units; arrays are Warp arrays unless noted).
+
+    Bodies (``body_count``):
+        body_mass (float64, kg), body_inv_mass (float64, 1/kg; 0 for kinematic bodies),
+        body_inertia (vec3d, kg m^2: principal moments; a sphere's three are equal),
+        body_inv_inertia (vec3d, 1/(kg m^2)), body_flags (int32: 1 kinematic, 2 clump),
+        body_min_radius (float64, m: smallest particle of the body, for the runaway check),
+        body_nominal_stiffness (float64, N/m: stiffness of one contact with a like particle, the floor of
+        the timestep estimate), body_particle_start / body_particle_count (int32),
+        body_input_index (numpy int64: builder index of each stored body),
+        body_of_input (numpy int64: stored index of each builder body).
+    Particles (``particle_count``):
+        particle_body (int32), particle_offset (vec3d, m: centre in the body's principal frame),
+        particle_radius (float64, m), particle_material (int32), particle_phase (int32, :class:`Phase`),
+        particle_kn / particle_ks (float64, N/m: entity stiffnesses, Eq. 18-19), particle_friction (float64).
+    Walls (``wall_count``):
+        wall_kind (int32, :class:`WallKind`), wall_axis (vec3d: plane normal into the domain, or cylinder
+        axis), wall_radius (float64, m; cylinders), wall_velocity (vec3d, m/s),
+        wall_youngs_modulus (float64, Pa), wall_poisson_ratio (float64), wall_friction (float64).
+        Initial wall points are in ``wall_point_initial`` (numpy); the current ones live in the State.
+    """
+
+    device: wp.context.Device
+    features: Features
+    body_count: int
+    particle_count: int
+    wall_count: int
+    gravity: np.ndarray
+    materials: list
+    radius_max: float
+
+    body_mass: wp.array
+    body_inv_mass: wp.array
+    body_inertia: wp.array
+    body_inv_inertia: wp.array
+    body_flags: wp.array
+    body_min_radius: wp.array
+    body_nominal_stiffness: wp.array
+    body_particle_start: wp.array
+    body_particle_count: wp.array
+    body_input_index: np.ndarray
+    body_of_input: np.ndarray
+
+    particle_body: wp.array
+    particle_offset: wp.array
+    particle_radius: wp.array
+    particle_material: wp.array
+    particle_phase: wp.array
+    particle_kn: wp.array
+    particle_ks: wp.array
+    particle_friction: wp.array
+
+    wall_kind: wp.array
+    wall_axis: wp.array
+    wall_radius: wp.array
+    wall_velocity: wp.array
+    wall_youngs_modulus: wp.array
+    wall_poisson_ratio: wp.array
+    wall_friction: wp.array
+    wall_point_initial: np.ndarray
+
+    initial: dict  # numpy arrays of the initial state, in stored order (see ModelBuilder.finalize)
+
+    def state(self, pair_capacity: int | None = None) -> State:
+        """A new State at the builder's initial conditions.
+
+        Args:
+            pair_capacity: initial size of the candidate-pair buffer; it grows by itself when exceeded.
+        """
+        if pair_capacity is None:
+            pair_capacity = 8 * self.particle_count + 64
+        return State.from_initial(self, pair_capacity)
+
+    def body_index(self, input_index: int) -> int:
+        """Stored index of the body that the builder returned as ``input_index``."""
+        return int(self.body_of_input[input_index])
+
+
+_STATE_ARRAYS = (
+    "body_q", "body_rot", "body_v", "body_w", "body_momentum", "body_force", "body_torque",
+    "particle_x_at_build", "wall_point", "wall_shear", "pair_offsets", "pair_i", "pair_j", "pair_shear",
+    "clock_time", "clock_step", "dt",
+)
+
+
+class State:
+    """Everything that changes per step, on the model's device; the solver updates it in place.
+
+    Attributes:
+        body_q (vec3d, m): centre of mass. body_rot (quatd): principal frame -> world (clumps).
+        body_v (vec3d, m/s) and body_w (vec3d, rad/s, world frame): velocities at the half step.
+        body_momentum (vec3d, kg m^2/s): world angular momentum of clumps at the half step.
+        body_force (vec3d, N), body_torque (vec3d, N m): the sums of the last step (kept for reactions).
+        particle_x (vec3d, m): particle centres (the same array as body_q when there are no clumps).
+        particle_x_at_build (vec3d, m): particle centres at the last neighbour rebuild (skin check).
+        wall_point (vec3d, m): current wall reference points. wall_shear (vec3d, N): shear history of
+        particle-wall contacts, ``[particle * wall_count + wall]``.
+        pair_offsets (int32, particle_count + 1), pair_i, pair_j (int32), pair_shear (vec3d, N): the
+        candidate pairs in CSR order with their shear history; pair_offsets[-1] is the pair count.
+        clock_time (float64[1], s), clock_step (int64[1]), dt (float64[1], s: the current step).
+    """
+
+    def __init__(self, model: Model):
+        self.model = model
+
+    @classmethod
+    def from_initial(cls, model: Model, pair_capacity: int) -> State:
+        s = cls(model)
+        dev = model.device
+        init = model.initial
+        s.body_q = wp.array(init["body_q"], dtype=wp.vec3d, device=dev)
+        s.body_rot = wp.array(init["body_rot"], dtype=wp.quatd, device=dev)
+        s.body_v = wp.array(init["body_v"], dtype=wp.vec3d, device=dev)
+        s.body_w = wp.array(init["body_w"], dtype=wp.vec3d, device=dev)
+        s.body_momentum = wp.array(init["body_momentum"], dtype=wp.vec3d, device=dev)
+        s.body_force = wp.zeros(model.body_count, dtype=wp.vec3d, device=dev)
+        s.body_torque = wp.zeros(model.body_count, dtype=wp.vec3d, device=dev)
+        if model.features.clumps:
+            s.particle_x = wp.array(init["particle_x"], dtype=wp.vec3d, device=dev)
+        else:
+            s.particle_x = s.body_q
+        s.particle_x_at_build = wp.array(init["particle_x"], dtype=wp.vec3d, device=dev)
+        wall_points = model.wall_point_initial if model.wall_count else np.zeros((1, 3))
+        s.wall_point = wp.array(wall_points, dtype=wp.vec3d, device=dev)
+        s.wall_shear = wp.zeros(max(1, model.particle_count * model.wall_count), dtype=wp.vec3d, device=dev)
+        s.pair_offsets = wp.zeros(model.particle_count + 1, dtype=wp.int32, device=dev)
+        s.pair_i = wp.zeros(pair_capacity, dtype=wp.int32, device=dev)
+        s.pair_j = wp.zeros(pair_capacity, dtype=wp.int32, device=dev)
+        s.pair_shear = wp.zeros(pair_capacity, dtype=wp.vec3d, device=dev)
+        s.clock_time = wp.zeros(1, dtype=wp.float64, device=dev)
+        s.clock_step = wp.zeros(1, dtype=wp.int64, device=dev)
+        s.dt = wp.zeros(1, dtype=wp.float64, device=dev)
+        return s
+
+    # -- buffers --------------------------------------------------------------------------------------
+    @property
+    def pair_capacity(self) -> int:
+        return self.pair_j.shape[0]
+
+    def grow_pairs(self, capacity: int) -> None:
+        """Reallocate the candidate-pair buffers to ``capacity`` (contents are rebuilt by the solver)."""
+        dev = self.model.device
+        self.pair_i = wp.zeros(capacity, dtype=wp.int32, device=dev)
+        self.pair_j = wp.zeros(capacity, dtype=wp.int32, device=dev)
+        self.pair_shear = wp.zeros(capacity, dtype=wp.vec3d, device=dev)
+
+    def clone(self) -> State:
+        """A deep copy on the same device."""
+        s = State(self.model)
+        for name in _STATE_ARRAYS:
+            setattr(s, name, wp.clone(getattr(self, name)))
+        s.particle_x = wp.clone(self.particle_x) if self.model.features.clumps else s.body_q
+        return s
+
+    def assign(self, other: State) -> None:
+        """Copy ``other`` into this state's arrays (shapes must match; pointers stay, so graphs stay valid)."""
+        for name in _STATE_ARRAYS:
+            wp.copy(getattr(self, name), getattr(other, name))
+        if self.model.features.clumps:
+            wp.copy(self.particle_x, other.particle_x)
+
+    # -- host views -----------------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated time [s] (reads the device)."""
+        return float(self.clock_time.numpy()[0])
+
+    @property
+    def step(self) -> int:
+        """Steps taken so far (reads the device)."""
+        return int(self.clock_step.numpy()[0])
+
+    @property
+    def pair_count(self) -> int:
+        """Number of candidate pairs in the list (touching or within the skin)."""
+        return int(self.pair_offsets.numpy()[-1])
+
+    def arrays(self) -> dict:
+        """All state arrays as numpy, by name (checkpoints, outputs)."""
+        out = {name: getattr(self, name).numpy() for name in _STATE_ARRAYS}
+        out["particle_x"] = self.particle_x.numpy()
+        return out
+
+    def load_arrays(self, arrays: dict) -> None:
+        """Fill this state from :meth:`arrays` output (resizes the pair buffers as needed)."""
+        cap = arrays["pair_j"].shape[0]
+        if cap != self.pair_capacity:
+            self.grow_pairs(cap)
+        dev = self.model.device
+        for name in _STATE_ARRAYS:
+            current = getattr(self, name)
+            setattr(self, name, wp.array(arrays[name], dtype=current.dtype, device=dev))
+        if self.model.features.clumps:
+            self.particle_x = wp.array(arrays["particle_x"], dtype=wp.vec3d, device=dev)
+        else:
+            self.particle_x = self.body_q
+
+    STATE_ARRAYS = _STATE_ARRAYS

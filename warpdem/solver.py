@@ -1,0 +1,388 @@
+"""Solver: neighbour search, contact forces and leap-frog integration, advanced in blocks of steps.
+
+The solver updates a :class:`~warpdem.model.State` in place. Steps run in *blocks* of
+``steps_per_block`` (default 100). On CUDA a block is one CUDA graph launch (captured once), with the
+neighbour rebuild inside it as a conditional node decided on the device; everything the host must
+do (grow buffers, check for blow-up, write output) happens between blocks. The automatic timestep is
+re-estimated at the start of every block whose first step is a multiple of ``steps_per_block``, so a
+run that is stopped and resumed at a block boundary re-estimates at the same steps as one that was not.
+
+Per step: skin check -> (rebuild) -> clear forces (+ gravity) -> pair contacts -> wall contacts ->
+integrate bodies -> pebble positions (clumps) -> clock.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable
+
+import numpy as np
+import warp as wp
+
+from warpdem.kernels.bodies import NO_BAD_BODY, make_body_kernels
+from warpdem.kernels.contacts import make_contact_kernels
+from warpdem.kernels.grid import make_grid_kernels
+
+from .model import Model, State
+from .validation import require_range
+
+_BAD_NONE = NO_BAD_BODY
+
+
+class SimulationError(RuntimeError):
+    """The run went unstable (non-finite values, a runaway body or a kinetic-energy jump)."""
+
+    def __init__(self, message: str, step: int, body: int | None):
+        super().__init__(message)
+        self.step = step
+        self.body = body
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverOptions:
+    """Options of :class:`Solver` (validated; see the field notes for units and ranges).
+
+    Attributes:
+        dt: fixed timestep [s]; ``None`` selects the automatic step of MODEL.md §6.
+        safety: safety factor f of the automatic step, in (0, 1].
+        dt_max: largest automatic step [s] (also the step of a scene with nothing to estimate from).
+        damping: local damping constant gamma of Eq. 34-35, in [0, 1); 0 switches damping code off.
+        skin: Verlet skin [m] added to contact distances when listing candidate pairs; ``None``:
+            0.2 x the smallest particle radius.
+        steps_per_block: steps per CUDA graph launch / host check, >= 1; also the re-estimation
+            interval of the automatic step.
+        track_energy: accumulate kinetic and potential energy each step (diagnostics; costs atomics).
+        use_graph: capture blocks as CUDA graphs (``None``: on CUDA devices).
+        ke_jump_factor: blow-up if kinetic energy grows by more than this factor within one block
+            (from a level above a floor, see :meth:`Solver._check_block`).
+    """
+
+    dt: float | None = None
+    safety: float = 0.5
+    dt_max: float = 1.0e-3
+    damping: float = 0.08
+    skin: float | None = None
+    steps_per_block: int = 100
+    track_energy: bool = False
+    use_graph: bool | None = None
+    ke_jump_factor: float = 1.0e3
+
+    def __post_init__(self):
+        if self.dt is not None:
+            require_range("dt [s]", self.dt, low=0.0, low_inclusive=False)
+        require_range("safety", self.safety, low=0.0, high=1.0, low_inclusive=False)
+        require_range("dt_max [s]", self.dt_max, low=0.0, low_inclusive=False)
+        require_range("damping", self.damping, low=0.0, high=1.0, high_inclusive=False)
+        if self.skin is not None:
+            require_range("skin [m]", self.skin, low=0.0, low_inclusive=False)
+        require_range("steps_per_block", self.steps_per_block, low=1)
+        require_range("ke_jump_factor", self.ke_jump_factor, low=1.0, low_inclusive=False)
+
+
+class Solver:
+    """Advances a State of ``model``: ``Solver(model).advance(state, steps)``.
+
+    Args:
+        model: the scene.
+        options: a :class:`SolverOptions`; keyword arguments override its fields
+            (``Solver(model, dt=1e-7, damping=0.0)``).
+    """
+
+    def __init__(self, model: Model, options: SolverOptions | None = None, **overrides):
+        options = dataclasses.replace(options or SolverOptions(), **overrides)
+        self.model = model
+        self.options = options
+        self.device = model.device
+        self.features = dataclasses.replace(
+            model.features, damping=options.damping > 0.0, track_energy=options.track_energy
+        )
+        self.body_kernels = make_body_kernels(self.features)
+        self.contact_kernels = make_contact_kernels(self.features)
+        self.grid_kernels = make_grid_kernels(self.features)
+        dev = self.device
+        r_min = float(model.particle_radius.numpy().min())
+        self.skin = float(options.skin) if options.skin is not None else 0.2 * r_min
+        self.cell_size = 2.0 * model.radius_max + self.skin
+        dim = int(np.clip(round(model.particle_count ** (1.0 / 3.0) * 1.5), 8, 256))
+        self.grid = wp.HashGrid(dim, dim, dim, device=dev, dtype=wp.float64)
+        self.grid.reserve(model.particle_count)
+        n = model.particle_count
+        self.candidate_counts = wp.zeros(n + 1, dtype=wp.int32, device=dev)
+        self.rebuild_flag = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.overflow_flag = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.rebuild_counter = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.first_bad = wp.full(1, _BAD_NONE, dtype=wp.int64, device=dev)
+        self.energy = wp.zeros(4, dtype=wp.float64, device=dev)
+        self.kinetic = wp.zeros(1, dtype=wp.float64, device=dev)
+        self.body_kt = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
+        self.body_kr = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
+        self.dt_min = wp.zeros(1, dtype=wp.float64, device=dev)
+        self._old_pair_offsets = wp.zeros(n + 1, dtype=wp.int32, device=dev)
+        self._old_capacity = 0
+        self.use_graph = dev.is_cuda if options.use_graph is None else (options.use_graph and dev.is_cuda)
+        self._graphs: dict = {}
+        self._snapshot: State | None = None
+        self._kinetic_previous = None
+        self.total_mass = float(model.body_mass.numpy()[(model.body_flags.numpy() & 1) == 0].sum())
+
+    # -- public ---------------------------------------------------------------------------------------
+    def prepare(self, state: State) -> None:
+        """Build the neighbour list (unless the state carries a valid one) and set the timestep."""
+        if not getattr(state, "neighbour_list_valid", False):
+            self._ensure_old_buffers(state)
+            while True:
+                self.overflow_flag.zero_()
+                self._rebuild(state)
+                if not self._grow_if_overflowed(state):
+                    break
+            state.neighbour_list_valid = True
+        if self.options.dt is not None:
+            state.dt.fill_(self.options.dt)
+        elif float(state.dt.numpy()[0]) <= 0.0:
+            self._estimate_timestep(state)
+
+    def advance(self, state: State, steps: int, callback: Callable[[State, int], None] | None = None) -> None:
+        """Advance ``state`` by ``steps`` steps in place.
+
+        Args:
+            callback: called as ``callback(state, steps_done)`` after every block (progress, output).
+
+        Raises:
+            SimulationError: the run went unstable; the message names the step and the body.
+        """
+        require_range("steps", steps, low=0)
+        self.prepare(state)
+        step = state.step
+        done = 0
+        block = self.options.steps_per_block
+        while done < steps:
+            # Blocks end at multiples of steps_per_block so re-estimation happens at the same steps
+            # whatever the calls were (bit-identical resume).
+            n = min(steps - done, block - step % block)
+            estimate = self.options.dt is None and step % block == 0
+            self._run_block(state, n, estimate)
+            step += n
+            done += n
+            if callback is not None:
+                callback(state, done)
+
+    def energy_terms(self) -> dict:
+        """Energies [J] of the last step (needs ``track_energy=True``).
+
+        ``kinetic`` is 1/2 m v(n-1/2).v(n+1/2) summed over free bodies (translation and rotation),
+        ``contact`` the elastic energy of all contacts at x(n), ``gravity`` -m g.x(n); their sum is the
+        quantity leap-frog conserves for linear contacts without friction and damping.
+        """
+        if not self.options.track_energy:
+            raise RuntimeError("energy_terms() needs Solver(..., track_energy=True)")
+        e = self.energy.numpy()
+        return {"kinetic": float(e[0]), "contact": float(e[1]), "gravity": float(e[2]),
+                "total": float(e[0] + e[1] + e[2])}
+
+    def kinetic_energy(self, state: State) -> float:
+        """Kinetic energy [J] of the free bodies at the current half step."""
+        self.kinetic.zero_()
+        k = self.body_kernels
+        m = self.model
+        wp.launch(k.kinetic_energy, m.body_count, [m.body_mass, m.body_inertia, m.body_flags, state.body_v,
+                                                   state.body_w, state.body_momentum, self.kinetic],
+                  device=self.device)
+        return float(self.kinetic.numpy()[0])
+
+    @property
+    def rebuild_count(self) -> int:
+        """Neighbour-list rebuilds so far (including the first)."""
+        return int(self.rebuild_counter.numpy()[0])
+
+    def candidate_pairs(self, state: State) -> np.ndarray:
+        """The candidate pairs (k, 2) of particle indices (i < j), as listed now."""
+        count = state.pair_count
+        return np.stack([state.pair_i.numpy()[:count], state.pair_j.numpy()[:count]], axis=1)
+
+    # -- blocks ---------------------------------------------------------------------------------------
+    def _run_block(self, state: State, n: int, estimate: bool) -> None:
+        if self._snapshot is None or self._snapshot.pair_capacity != state.pair_capacity:
+            self._snapshot = state.clone()
+        else:
+            self._snapshot.assign(state)
+        while True:
+            self.overflow_flag.zero_()
+            if self.use_graph:
+                key = (id(state), n, estimate, state.pair_capacity)
+                graph = self._graphs.get(key)
+                if graph is None:
+                    with wp.ScopedCapture(self.device, force_module_load=False) as capture:
+                        self._block(state, n, estimate)
+                    graph = capture.graph
+                    self._graphs = {k: g for k, g in self._graphs.items() if k[0] == id(state)}
+                    self._graphs[key] = graph
+                wp.capture_launch(graph)
+            else:
+                self._block(state, n, estimate)
+            if not self._grow_if_overflowed(state):
+                break
+            # The pair buffer was too small somewhere in the block: redo it from its start.
+            self._restore(state)
+        self._check_block(state, n)
+
+    def _restore(self, state: State) -> None:
+        """Put back the block's starting state into the (regrown) buffers and rebuild its pair list."""
+        snap = self._snapshot
+        for name in State.STATE_ARRAYS:
+            if name in ("pair_i", "pair_j", "pair_shear"):
+                continue
+            wp.copy(getattr(state, name), getattr(snap, name))
+        if self.model.features.clumps:
+            wp.copy(state.particle_x, snap.particle_x)
+        count = snap.pair_count
+        for name in ("pair_i", "pair_j", "pair_shear"):
+            wp.copy(getattr(state, name), getattr(snap, name), count=count)
+        self._snapshot = state.clone()
+
+    def _block(self, state: State, n: int, estimate: bool) -> None:
+        if estimate:
+            self._estimate_timestep(state)
+        for _ in range(n):
+            self._step(state)
+
+    def _step(self, state: State) -> None:
+        m = self.model
+        dev = self.device
+        kb = self.body_kernels
+        kc = self.contact_kernels
+        kg = self.grid_kernels
+        self.rebuild_flag.zero_()
+        wp.launch(kg.skin_exceeded, m.particle_count,
+                  [state.particle_x, state.particle_x_at_build, 0.5 * self.skin, self.rebuild_flag], device=dev)
+        wp.capture_if(self.rebuild_flag, on_true=lambda: self._rebuild(state))
+        gravity = wp.vec3d(*m.gravity)
+        wp.launch(kb.clear_forces, m.body_count, [m.body_mass, m.body_flags, gravity, state.body_force,
+                                                   state.body_torque], device=dev)
+        if self.features.track_energy:
+            self.energy.zero_()
+        wp.launch(kc.pair_contact_forces, state.pair_capacity, [
+            m.particle_count, state.pair_offsets, state.pair_i, state.pair_j, state.particle_x,
+            m.particle_radius, m.particle_body, m.particle_kn, m.particle_ks, m.particle_friction,
+            state.body_q, state.body_v, state.body_w, state.dt, state.pair_shear, state.body_force,
+            state.body_torque, self.energy], device=dev)
+        if self.features.walls:
+            wp.launch(kc.wall_contact_forces, m.particle_count, [
+                m.wall_count, m.wall_kind, state.wall_point, m.wall_axis, m.wall_radius, m.wall_velocity,
+                m.wall_youngs_modulus, m.wall_poisson_ratio, m.wall_friction, state.particle_x,
+                m.particle_radius, m.particle_body, m.particle_kn, m.particle_ks, m.particle_friction,
+                state.body_q, state.body_v, state.body_w, state.dt, state.wall_shear, state.body_force,
+                state.body_torque, self.energy], device=dev)
+        wp.launch(kb.integrate_bodies, m.body_count, [
+            m.body_mass, m.body_inv_mass, m.body_inertia, m.body_inv_inertia, m.body_flags, m.body_min_radius,
+            state.body_force, state.body_torque, gravity, self.options.damping, state.dt, state.clock_step,
+            state.body_q, state.body_rot, state.body_v, state.body_w, state.body_momentum, self.first_bad,
+            self.energy], device=dev)
+        if self.features.clumps:
+            wp.launch(kb.update_particle_positions, m.particle_count, [
+                m.particle_body, m.particle_offset, state.body_q, state.body_rot, state.particle_x], device=dev)
+        wp.launch(kb.advance_clock, max(1, m.wall_count), [
+            state.dt, m.wall_velocity, state.clock_time, state.clock_step, state.wall_point], device=dev)
+
+    # -- neighbour list -------------------------------------------------------------------------------
+    def _ensure_old_buffers(self, state: State) -> None:
+        if self._old_capacity != state.pair_capacity:
+            cap = state.pair_capacity
+            self._old_pair_j = wp.zeros(cap, dtype=wp.int32, device=self.device)
+            self._old_pair_shear = wp.zeros(cap, dtype=wp.vec3d, device=self.device)
+            self._old_capacity = cap
+
+    def _rebuild(self, state: State) -> None:
+        """Rebuild the candidate list from the current positions, carrying shear history over."""
+        m = self.model
+        dev = self.device
+        kg = self.grid_kernels
+        wp.copy(self._old_pair_offsets, state.pair_offsets)
+        wp.copy(self._old_pair_j, state.pair_j)
+        wp.copy(self._old_pair_shear, state.pair_shear)
+        wp.copy(state.particle_x_at_build, state.particle_x)
+        self.grid.build(state.particle_x, self.cell_size)
+        wp.launch(kg.count_candidates, m.particle_count, [
+            self.grid.id, state.particle_x, m.particle_radius, m.particle_body, m.radius_max, self.skin,
+            self.candidate_counts], device=dev)
+        wp.utils.array_scan(self.candidate_counts, state.pair_offsets, inclusive=False)
+        wp.launch(kg.fill_candidates, m.particle_count, [
+            self.grid.id, state.particle_x, m.particle_radius, m.particle_body, m.radius_max, self.skin,
+            state.pair_offsets, self._old_pair_offsets, self._old_pair_j, self._old_pair_shear,
+            state.pair_i, state.pair_j, state.pair_shear, self.overflow_flag], device=dev)
+        wp.launch(kg.count_rebuild, 1, [self.rebuild_counter], device=dev)
+
+    def _grow_if_overflowed(self, state: State) -> bool:
+        """Grow the pair buffers if the last rebuild overflowed; True if it did (the caller redoes)."""
+        if not int(self.overflow_flag.numpy()[0]):
+            return False
+        needed = int(state.pair_offsets.numpy()[-1])
+        capacity = max(int(needed * 1.25) + 64, state.pair_capacity * 2)
+        state.grow_pairs(capacity)
+        self._ensure_old_buffers(state)
+        self._graphs.clear()
+        return True
+
+    # -- timestep -------------------------------------------------------------------------------------
+    def _estimate_timestep(self, state: State) -> None:
+        """dt = safety x min over free bodies of sqrt(m/K_t), sqrt(I/K_r) (MODEL.md §6), on the device."""
+        m = self.model
+        dev = self.device
+        kc = self.contact_kernels
+        kb = self.body_kernels
+        self.body_kt.zero_()
+        self.body_kr.zero_()
+        self.dt_min.fill_(1.0e30)
+        wp.launch(kc.pair_stiffness, state.pair_capacity, [
+            m.particle_count, state.pair_offsets, state.pair_i, state.pair_j, state.particle_x,
+            m.particle_radius, m.particle_body, m.particle_kn, m.particle_ks, state.body_q, self.body_kt,
+            self.body_kr], device=dev)
+        if self.features.walls:
+            wp.launch(kc.wall_stiffness, m.particle_count, [
+                m.wall_count, m.wall_kind, state.wall_point, m.wall_axis, m.wall_radius, m.wall_youngs_modulus,
+                m.wall_poisson_ratio, state.particle_x, m.particle_radius, m.particle_body, m.particle_kn,
+                m.particle_ks, state.body_q, self.body_kt, self.body_kr], device=dev)
+        wp.launch(kb.critical_timestep, m.body_count, [
+            m.body_mass, m.body_inertia, m.body_flags, m.body_nominal_stiffness, self.body_kt, self.body_kr,
+            self.dt_min], device=dev)
+        wp.launch(kb.apply_timestep, 1, [self.dt_min, self.options.safety, self.options.dt_max, state.dt],
+                  device=dev)
+
+    # -- checks ---------------------------------------------------------------------------------------
+    def _check_block(self, state: State, n: int) -> None:
+        """Stop with a clear error if the block went unstable (one small device read per block)."""
+        bad = int(self.first_bad.numpy()[0])
+        if bad != _BAD_NONE:
+            step, body = divmod(bad, 2**32)
+            self._raise_unstable(state, step, body, "is not finite or moved more than half its radius in one step")
+        kinetic = self.kinetic_energy(state)
+        if not math.isfinite(kinetic):
+            self._raise_unstable(state, state.step, None, "kinetic energy is not finite")
+        previous = self._kinetic_previous
+        self._kinetic_previous = kinetic
+        if previous is not None:
+            # Floor: every free body at 1 % of the runaway speed (half its radius per step); below it a
+            # jump is just a scene starting to move.
+            dt = float(state.dt.numpy()[0])
+            r_min = float(self.model.body_min_radius.numpy().min())
+            floor = 0.5 * self.total_mass * (0.01 * 0.5 * r_min / dt) ** 2
+            if kinetic > self.options.ke_jump_factor * max(previous, floor):
+                v = np.linalg.norm(state.body_v.numpy(), axis=1)
+                self._raise_unstable(
+                    state, state.step, int(np.argmax(v)),
+                    f"kinetic energy jumped from {previous:.4g} J to {kinetic:.4g} J within {n} steps")
+
+    def _raise_unstable(self, state: State, step: int, body: int | None, what: str) -> None:
+        dt = float(state.dt.numpy()[0])
+        if body is not None:
+            user_body = int(self.model.body_input_index[body])
+            x = state.body_q.numpy()[body]
+            v = state.body_v.numpy()[body]
+            who = (f"body {user_body} (builder index) at x = {np.array2string(x, precision=5)} m, "
+                   f"v = {np.array2string(v, precision=4)} m/s")
+        else:
+            who = "the scene"
+            user_body = None
+        raise SimulationError(
+            f"unstable at step {step}: {who}: {what} (dt = {dt:.4g} s). Reduce dt or the safety factor "
+            f"(automatic step: Solver(model, dt=None, safety=0.5)).", step, user_body)
