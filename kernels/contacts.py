@@ -261,8 +261,26 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
                 wp.atomic_add(body_translational_stiffness, b, k)
                 wp.atomic_add(body_rotational_stiffness, b, k * wp.dot(arm, arm))
 
+    def count_touching_pairs(
+        particle_count: int,
+        pair_offsets: wp.array(dtype=wp.int32),
+        pair_i: wp.array(dtype=wp.int32),
+        pair_j: wp.array(dtype=wp.int32),
+        particle_x: wp.array(dtype=wp.vec3d),
+        particle_radius: wp.array(dtype=wp.float64),
+        touching: wp.array(dtype=wp.int32),
+    ):
+        """Count the candidate pairs that overlap now (diagnostics and benchmarks)."""
+        t = wp.tid()
+        if t >= pair_offsets[particle_count]:
+            return
+        i = pair_i[t]
+        j = pair_j[t]
+        if wp.length(particle_x[j] - particle_x[i]) < particle_radius[i] + particle_radius[j]:
+            wp.atomic_add(touching, 0, 1)
+
     kernels = {
         fn.__name__: wp.kernel(fn, enable_backward=False, module=module)
-        for fn in (pair_contact_forces, wall_contact_forces, pair_stiffness, wall_stiffness)
+        for fn in (pair_contact_forces, wall_contact_forces, pair_stiffness, wall_stiffness, count_touching_pairs)
     }
     return SimpleNamespace(**kernels)

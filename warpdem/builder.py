@@ -60,15 +60,6 @@ def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ])
 
 
-def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def _matrix_to_quat(m: np.ndarray) -> np.ndarray:
     """Rotation matrix -> unit quaternion (x, y, z, w) (Shepperd's method, stable for all rotations)."""
     from scipy.spatial.transform import Rotation
@@ -187,14 +178,35 @@ class ModelBuilder:
 
     def add_spheres(self, positions, radii, material: int, velocities=None, phase: int = Phase.OTHER,
                     kinematic: bool = False) -> np.ndarray:
-        """Add many free spheres at once (positions (n, 3) [m], radii (n,) or scalar [m])."""
+        """Add many free spheres at once (positions (n, 3) [m], radii (n,) or scalar [m], velocities (n, 3)).
+
+        Validated as a whole (vectorised), for scenes of millions of spheres; returns builder indices.
+        """
+        first = len(self._bodies)
         positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-        radii = np.broadcast_to(np.asarray(radii, dtype=np.float64), (len(positions),))
-        velocities = np.zeros_like(positions) if velocities is None else np.asarray(velocities).reshape(-1, 3)
-        return np.array([
-            self.add_sphere(p, r, material, v, phase=phase, kinematic=kinematic)
-            for p, r, v in zip(positions, radii, velocities, strict=True)
-        ], dtype=np.int64)
+        n = len(positions)
+        radii = np.broadcast_to(np.asarray(radii, dtype=np.float64), (n,))
+        velocities = np.zeros_like(positions) if velocities is None else np.asarray(
+            velocities, dtype=np.float64).reshape(n, 3)
+        mat_index = self._check_material(f"spheres {first}..{first + n - 1}", material)
+        for label, values in (("position [m]", positions), ("velocity [m/s]", velocities)):
+            bad = np.flatnonzero(~np.all(np.isfinite(values), axis=1))
+            if len(bad):
+                raise ValidationError(f"sphere {first + bad[0]}: {label} = {values[bad[0]]} is not finite")
+        bad = np.flatnonzero(~(np.isfinite(radii) & (radii > 0)))
+        if len(bad):
+            raise ValidationError(f"sphere {first + bad[0]}: radius [m] = {radii[bad[0]]!r} is out of range; "
+                                  "allowed: (0, inf)")
+        mass = self.materials[mat_index].density * 4.0 / 3.0 * np.pi * radii**3
+        identity = np.array([0.0, 0.0, 0.0, 1.0])
+        zero = np.zeros((1, 3))
+        for k in range(n):
+            self._bodies.append(_Body(
+                positions[k], identity, velocities[k], np.zeros(3), float(mass[k]),
+                np.full(3, 0.4 * mass[k] * radii[k] ** 2), zero, radii[k:k + 1].copy(), mat_index, int(phase),
+                bool(kinematic), False,
+            ))
+        return np.arange(first, first + n, dtype=np.int64)
 
     def add_clump(self, template: int, position, material: int, orientation=(0.0, 0.0, 0.0, 1.0),
                   scale: float = 1.0, velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0),
@@ -311,17 +323,16 @@ class ModelBuilder:
         nominal = np.maximum.reduceat(0.5 * (p_kn + p_ks), starts)
         min_radius = np.minimum.reduceat(p_radius, starts)
 
+        from scipy.spatial.transform import Rotation
+
         rot = np.array([b.orientation for b in bodies])
         pos = np.array([b.position for b in bodies])
         vel = np.array([b.velocity for b in bodies])
         omega = np.array([b.angular_velocity for b in bodies])
-        momentum = np.zeros_like(omega)
-        for k, b in enumerate(bodies):
-            r = _quat_to_matrix(b.orientation)
-            momentum[k] = r @ (b.inertia * (r.T @ b.angular_velocity))
-        particle_x = np.concatenate(
-            [b.position + b.offsets @ _quat_to_matrix(b.orientation).T for b in bodies]
-        )
+        rotation = Rotation.from_quat(rot)
+        # World angular momentum L = R I R^T omega (the integrator's variable for clumps).
+        momentum = rotation.apply(inertia * rotation.inv().apply(omega))
+        particle_x = pos[p_body] + Rotation.from_quat(rot[p_body]).apply(p_offset)
 
         walls = self._walls
         n_walls = len(walls)

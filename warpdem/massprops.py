@@ -18,11 +18,14 @@ import numpy as np
 __all__ = ["DEFAULT_RESOLUTION", "MassProperties", "union_mass_properties"]
 
 #: Default number of integration slabs per smallest pebble radius [-]. The error falls as
-#: ``resolution**-2``; at 48 the mass and principal moments are within ~1e-4 of the exact values (well
-#: under the 0.5 % target) and a 100-pebble clump takes a few tens of milliseconds.
+#: ``resolution**-2``; at 48 the mass and principal moments are within ~1.5e-4 of the exact values
+#: (well under the 0.5 % target) and a 100-pebble clump takes well under 0.1 s.
 DEFAULT_RESOLUTION = 48.0
 
 _TWO_PI = 2.0 * math.pi
+#: Upper bound on the (pair, slab) entries handled at once: it bounds the temporary memory (a few
+#: hundred bytes per entry) to a few hundred MB whatever the clump.
+_BLOCK_ENTRIES = 1 << 21
 
 
 @dataclass(frozen=True)
@@ -94,13 +97,14 @@ def _validate(centers, radii, density, resolution) -> tuple[np.ndarray, np.ndarr
     return c, r, rho, res
 
 
-def _overlapping_pairs(c: np.ndarray, r: np.ndarray, block: int = 1024) -> tuple[np.ndarray, np.ndarray]:
+def _overlapping_pairs(c: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Ordered pairs ``(i, j)``, ``i != j``, of spheres that overlap (centre distance < r_i + r_j).
 
-    Only such pairs can hide part of each other's surface. Done in row blocks so the distance matrix
-    never exceeds ``block x n`` entries.
+    Only such pairs can hide part of each other's surface. O(n^2) time, but done in row blocks so that
+    the temporary distance arrays stay below ~2**22 entries (tens of MB) whatever n is.
     """
     n = c.shape[0]
+    block = max(1, (1 << 22) // (3 * n))
     ii, jj = [], []
     for start in range(0, n, block):
         stop = min(start + block, n)
@@ -153,6 +157,70 @@ def _arc_antiderivatives(t: np.ndarray, a: np.ndarray, b: np.ndarray, R: np.ndar
     return out
 
 
+def _subtract_hidden_arcs(mom: np.ndarray, pi_: np.ndarray, pj_: np.ndarray, lo_s: np.ndarray,
+                          m: np.ndarray, geom: tuple) -> None:
+    """Subtract from each disc's full-circle moments ``mom`` (6, n_discs) the arcs of its circle that
+    the discs of other spheres hide, for the sphere pairs ``(pi_, pj_)`` (all of them for each first
+    sphere present) in their ``m`` shared slabs starting at ``lo_s``. See :func:`union_mass_properties`.
+    """
+    c, off, s_lo, disc_a, disc_b, disc_R = geom
+    pair = np.repeat(np.arange(pi_.size), m)
+    local = np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m)
+    i, j = pi_[pair], pj_[pair]
+    slab = lo_s[pair] + local
+    di = off[i] + slab - s_lo[i]
+    dj = off[j] + slab - s_lo[j]
+    Ri, Rj = disc_R[di], disc_R[dj]
+    du, dv = c[j, 1] - c[i, 1], c[j, 2] - c[i, 2]
+    d = np.hypot(du, dv)
+    # Disc j hides all of circle i when it contains disc i (d <= Rj - Ri, tangency included). Two
+    # identical discs (d == 0, Rj == Ri) would each hide the other's whole boundary, so for them
+    # only the one with the larger index is hidden.
+    full = (d <= Rj - Ri) & ((Rj > Ri) | (j < i))
+    # A wholly hidden circle has no exposed boundary at all: zero its moments and drop its other
+    # intervals, which in a dense clump spares most of the sorting below.
+    covered = np.zeros(mom.shape[1], dtype=bool)
+    covered[di[full]] = True
+    mom[:, covered] = 0.0
+    # Otherwise disc j hides an arc when the circles cross (d strictly between |Ri - Rj| and Ri + Rj).
+    part = ~covered[di] & (d < Ri + Rj) & (d > np.abs(Ri - Rj))
+    dp, Rip, Rjp = d[part], Ri[part], Rj[part]
+    half = np.arccos(np.clip((dp * dp + Rip * Rip - Rjp * Rjp) / (2.0 * dp * Rip), -1.0, 1.0))
+    start = np.mod(np.arctan2(dv[part], du[part]) - half, _TWO_PI)
+    end = start + 2.0 * half
+    wrap = end > _TWO_PI  # an arc across angle 0 is split into [start, 2 pi] and [0, end - 2 pi]
+    iv_disc = np.concatenate((di[part], di[part][wrap]))
+    iv_t0 = np.concatenate((start, np.zeros(int(wrap.sum()))))
+    iv_t1 = np.concatenate((np.minimum(end, _TWO_PI), end[wrap] - _TWO_PI))
+
+    if iv_disc.size:
+        # Union of each circle's hidden intervals: group by disc and order by start. Interval k then
+        # starts a new hidden run when it begins after the largest end so far in its disc
+        # (max_{l<k} t1_l), and a run ends at the largest end reached before the next run starts.
+        # That running maximum is taken per disc, exactly and in O(entries) memory, by one
+        # np.maximum.accumulate over the integer keys disc * N + rank(t1): keys of a disc exceed
+        # every key of the discs before it, and within a disc they order as t1 does.
+        order = np.lexsort((iv_t0, iv_disc))
+        iv_disc, iv_t0, iv_t1 = iv_disc[order], iv_t0[order], iv_t1[order]
+        n_iv = iv_disc.size
+        by_end = np.argsort(iv_t1, kind="stable")
+        rank = np.empty(n_iv, dtype=np.int64)
+        rank[by_end] = np.arange(n_iv)
+        base = iv_disc.astype(np.int64) * n_iv
+        reach = iv_t1[by_end[np.maximum.accumulate(base + rank) - base]]  # max t1 over 0..k in the disc
+        prev_reach = np.r_[-np.inf, reach[:-1]]
+        # A disc's first interval always starts a run.
+        prev_reach[np.r_[True, iv_disc[1:] != iv_disc[:-1]]] = -np.inf
+        run_first = np.flatnonzero(iv_t0 > prev_reach)
+        run_last = np.r_[run_first[1:] - 1, n_iv - 1]
+        disc_of_run = iv_disc[run_first]
+        a_, b_, R_ = disc_a[disc_of_run], disc_b[disc_of_run], disc_R[disc_of_run]
+        hidden = (_arc_antiderivatives(reach[run_last], a_, b_, R_)
+                  - _arc_antiderivatives(iv_t0[run_first], a_, b_, R_))
+        for q in range(6):  # exposed boundary = full circle minus its hidden runs
+            mom[q] -= np.bincount(disc_of_run, weights=hidden[q], minlength=mom.shape[1])
+
+
 def union_mass_properties(centers, radii, density, resolution=None) -> MassProperties:
     """Mass, centre of mass and inertia of the union of spheres, overlaps counted once.
 
@@ -183,13 +251,14 @@ def union_mass_properties(centers, radii, density, resolution=None) -> MassPrope
         (all of it when j contains i); their union is found by sorting the intervals by start and
         keeping a running maximum of the ends, and the exposed part is the full circle minus it.
 
-        Only the integration along x is approximate: every x-integrand (cross-section moment times
-        1, x or x^2) is summed with the plain midpoint rule. The cross-section
-        moments are continuous in x (they only have kinks where a sphere begins or ends and milder
-        ``(x - x0)^{3/2}`` points where discs start to overlap), so the error is O(h^2): ~1e-4 at the
-        default resolution, also for a single sphere, which is not special-cased. The work is
-        vectorised over (slab, overlapping pair) entries, about ``2 r / h`` per overlapping pair, so
-        a 100-pebble clump costs milliseconds; there is no Python loop over slabs or spheres.
+        Only the integration along x is approximate: every x-integrand (a cross-section moment times
+        1, x or x^2) is summed with the plain midpoint rule. The cross-section moments are continuous
+        in x (they only have kinks where a sphere begins or ends, and milder ``(x - x0)^{3/2}`` points
+        where discs start to overlap), so the error is O(h^2): at most ~1.5e-4 at the default
+        resolution (a lone sphere, which is not special-cased; clumps do better, ~1e-5). The work is
+        vectorised over (slab, overlapping sphere pair) entries, about ``2 r / h`` per pair, so a
+        100-pebble clump costs well under 0.1 s; the only Python loop is over blocks of spheres that
+        bound the temporary memory (a single block for ordinary clumps).
 
         The inertia about the centre of mass follows from the second moments by the parallel-axis
         theorem; the moments are taken about the mean of the centres to avoid cancellation. The
@@ -229,67 +298,30 @@ def union_mass_properties(centers, radii, density, resolution=None) -> MassPrope
     # Full-circle integrals of each disc: [A, ∬u, ∬v, ∬u², ∬v², ∬uv] for a disc of radius R at (a, b).
     R2 = disc_R ** 2
     area = math.pi * R2
-    mom = np.stack([area, area * disc_a, area * disc_b,
-                    area * (0.25 * R2 + disc_a ** 2), area * (0.25 * R2 + disc_b ** 2), area * disc_a * disc_b])
+    mom = np.stack([area, area * disc_a, area * disc_b, area * (0.25 * R2 + disc_a ** 2),
+                    area * (0.25 * R2 + disc_b ** 2), area * disc_a * disc_b])
 
-    # --- Arcs hidden by other discs, for every overlapping sphere pair and every slab they share.
+    # --- Arcs hidden by other discs, for every overlapping sphere pair and every slab they share. The
+    # pairs come ordered by their first sphere, and every interval hidden on a disc of sphere i comes
+    # from a pair (i, j); so blocks of whole first spheres are independent and bound the memory.
     pi_, pj_ = _overlapping_pairs(c, r)
     if pi_.size:
         lo_s = np.maximum(s_lo[pi_], s_lo[pj_])
         m = np.maximum(np.minimum(s_hi[pi_], s_hi[pj_]) - lo_s + 1, 0)
-        pair = np.repeat(np.arange(pi_.size), m)
-        local = np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m)
-        i, j = pi_[pair], pj_[pair]
-        slab = lo_s[pair] + local
-        di = off[i] + slab - s_lo[i]
-        dj = off[j] + slab - s_lo[j]
-        Ri, Rj = disc_R[di], disc_R[dj]
-        du, dv = c[j, 1] - c[i, 1], c[j, 2] - c[i, 2]
-        d = np.hypot(du, dv)
-        # Disc j hides all of circle i when it contains disc i. Two identical discs would each contain
-        # the other and hide the whole boundary, so the tie (d == Rj - Ri) counts only for j < i.
-        full = (d < Rj - Ri) | ((d <= Rj - Ri) & (j < i))
-        # Otherwise it hides an arc when the circles cross (d strictly between |Ri - Rj| and Ri + Rj).
-        part = ~full & (d < Ri + Rj) & (d > np.abs(Ri - Rj))
-        dp, Rip, Rjp = d[part], Ri[part], Rj[part]
-        half = np.arccos(np.clip((dp * dp + Rip * Rip - Rjp * Rjp) / (2.0 * dp * Rip), -1.0, 1.0))
-        start = np.mod(np.arctan2(dv[part], du[part]) - half, _TWO_PI)
-        end = start + 2.0 * half
-        wrap = end > _TWO_PI  # an arc across angle 0 is split into [start, 2 pi] and [0, end - 2 pi]
-        n_full = int(full.sum())
-        iv_disc = np.concatenate((di[full], di[part], di[part][wrap]))
-        iv_t0 = np.concatenate((np.zeros(n_full), start, np.zeros(int(wrap.sum()))))
-        iv_t1 = np.concatenate((np.full(n_full, _TWO_PI), np.minimum(end, _TWO_PI), end[wrap] - _TWO_PI))
-
-        if iv_disc.size:
-            # Union of each circle's hidden intervals: group by disc and order by start. Interval k then
-            # starts a new hidden run when it begins after the largest end so far in its disc
-            # (max_{l<k} t1_l), and a run ends at the largest end reached before the next run starts.
-            # The running maximum per disc is one np.maximum.accumulate along the rows of a padded
-            # (discs x max intervals) table; padding entries (0, 0) sit after a row's real intervals.
-            order = np.lexsort((iv_t0, iv_disc))
-            iv_disc, iv_t0, iv_t1 = iv_disc[order], iv_t0[order], iv_t1[order]
-            first = np.flatnonzero(np.r_[True, iv_disc[1:] != iv_disc[:-1]])
-            counts = np.diff(np.r_[first, iv_disc.size])
-            row = np.repeat(np.arange(first.size), counts)
-            col = np.arange(iv_disc.size) - first[row]
-            T1 = np.zeros((first.size, int(counts.max())))
-            T1[row, col] = iv_t1
-            reach = np.maximum.accumulate(T1, axis=1)[row, col]  # max end over intervals 0..k of the disc
-            prev_reach = np.r_[-np.inf, reach[:-1]]
-            prev_reach[first] = -np.inf  # a disc's first interval always starts a run
-            run_first = np.flatnonzero(iv_t0 > prev_reach)
-            run_last = np.r_[run_first[1:] - 1, iv_disc.size - 1]
-            disc_of_run = iv_disc[run_first]
-            a_, b_, R_ = disc_a[disc_of_run], disc_b[disc_of_run], disc_R[disc_of_run]
-            hidden = (_arc_antiderivatives(reach[run_last], a_, b_, R_)
-                      - _arc_antiderivatives(iv_t0[run_first], a_, b_, R_))
-            for q in range(6):  # exposed boundary = full circle minus its hidden runs
-                mom[q] -= np.bincount(disc_of_run, weights=hidden[q], minlength=mom.shape[1])
+        per_sphere = np.bincount(pi_, weights=m, minlength=n)
+        # Cut between spheres where the cumulative entry count crosses a multiple of _BLOCK_ENTRIES.
+        marks = np.arange(_BLOCK_ENTRIES, per_sphere.sum(), _BLOCK_ENTRIES)
+        cuts = np.searchsorted(np.cumsum(per_sphere), marks)
+        bounds = np.unique(np.concatenate(([0], cuts + 1, [n])))
+        first_pair = np.searchsorted(pi_, bounds)  # pairs of spheres bounds[b] .. bounds[b+1]-1
+        geom = (c, off, s_lo, disc_a, disc_b, disc_R)
+        for p0, p1 in zip(first_pair[:-1], first_pair[1:], strict=True):
+            if p1 > p0:
+                _subtract_hidden_arcs(mom, pi_[p0:p1], pj_[p0:p1], lo_s[p0:p1], m[p0:p1], geom)
 
     # --- Sum the slabs: the midpoint rule for every x-integrand. (Adding a slab's own h^2/12 * A to
-    # ∫x², as for a prism, would only double the O(h^2) error: the midpoint rule's own error there is
-    # already of that sign, from the kinks of A where spheres begin and end.)
+    # ∫x², as for a prism, makes the O(h^2) error larger, not smaller: the midpoint rule's own error
+    # there, from the kinks of A where spheres begin and end, already has that sign.)
     A, Mu, Mv, Muu, Mvv, Muv = mom
     vol = h * float(np.sum(A))
     if not vol > 0.0:  # cannot happen for valid input; guards the divisions below

@@ -190,6 +190,15 @@ class Solver:
                   device=self.device)
         return float(self.kinetic.numpy()[0])
 
+    def contact_count(self, state: State) -> int:
+        """Particle-particle pairs that overlap now (wall contacts not included)."""
+        touching = wp.zeros(1, dtype=wp.int32, device=self.device)
+        m = self.model
+        wp.launch(self.contact_kernels.count_touching_pairs, state.pair_capacity, [
+            m.particle_count, state.pair_offsets, state.pair_i, state.pair_j, state.particle_x, m.particle_radius,
+            touching], device=self.device)
+        return int(touching.numpy()[0])
+
     @property
     def rebuild_count(self) -> int:
         """Neighbour-list rebuilds so far (including the first)."""

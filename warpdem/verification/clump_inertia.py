@@ -118,16 +118,19 @@ def random_clump(n: int, seed: int, r_min: float = 0.9e-3, r_max: float = 1.5e-3
     return np.array(centers), np.array(radii)
 
 
-def voxel_mass_properties(centers, radii, density: float, voxels_per_radius: float = 40.0,
+def voxel_mass_properties(centers, radii, density: float, voxels_per_radius: float = 60.0,
                           chunk_bytes: int = 64 << 20) -> tuple[float, np.ndarray, np.ndarray]:
     """Brute-force reference: mass [kg], centre of mass [m] and inertia about it [kg m^2] of the union.
 
     A regular cubic grid of spacing ``min(radii) / voxels_per_radius`` covers the clump; a voxel
     belongs to the body when its centre lies inside any pebble, and counts as a solid cube (its own
-    ``h^2/12`` per axis included). The grid is filled in slabs of x-planes of at most ``chunk_bytes``
-    so that the memory stays bounded (the default keeps it well under 1 GB); in each slab every
-    pebble marks the voxels of its own bounding box, and the slab's occupancy is reduced to its
-    three projections, from which all moments up to second order follow.
+    ``h^2/12`` per axis included). Its error is that of counting lattice points in a ball: ~1e-3 for
+    a lone sphere at 60 voxels per radius, less for a clump, whose pebbles' errors partly cancel.
+
+    The grid is filled in slabs of x-planes of at most ``chunk_bytes`` so that the memory stays
+    bounded (the default keeps it well under 1 GB); in each slab every pebble marks the voxels of its
+    own bounding box, and the slab's occupancy is reduced to its three projections, from which all
+    moments up to second order follow.
     """
     c = np.asarray(centers, dtype=float)
     r = np.asarray(radii, dtype=float)
@@ -149,7 +152,7 @@ def voxel_mass_properties(centers, radii, density: float, voxels_per_radius: flo
         i1 = min(i0 + planes, nx)
         occ = np.zeros((i1 - i0, ny, nz), dtype=bool)
         x = xs[i0:i1]
-        for (cx, cy, cz), rk in zip(cl, r):
+        for (cx, cy, cz), rk in zip(cl, r, strict=True):
             ia, ib = np.searchsorted(x, [cx - rk, cx + rk])
             if ia >= ib:
                 continue

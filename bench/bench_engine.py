@@ -1,0 +1,78 @@
+"""Engine benchmark: a granular scene of spheres + clumps (no bonds), one JSON line per case.
+
+    python bench/bench_engine.py [--device cpu|cuda] [--bodies 40000 1000000] [--steps 1000]
+
+Each line: device, bodies, particles, contacts (overlapping pairs at the end), pairs (candidates),
+steps, us_per_step, particle_steps_per_s, rebuilds, peak_memory_mb (CUDA: Warp's mempool high water).
+The scene settles under gravity for ``--warmup`` steps first, so contacts are those of a dense pile.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import warp as wp
+
+
+def run_case(device: str, bodies: int, steps: int, warmup: int, clump_fraction: float) -> dict:
+    from warpdem.scenes import granular_column
+    from warpdem.solver import Solver
+
+    t0 = time.perf_counter()
+    model = granular_column(bodies, clump_fraction=clump_fraction, seed=0, spacing_factor=1.0).finalize(device)
+    state = model.state()
+    solver = Solver(model)
+    build_seconds = time.perf_counter() - t0
+    solver.advance(state, warmup)
+    wp.synchronize_device(device)
+    rebuilds0 = solver.rebuild_count
+    t0 = time.perf_counter()
+    solver.advance(state, steps)
+    wp.synchronize_device(device)
+    seconds = time.perf_counter() - t0
+    dev = wp.get_device(device)
+    peak = None
+    if dev.is_cuda:
+        try:
+            peak = wp.get_mempool_used_mem_high(dev) / 2**20
+        except Exception:
+            peak = None
+    return {
+        "bench": "engine-granular",
+        "device": dev.name if dev.is_cuda else "cpu",
+        "bodies": model.body_count,
+        "particles": model.particle_count,
+        "clumps": int((model.body_flags.numpy() & 2).astype(bool).sum()),
+        "contacts": solver.contact_count(state),
+        "pairs": state.pair_count,
+        "precision": "float64",
+        "steps": steps,
+        "dt": float(state.dt.numpy()[0]),
+        "us_per_step": seconds / steps * 1e6,
+        "particle_steps_per_s": model.particle_count * steps / seconds,
+        "rebuilds": solver.rebuild_count - rebuilds0,
+        "graph": solver.use_graph,
+        "build_seconds": build_seconds,
+        "peak_memory_mb": peak,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda if present)")
+    parser.add_argument("--bodies", type=int, nargs="+", default=[40_000, 1_000_000])
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--warmup", type=int, default=500)
+    parser.add_argument("--clump-fraction", type=float, default=0.1)
+    args = parser.parse_args()
+    wp.config.quiet = True
+    wp.init()
+    device = args.device or ("cuda" if wp.is_cuda_available() else "cpu")
+    for n in args.bodies:
+        print(json.dumps(run_case(device, n, args.steps, args.warmup, args.clump_fraction)), flush=True)
+
+
+if __name__ == "__main__":
+    main()

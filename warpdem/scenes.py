@@ -1,0 +1,92 @@
+"""Ready-made scenes for the demo and the benchmarks (granular: spheres and clumps, no bonds)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .builder import ModelBuilder
+from .materials import AGGREGATE_BASALT, MORTAR_CA
+from .model import Phase
+
+MORTAR_RADIUS = 1.33e-3  # m, the paper's 2.66 mm mortar spheres
+
+
+def tetrad_template(reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """A small irregular four-pebble aggregate shape that fits in a sphere of radius ``reach`` [m]."""
+    centers = np.array([[0.0, 0.0, 0.0], [1.3, 0.0, 0.0], [0.5, 1.1, 0.0], [0.5, 0.4, 1.0]])
+    radii = np.array([1.0, 0.9, 0.85, 0.8])
+    centers = centers - centers.mean(axis=0)
+    extent = np.max(np.linalg.norm(centers, axis=1) + radii)
+    return centers * (reach / extent), radii * (reach / extent)
+
+
+def granular_column(bodies: int, clump_fraction: float = 0.1, seed: int = 0, container: str = "cylinder",
+                    gravity: float = 9.81, spacing_factor: float = 1.02) -> ModelBuilder:
+    """Spheres (mortar) and four-pebble clumps (basalt) on a jittered lattice inside a container.
+
+    The lattice fills a square column (box) or the cylinder inscribed in it, with aspect ratio about 2,
+    so the bodies settle under gravity into a dense packing with many contacts.
+
+    Args:
+        bodies: number of bodies (spheres + clumps), >= 1.
+        clump_fraction: fraction of the bodies that are clumps, in [0, 1].
+        seed: random seed (positions jitter, clump orientations, initial velocities).
+        container: ``"cylinder"`` (a cylinder wall and a floor) or ``"box"`` (five planes).
+        gravity: [m/s^2] along -z.
+        spacing_factor: lattice spacing / sphere diameter, >= 1. Exactly 1 (no jitter) gives a lattice
+            of touching bodies that gravity loads within a few hundred steps (benchmarks); above 1 the
+            sites are jittered within the gap and the bodies pour (demo). A clump fits in a sphere
+            site (its pebbles are smaller than the spheres).
+    Returns:
+        A ModelBuilder ready for ``finalize(device)``.
+    """
+    if bodies < 1:
+        raise ValueError(f"bodies = {bodies}; allowed: >= 1")
+    if not 0.0 <= clump_fraction <= 1.0:
+        raise ValueError(f"clump_fraction = {clump_fraction}; allowed: [0, 1]")
+    if container not in ("cylinder", "box"):
+        raise ValueError(f"container = {container!r}; allowed: 'cylinder', 'box'")
+    if spacing_factor < 1.0:
+        raise ValueError(f"spacing_factor = {spacing_factor}; allowed: >= 1 (no initial overlaps)")
+    rng = np.random.default_rng(seed)
+    r = MORTAR_RADIUS
+    spacing = 2.0 * r * spacing_factor
+    cylinder_share = math.pi / 4 if container == "cylinder" else 1.0
+    side = max(2, int(math.ceil((bodies / (2.0 * cylinder_share)) ** (1.0 / 3.0))))
+    width = side * spacing
+    ii, jj = np.meshgrid(np.arange(side), np.arange(side), indexing="ij")
+    xy = np.stack([ii.ravel(), jj.ravel()], 1) * spacing - 0.5 * width + 0.5 * spacing
+    if container == "cylinder":
+        xy = xy[np.linalg.norm(xy, axis=1) < 0.5 * width - 0.5 * spacing]
+    layers = int(math.ceil(bodies / len(xy)))
+    z = (np.arange(layers) + 0.5) * spacing
+    sites = np.concatenate([np.column_stack([xy, np.full(len(xy), zk)]) for zk in z])[:bodies]
+    sites = sites + rng.uniform(-0.5, 0.5, sites.shape) * (spacing - 2.0 * r)
+
+    builder = ModelBuilder(gravity=(0.0, 0.0, -gravity))
+    mortar = builder.add_material(MORTAR_CA)
+    aggregate = builder.add_material(AGGREGATE_BASALT)
+    is_clump = rng.random(len(sites)) < clump_fraction
+    velocities = np.zeros_like(sites) if spacing_factor == 1.0 else rng.normal(0.0, 0.05, sites.shape)
+    builder.add_spheres(sites[~is_clump], r, mortar, velocities=velocities[~is_clump], phase=Phase.MORTAR)
+    if np.any(is_clump):
+        from scipy.spatial.transform import Rotation
+
+        centers, radii = tetrad_template(r)
+        template = builder.add_clump_template(centers, radii, "tetrad")
+        rotations = Rotation.random(int(is_clump.sum()), random_state=rng).as_quat()
+        for p, q, v in zip(sites[is_clump], rotations, velocities[is_clump], strict=True):
+            builder.add_clump(template, p, aggregate, orientation=q, velocity=v, phase=Phase.AGGREGATE)
+    builder.add_plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), mortar)
+    if container == "cylinder":
+        wall_radius = np.linalg.norm(xy, axis=1).max() + 0.5 * spacing
+        builder.add_cylinder((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), wall_radius, mortar)
+    else:
+        for axis in (0, 1):
+            for sign in (1.0, -1.0):
+                inward = np.zeros(3)
+                inward[axis] = sign
+                builder.add_plane(-0.5 * width * inward, inward, mortar)
+    return builder
