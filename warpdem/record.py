@@ -20,8 +20,9 @@ Layout of a checkpoint file (all quantities in SI units, as in :mod:`warpdem.mod
 the neighbour list, its build positions and the shear history) or in the Model, and all of it is
 stored exactly (float64 as float64). Loading a checkpoint on the same device and advancing it with a
 :class:`~warpdem.solver.Solver` made from the same options gives bit for bit the same result as the run
-that wrote it, on CPU (on CUDA, float atomics sum contact forces in a run-dependent order, so two runs
-differ in the last bits whether or not they were resumed). Take checkpoints at **block boundaries**:
+that wrote it, on CPU (tested). On CUDA contact forces are summed with float atomics whose order may
+vary from run to run, so bit-identity is not guaranteed there even without a resume. Take checkpoints
+at **block boundaries**:
 between :meth:`Solver.advance` calls or from its ``callback`` (called after every block), ideally at a
 step that is a multiple of ``steps_per_block``; the automatic timestep is re-estimated at those
 multiples, so a resumed run re-estimates at the same steps as an uninterrupted one.
@@ -132,7 +133,8 @@ def save_checkpoint(path, model: Model, state: State, solver_options=None, extra
     extra_attrs = dict(extra_attrs or {})
     clash = sorted(set(extra_attrs) & set(_RESERVED_ATTRS))
     if clash:
-        raise ValueError(f"save_checkpoint({path!r}): extra_attrs {clash} clash with attributes the writer sets")
+        raise ValueError(f"save_checkpoint({path!r}): extra_attrs {clash} clash with attributes the writer "
+                         f"sets")
     options = _options_to_dict(solver_options) if solver_options is not None else None
     tmp = path + ".tmp"
     try:

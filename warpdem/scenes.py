@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -23,7 +24,8 @@ def tetrad_template(reach: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def granular_column(bodies: int, clump_fraction: float = 0.1, seed: int = 0, container: str = "cylinder",
-                    gravity: float = 9.81, spacing_factor: float = 1.02) -> ModelBuilder:
+                    gravity: float = 9.81, spacing_factor: float = 1.02,
+                    youngs_modulus: float | None = None) -> ModelBuilder:
     """Spheres (mortar) and four-pebble clumps (basalt) on a jittered lattice inside a container.
 
     The lattice fills a square column (box) or the cylinder inscribed in it, with aspect ratio about 2,
@@ -39,6 +41,7 @@ def granular_column(bodies: int, clump_fraction: float = 0.1, seed: int = 0, con
             of touching bodies that gravity loads within a few hundred steps (benchmarks); above 1 the
             sites are jittered within the gap and the bodies pour (demo). A clump fits in a sphere
             site (its pebbles are smaller than the spheres).
+        youngs_modulus: [Pa] overrides both materials' modulus (a softer scene takes longer steps).
     Returns:
         A ModelBuilder ready for ``finalize(device)``.
     """
@@ -66,8 +69,11 @@ def granular_column(bodies: int, clump_fraction: float = 0.1, seed: int = 0, con
     sites = sites + rng.uniform(-0.5, 0.5, sites.shape) * (spacing - 2.0 * r)
 
     builder = ModelBuilder(gravity=(0.0, 0.0, -gravity))
-    mortar = builder.add_material(MORTAR_CA)
-    aggregate = builder.add_material(AGGREGATE_BASALT)
+    materials = [MORTAR_CA, AGGREGATE_BASALT]
+    if youngs_modulus is not None:
+        materials = [dataclasses.replace(m, youngs_modulus=youngs_modulus) for m in materials]
+    mortar = builder.add_material(materials[0])
+    aggregate = builder.add_material(materials[1])
     is_clump = rng.random(len(sites)) < clump_fraction
     velocities = np.zeros_like(sites) if spacing_factor == 1.0 else rng.normal(0.0, 0.05, sites.shape)
     builder.add_spheres(sites[~is_clump], r, mortar, velocities=velocities[~is_clump], phase=Phase.MORTAR)

@@ -31,8 +31,8 @@ def require_range(
         v = float(value)
     except (TypeError, ValueError):
         raise ValidationError(f"{name} = {value!r} is not a number") from None
-    lo_br = "[" if low_inclusive else "("
-    hi_br = "]" if high_inclusive else ")"
+    lo_br = "[" if low_inclusive and low is not None else "("
+    hi_br = "]" if high_inclusive and high is not None else ")"
     allowed = f"{lo_br}{low if low is not None else '-inf'}, {high if high is not None else 'inf'}{hi_br}"
     bad = not math.isfinite(v)
     if low is not None and (v < low or (v == low and not low_inclusive)):

@@ -1,0 +1,195 @@
+"""Unit tests of the engine core: builder validation, ordering, neighbour list, walls, kinematics."""
+
+import math
+
+import numpy as np
+import pytest
+
+from warpdem.builder import ModelBuilder, morton_order
+from warpdem.materials import Material
+from warpdem.solver import SimulationError, Solver, SolverOptions
+from warpdem.validation import ValidationError
+
+MAT = Material("test", density=2200.0, youngs_modulus=20.4e9, poisson_ratio=0.2, friction=0.5)
+R = 1.33e-3
+
+
+def _series(a, b):
+    return a * b / (a + b)
+
+
+# ------------------------------------------------------------------------------------------ validation
+@pytest.mark.parametrize(
+    "make, words",
+    [
+        (lambda b, m: b.add_sphere((0, 0, 0), -1e-3, m), ["sphere 0", "radius", "-0.001"]),
+        (lambda b, m: b.add_sphere((0, 0, math.nan), 1e-3, m), ["sphere 0", "position", "finite"]),
+        (lambda b, m: b.add_sphere((0, 0, 0), 1e-3, 7), ["sphere 0", "material = 7", "[0, 0]"]),
+        (lambda b, m: b.add_plane((0, 0, 0), (0, 0, 0), m), ["wall 0", "normal", "zero length"]),
+        (lambda b, m: b.add_cylinder((0, 0, 0), (0, 0, 1), 0.0, m), ["wall 0", "radius", "(0.0, inf)"]),
+        (lambda b, m: b.add_clump(0, (0, 0, 0), m), ["clump 0", "template = 0"]),
+        (lambda b, m: b.add_clump_template([[0, 0, 0], [1, 0, 0]], [0.1, 0.1]), ["pebble", "touches no other"]),
+        (lambda b, m: b.add_spheres([[0, 0, 0], [1, 1, 1]], [1e-3, 0.0], m), ["sphere 1", "radius", "(0, inf)"]),
+    ],
+)
+def test_builder_rejects_bad_input_with_a_named_message(make, words):
+    builder = ModelBuilder()
+    material = builder.add_material(MAT)
+    with pytest.raises(ValidationError) as info:
+        make(builder, material)
+    for word in words:
+        assert word in str(info.value), f"{word!r} not in: {info.value}"
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        (dict(density=-1.0), ["density", "-1.0", "(0.0, inf)"]),
+        (dict(poisson_ratio=0.5), ["poisson_ratio", "0.5", "[0.0, 0.5)"]),
+        (dict(youngs_modulus=math.inf), ["youngs_modulus", "inf"]),
+        (dict(friction=-0.1), ["friction", "-0.1"]),
+    ],
+)
+def test_material_rejects_bad_values(kwargs, words):
+    values = dict(name="bad", density=2000.0, youngs_modulus=1e9, poisson_ratio=0.2, friction=0.5)
+    values.update(kwargs)
+    with pytest.raises(ValidationError) as info:
+        Material(**values)
+    for word in words:
+        assert word in str(info.value)
+
+
+def test_solver_options_are_validated():
+    with pytest.raises(ValidationError, match="safety"):
+        SolverOptions(safety=1.5)
+    with pytest.raises(ValidationError, match="dt"):
+        SolverOptions(dt=-1.0)
+    with pytest.raises(ValidationError, match="damping"):
+        SolverOptions(damping=1.0)
+
+
+def test_empty_scene_is_rejected(device):
+    with pytest.raises(ValidationError, match="no bodies"):
+        ModelBuilder().finalize(device)
+
+
+# --------------------------------------------------------------------------------------------- order
+def test_morton_order_is_a_permutation_that_groups_neighbours():
+    rng = np.random.default_rng(0)
+    points = rng.random((4096, 3))
+    order = morton_order(points)
+    assert sorted(order.tolist()) == list(range(len(points)))
+    steps = np.linalg.norm(np.diff(points[order], axis=0), axis=1).mean()
+    random_steps = np.linalg.norm(np.diff(points, axis=0), axis=1).mean()
+    assert steps < 0.25 * random_steps  # consecutive bodies are close in space
+
+
+def test_stored_order_maps_back_to_builder_indices(device):
+    rng = np.random.default_rng(1)
+    builder = ModelBuilder()
+    m = builder.add_material(MAT)
+    positions = rng.random((50, 3)) * 0.1
+    ids = builder.add_spheres(positions, R, m)
+    model = builder.finalize(device)
+    stored = model.initial["body_q"]
+    for i in ids:
+        np.testing.assert_array_equal(stored[model.body_index(i)], positions[i])
+    assert not np.array_equal(model.body_input_index, np.arange(50))  # it really was reordered
+
+
+# ---------------------------------------------------------------------------------- neighbour list
+def _pressed_pair(device, capacity=None):
+    """Sphere B rests on a kinematic sphere A that slides sideways: a persistent contact with shear."""
+    builder = ModelBuilder(gravity=(0.0, 0.0, -9.81))
+    m = builder.add_material(MAT)
+    static_overlap = MAT.density * 4 / 3 * math.pi * R**3 * 9.81 / _series(MAT.normal_stiffness(R),
+                                                                         MAT.normal_stiffness(R))
+    a = builder.add_sphere((0, 0, 0), R, m, velocity=(1e-3, 0, 0), kinematic=True)
+    b = builder.add_sphere((0, 0, 2 * R - static_overlap), R, m)
+    model = builder.finalize(device)
+    return model, model.state(capacity), model.body_index(a), model.body_index(b)
+
+
+def test_shear_history_survives_a_rebuild(device):
+    model, state, a, b = _pressed_pair(device)
+    solver = Solver(model, damping=0.0)
+    solver.advance(state, 300)
+    before = state.pair_shear.numpy()[: state.pair_count].copy()
+    assert np.linalg.norm(before) > 0, "the test needs a contact with shear"
+    solver._rebuild(state)  # a rebuild at an arbitrary moment must not lose the history
+    after = state.pair_shear.numpy()[: state.pair_count]
+    np.testing.assert_array_equal(after, before)
+
+
+def test_pair_buffer_grows_and_the_block_is_redone_identically(device):
+    rng = np.random.default_rng(2)
+
+    def scene(capacity):
+        builder = ModelBuilder(gravity=(0.0, 0.0, -9.81))
+        m = builder.add_material(MAT)
+        side = 6
+        grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        builder.add_spheres(grid * 2.0 * R * 1.0 + R, R, m)
+        builder.add_plane((0, 0, 0), (0, 0, 1), m)
+        model = builder.finalize(device)
+        return model, model.state(capacity)
+
+    rng.random()
+    model, small = scene(8)
+    _, large = scene(100_000)
+    for state in (small, large):
+        Solver(model, steps_per_block=50).advance(state, 200)
+    assert small.pair_capacity > 8
+    np.testing.assert_array_equal(small.body_q.numpy(), large.body_q.numpy())
+    np.testing.assert_array_equal(small.body_v.numpy(), large.body_v.numpy())
+
+
+# ----------------------------------------------------------------------------------- walls, kinematics
+def test_kinematic_body_follows_its_velocity_and_records_the_reaction(device):
+    model, state, a, b = _pressed_pair(device)
+    solver = Solver(model, dt=1e-7, damping=0.0)
+    solver.advance(state, 1000)
+    x = state.body_q.numpy()
+    np.testing.assert_allclose(x[a], [1e-3 * 1e-4, 0, 0], rtol=1e-9, atol=1e-15)
+    assert state.body_force.numpy()[a][2] < 0  # B pushes A down
+
+
+def test_sphere_settles_against_a_cylinder_wall_at_the_static_overlap(device):
+    g = 9.81
+    builder = ModelBuilder(gravity=(g, 0.0, 0.0))  # "gravity" pulls the sphere radially outwards
+    m = builder.add_material(MAT)
+    cylinder_radius = 0.02
+    s = builder.add_sphere((cylinder_radius - R, 0.0, 0.0), R, m)
+    builder.add_cylinder((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), cylinder_radius, m)
+    model = builder.finalize(device)
+    state = model.state()
+    Solver(model, damping=0.7).advance(state, 3000)
+    mass = MAT.density * 4 / 3 * math.pi * R**3
+    k = _series(MAT.normal_stiffness(R), MAT.normal_stiffness(R))
+    overlap = state.body_q.numpy()[model.body_index(s)][0] + R - cylinder_radius
+    assert overlap == pytest.approx(mass * g / k, rel=1e-3)
+
+
+def test_non_finite_state_stops_with_the_body_named(device):
+    builder = ModelBuilder()
+    m = builder.add_material(MAT)
+    builder.add_sphere((0, 0, 0), R, m)
+    bad = builder.add_sphere((0.1, 0, 0), R, m, velocity=(0, 0, 0))
+    model = builder.finalize(device)
+    state = model.state()
+    v = state.body_v.numpy()
+    v[model.body_index(bad)] = [math.nan, 0, 0]
+    state.body_v.assign(v)
+    with pytest.raises(SimulationError) as info:
+        Solver(model).advance(state, 10)
+    assert f"body {bad}" in str(info.value) and "step 0" in str(info.value)
+    assert info.value.body == bad
+
+
+# -------------------------------------------------------------------------------- specialisation
+def test_sphere_only_scene_builds_no_clump_kernels(device):
+    model, _, _, _ = _pressed_pair(device)
+    solver = Solver(model, damping=0.0)
+    assert not solver.features.clumps and not solver.features.damping
+    assert not hasattr(solver.body_kernels, "update_particle_positions")
+    assert "c0" in solver.features.key and "d0" in solver.features.key

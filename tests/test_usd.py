@@ -1,0 +1,166 @@
+"""USD writer: prims per phase, time-sampled points equal to the state, widths = diameters."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+
+from warpdem.builder import ModelBuilder
+from warpdem.materials import Material
+from warpdem.model import Phase
+from warpdem.solver import Solver
+
+pxr = pytest.importorskip("pxr")
+from pxr import Usd, UsdGeom  # noqa: E402
+
+from warpdem.io.usd import PHASE_COLORS, UsdWriter  # noqa: E402
+
+wp.config.quiet = True
+
+
+def make_model():
+    """Spheres (mortar and other) and a two-pebble aggregate clump on a plane: clumps + walls kernels."""
+    b = ModelBuilder(gravity=(0.0, 0.0, -9.81))
+    m = b.add_material(Material("m", 2200.0, 20.4e9, 0.2, 0.5))
+    r = 1.0e-3
+    b.add_sphere((0.0, 0.0, r), r, m, velocity=(0.4, 0.0, 0.0), phase=Phase.MORTAR)
+    b.add_sphere((3 * r, 0.0, r), 0.8 * r, m, phase=Phase.MORTAR)
+    b.add_sphere((r, 2.5 * r, 1.5 * r), 1.2 * r, m)  # Phase.OTHER
+    t = b.add_clump_template([[0.0, 0.0, 0.0], [1.5e-3, 0.0, 0.0]], [1.0e-3, 1.0e-3])
+    b.add_clump(t, (6 * r, 0.0, r), m, angular_velocity=(0.0, 0.0, 5.0))  # Phase.AGGREGATE
+    b.add_plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), m)
+    return b.finalize("cpu")
+
+
+def test_frames_round_trip(tmp_path):
+    model = make_model()
+    state = model.state()
+    solver = Solver(model, steps_per_block=10)
+    path = tmp_path / "run.usda"
+    positions, times, steps = [], [], []
+    colors = np.tile(np.array([[1.0, 0.0, 0.0]], dtype=np.float32), (model.particle_count, 1))
+    with UsdWriter(path, model, fps=30) as usd:
+        for frame in range(3):
+            if frame:
+                solver.advance(state, 20)
+            assert usd.write_frame(state, colors=colors if frame == 1 else None) == frame
+            positions.append(state.particle_x.numpy().copy())
+            times.append(state.time)
+            steps.append(state.step)
+    assert not np.array_equal(positions[0], positions[2])  # the scene moved
+
+    stage = Usd.Stage.Open(str(path))
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
+    assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0
+    assert stage.GetTimeCodesPerSecond() == 30
+    assert stage.GetStartTimeCode() == 0 and stage.GetEndTimeCode() == 2
+    phase = model.particle_phase.numpy()
+    radius = model.particle_radius.numpy()
+    present = {Phase.MORTAR: 2, Phase.OTHER: 1, Phase.AGGREGATE: 2}  # the clump is its two pebbles
+    for p in Phase:
+        prim = stage.GetPrimAtPath(f"/World/particles/{p.name.lower()}")
+        if p not in present:
+            assert not prim.IsValid(), p
+            continue
+        assert prim.IsValid() and prim.IsA(UsdGeom.Points), p
+        points = UsdGeom.Points(prim)
+        idx = np.flatnonzero(phase == int(p))
+        assert len(idx) == present[p]
+        assert np.array_equal(np.asarray(prim.GetAttribute("warpdem:particleIndex").Get()), idx)
+        widths = np.asarray(points.GetWidthsAttr().Get())
+        np.testing.assert_array_equal(widths, (2.0 * radius[idx]).astype(np.float32))
+        color = points.GetDisplayColorPrimvar()
+        assert color.GetInterpolation() == UsdGeom.Tokens.vertex
+        for frame in range(3):
+            got = np.asarray(points.GetPointsAttr().Get(frame))
+            assert got.shape == (len(idx), 3)
+            np.testing.assert_array_equal(got, positions[frame][idx].astype(np.float32))
+            lo, hi = (np.asarray(e) for e in points.GetExtentAttr().Get(frame))
+            assert np.all(lo <= got.min(axis=0)) and np.all(hi >= got.max(axis=0))
+            want = colors[idx] if frame == 1 else np.tile(PHASE_COLORS[p], (len(idx), 1))
+            np.testing.assert_allclose(np.asarray(color.Get(frame)), want, rtol=0, atol=1e-7)
+    world = stage.GetPrimAtPath("/World")
+    assert stage.GetDefaultPrim() == world
+    for frame in range(3):
+        assert world.GetAttribute("warpdem:time").Get(frame) == times[frame]
+        assert world.GetAttribute("warpdem:step").Get(frame) == steps[frame]
+    wall = stage.GetPrimAtPath("/World/walls/wall_0")
+    assert wall.IsValid() and wall.IsA(UsdGeom.Mesh)
+    assert np.allclose(np.asarray(UsdGeom.Mesh(wall).GetPointsAttr().Get())[:, 2], 0.0)
+
+
+def test_errors_and_binary_format(tmp_path):
+    model = make_model()
+    with pytest.raises(ValueError, match="usda"):
+        UsdWriter(tmp_path / "run.abc", model)
+    path = tmp_path / "run.usdc"
+    usd = UsdWriter(path, model, meters_per_unit=1e-3)
+    state = model.state()
+    with pytest.raises(ValueError, match="colors"):
+        usd.write_frame(state, colors=np.zeros((1, 3)))
+    usd.write_frame(state, time=0.5)
+    usd.close()
+    usd.close()  # idempotent
+    with pytest.raises(RuntimeError, match="closed"):
+        usd.write_frame(state)
+    stage = Usd.Stage.Open(str(path))
+    assert UsdGeom.GetStageMetersPerUnit(stage) == 1e-3
+    got = np.asarray(UsdGeom.Points(stage.GetPrimAtPath("/World/particles/mortar")).GetPointsAttr().Get(0))
+    idx = np.flatnonzero(model.particle_phase.numpy() == int(Phase.MORTAR))
+    np.testing.assert_allclose(got, (state.particle_x.numpy()[idx] * 1e3).astype(np.float32), rtol=1e-6)
+    assert stage.GetPrimAtPath("/World").GetAttribute("warpdem:time").Get(0) == 0.5
+
+
+def test_color_overrides_only_at_their_frames(tmp_path):
+    """USD interpolates/holds time samples: frames without colors must still show the phase colours."""
+    model = make_model()
+    state = model.state()
+    path = tmp_path / "colors.usdc"
+    n = model.particle_count
+    overrides = {2: 0.1, 3: 0.2, 5: 0.3, 8: 0.4}
+    with UsdWriter(path, model) as usd:
+        for frame in range(9):
+            value = overrides.get(frame)
+            usd.write_frame(state, colors=None if value is None else np.full((n, 3), value))
+    stage = Usd.Stage.Open(str(path))
+    prim = UsdGeom.Points(stage.GetPrimAtPath("/World/particles/mortar"))
+    primvar = prim.GetDisplayColorPrimvar()
+    default = np.asarray(PHASE_COLORS[Phase.MORTAR], dtype=np.float32)
+    for frame in range(9):
+        want = overrides.get(frame)
+        got = np.asarray(primvar.Get(frame))
+        expected = default if want is None else np.float32(want)
+        np.testing.assert_array_equal(got, np.broadcast_to(expected, got.shape), err_msg=f"frame {frame}")
+    # Between two plain frames the colours stay the phase colours (no ramp towards the next override).
+    np.testing.assert_allclose(np.asarray(primvar.Get(0.5)), np.broadcast_to(default, (2, 3)), atol=1e-7)
+    np.testing.assert_allclose(np.asarray(primvar.Get(6.5)), np.broadcast_to(default, (2, 3)), atol=1e-7)
+
+
+def test_cylinder_and_moving_wall(tmp_path):
+    """A cylinder becomes a translucent tube; a moving plane gets a time-sampled translation."""
+    b = ModelBuilder()
+    m = b.add_material(Material("m", 2200.0, 20.4e9, 0.2, 0.5))
+    b.add_sphere((0.0, 0.0, 0.002), 1.0e-3, m, phase=Phase.PLATEN)
+    b.add_cylinder((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 0.01, m)
+    b.add_plane((0.0, 0.0, 0.004), (0.0, 0.0, -1.0), m, velocity=(0.0, 0.0, -0.1))
+    model = b.finalize("cpu")
+    state = model.state()  # no solver: the writer only reads arrays, so no kernels compile here
+    path = tmp_path / "walls.usda"
+    with UsdWriter(path, model) as usd:
+        usd.write_frame(state)
+        state.wall_point.assign(model.wall_point_initial + np.array([0.0, 0.0, -1.0e-4]))
+        usd.write_frame(state)
+    stage = Usd.Stage.Open(str(path))
+    tube = UsdGeom.Mesh(stage.GetPrimAtPath("/World/walls/wall_0"))
+    pts = np.asarray(tube.GetPointsAttr().Get())
+    np.testing.assert_allclose(np.hypot(pts[:, 0], pts[:, 1]), 0.01, rtol=1e-6)
+    assert list(tube.GetDisplayOpacityAttr().Get()) == pytest.approx([0.2])
+    plane = UsdGeom.Xformable(stage.GetPrimAtPath("/World/walls/wall_1"))
+    z = [plane.ComputeLocalToWorldTransform(t).ExtractTranslation()[2] for t in (0, 1)]
+    assert z == pytest.approx([0.0, -1.0e-4])
+    assert stage.GetPrimAtPath("/World/particles/platen").IsValid()
+    # Writing again to a path whose layer is still open here (the stage above) replaces it.
+    with UsdWriter(path, model) as usd:
+        usd.write_frame(state)
+    assert Usd.Stage.Open(str(path)).GetEndTimeCode() == 0
