@@ -21,7 +21,9 @@ def run_case(device: str, bodies: int, steps: int, warmup: int, clump_fraction: 
     from warpdem.solver import Solver
 
     t0 = time.perf_counter()
-    model = granular_column(bodies, clump_fraction=clump_fraction, seed=0, spacing_factor=1.0).finalize(device)
+    model = granular_column(bodies, clump_fraction=clump_fraction, seed=0, spacing_factor=1.0).finalize(
+        device
+    )
     state = model.state()
     solver = Solver(model)
     build_seconds = time.perf_counter() - t0
@@ -60,7 +62,9 @@ def run_case(device: str, bodies: int, steps: int, warmup: int, clump_fraction: 
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda if present)")
     parser.add_argument("--bodies", type=int, nargs="+", default=[40_000, 1_000_000])
     parser.add_argument("--steps", type=int, default=1000)

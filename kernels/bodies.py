@@ -230,7 +230,14 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         wp.atomic_add(out, 0, e + rotational)
 
     kernels = {}
-    for fn in (clear_forces, integrate_bodies, advance_clock, critical_timestep, apply_timestep, kinetic_energy):
+    for fn in (
+        clear_forces,
+        integrate_bodies,
+        advance_clock,
+        critical_timestep,
+        apply_timestep,
+        kinetic_energy,
+    ):
         kernels[fn.__name__] = wp.kernel(fn, enable_backward=False, module=module)
     if clumps:
         kernels["update_particle_positions"] = wp.kernel(

@@ -103,7 +103,9 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
             bj = particle_body[j]
         xbi = body_q[bi]
         xbj = body_q[bj]
-        v_rel = point_velocity(body_v[bj], body_w[bj], xbj, c) - point_velocity(body_v[bi], body_w[bi], xbi, c)
+        v_rel = point_velocity(body_v[bj], body_w[bj], xbj, c) - point_velocity(
+            body_v[bi], body_w[bi], xbi, c
+        )
         kn = series_stiffness(particle_kn[i], particle_kn[j])
         ks = series_stiffness(particle_ks[i], particle_ks[j])
         friction = wp.min(particle_friction[i], particle_friction[j])
@@ -212,7 +214,9 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         if overlap <= ZERO:
             return
         c = xi + d * ((ri - HALF * overlap) / distance)
-        k = series_stiffness(particle_kn[i], particle_kn[j]) + series_stiffness(particle_ks[i], particle_ks[j])
+        k = series_stiffness(particle_kn[i], particle_kn[j]) + series_stiffness(
+            particle_ks[i], particle_ks[j]
+        )
         bi = i
         bj = j
         if wp.static(clumps):
@@ -281,6 +285,12 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
 
     kernels = {
         fn.__name__: wp.kernel(fn, enable_backward=False, module=module)
-        for fn in (pair_contact_forces, wall_contact_forces, pair_stiffness, wall_stiffness, count_touching_pairs)
+        for fn in (
+            pair_contact_forces,
+            wall_contact_forces,
+            pair_stiffness,
+            wall_stiffness,
+            count_touching_pairs,
+        )
     }
     return SimpleNamespace(**kernels)

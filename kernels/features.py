@@ -29,6 +29,12 @@ class Features:
     @property
     def key(self) -> str:
         """A short, stable name for the Warp module of this feature set (e.g. ``"c1w0m0k1d1e0"``)."""
-        letters = {"clumps": "c", "walls": "w", "moving_walls": "m", "kinematic": "k", "damping": "d",
-                   "track_energy": "e"}
+        letters = {
+            "clumps": "c",
+            "walls": "w",
+            "moving_walls": "m",
+            "kinematic": "k",
+            "damping": "d",
+            "track_energy": "e",
+        }
         return "".join(f"{letters[f.name]}{int(getattr(self, f.name))}" for f in fields(self))

@@ -57,7 +57,7 @@ def make_grid_kernels(features: Features) -> SimpleNamespace:
         xi = particle_x[i]
         ri = particle_radius[i]
         query = wp.hash_grid_query(grid, xi, ri + radius_max + skin)
-        j = int(0)
+        j = int(0)  # int(...) makes a dynamic variable in Warp (a literal would be a constant)
         n = int(0)
         while wp.hash_grid_query_next(query, j):
             if j > i:

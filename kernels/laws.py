@@ -111,8 +111,9 @@ def point_velocity(linear: wp.vec3d, angular: wp.vec3d, center: wp.vec3d, point:
 
 
 @wp.func
-def exact_axis_rotation(rotation: wp.quatd, momentum_body: wp.vec3d, inv_inertia: wp.vec3d, axis: int,
-                        tau: wp.float64):
+def exact_axis_rotation(
+    rotation: wp.quatd, momentum_body: wp.vec3d, inv_inertia: wp.vec3d, axis: int, tau: wp.float64
+):
     """One exact sub-flow of the free rigid rotor about a principal axis (for :func:`free_rotor_step`).
 
     Rotating for a time ``tau`` about body axis ``axis`` at omega_k = pi_k / I_k keeps the world angular

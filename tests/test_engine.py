@@ -28,8 +28,14 @@ def _series(a, b):
         (lambda b, m: b.add_plane((0, 0, 0), (0, 0, 0), m), ["wall 0", "normal", "zero length"]),
         (lambda b, m: b.add_cylinder((0, 0, 0), (0, 0, 1), 0.0, m), ["wall 0", "radius", "(0.0, inf)"]),
         (lambda b, m: b.add_clump(0, (0, 0, 0), m), ["clump 0", "template = 0"]),
-        (lambda b, m: b.add_clump_template([[0, 0, 0], [1, 0, 0]], [0.1, 0.1]), ["pebble", "touches no other"]),
-        (lambda b, m: b.add_spheres([[0, 0, 0], [1, 1, 1]], [1e-3, 0.0], m), ["sphere 1", "radius", "(0, inf)"]),
+        (
+            lambda b, m: b.add_clump_template([[0, 0, 0], [1, 0, 0]], [0.1, 0.1]),
+            ["pebble", "touches no other"],
+        ),
+        (
+            lambda b, m: b.add_spheres([[0, 0, 0], [1, 1, 1]], [1e-3, 0.0], m),
+            ["sphere 1", "radius", "(0, inf)"],
+        ),
     ],
 )
 def test_builder_rejects_bad_input_with_a_named_message(make, words):
@@ -102,8 +108,15 @@ def _pressed_pair(device, capacity=None):
     """Sphere B rests on a kinematic sphere A that slides sideways: a persistent contact with shear."""
     builder = ModelBuilder(gravity=(0.0, 0.0, -9.81))
     m = builder.add_material(MAT)
-    static_overlap = MAT.density * 4 / 3 * math.pi * R**3 * 9.81 / _series(MAT.normal_stiffness(R),
-                                                                         MAT.normal_stiffness(R))
+    static_overlap = (
+        MAT.density
+        * 4
+        / 3
+        * math.pi
+        * R**3
+        * 9.81
+        / _series(MAT.normal_stiffness(R), MAT.normal_stiffness(R))
+    )
     a = builder.add_sphere((0, 0, 0), R, m, velocity=(1e-3, 0, 0), kinematic=True)
     b = builder.add_sphere((0, 0, 2 * R - static_overlap), R, m)
     model = builder.finalize(device)

@@ -52,12 +52,14 @@ def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of quaternions stored (x, y, z, w)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return np.array([
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    ])
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
 
 
 def _matrix_to_quat(m: np.ndarray) -> np.ndarray:
@@ -126,7 +128,9 @@ class ModelBuilder:
         radii = np.asarray(radii, dtype=np.float64)
         label = f"clump template {len(self.templates)} '{name}'"
         if centers.ndim != 2 or centers.shape[1] != 3 or len(centers) == 0:
-            raise ValidationError(f"{label}: centers has shape {centers.shape}; it must be (n, 3) with n >= 1")
+            raise ValidationError(
+                f"{label}: centers has shape {centers.shape}; it must be (n, 3) with n >= 1"
+            )
         if radii.shape != (len(centers),):
             raise ValidationError(f"{label}: radii has shape {radii.shape}; it must be ({len(centers)},)")
         if not np.all(np.isfinite(centers)):
@@ -149,12 +153,21 @@ class ModelBuilder:
     def _check_material(self, what: str, material: int) -> int:
         if not (0 <= int(material) < len(self.materials)):
             raise ValidationError(
-                f"{what}: material = {material!r}; allowed: a registered material index in [0, {len(self.materials) - 1}]"
+                f"{what}: material = {material!r}; allowed: a registered material index in "
+                f"[0, {len(self.materials) - 1}]"
             )
         return int(material)
 
-    def add_sphere(self, position, radius: float, material: int, velocity=(0.0, 0.0, 0.0),
-                   angular_velocity=(0.0, 0.0, 0.0), phase: int = Phase.OTHER, kinematic: bool = False) -> int:
+    def add_sphere(
+        self,
+        position,
+        radius: float,
+        material: int,
+        velocity=(0.0, 0.0, 0.0),
+        angular_velocity=(0.0, 0.0, 0.0),
+        phase: int = Phase.OTHER,
+        kinematic: bool = False,
+    ) -> int:
         """Add a free sphere; returns its builder body index.
 
         Args:
@@ -169,15 +182,33 @@ class ModelBuilder:
         mat = self.materials[self._check_material(what, material)]
         mass = mat.density * 4.0 / 3.0 * np.pi * radius**3
         inertia = np.full(3, 0.4 * mass * radius**2)
-        self._bodies.append(_Body(
-            pos, np.array([0.0, 0.0, 0.0, 1.0]), require_vector(f"{what}: velocity [m/s]", velocity),
-            require_vector(f"{what}: angular_velocity [rad/s]", angular_velocity), mass, inertia,
-            np.zeros((1, 3)), np.array([float(radius)]), int(material), int(phase), bool(kinematic), False,
-        ))
+        self._bodies.append(
+            _Body(
+                pos,
+                np.array([0.0, 0.0, 0.0, 1.0]),
+                require_vector(f"{what}: velocity [m/s]", velocity),
+                require_vector(f"{what}: angular_velocity [rad/s]", angular_velocity),
+                mass,
+                inertia,
+                np.zeros((1, 3)),
+                np.array([float(radius)]),
+                int(material),
+                int(phase),
+                bool(kinematic),
+                False,
+            )
+        )
         return i
 
-    def add_spheres(self, positions, radii, material: int, velocities=None, phase: int = Phase.OTHER,
-                    kinematic: bool = False) -> np.ndarray:
+    def add_spheres(
+        self,
+        positions,
+        radii,
+        material: int,
+        velocities=None,
+        phase: int = Phase.OTHER,
+        kinematic: bool = False,
+    ) -> np.ndarray:
         """Add many free spheres at once (positions (n, 3) [m], radii (n,) or scalar [m], velocities (n, 3)).
 
         Validated as a whole (vectorised), for scenes of millions of spheres; returns builder indices.
@@ -186,8 +217,11 @@ class ModelBuilder:
         positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
         n = len(positions)
         radii = np.broadcast_to(np.asarray(radii, dtype=np.float64), (n,))
-        velocities = np.zeros_like(positions) if velocities is None else np.asarray(
-            velocities, dtype=np.float64).reshape(n, 3)
+        velocities = (
+            np.zeros_like(positions)
+            if velocities is None
+            else np.asarray(velocities, dtype=np.float64).reshape(n, 3)
+        )
         mat_index = self._check_material(f"spheres {first}..{first + n - 1}", material)
         for label, values in (("position [m]", positions), ("velocity [m/s]", velocities)):
             bad = np.flatnonzero(~np.all(np.isfinite(values), axis=1))
@@ -195,22 +229,43 @@ class ModelBuilder:
                 raise ValidationError(f"sphere {first + bad[0]}: {label} = {values[bad[0]]} is not finite")
         bad = np.flatnonzero(~(np.isfinite(radii) & (radii > 0)))
         if len(bad):
-            raise ValidationError(f"sphere {first + bad[0]}: radius [m] = {radii[bad[0]]!r} is out of range; "
-                                  "allowed: (0, inf)")
+            raise ValidationError(
+                f"sphere {first + bad[0]}: radius [m] = {radii[bad[0]]!r} is out of range; allowed: (0, inf)"
+            )
         mass = self.materials[mat_index].density * 4.0 / 3.0 * np.pi * radii**3
         identity = np.array([0.0, 0.0, 0.0, 1.0])
         zero = np.zeros((1, 3))
         for k in range(n):
-            self._bodies.append(_Body(
-                positions[k], identity, velocities[k], np.zeros(3), float(mass[k]),
-                np.full(3, 0.4 * mass[k] * radii[k] ** 2), zero, radii[k:k + 1].copy(), mat_index, int(phase),
-                bool(kinematic), False,
-            ))
+            self._bodies.append(
+                _Body(
+                    positions[k],
+                    identity,
+                    velocities[k],
+                    np.zeros(3),
+                    float(mass[k]),
+                    np.full(3, 0.4 * mass[k] * radii[k] ** 2),
+                    zero,
+                    radii[k : k + 1].copy(),
+                    mat_index,
+                    int(phase),
+                    bool(kinematic),
+                    False,
+                )
+            )
         return np.arange(first, first + n, dtype=np.int64)
 
-    def add_clump(self, template: int, position, material: int, orientation=(0.0, 0.0, 0.0, 1.0),
-                  scale: float = 1.0, velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0),
-                  phase: int = Phase.AGGREGATE, kinematic: bool = False) -> int:
+    def add_clump(
+        self,
+        template: int,
+        position,
+        material: int,
+        orientation=(0.0, 0.0, 0.0, 1.0),
+        scale: float = 1.0,
+        velocity=(0.0, 0.0, 0.0),
+        angular_velocity=(0.0, 0.0, 0.0),
+        phase: int = Phase.AGGREGATE,
+        kinematic: bool = False,
+    ) -> int:
         """Add a rigid clump of a template's pebbles; returns its builder body index.
 
         Args:
@@ -225,26 +280,38 @@ class ModelBuilder:
         what = f"clump {i}"
         if not (0 <= int(template) < len(self.templates)):
             raise ValidationError(
-                f"{what}: template = {template!r}; allowed: a registered template index in [0, {len(self.templates) - 1}]"
+                f"{what}: template = {template!r}; allowed: a registered template index in "
+                f"[0, {len(self.templates) - 1}]"
             )
         require_range(f"{what}: scale", scale, low=0.0, low_inclusive=False)
         q_user = require_vector(f"{what}: orientation (x, y, z, w)", orientation, 4)
         norm = np.linalg.norm(q_user)
         if abs(norm - 1.0) > 1e-6:
-            raise ValidationError(f"{what}: orientation = {tuple(orientation)} has norm {norm:.6g}; it must be 1")
+            raise ValidationError(
+                f"{what}: orientation = {tuple(orientation)} has norm {norm:.6g}; it must be 1"
+            )
         tpl = self.templates[int(template)]
         mat = self.materials[self._check_material(what, material)]
         props = tpl.mass_properties(scale, mat.density)
         axes = props.principal_axes  # columns: principal axes in the template frame
         offsets = (tpl.centers * scale - props.center_of_mass) @ axes  # principal-frame coordinates
         q_body = _quat_multiply(q_user / norm, _matrix_to_quat(axes))
-        self._bodies.append(_Body(
-            require_vector(f"{what}: position [m]", position), q_body / np.linalg.norm(q_body),
-            require_vector(f"{what}: velocity [m/s]", velocity),
-            require_vector(f"{what}: angular_velocity [rad/s]", angular_velocity),
-            props.mass, np.asarray(props.principal_moments, dtype=np.float64), offsets, tpl.radii * scale,
-            int(material), int(phase), bool(kinematic), len(offsets) > 1,
-        ))
+        self._bodies.append(
+            _Body(
+                require_vector(f"{what}: position [m]", position),
+                q_body / np.linalg.norm(q_body),
+                require_vector(f"{what}: velocity [m/s]", velocity),
+                require_vector(f"{what}: angular_velocity [rad/s]", angular_velocity),
+                props.mass,
+                np.asarray(props.principal_moments, dtype=np.float64),
+                offsets,
+                tpl.radii * scale,
+                int(material),
+                int(phase),
+                bool(kinematic),
+                len(offsets) > 1,
+            )
+        )
         return i
 
     # -- walls ----------------------------------------------------------------------------------------
@@ -255,24 +322,36 @@ class ModelBuilder:
         n = require_vector(f"{what}: normal", normal)
         if np.linalg.norm(n) < 1e-12:
             raise ValidationError(f"{what}: normal = {tuple(normal)} has zero length")
-        self._walls.append(dict(kind=WallKind.PLANE, point=require_vector(f"{what}: point [m]", point),
-                                axis=n / np.linalg.norm(n), radius=0.0,
-                                velocity=require_vector(f"{what}: velocity [m/s]", velocity),
-                                material=self._check_material(what, material)))
+        self._walls.append(
+            dict(
+                kind=WallKind.PLANE,
+                point=require_vector(f"{what}: point [m]", point),
+                axis=n / np.linalg.norm(n),
+                radius=0.0,
+                velocity=require_vector(f"{what}: velocity [m/s]", velocity),
+                material=self._check_material(what, material),
+            )
+        )
         return i
 
     def add_cylinder(self, point, axis, radius: float, material: int, velocity=(0.0, 0.0, 0.0)) -> int:
-        """Add an infinite cylinder surface (axis through ``point`` [m], ``radius`` [m]); particles live inside."""
+        """Add an infinite cylinder surface (axis through ``point`` [m], ``radius`` [m]), particles inside."""
         i = len(self._walls)
         what = f"wall {i} (cylinder)"
         a = require_vector(f"{what}: axis", axis)
         if np.linalg.norm(a) < 1e-12:
             raise ValidationError(f"{what}: axis = {tuple(axis)} has zero length")
         require_range(f"{what}: radius [m]", radius, low=0.0, low_inclusive=False)
-        self._walls.append(dict(kind=WallKind.CYLINDER, point=require_vector(f"{what}: point [m]", point),
-                                axis=a / np.linalg.norm(a), radius=float(radius),
-                                velocity=require_vector(f"{what}: velocity [m/s]", velocity),
-                                material=self._check_material(what, material)))
+        self._walls.append(
+            dict(
+                kind=WallKind.CYLINDER,
+                point=require_vector(f"{what}: point [m]", point),
+                axis=a / np.linalg.norm(a),
+                radius=float(radius),
+                velocity=require_vector(f"{what}: velocity [m/s]", velocity),
+                material=self._check_material(what, material),
+            )
+        )
         return i
 
     @property
@@ -289,8 +368,11 @@ class ModelBuilder:
         if not self._bodies:
             raise ValidationError("the scene has no bodies: add spheres or clumps before finalize()")
         device = wp.get_device(device)
-        order = morton_order(np.array([b.position for b in self._bodies])) if spatial_sort else (
-            np.arange(len(self._bodies)))
+        order = (
+            morton_order(np.array([b.position for b in self._bodies]))
+            if spatial_sort
+            else (np.arange(len(self._bodies)))
+        )
         bodies = [self._bodies[k] for k in order]
         n_bodies = len(bodies)
         counts = np.array([len(b.radii) for b in bodies], dtype=np.int32)
@@ -346,26 +428,42 @@ class ModelBuilder:
         def arr(values, dtype, empty_shape=None):
             values = np.asarray(values)
             if values.size == 0:
-                values = np.zeros(empty_shape or (1,), dtype=values.dtype if values.dtype != object else float)
+                values = np.zeros(
+                    empty_shape or (1,), dtype=values.dtype if values.dtype != object else float
+                )
             return wp.array(values, dtype=dtype, device=device)
 
         wall_mats = [mats[w["material"]] for w in walls]
         body_of_input = np.empty(n_bodies, dtype=np.int64)
         body_of_input[order] = np.arange(n_bodies)
         return Model(
-            device=device, features=features, body_count=n_bodies, particle_count=n_particles,
-            wall_count=n_walls, gravity=self.gravity.copy(), materials=list(mats),
+            device=device,
+            features=features,
+            body_count=n_bodies,
+            particle_count=n_particles,
+            wall_count=n_walls,
+            gravity=self.gravity.copy(),
+            materials=list(mats),
             radius_max=float(p_radius.max()),
-            body_mass=arr(mass, wp.float64), body_inv_mass=arr(inv_mass, wp.float64),
-            body_inertia=arr(inertia, wp.vec3d), body_inv_inertia=arr(inv_inertia, wp.vec3d),
-            body_flags=arr(flags, wp.int32), body_min_radius=arr(min_radius, wp.float64),
+            body_mass=arr(mass, wp.float64),
+            body_inv_mass=arr(inv_mass, wp.float64),
+            body_inertia=arr(inertia, wp.vec3d),
+            body_inv_inertia=arr(inv_inertia, wp.vec3d),
+            body_flags=arr(flags, wp.int32),
+            body_min_radius=arr(min_radius, wp.float64),
             body_nominal_stiffness=arr(nominal, wp.float64),
-            body_particle_start=arr(starts, wp.int32), body_particle_count=arr(counts, wp.int32),
-            body_input_index=np.asarray(order, dtype=np.int64), body_of_input=body_of_input,
-            particle_body=arr(p_body, wp.int32), particle_offset=arr(p_offset, wp.vec3d),
-            particle_radius=arr(p_radius, wp.float64), particle_material=arr(p_material, wp.int32),
-            particle_phase=arr(p_phase, wp.int32), particle_kn=arr(p_kn, wp.float64),
-            particle_ks=arr(p_ks, wp.float64), particle_friction=arr(p_mu, wp.float64),
+            body_particle_start=arr(starts, wp.int32),
+            body_particle_count=arr(counts, wp.int32),
+            body_input_index=np.asarray(order, dtype=np.int64),
+            body_of_input=body_of_input,
+            particle_body=arr(p_body, wp.int32),
+            particle_offset=arr(p_offset, wp.vec3d),
+            particle_radius=arr(p_radius, wp.float64),
+            particle_material=arr(p_material, wp.int32),
+            particle_phase=arr(p_phase, wp.int32),
+            particle_kn=arr(p_kn, wp.float64),
+            particle_ks=arr(p_ks, wp.float64),
+            particle_friction=arr(p_mu, wp.float64),
             wall_kind=arr([int(w["kind"]) for w in walls], wp.int32),
             wall_axis=arr([w["axis"] for w in walls], wp.vec3d, (1, 3)),
             wall_radius=arr([w["radius"] for w in walls], wp.float64),
@@ -374,6 +472,12 @@ class ModelBuilder:
             wall_poisson_ratio=arr([m.poisson_ratio for m in wall_mats], wp.float64),
             wall_friction=arr([m.friction for m in wall_mats], wp.float64),
             wall_point_initial=np.array([w["point"] for w in walls]).reshape(-1, 3),
-            initial=dict(body_q=pos, body_rot=rot, body_v=vel, body_w=omega, body_momentum=momentum,
-                         particle_x=particle_x),
+            initial=dict(
+                body_q=pos,
+                body_rot=rot,
+                body_v=vel,
+                body_w=omega,
+                body_momentum=momentum,
+                particle_x=particle_x,
+            ),
         )

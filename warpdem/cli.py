@@ -21,7 +21,9 @@ def _check_device(wp, device: str) -> str:
         return str(wp.get_device(device))
     except Exception as exc:  # Warp raises RuntimeError/ValueError depending on the name
         available = ", ".join(str(d) for d in wp.get_devices())
-        raise SystemExit(f"warpdem: device '{device}' is not available ({exc}); available: {available}") from None
+        raise SystemExit(
+            f"warpdem: device '{device}' is not available ({exc}); available: {available}"
+        ) from None
 
 
 def cmd_verify(args) -> int:
@@ -36,7 +38,9 @@ def cmd_verify(args) -> int:
         raise SystemExit(f"warpdem verify: unknown case(s) {unknown}; known: {', '.join(CASES)}")
     rows = []
     failed = 0
-    header = f"{'case':<20} {'quantity':<62} {'expected':>12} {'got':>12} {'rel. error':>10} {'tolerance':>9} pass"
+    header = (
+        f"{'case':<20} {'quantity':<62} {'expected':>12} {'got':>12} {'rel. error':>10} {'tolerance':>9} pass"
+    )
     if not args.json:
         print(f"warpdem verify on {device}")
         print(header)
@@ -50,8 +54,20 @@ def cmd_verify(args) -> int:
             failed += 1
             msg = f"{type(exc).__name__}: {exc}"
             if args.json:
-                print(json.dumps({"case": name, "quantity": "case ran", "expected": 1, "got": 0, "rel_error": 1.0,
-                                  "tolerance": 0.0, "passed": False, "error": msg}))
+                print(
+                    json.dumps(
+                        {
+                            "case": name,
+                            "quantity": "case ran",
+                            "expected": 1,
+                            "got": 0,
+                            "rel_error": 1.0,
+                            "tolerance": 0.0,
+                            "passed": False,
+                            "error": msg,
+                        }
+                    )
+                )
             else:
                 print(f"{name:<20} {'case raised ' + msg:<62}")
         for c in checks:
@@ -60,13 +76,18 @@ def cmd_verify(args) -> int:
             if args.json:
                 print(json.dumps(c.as_dict()), flush=True)
             else:
-                print(f"{c.case:<20} {c.quantity[:62]:<62} {c.expected:>12.5g} {c.got:>12.5g} {c.rel_error:>10.2e} "
-                      f"{c.tolerance:>9.1e} {'yes' if c.passed else 'NO'}", flush=True)
+                print(
+                    f"{c.case:<20} {c.quantity[:62]:<62} {c.expected:>12.5g} {c.got:>12.5g} "
+                    f"{c.rel_error:>10.2e} {c.tolerance:>9.1e} {'yes' if c.passed else 'NO'}",
+                    flush=True,
+                )
         if not args.json:
             print(f"{'':<20} ({name}: {time.perf_counter() - start:.1f} s)", flush=True)
     if not args.json:
-        print(f"\n{len(rows) - failed if failed <= len(rows) else 0} of {len(rows)} checks passed"
-              + (f"; {failed} FAILED" if failed else ""))
+        print(
+            f"\n{len(rows) - failed if failed <= len(rows) else 0} of {len(rows)} checks passed"
+            + (f"; {failed} FAILED" if failed else "")
+        )
     return 1 if failed else 0
 
 
@@ -87,21 +108,30 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("verify", help="run the verification cases (closed forms and invariants)",
-                       description="Run the named verification cases and print case | quantity | expected | got | "
-                                   "rel. error | tolerance | pass. Exit status 1 if any check fails.")
+    p = sub.add_parser(
+        "verify",
+        help="run the verification cases (closed forms and invariants)",
+        description="Run the named verification cases and print case | quantity | expected | got | "
+        "rel. error | tolerance | pass. Exit status 1 if any check fails.",
+    )
     p.add_argument("--device", default="cpu", help="Warp device: cpu, cuda or cuda:N (default: cpu)")
     p.add_argument("--json", action="store_true", help="one JSON object per check and line")
-    p.add_argument("--case", action="append", metavar="NAME",
-                   help="run only this case (repeatable); default: all")
+    p.add_argument(
+        "--case", action="append", metavar="NAME", help="run only this case (repeatable); default: all"
+    )
     p.set_defaults(func=cmd_verify)
 
-    p = sub.add_parser("demo", help="a default scene: spheres and clumps settling in a cylinder",
-                       description="Pour spheres and rigid clumps into a cylinder under gravity; writes a USD stage "
-                                   "(frames) and an HDF5 checkpoint, and says where.")
+    p = sub.add_parser(
+        "demo",
+        help="a default scene: spheres and clumps settling in a cylinder",
+        description="Pour spheres and rigid clumps into a cylinder under gravity; writes a USD stage "
+        "(frames) and an HDF5 checkpoint, and says where.",
+    )
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
     p.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
-    p.add_argument("--bodies", type=int, default=None, help="number of bodies (default: 2000 on CPU, 40000 on CUDA)")
+    p.add_argument(
+        "--bodies", type=int, default=None, help="number of bodies (default: 2000 on CPU, 40000 on CUDA)"
+    )
     p.add_argument("--frames", type=int, default=40, help="USD frames to write (default: 40)")
     p.add_argument("--seed", type=int, default=1, help="random seed (default: 1)")
     p.set_defaults(func=cmd_demo)

@@ -20,8 +20,14 @@ from pathlib import Path
 import warp as wp
 
 
-def run_demo(device: str | None = None, out_dir: str = "out/demo", bodies: int | None = None, frames: int = 40,
-             seed: int = 1, simulated_time: float = 0.1) -> dict:
+def run_demo(
+    device: str | None = None,
+    out_dir: str = "out/demo",
+    bodies: int | None = None,
+    frames: int = 40,
+    seed: int = 1,
+    simulated_time: float = 0.1,
+) -> dict:
     """Pour a column of spheres and clumps and record it.
 
     Args:
@@ -50,8 +56,9 @@ def run_demo(device: str | None = None, out_dir: str = "out/demo", bodies: int |
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    model = granular_column(bodies, clump_fraction=0.15, seed=seed, spacing_factor=1.15,
-                            youngs_modulus=5.0e7).finalize(device)
+    model = granular_column(
+        bodies, clump_fraction=0.15, seed=seed, spacing_factor=1.15, youngs_modulus=5.0e7
+    ).finalize(device)
     state = model.state()
     solver = Solver(model)
     solver.prepare(state)
@@ -82,8 +89,10 @@ def run_demo(device: str | None = None, out_dir: str = "out/demo", bodies: int |
         "checkpoint": str(h5_path),
     }
     (out / "demo.json").write_text(json.dumps(summary, indent=2))
-    print(f"demo: {model.body_count} bodies ({model.particle_count} particles) on {model.device}, "
-          f"{total_steps} steps of {summary['dt']:.3g} s in {summary['wall_seconds']:.1f} s")
+    print(
+        f"demo: {model.body_count} bodies ({model.particle_count} particles) on {model.device}, "
+        f"{total_steps} steps of {summary['dt']:.3g} s in {summary['wall_seconds']:.1f} s"
+    )
     print(f"  USD stage : {usd_path}  (usdview {usd_path})")
     print(f"  checkpoint: {h5_path}")
     print(f"  summary   : {out / 'demo.json'}")

@@ -121,9 +121,23 @@ class Model:
 
 
 _STATE_ARRAYS = (
-    "body_q", "body_rot", "body_v", "body_w", "body_momentum", "body_force", "body_torque",
-    "particle_x_at_build", "wall_point", "wall_shear", "pair_offsets", "pair_i", "pair_j", "pair_shear",
-    "clock_time", "clock_step", "dt",
+    "body_q",
+    "body_rot",
+    "body_v",
+    "body_w",
+    "body_momentum",
+    "body_force",
+    "body_torque",
+    "particle_x_at_build",
+    "wall_point",
+    "wall_shear",
+    "pair_offsets",
+    "pair_i",
+    "pair_j",
+    "pair_shear",
+    "clock_time",
+    "clock_step",
+    "dt",
 )
 
 
@@ -197,7 +211,7 @@ class State:
         return s
 
     def assign(self, other: State) -> None:
-        """Copy ``other`` into this state's arrays (shapes must match; pointers stay, so graphs stay valid)."""
+        """Copy ``other`` into this state's arrays (same shapes; pointers stay, so graphs stay valid)."""
         for name in _STATE_ARRAYS:
             wp.copy(getattr(self, name), getattr(other, name))
         if self.model.features.clumps:

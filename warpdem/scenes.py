@@ -23,9 +23,15 @@ def tetrad_template(reach: float) -> tuple[np.ndarray, np.ndarray]:
     return centers * (reach / extent), radii * (reach / extent)
 
 
-def granular_column(bodies: int, clump_fraction: float = 0.1, seed: int = 0, container: str = "cylinder",
-                    gravity: float = 9.81, spacing_factor: float = 1.02,
-                    youngs_modulus: float | None = None) -> ModelBuilder:
+def granular_column(
+    bodies: int,
+    clump_fraction: float = 0.1,
+    seed: int = 0,
+    container: str = "cylinder",
+    gravity: float = 9.81,
+    spacing_factor: float = 1.02,
+    youngs_modulus: float | None = None,
+) -> ModelBuilder:
     """Spheres (mortar) and four-pebble clumps (basalt) on a jittered lattice inside a container.
 
     The lattice fills a square column (box) or the cylinder inscribed in it, with aspect ratio about 2,

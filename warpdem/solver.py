@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import warp as wp
@@ -177,26 +177,52 @@ class Solver:
         if not self.options.track_energy:
             raise RuntimeError("energy_terms() needs Solver(..., track_energy=True)")
         e = self.energy.numpy()
-        return {"kinetic": float(e[0]), "contact": float(e[1]), "gravity": float(e[2]),
-                "total": float(e[0] + e[1] + e[2])}
+        return {
+            "kinetic": float(e[0]),
+            "contact": float(e[1]),
+            "gravity": float(e[2]),
+            "total": float(e[0] + e[1] + e[2]),
+        }
 
     def kinetic_energy(self, state: State) -> float:
         """Kinetic energy [J] of the free bodies at the current half step."""
         self.kinetic.zero_()
         k = self.body_kernels
         m = self.model
-        wp.launch(k.kinetic_energy, m.body_count, [m.body_mass, m.body_inertia, m.body_flags, state.body_v,
-                                                   state.body_w, state.body_momentum, self.kinetic],
-                  device=self.device)
+        wp.launch(
+            k.kinetic_energy,
+            m.body_count,
+            [
+                m.body_mass,
+                m.body_inertia,
+                m.body_flags,
+                state.body_v,
+                state.body_w,
+                state.body_momentum,
+                self.kinetic,
+            ],
+            device=self.device,
+        )
         return float(self.kinetic.numpy()[0])
 
     def contact_count(self, state: State) -> int:
         """Particle-particle pairs that overlap now (wall contacts not included)."""
         touching = wp.zeros(1, dtype=wp.int32, device=self.device)
         m = self.model
-        wp.launch(self.contact_kernels.count_touching_pairs, state.pair_capacity, [
-            m.particle_count, state.pair_offsets, state.pair_i, state.pair_j, state.particle_x, m.particle_radius,
-            touching], device=self.device)
+        wp.launch(
+            self.contact_kernels.count_touching_pairs,
+            state.pair_capacity,
+            [
+                m.particle_count,
+                state.pair_offsets,
+                state.pair_i,
+                state.pair_j,
+                state.particle_x,
+                m.particle_radius,
+                touching,
+            ],
+            device=self.device,
+        )
         return int(touching.numpy()[0])
 
     @property
@@ -262,36 +288,117 @@ class Solver:
         kc = self.contact_kernels
         kg = self.grid_kernels
         self.rebuild_flag.zero_()
-        wp.launch(kg.skin_exceeded, m.particle_count,
-                  [state.particle_x, state.particle_x_at_build, 0.5 * self.skin, self.rebuild_flag], device=dev)
+        wp.launch(
+            kg.skin_exceeded,
+            m.particle_count,
+            [state.particle_x, state.particle_x_at_build, 0.5 * self.skin, self.rebuild_flag],
+            device=dev,
+        )
         wp.capture_if(self.rebuild_flag, on_true=lambda: self._rebuild(state))
         gravity = wp.vec3d(*m.gravity)
-        wp.launch(kb.clear_forces, m.body_count, [m.body_mass, m.body_flags, gravity, state.body_force,
-                                                   state.body_torque], device=dev)
+        wp.launch(
+            kb.clear_forces,
+            m.body_count,
+            [m.body_mass, m.body_flags, gravity, state.body_force, state.body_torque],
+            device=dev,
+        )
         if self.features.track_energy:
             self.energy.zero_()
-        wp.launch(kc.pair_contact_forces, state.pair_capacity, [
-            m.particle_count, state.pair_offsets, state.pair_i, state.pair_j, state.particle_x,
-            m.particle_radius, m.particle_body, m.particle_kn, m.particle_ks, m.particle_friction,
-            state.body_q, state.body_v, state.body_w, state.dt, state.pair_shear, state.body_force,
-            state.body_torque, self.energy], device=dev)
+        wp.launch(
+            kc.pair_contact_forces,
+            state.pair_capacity,
+            [
+                m.particle_count,
+                state.pair_offsets,
+                state.pair_i,
+                state.pair_j,
+                state.particle_x,
+                m.particle_radius,
+                m.particle_body,
+                m.particle_kn,
+                m.particle_ks,
+                m.particle_friction,
+                state.body_q,
+                state.body_v,
+                state.body_w,
+                state.dt,
+                state.pair_shear,
+                state.body_force,
+                state.body_torque,
+                self.energy,
+            ],
+            device=dev,
+        )
         if self.features.walls:
-            wp.launch(kc.wall_contact_forces, m.particle_count, [
-                m.wall_count, m.wall_kind, state.wall_point, m.wall_axis, m.wall_radius, m.wall_velocity,
-                m.wall_youngs_modulus, m.wall_poisson_ratio, m.wall_friction, state.particle_x,
-                m.particle_radius, m.particle_body, m.particle_kn, m.particle_ks, m.particle_friction,
-                state.body_q, state.body_v, state.body_w, state.dt, state.wall_shear, state.body_force,
-                state.body_torque, self.energy], device=dev)
-        wp.launch(kb.integrate_bodies, m.body_count, [
-            m.body_mass, m.body_inv_mass, m.body_inertia, m.body_inv_inertia, m.body_flags, m.body_min_radius,
-            state.body_force, state.body_torque, gravity, self.options.damping, state.dt, state.clock_step,
-            state.body_q, state.body_rot, state.body_v, state.body_w, state.body_momentum, self.first_bad,
-            self.energy], device=dev)
+            wp.launch(
+                kc.wall_contact_forces,
+                m.particle_count,
+                [
+                    m.wall_count,
+                    m.wall_kind,
+                    state.wall_point,
+                    m.wall_axis,
+                    m.wall_radius,
+                    m.wall_velocity,
+                    m.wall_youngs_modulus,
+                    m.wall_poisson_ratio,
+                    m.wall_friction,
+                    state.particle_x,
+                    m.particle_radius,
+                    m.particle_body,
+                    m.particle_kn,
+                    m.particle_ks,
+                    m.particle_friction,
+                    state.body_q,
+                    state.body_v,
+                    state.body_w,
+                    state.dt,
+                    state.wall_shear,
+                    state.body_force,
+                    state.body_torque,
+                    self.energy,
+                ],
+                device=dev,
+            )
+        wp.launch(
+            kb.integrate_bodies,
+            m.body_count,
+            [
+                m.body_mass,
+                m.body_inv_mass,
+                m.body_inertia,
+                m.body_inv_inertia,
+                m.body_flags,
+                m.body_min_radius,
+                state.body_force,
+                state.body_torque,
+                gravity,
+                self.options.damping,
+                state.dt,
+                state.clock_step,
+                state.body_q,
+                state.body_rot,
+                state.body_v,
+                state.body_w,
+                state.body_momentum,
+                self.first_bad,
+                self.energy,
+            ],
+            device=dev,
+        )
         if self.features.clumps:
-            wp.launch(kb.update_particle_positions, m.particle_count, [
-                m.particle_body, m.particle_offset, state.body_q, state.body_rot, state.particle_x], device=dev)
-        wp.launch(kb.advance_clock, max(1, m.wall_count), [
-            state.dt, m.wall_velocity, state.clock_time, state.clock_step, state.wall_point], device=dev)
+            wp.launch(
+                kb.update_particle_positions,
+                m.particle_count,
+                [m.particle_body, m.particle_offset, state.body_q, state.body_rot, state.particle_x],
+                device=dev,
+            )
+        wp.launch(
+            kb.advance_clock,
+            max(1, m.wall_count),
+            [state.dt, m.wall_velocity, state.clock_time, state.clock_step, state.wall_point],
+            device=dev,
+        )
 
     # -- neighbour list -------------------------------------------------------------------------------
     def _ensure_old_buffers(self, state: State) -> None:
@@ -311,14 +418,42 @@ class Solver:
         wp.copy(self._old_pair_shear, state.pair_shear)
         wp.copy(state.particle_x_at_build, state.particle_x)
         self.grid.build(state.particle_x, self.cell_size)
-        wp.launch(kg.count_candidates, m.particle_count, [
-            self.grid.id, state.particle_x, m.particle_radius, m.particle_body, m.radius_max, self.skin,
-            self.candidate_counts], device=dev)
+        wp.launch(
+            kg.count_candidates,
+            m.particle_count,
+            [
+                self.grid.id,
+                state.particle_x,
+                m.particle_radius,
+                m.particle_body,
+                m.radius_max,
+                self.skin,
+                self.candidate_counts,
+            ],
+            device=dev,
+        )
         wp.utils.array_scan(self.candidate_counts, state.pair_offsets, inclusive=False)
-        wp.launch(kg.fill_candidates, m.particle_count, [
-            self.grid.id, state.particle_x, m.particle_radius, m.particle_body, m.radius_max, self.skin,
-            state.pair_offsets, self._old_pair_offsets, self._old_pair_j, self._old_pair_shear,
-            state.pair_i, state.pair_j, state.pair_shear, self.overflow_flag], device=dev)
+        wp.launch(
+            kg.fill_candidates,
+            m.particle_count,
+            [
+                self.grid.id,
+                state.particle_x,
+                m.particle_radius,
+                m.particle_body,
+                m.radius_max,
+                self.skin,
+                state.pair_offsets,
+                self._old_pair_offsets,
+                self._old_pair_j,
+                self._old_pair_shear,
+                state.pair_i,
+                state.pair_j,
+                state.pair_shear,
+                self.overflow_flag,
+            ],
+            device=dev,
+        )
         wp.launch(kg.count_rebuild, 1, [self.rebuild_counter], device=dev)
 
     def _grow_if_overflowed(self, state: State) -> bool:
@@ -342,20 +477,68 @@ class Solver:
         self.body_kt.zero_()
         self.body_kr.zero_()
         self.dt_min.fill_(1.0e30)
-        wp.launch(kc.pair_stiffness, state.pair_capacity, [
-            m.particle_count, state.pair_offsets, state.pair_i, state.pair_j, state.particle_x,
-            m.particle_radius, m.particle_body, m.particle_kn, m.particle_ks, state.body_q, self.body_kt,
-            self.body_kr], device=dev)
+        wp.launch(
+            kc.pair_stiffness,
+            state.pair_capacity,
+            [
+                m.particle_count,
+                state.pair_offsets,
+                state.pair_i,
+                state.pair_j,
+                state.particle_x,
+                m.particle_radius,
+                m.particle_body,
+                m.particle_kn,
+                m.particle_ks,
+                state.body_q,
+                self.body_kt,
+                self.body_kr,
+            ],
+            device=dev,
+        )
         if self.features.walls:
-            wp.launch(kc.wall_stiffness, m.particle_count, [
-                m.wall_count, m.wall_kind, state.wall_point, m.wall_axis, m.wall_radius, m.wall_youngs_modulus,
-                m.wall_poisson_ratio, state.particle_x, m.particle_radius, m.particle_body, m.particle_kn,
-                m.particle_ks, state.body_q, self.body_kt, self.body_kr], device=dev)
-        wp.launch(kb.critical_timestep, m.body_count, [
-            m.body_mass, m.body_inertia, m.body_flags, m.body_nominal_stiffness, self.body_kt, self.body_kr,
-            self.dt_min], device=dev)
-        wp.launch(kb.apply_timestep, 1, [self.dt_min, self.options.safety, self.options.dt_max, state.dt],
-                  device=dev)
+            wp.launch(
+                kc.wall_stiffness,
+                m.particle_count,
+                [
+                    m.wall_count,
+                    m.wall_kind,
+                    state.wall_point,
+                    m.wall_axis,
+                    m.wall_radius,
+                    m.wall_youngs_modulus,
+                    m.wall_poisson_ratio,
+                    state.particle_x,
+                    m.particle_radius,
+                    m.particle_body,
+                    m.particle_kn,
+                    m.particle_ks,
+                    state.body_q,
+                    self.body_kt,
+                    self.body_kr,
+                ],
+                device=dev,
+            )
+        wp.launch(
+            kb.critical_timestep,
+            m.body_count,
+            [
+                m.body_mass,
+                m.body_inertia,
+                m.body_flags,
+                m.body_nominal_stiffness,
+                self.body_kt,
+                self.body_kr,
+                self.dt_min,
+            ],
+            device=dev,
+        )
+        wp.launch(
+            kb.apply_timestep,
+            1,
+            [self.dt_min, self.options.safety, self.options.dt_max, state.dt],
+            device=dev,
+        )
 
     # -- checks ---------------------------------------------------------------------------------------
     def _check_block(self, state: State, n: int) -> None:
@@ -363,7 +546,9 @@ class Solver:
         bad = int(self.first_bad.numpy()[0])
         if bad != _BAD_NONE:
             step, body = divmod(bad, 2**32)
-            self._raise_unstable(state, step, body, "is not finite or moved more than half its radius in one step")
+            self._raise_unstable(
+                state, step, body, "is not finite or moved more than half its radius in one step"
+            )
         kinetic = self.kinetic_energy(state)
         if not math.isfinite(kinetic):
             self._raise_unstable(state, state.step, None, "kinetic energy is not finite")
@@ -378,8 +563,11 @@ class Solver:
             if kinetic > self.options.ke_jump_factor * max(previous, floor):
                 v = np.linalg.norm(state.body_v.numpy(), axis=1)
                 self._raise_unstable(
-                    state, state.step, int(np.argmax(v)),
-                    f"kinetic energy jumped from {previous:.4g} J to {kinetic:.4g} J within {n} steps")
+                    state,
+                    state.step,
+                    int(np.argmax(v)),
+                    f"kinetic energy jumped from {previous:.4g} J to {kinetic:.4g} J within {n} steps",
+                )
 
     def _raise_unstable(self, state: State, step: int, body: int | None, what: str) -> None:
         dt = float(state.dt.numpy()[0])
@@ -387,11 +575,16 @@ class Solver:
             user_body = int(self.model.body_input_index[body])
             x = state.body_q.numpy()[body]
             v = state.body_v.numpy()[body]
-            who = (f"body {user_body} (builder index) at x = {np.array2string(x, precision=5)} m, "
-                   f"v = {np.array2string(v, precision=4)} m/s")
+            who = (
+                f"body {user_body} (builder index) at x = {np.array2string(x, precision=5)} m, "
+                f"v = {np.array2string(v, precision=4)} m/s"
+            )
         else:
             who = "the scene"
             user_body = None
         raise SimulationError(
             f"unstable at step {step}: {who}: {what} (dt = {dt:.4g} s). Reduce dt or the safety factor "
-            f"(automatic step: Solver(model, dt=None, safety=0.5)).", step, user_body)
+            f"(automatic step: Solver(model, dt=None, safety=0.5)).",
+            step,
+            user_body,
+        )

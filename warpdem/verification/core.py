@@ -59,7 +59,9 @@ def check_below(case: str, quantity: str, limit: float, got: float) -> Check:
     "expected 0, got 3e-5, tolerance 1e-3".
     """
     got = float(got)
-    return Check(case, quantity, 0.0, got, abs(got), float(limit), bool(math.isfinite(got) and abs(got) <= limit))
+    return Check(
+        case, quantity, 0.0, got, abs(got), float(limit), bool(math.isfinite(got) and abs(got) <= limit)
+    )
 
 
 def check_true(case: str, quantity: str, condition: bool, got: float = math.nan) -> Check:

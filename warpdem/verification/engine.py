@@ -182,7 +182,9 @@ def case_energy_drift(device: str = "cpu", spheres: int = 1000, steps: int = 10_
     final = solver.energy_terms()["total"]
     pairs_touching = state.pair_count
     return [
-        check_below(name, f"|E({steps}) - E(1)| / E(1) over {steps} steps", 1e-3, abs(final - initial) / initial),
+        check_below(
+            name, f"|E({steps}) - E(1)| / E(1) over {steps} steps", 1e-3, abs(final - initial) / initial
+        ),
         check_true(name, "collisions happened (candidate pairs listed)", pairs_touching > 0, pairs_touching),
     ]
 
@@ -191,8 +193,9 @@ def case_energy_drift(device: str = "cpu", spheres: int = 1000, steps: int = 10_
 def _flat_clump_template(builder: ModelBuilder, radius: float) -> int:
     """Three pebbles in a triangle around a central one, all in one plane: a clump that slides, not rolls."""
     ring = 1.6 * radius
-    centers = [[0.0, 0.0, 0.0]] + [[ring * math.cos(a), ring * math.sin(a), 0.0]
-                                   for a in (0.0, 2 * math.pi / 3, 4 * math.pi / 3)]
+    centers = [[0.0, 0.0, 0.0]] + [
+        [ring * math.cos(a), ring * math.sin(a), 0.0] for a in (0.0, 2 * math.pi / 3, 4 * math.pi / 3)
+    ]
     return builder.add_clump_template(centers, [radius] * 4, "flat-tetrad")
 
 
@@ -244,7 +247,9 @@ def case_incline_slip(device: str = "cpu") -> list[Check]:
     slide_distance = 0.5 * a_expected * duration**2
     return [
         check_close(name, "sliding acceleration at tan(theta) = 1.2 mu [m/s^2]", a_expected, a_slide, 2e-2),
-        check_below(name, "creep / sliding distance at tan(theta) = 0.8 mu", 1e-3, abs(x_stick) / slide_distance),
+        check_below(
+            name, "creep / sliding distance at tan(theta) = 0.8 mu", 1e-3, abs(x_stick) / slide_distance
+        ),
         check_below(name, "|acceleration| at tan(theta) = 0.8 mu [m/s^2] / g", 1e-3, abs(a_stick) / 9.81),
     ]
 
@@ -256,7 +261,9 @@ def _spinning_clump(device: str, spin_axis: int, omega: float, dt: float):
     mat = builder.add_material(SOFT)
     r = 1.0e-3
     # Three unequal pebbles in an L: distinct principal moments (about 1 : 2.2 : 2.8 here).
-    template = builder.add_clump_template([[0, 0, 0], [1.6e-3, 0, 0], [0, 1.0e-3, 0.3e-3]], [r, 0.9 * r, 0.8 * r])
+    template = builder.add_clump_template(
+        [[0, 0, 0], [1.6e-3, 0, 0], [0, 1.0e-3, 0.3e-3]], [r, 0.9 * r, 0.8 * r]
+    )
     # With the identity orientation the clump's principal frame is the template's principal axes.
     axes = builder.templates[template].mass_properties(1.0, SOFT.density).principal_axes
     w_body = np.full(3, 1e-3 * omega)
@@ -289,10 +296,19 @@ def case_clump_torque_free(device: str = "cpu") -> list[Check]:
     solver.advance(state, 10_000)
     l1, e1, wb1 = _rotor_invariants(model, state, i)
     checks = [
-        check_below(name, "|L - L0| / |L0| after 1e4 steps (major axis)", 1e-6, np.linalg.norm(l1 - l0) / np.linalg.norm(l0)),
+        check_below(
+            name,
+            "|L - L0| / |L0| after 1e4 steps (major axis)",
+            1e-6,
+            np.linalg.norm(l1 - l0) / np.linalg.norm(l0),
+        ),
         check_below(name, "|E - E0| / E0 after 1e4 steps (major axis)", 1e-6, abs(e1 - e0) / e0),
-        check_true(name, "major-axis spin stays (body-frame component > 0.99 of initial)",
-                   wb1[2] > 0.99 * wb0[2], wb1[2] / wb0[2]),
+        check_true(
+            name,
+            "major-axis spin stays (body-frame component > 0.99 of initial)",
+            wb1[2] > 0.99 * wb0[2],
+            wb1[2] / wb0[2],
+        ),
     ]
     model, i, solver = _spinning_clump(device, 1, omega, dt=4e-3 / omega)
     state = model.state()
@@ -302,7 +318,9 @@ def case_clump_torque_free(device: str = "cpu") -> list[Check]:
         solver.advance(state, 100)
         _, e, wb = _rotor_invariants(model, state, i)
         lowest = min(lowest, wb[1] / wb0[1])
-    checks.append(check_true(name, "intermediate-axis spin reverses (min of w2/w2(0) < 0)", lowest < 0.0, lowest))
+    checks.append(
+        check_true(name, "intermediate-axis spin reverses (min of w2/w2(0) < 0)", lowest < 0.0, lowest)
+    )
     checks.append(check_below(name, "|E - E0| / E0 while tumbling (15000 steps)", 1e-4, abs(e - e0) / e0))
     return checks
 
@@ -349,8 +367,13 @@ def case_local_damping(device: str = "cpu") -> list[Check]:
     return [
         check_true(name, "at least three cycles observed", len(ratios) >= 3, len(ratios)),
         check_close(name, "amplitude ratio per cycle (mean)", expected, float(np.mean(ratios)), 5e-3),
-        check_close(name, "amplitude ratio per cycle (worst)", expected,
-                    float(ratios[np.argmax(np.abs(ratios - expected))]), 1e-2),
+        check_close(
+            name,
+            "amplitude ratio per cycle (worst)",
+            expected,
+            float(ratios[np.argmax(np.abs(ratios - expected))]),
+            1e-2,
+        ),
     ]
 
 
@@ -372,7 +395,9 @@ def case_timestep_blowup(device: str = "cpu") -> list[Check]:
     omega_closed = 2 * math.sqrt(k / m) * math.sin(n * math.pi / (2 * (n + 1)))
     stiffness = k * (2 * np.eye(n) - np.eye(n, k=1) - np.eye(n, k=-1))
     omega_eig = math.sqrt(np.linalg.eigvalsh(stiffness / m).max())
-    checks = [check_close(name, "omega_max closed form vs eigenvalues [rad/s]", omega_eig, omega_closed, 1e-12)]
+    checks = [
+        check_close(name, "omega_max closed form vs eigenvalues [rad/s]", omega_eig, omega_closed, 1e-12)
+    ]
 
     rng = np.random.default_rng(5)
     preload = 1e-6  # each contact pre-compressed by 1 um
@@ -401,14 +426,23 @@ def case_timestep_blowup(device: str = "cpu") -> list[Check]:
         error = e
     checks.append(check_true(name, "stepping at 1.2 x 2/omega_max raises SimulationError", error is not None))
     message = str(error) if error else ""
-    checks.append(check_true(name, "error message names the step and the body",
-                             "step" in message and "body" in message))
+    checks.append(
+        check_true(name, "error message names the step and the body", "step" in message and "body" in message)
+    )
     model, solver = chain(None)
     state = model.state()
     solver.advance(state, 2000)
     dt_auto = float(state.dt.numpy()[0])
     x = state.body_q.numpy()[:, 0]
-    checks.append(check_true(name, "automatic step below 2/omega_max", dt_auto < 2.0 / omega_closed,
-                             dt_auto * omega_closed / 2.0))
-    checks.append(check_true(name, "automatic step: 2000 steps stable and finite", bool(np.all(np.isfinite(x)))))
+    checks.append(
+        check_true(
+            name,
+            "automatic step below 2/omega_max",
+            dt_auto < 2.0 / omega_closed,
+            dt_auto * omega_closed / 2.0,
+        )
+    )
+    checks.append(
+        check_true(name, "automatic step: 2000 steps stable and finite", bool(np.all(np.isfinite(x))))
+    )
     return checks
