@@ -70,10 +70,17 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         body_v: wp.array(dtype=wp.vec3d),
         body_w: wp.array(dtype=wp.vec3d),
         body_momentum: wp.array(dtype=wp.vec3d),
+        particle_x_at_build: wp.array(dtype=wp.vec3d),
+        half_skin: wp.float64,
+        rebuild: wp.array(dtype=wp.int32),
         first_bad: wp.array(dtype=wp.int64),
         energy: wp.array(dtype=wp.float64),
     ):
-        """Leap-frog step of one body; flags the first non-finite or runaway body of the run."""
+        """Leap-frog step of one body; flags the first non-finite or runaway body of the run.
+
+        Without clumps a body is its particle, so this kernel also asks for the next step's neighbour
+        rebuild when the body has left its skin (with clumps, :func:`update_particle_positions` does).
+        """
         b = wp.tid()
         dt = dt_array[0]
         flags = body_flags[b]
@@ -117,6 +124,9 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         x_old = body_q[b]
         x_new = x_old + v_new * dt
         body_q[b] = x_new
+        if wp.static(not clumps):
+            if wp.length(x_new - particle_x_at_build[b]) > half_skin:
+                rebuild[0] = 1
         if wp.static(track_energy):
             # 1/2 m v(n-1/2).v(n+1/2) pairs with the potential at x(n) into the quantity that leap-frog
             # conserves exactly for linear springs (see docs/verification.md, energy-drift).
@@ -161,12 +171,19 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         particle_offset: wp.array(dtype=wp.vec3d),
         body_q: wp.array(dtype=wp.vec3d),
         body_rot: wp.array(dtype=wp.quatd),
+        particle_x_at_build: wp.array(dtype=wp.vec3d),
+        half_skin: wp.float64,
         particle_x: wp.array(dtype=wp.vec3d),
+        rebuild: wp.array(dtype=wp.int32),
     ):
-        """World position of each pebble from its body's pose (clump scenes only)."""
+        """World position of each pebble from its body's pose (clump scenes only); asks for the next
+        step's neighbour rebuild when a pebble has left its skin (see grid.skin_exceeded)."""
         p = wp.tid()
         b = particle_body[p]
-        particle_x[p] = body_q[b] + wp.quat_rotate(body_rot[b], particle_offset[p])
+        x = body_q[b] + wp.quat_rotate(body_rot[b], particle_offset[p])
+        particle_x[p] = x
+        if wp.length(x - particle_x_at_build[p]) > half_skin:
+            rebuild[0] = 1
 
     def critical_timestep(
         body_mass: wp.array(dtype=wp.float64),

@@ -53,7 +53,8 @@ class SolverOptions:
         steps_per_block: steps per CUDA graph launch / host check, >= 1; also the re-estimation
             interval of the automatic step.
         track_energy: accumulate kinetic and potential energy each step (diagnostics; costs atomics).
-        use_graph: capture blocks as CUDA graphs (``None``: on CUDA devices).
+        use_graph: capture blocks as graphs and replay them (CUDA graphs; Warp's CPU graphs on the CPU,
+            about 10 % faster there). ``None``: on.
         ke_jump_factor: blow-up if kinetic energy grows by more than this factor within one block
             (from a level above a floor, see :meth:`Solver._check_block`).
     """
@@ -120,7 +121,7 @@ class Solver:
         self.dt_min = wp.zeros(1, dtype=wp.float64, device=dev)
         self._old_pair_offsets = wp.zeros(n + 1, dtype=wp.int32, device=dev)
         self._old_capacity = 0
-        self.use_graph = dev.is_cuda if options.use_graph is None else (options.use_graph and dev.is_cuda)
+        self.use_graph = True if options.use_graph is None else bool(options.use_graph)
         self._graphs: dict = {}
         self._snapshot: State | None = None
         self._kinetic_previous = None
@@ -137,6 +138,15 @@ class Solver:
                 if not self._grow_if_overflowed(state):
                     break
             state.neighbour_list_valid = True
+        # Whether the next step must rebuild: normally raised by the last integration, recomputed here so
+        # that a state loaded from a checkpoint continues exactly as the uninterrupted run would.
+        self.rebuild_flag.zero_()
+        wp.launch(
+            self.grid_kernels.skin_exceeded,
+            self.model.particle_count,
+            [state.particle_x, state.particle_x_at_build, 0.5 * self.skin, self.rebuild_flag],
+            device=self.device,
+        )
         if self.options.dt is not None:
             state.dt.fill_(self.options.dt)
         elif float(state.dt.numpy()[0]) <= 0.0:
@@ -286,14 +296,7 @@ class Solver:
         dev = self.device
         kb = self.body_kernels
         kc = self.contact_kernels
-        kg = self.grid_kernels
-        self.rebuild_flag.zero_()
-        wp.launch(
-            kg.skin_exceeded,
-            m.particle_count,
-            [state.particle_x, state.particle_x_at_build, 0.5 * self.skin, self.rebuild_flag],
-            device=dev,
-        )
+        # The flag was raised by the previous step's integration (or by prepare()).
         wp.capture_if(self.rebuild_flag, on_true=lambda: self._rebuild(state))
         gravity = wp.vec3d(*m.gravity)
         wp.launch(
@@ -381,6 +384,9 @@ class Solver:
                 state.body_v,
                 state.body_w,
                 state.body_momentum,
+                state.particle_x_at_build,
+                0.5 * self.skin,
+                self.rebuild_flag,
                 self.first_bad,
                 self.energy,
             ],
@@ -390,7 +396,16 @@ class Solver:
             wp.launch(
                 kb.update_particle_positions,
                 m.particle_count,
-                [m.particle_body, m.particle_offset, state.body_q, state.body_rot, state.particle_x],
+                [
+                    m.particle_body,
+                    m.particle_offset,
+                    state.body_q,
+                    state.body_rot,
+                    state.particle_x_at_build,
+                    0.5 * self.skin,
+                    state.particle_x,
+                    self.rebuild_flag,
+                ],
                 device=dev,
             )
         wp.launch(
@@ -413,6 +428,7 @@ class Solver:
         m = self.model
         dev = self.device
         kg = self.grid_kernels
+        self.rebuild_flag.zero_()
         wp.copy(self._old_pair_offsets, state.pair_offsets)
         wp.copy(self._old_pair_j, state.pair_j)
         wp.copy(self._old_pair_shear, state.pair_shear)

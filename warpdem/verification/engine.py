@@ -175,7 +175,9 @@ def case_energy_drift(device: str = "cpu", spheres: int = 1000, steps: int = 10_
         builder.add_plane(n * box, -n, mat)
     model = builder.finalize(device)
     state = model.state()
-    solver = Solver(model, damping=0.0, track_energy=True, safety=0.2)
+    # Safety 0.3 resolves a collision in ~10 steps; at the default 0.5 (~5 steps) the drift measured
+    # 1.05e-3 (docs/verification.md): the error of contacts starting between steps grows with dt.
+    solver = Solver(model, damping=0.0, track_energy=True, safety=0.3)
     solver.advance(state, 1)
     initial = solver.energy_terms()["total"]
     solver.advance(state, steps - 1)
