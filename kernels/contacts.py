@@ -55,7 +55,8 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
     """Build the contact kernels specialised on ``features``."""
     clumps = features.clumps
     track_energy = features.track_energy
-    module = f"warpdem_contacts_c{int(clumps)}e{int(track_energy)}"
+    deterministic = features.deterministic
+    module = f"warpdem_contacts_c{int(clumps)}w{int(features.walls)}e{int(track_energy)}x{int(deterministic)}"
 
     def pair_contact_forces(
         particle_count: int,
@@ -76,11 +77,22 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         body_force: wp.array(dtype=wp.vec3d),
         body_torque: wp.array(dtype=wp.vec3d),
         energy: wp.array(dtype=wp.float64),
+        pair_force: wp.array(dtype=wp.vec3d),
+        pair_torque_i: wp.array(dtype=wp.vec3d),
+        pair_torque_j: wp.array(dtype=wp.vec3d),
     ):
-        """Linear contact of one candidate pair; a pair that is apart forgets its shear force."""
+        """Linear contact of one candidate pair; a pair that is apart forgets its shear force.
+
+        Fast path: atomics into the two bodies. Deterministic path: the force on j and the torques on
+        both bodies are stored per pair, and :func:`gather_particle_forces` sums them in a fixed order.
+        """
         t = wp.tid()
         if t >= pair_offsets[particle_count]:
             return
+        if wp.static(deterministic):
+            pair_force[t] = wp.vec3d(ZERO, ZERO, ZERO)
+            pair_torque_i[t] = wp.vec3d(ZERO, ZERO, ZERO)
+            pair_torque_j[t] = wp.vec3d(ZERO, ZERO, ZERO)
         i = pair_i[t]
         j = pair_j[t]
         xi = particle_x[i]
@@ -113,10 +125,15 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         shear = linear_contact_shear(pair_shear[t], n, v_rel, ks, normal_force, friction, dt_array[0])
         pair_shear[t] = shear
         force_on_j = normal_force * n + shear
-        wp.atomic_add(body_force, bj, force_on_j)
-        wp.atomic_sub(body_force, bi, force_on_j)
-        wp.atomic_add(body_torque, bj, wp.cross(c - xbj, force_on_j))
-        wp.atomic_sub(body_torque, bi, wp.cross(c - xbi, force_on_j))
+        if wp.static(deterministic):
+            pair_force[t] = force_on_j
+            pair_torque_i[t] = -wp.cross(c - xbi, force_on_j)
+            pair_torque_j[t] = wp.cross(c - xbj, force_on_j)
+        else:
+            wp.atomic_add(body_force, bj, force_on_j)
+            wp.atomic_sub(body_force, bi, force_on_j)
+            wp.atomic_add(body_torque, bj, wp.cross(c - xbj, force_on_j))
+            wp.atomic_sub(body_torque, bi, wp.cross(c - xbi, force_on_j))
         if wp.static(track_energy):
             potential = HALF * normal_force * overlap
             if ks > ZERO:
@@ -147,14 +164,24 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         body_force: wp.array(dtype=wp.vec3d),
         body_torque: wp.array(dtype=wp.vec3d),
         energy: wp.array(dtype=wp.float64),
+        particle_wall_force: wp.array(dtype=wp.vec3d),
+        particle_wall_torque: wp.array(dtype=wp.vec3d),
     ):
-        """Linear contact of one particle with every wall (walls are few: a loop, not a search)."""
+        """Linear contact of one particle with every wall (walls are few: a loop, not a search).
+
+        The particle's wall forces are summed in wall order, then added to its body: with an atomic
+        (fast path), directly (deterministic, no clumps: the thread owns its body), or stored per
+        particle for :func:`gather_body_forces` (deterministic with clumps).
+        """
         p = wp.tid()
         x = particle_x[p]
         r = particle_radius[p]
         b = p
         if wp.static(clumps):
             b = particle_body[p]
+        xb = body_q[b]
+        total_force = wp.vec3d(ZERO, ZERO, ZERO)
+        total_torque = wp.vec3d(ZERO, ZERO, ZERO)
         for w in range(wall_count):
             slot = p * wall_count + w
             distance, n = wall_contact_geometry(wall_kind[w], wall_point[w], wall_axis[w], wall_radius[w], x)
@@ -163,7 +190,6 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
                 wall_shear[slot] = wp.vec3d(ZERO, ZERO, ZERO)
                 continue
             c = x + n * (r - HALF * overlap)
-            xb = body_q[b]
             # The wall is body B of the pair (normal from the particle to the wall).
             v_rel = wall_velocity[w] - point_velocity(body_v[b], body_w[b], xb, c)
             e_wall = wall_youngs_modulus[w]
@@ -174,13 +200,77 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
             shear = linear_contact_shear(wall_shear[slot], n, v_rel, ks, normal_force, friction, dt_array[0])
             wall_shear[slot] = shear
             force_on_particle = -(normal_force * n + shear)
-            wp.atomic_add(body_force, b, force_on_particle)
-            wp.atomic_add(body_torque, b, wp.cross(c - xb, force_on_particle))
+            total_force = total_force + force_on_particle
+            total_torque = total_torque + wp.cross(c - xb, force_on_particle)
             if wp.static(track_energy):
                 potential = HALF * normal_force * overlap
                 if ks > ZERO:
                     potential = potential + HALF * wp.dot(shear, shear) / ks
                 wp.atomic_add(energy, 1, potential)
+        if wp.static(deterministic and clumps):
+            particle_wall_force[p] = total_force
+            particle_wall_torque[p] = total_torque
+        elif wp.static(deterministic):
+            body_force[b] = body_force[b] + total_force
+            body_torque[b] = body_torque[b] + total_torque
+        else:
+            wp.atomic_add(body_force, b, total_force)
+            wp.atomic_add(body_torque, b, total_torque)
+
+    def gather_particle_forces(
+        pair_offsets: wp.array(dtype=wp.int32),
+        column_offsets: wp.array(dtype=wp.int32),
+        column_pairs: wp.array(dtype=wp.int32),
+        pair_force: wp.array(dtype=wp.vec3d),
+        pair_torque_i: wp.array(dtype=wp.vec3d),
+        pair_torque_j: wp.array(dtype=wp.vec3d),
+        body_force: wp.array(dtype=wp.vec3d),
+        body_torque: wp.array(dtype=wp.vec3d),
+        particle_force: wp.array(dtype=wp.vec3d),
+        particle_torque: wp.array(dtype=wp.vec3d),
+    ):
+        """Deterministic sum of a particle's pair forces: its row (it is i) then its column (it is j),
+        each in pair order. Without clumps the particle is its body and owns its force entry."""
+        p = wp.tid()
+        force = wp.vec3d(ZERO, ZERO, ZERO)
+        torque = wp.vec3d(ZERO, ZERO, ZERO)
+        for t in range(pair_offsets[p], pair_offsets[p + 1]):
+            force = force - pair_force[t]
+            torque = torque + pair_torque_i[t]
+        for k in range(column_offsets[p], column_offsets[p + 1]):
+            t = column_pairs[k]
+            force = force + pair_force[t]
+            torque = torque + pair_torque_j[t]
+        if wp.static(clumps):
+            particle_force[p] = force
+            particle_torque[p] = torque
+        else:
+            body_force[p] = body_force[p] + force
+            body_torque[p] = body_torque[p] + torque
+
+    def gather_body_forces(
+        body_particle_start: wp.array(dtype=wp.int32),
+        body_particle_count: wp.array(dtype=wp.int32),
+        particle_force: wp.array(dtype=wp.vec3d),
+        particle_torque: wp.array(dtype=wp.vec3d),
+        particle_wall_force: wp.array(dtype=wp.vec3d),
+        particle_wall_torque: wp.array(dtype=wp.vec3d),
+        body_force: wp.array(dtype=wp.vec3d),
+        body_torque: wp.array(dtype=wp.vec3d),
+    ):
+        """Deterministic pebble -> clump reduction, in pebble order (deterministic mode with clumps)."""
+        b = wp.tid()
+        force = body_force[b]
+        torque = body_torque[b]
+        start = body_particle_start[b]
+        for p in range(start, start + body_particle_count[b]):
+            force = force + particle_force[p]
+            torque = torque + particle_torque[p]
+            if wp.static(features.walls):
+                force = force + particle_wall_force[p]
+                torque = torque + particle_wall_torque[p]
+        body_force[b] = force
+        body_torque[b] = torque
 
     def pair_stiffness(
         particle_count: int,
@@ -291,6 +381,8 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
             pair_stiffness,
             wall_stiffness,
             count_touching_pairs,
+            gather_particle_forces,
+            gather_body_forces,
         )
     }
     return SimpleNamespace(**kernels)

@@ -17,6 +17,8 @@ class Features:
         kinematic: some body moves at a prescribed velocity (platens, fixed bodies).
         damping: local non-viscous damping (Eq. 34-35) is on.
         track_energy: accumulate kinetic and potential energy every step (diagnostics, tests).
+        deterministic: sum contact forces in a fixed order (per-pair storage and per-body gather) instead
+            of atomics, so that runs are bit-identical on CUDA too.
     """
 
     clumps: bool = False
@@ -25,10 +27,11 @@ class Features:
     kinematic: bool = False
     damping: bool = True
     track_energy: bool = False
+    deterministic: bool = False
 
     @property
     def key(self) -> str:
-        """A short, stable name for the Warp module of this feature set (e.g. ``"c1w0m0k1d1e0"``)."""
+        """A short, stable name for the Warp module of this feature set (e.g. ``"c1w0m0k1d1e0x0"``)."""
         letters = {
             "clumps": "c",
             "walls": "w",
@@ -36,5 +39,6 @@ class Features:
             "kinematic": "k",
             "damping": "d",
             "track_energy": "e",
+            "deterministic": "x",
         }
         return "".join(f"{letters[f.name]}{int(getattr(self, f.name))}" for f in fields(self))

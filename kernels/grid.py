@@ -114,12 +114,60 @@ def make_grid_kernels(features: Features) -> SimpleNamespace:
                             overflow[0] = 1
                         slot += 1
 
+    def count_columns(
+        particle_count: int,
+        pair_offsets: wp.array(dtype=wp.int32),
+        pair_j: wp.array(dtype=wp.int32),
+        column_counts: wp.array(dtype=wp.int32),
+    ):
+        """Deterministic mode: how many pairs each particle is the second member of."""
+        t = wp.tid()
+        if t < pair_offsets[particle_count]:
+            wp.atomic_add(column_counts, pair_j[t], 1)
+
+    def fill_columns(
+        particle_count: int,
+        pair_offsets: wp.array(dtype=wp.int32),
+        pair_j: wp.array(dtype=wp.int32),
+        column_offsets: wp.array(dtype=wp.int32),
+        column_fill: wp.array(dtype=wp.int32),
+        column_pairs: wp.array(dtype=wp.int32),
+    ):
+        """Deterministic mode: list each particle's pairs as second member (order fixed by sort_columns)."""
+        t = wp.tid()
+        if t < pair_offsets[particle_count]:
+            j = pair_j[t]
+            column_pairs[column_offsets[j] + wp.atomic_add(column_fill, j, 1)] = t
+
+    def sort_columns(column_offsets: wp.array(dtype=wp.int32), column_pairs: wp.array(dtype=wp.int32)):
+        """Insertion sort of each particle's column by pair index (columns are short: ~10 entries)."""
+        p = wp.tid()
+        start = column_offsets[p]
+        end = column_offsets[p + 1]
+        for a in range(start + 1, end):
+            key = column_pairs[a]
+            b = int(a - 1)
+            while b >= start:
+                if column_pairs[b] <= key:
+                    break
+                column_pairs[b + 1] = column_pairs[b]
+                b -= 1
+            column_pairs[b + 1] = key
+
     def count_rebuild(counter: wp.array(dtype=wp.int32)):
         """Count rebuilds on the device (the decision to rebuild is taken there too)."""
         counter[0] = counter[0] + 1
 
     kernels = {
         fn.__name__: wp.kernel(fn, enable_backward=False, module=module)
-        for fn in (skin_exceeded, count_candidates, fill_candidates, count_rebuild)
+        for fn in (
+            skin_exceeded,
+            count_candidates,
+            fill_candidates,
+            count_columns,
+            fill_columns,
+            sort_columns,
+            count_rebuild,
+        )
     }
     return SimpleNamespace(**kernels)

@@ -206,3 +206,36 @@ def test_sphere_only_scene_builds_no_clump_kernels(device):
     assert not solver.features.clumps and not solver.features.damping
     assert not hasattr(solver.body_kernels, "update_particle_positions")
     assert "c0" in solver.features.key and "d0" in solver.features.key
+
+
+# ------------------------------------------------------------------------------------- deterministic
+def _small_pile(device):
+    from warpdem.scenes import granular_column
+
+    return granular_column(300, clump_fraction=0.2, seed=4, spacing_factor=1.0).finalize(device)
+
+
+def test_deterministic_sums_agree_with_the_atomic_path(device):
+    model = _small_pile(device)
+    results = {}
+    for deterministic in (False, True):
+        state = model.state()
+        Solver(model, deterministic=deterministic).advance(state, 400)
+        results[deterministic] = (state.body_q.numpy(), state.body_v.numpy(), state.body_w.numpy())
+    for fast, fixed in zip(results[False], results[True], strict=True):
+        # Same forces summed in another order: rounding differences (1e-16 relative per sum), grown by
+        # 400 steps of a pile whose lateral forces nearly cancel; 1e-9 of the largest value is far above
+        # that and far below any real error (a missing or doubled contact changes values at order 1).
+        np.testing.assert_allclose(fixed, fast, rtol=1e-9, atol=1e-9 * np.abs(fast).max())
+    assert np.abs(results[True][1]).max() > 0  # something moved
+
+
+def test_deterministic_runs_are_bit_identical(device):
+    model = _small_pile(device)
+    runs = []
+    for _ in range(2):
+        state = model.state()
+        Solver(model, deterministic=True).advance(state, 300)
+        runs.append((state.body_q.numpy(), state.body_v.numpy(), state.pair_shear.numpy()))
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a, b)

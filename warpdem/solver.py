@@ -57,6 +57,8 @@ class SolverOptions:
             about 10 % faster there). ``None``: on.
         ke_jump_factor: blow-up if kinetic energy grows by more than this factor within one block
             (from a level above a floor, see :meth:`Solver._check_block`).
+        deterministic: sum contact forces in a fixed order instead of with atomics, so that two runs
+            (and a run resumed from a checkpoint) are bit-identical on CUDA as well as on the CPU.
     """
 
     dt: float | None = None
@@ -68,6 +70,7 @@ class SolverOptions:
     track_energy: bool = False
     use_graph: bool | None = None
     ke_jump_factor: float = 1.0e3
+    deterministic: bool = False
 
     def __post_init__(self):
         if self.dt is not None:
@@ -96,9 +99,13 @@ class Solver:
         self.options = options
         self.device = model.device
         self.features = dataclasses.replace(
-            model.features, damping=options.damping > 0.0, track_energy=options.track_energy
+            model.features,
+            damping=options.damping > 0.0,
+            track_energy=options.track_energy,
+            deterministic=bool(options.deterministic),
         )
-        self.body_kernels = make_body_kernels(self.features)
+        # Body kernels do not depend on how contact forces are summed: one module serves both modes.
+        self.body_kernels = make_body_kernels(dataclasses.replace(self.features, deterministic=False))
         self.contact_kernels = make_contact_kernels(self.features)
         self.grid_kernels = make_grid_kernels(self.features)
         dev = self.device
@@ -120,7 +127,20 @@ class Solver:
         self.body_kr = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
         self.dt_min = wp.zeros(1, dtype=wp.float64, device=dev)
         self._old_pair_offsets = wp.zeros(n + 1, dtype=wp.int32, device=dev)
-        self._old_capacity = 0
+        self._scratch_capacity = 0
+        self._columns_built_for = None
+        # Deterministic mode: per-pair results, the pair list transposed by second particle, and (clumps)
+        # per-particle sums; elsewhere one-element placeholders stand in for the unused kernel arguments.
+        det = self.features.deterministic
+        det_clumps = det and self.features.clumps
+        self.column_counts = wp.zeros(n + 1 if det else 1, dtype=wp.int32, device=dev)
+        self.column_offsets = wp.zeros(n + 1 if det else 1, dtype=wp.int32, device=dev)
+        self.column_fill = wp.zeros(n + 1 if det else 1, dtype=wp.int32, device=dev)
+        size = n if det_clumps else 1
+        self.particle_force = wp.zeros(size, dtype=wp.vec3d, device=dev)
+        self.particle_torque = wp.zeros(size, dtype=wp.vec3d, device=dev)
+        self.particle_wall_force = wp.zeros(size, dtype=wp.vec3d, device=dev)
+        self.particle_wall_torque = wp.zeros(size, dtype=wp.vec3d, device=dev)
         self.use_graph = True if options.use_graph is None else bool(options.use_graph)
         self._graphs: dict = {}
         self._snapshot: State | None = None
@@ -130,14 +150,16 @@ class Solver:
     # -- public ---------------------------------------------------------------------------------------
     def prepare(self, state: State) -> None:
         """Build the neighbour list (unless the state carries a valid one) and set the timestep."""
+        self._ensure_pair_scratch(state)
         if not getattr(state, "neighbour_list_valid", False):
-            self._ensure_old_buffers(state)
             while True:
                 self.overflow_flag.zero_()
                 self._rebuild(state)
                 if not self._grow_if_overflowed(state):
                     break
             state.neighbour_list_valid = True
+        elif self.features.deterministic and self._columns_built_for is not state:
+            self._build_columns(state)  # derived from the pair list a loaded state carries
         # Whether the next step must rebuild: normally raised by the last integration, recomputed here so
         # that a state loaded from a checkpoint continues exactly as the uninterrupted run would.
         self.rebuild_flag.zero_()
@@ -329,9 +351,30 @@ class Solver:
                 state.body_force,
                 state.body_torque,
                 self.energy,
+                self.pair_force,
+                self.pair_torque_i,
+                self.pair_torque_j,
             ],
             device=dev,
         )
+        if self.features.deterministic:
+            wp.launch(
+                kc.gather_particle_forces,
+                m.particle_count,
+                [
+                    state.pair_offsets,
+                    self.column_offsets,
+                    self.column_pairs,
+                    self.pair_force,
+                    self.pair_torque_i,
+                    self.pair_torque_j,
+                    state.body_force,
+                    state.body_torque,
+                    self.particle_force,
+                    self.particle_torque,
+                ],
+                device=dev,
+            )
         if self.features.walls:
             wp.launch(
                 kc.wall_contact_forces,
@@ -360,6 +403,24 @@ class Solver:
                     state.body_force,
                     state.body_torque,
                     self.energy,
+                    self.particle_wall_force,
+                    self.particle_wall_torque,
+                ],
+                device=dev,
+            )
+        if self.features.deterministic and self.features.clumps:
+            wp.launch(
+                kc.gather_body_forces,
+                m.body_count,
+                [
+                    m.body_particle_start,
+                    m.body_particle_count,
+                    self.particle_force,
+                    self.particle_torque,
+                    self.particle_wall_force,
+                    self.particle_wall_torque,
+                    state.body_force,
+                    state.body_torque,
                 ],
                 device=dev,
             )
@@ -416,12 +477,19 @@ class Solver:
         )
 
     # -- neighbour list -------------------------------------------------------------------------------
-    def _ensure_old_buffers(self, state: State) -> None:
-        if self._old_capacity != state.pair_capacity:
+    def _ensure_pair_scratch(self, state: State) -> None:
+        """Solver buffers sized like the pair list (old list for history matching, deterministic sums)."""
+        if self._scratch_capacity != state.pair_capacity:
             cap = state.pair_capacity
-            self._old_pair_j = wp.zeros(cap, dtype=wp.int32, device=self.device)
-            self._old_pair_shear = wp.zeros(cap, dtype=wp.vec3d, device=self.device)
-            self._old_capacity = cap
+            dev = self.device
+            self._old_pair_j = wp.zeros(cap, dtype=wp.int32, device=dev)
+            self._old_pair_shear = wp.zeros(cap, dtype=wp.vec3d, device=dev)
+            det_cap = cap if self.features.deterministic else 1
+            self.pair_force = wp.zeros(det_cap, dtype=wp.vec3d, device=dev)
+            self.pair_torque_i = wp.zeros(det_cap, dtype=wp.vec3d, device=dev)
+            self.pair_torque_j = wp.zeros(det_cap, dtype=wp.vec3d, device=dev)
+            self.column_pairs = wp.zeros(det_cap, dtype=wp.int32, device=dev)
+            self._scratch_capacity = cap
 
     def _rebuild(self, state: State) -> None:
         """Rebuild the candidate list from the current positions, carrying shear history over."""
@@ -470,7 +538,39 @@ class Solver:
             ],
             device=dev,
         )
+        if self.features.deterministic:
+            self._build_columns(state)
         wp.launch(kg.count_rebuild, 1, [self.rebuild_counter], device=dev)
+
+    def _build_columns(self, state: State) -> None:
+        """Deterministic mode: the pair list transposed by second particle, each column in pair order."""
+        self._columns_built_for = state
+        m = self.model
+        dev = self.device
+        kg = self.grid_kernels
+        self.column_counts.zero_()
+        self.column_fill.zero_()
+        wp.launch(
+            kg.count_columns,
+            state.pair_capacity,
+            [m.particle_count, state.pair_offsets, state.pair_j, self.column_counts],
+            device=dev,
+        )
+        wp.utils.array_scan(self.column_counts, self.column_offsets, inclusive=False)
+        wp.launch(
+            kg.fill_columns,
+            state.pair_capacity,
+            [
+                m.particle_count,
+                state.pair_offsets,
+                state.pair_j,
+                self.column_offsets,
+                self.column_fill,
+                self.column_pairs,
+            ],
+            device=dev,
+        )
+        wp.launch(kg.sort_columns, m.particle_count, [self.column_offsets, self.column_pairs], device=dev)
 
     def _grow_if_overflowed(self, state: State) -> bool:
         """Grow the pair buffers if the last rebuild overflowed; True if it did (the caller redoes)."""
@@ -479,7 +579,7 @@ class Solver:
         needed = int(state.pair_offsets.numpy()[-1])
         capacity = max(int(needed * 1.25) + 64, state.pair_capacity * 2)
         state.grow_pairs(capacity)
-        self._ensure_old_buffers(state)
+        self._ensure_pair_scratch(state)
         self._graphs.clear()
         return True
 
