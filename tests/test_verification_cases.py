@@ -7,7 +7,8 @@ from warpdem.verification import CASES
 
 def _failures(checks):
     return "\n".join(
-        f"  {c.quantity}: expected {c.expected:.6g}, got {c.got:.6g}, rel. error {c.rel_error:.3g} > {c.tolerance:.3g}"
+        f"  {c.quantity}: expected {c.expected:.6g}, got {c.got:.6g}, "
+        f"rel. error {c.rel_error:.3g} > {c.tolerance:.3g}"
         for c in checks
         if not c.passed
     )
