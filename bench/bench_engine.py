@@ -16,7 +16,8 @@ import time
 import warp as wp
 
 
-def run_case(device: str, bodies: int, steps: int, warmup: int, clump_fraction: float) -> dict:
+def run_case(device: str, bodies: int, steps: int, warmup: int, clump_fraction: float,
+             deterministic: bool = False) -> dict:
     from warpdem.scenes import granular_column
     from warpdem.solver import Solver
 
@@ -25,7 +26,7 @@ def run_case(device: str, bodies: int, steps: int, warmup: int, clump_fraction: 
         device
     )
     state = model.state()
-    solver = Solver(model)
+    solver = Solver(model, deterministic=deterministic)
     build_seconds = time.perf_counter() - t0
     solver.advance(state, warmup)
     wp.synchronize_device(device)
@@ -50,6 +51,7 @@ def run_case(device: str, bodies: int, steps: int, warmup: int, clump_fraction: 
         "contacts": solver.contact_count(state),
         "pairs": state.pair_count,
         "precision": "float64",
+        "deterministic": deterministic,
         "steps": steps,
         "dt": float(state.dt.numpy()[0]),
         "us_per_step": seconds / steps * 1e6,
@@ -70,12 +72,14 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--warmup", type=int, default=500)
     parser.add_argument("--clump-fraction", type=float, default=0.1)
+    parser.add_argument("--deterministic", action="store_true", help="fixed-order force sums")
     args = parser.parse_args()
     wp.config.quiet = True
     wp.init()
     device = args.device or ("cuda" if wp.is_cuda_available() else "cpu")
     for n in args.bodies:
-        print(json.dumps(run_case(device, n, args.steps, args.warmup, args.clump_fraction)), flush=True)
+        result = run_case(device, n, args.steps, args.warmup, args.clump_fraction, args.deterministic)
+        print(json.dumps(result), flush=True)
 
 
 if __name__ == "__main__":

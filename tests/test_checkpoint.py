@@ -47,18 +47,9 @@ def snapshot(state: State) -> dict:
     return {name: a.copy() for name, a in state.arrays().items()}
 
 
-def resume_solver(model: Model, state: State, options: dict) -> Solver:
-    """A fresh Solver for a loaded state.
-
-    Workaround for a solver.py bug (reported to the lead): ``Solver.prepare`` allocates the buffers that
-    carry shear history across a rebuild (``_old_pair_j``, ``_old_pair_shear``) only when it builds the
-    neighbour list itself; for a state whose list is valid (a loaded checkpoint) the first rebuild then
-    fails with AttributeError. Allocating them here is harmless once that is fixed.
-    """
-    solver = Solver(model, SolverOptions(**options))
-    if hasattr(solver, "_ensure_old_buffers"):
-        solver._ensure_old_buffers(state)
-    return solver
+def resume_solver(model: Model, options: dict) -> Solver:
+    """A fresh Solver for a loaded state, from the saved options (as a user would resume)."""
+    return Solver(model, SolverOptions(**options))
 
 
 @pytest.fixture(scope="module")
@@ -84,29 +75,18 @@ def test_resume_is_bit_identical(resumed):
     count = int(saved["pair_offsets"][-1])
     assert np.any(saved["pair_shear"][:count] != 0.0), "no sphere-sphere contact at the checkpoint"
     assert np.any(saved["wall_shear"] != 0.0), "no wall contact at the checkpoint"
+    # (A fresh Solver must then rebuild from a list it did not build: its history buffers must exist.)
     assert resumed["rebuilds_after"] >= 1, "no neighbour rebuild after the checkpoint"
 
     model, state, options = load_checkpoint(resumed["path"])
     assert state.neighbour_list_valid
-    resume_solver(model, state, options).advance(state, MORE_STEPS)
+    resume_solver(model, options).advance(state, MORE_STEPS)
     a, b = resumed["final"], state.arrays()
     assert state.step == RESUME_STEP + MORE_STEPS
     for name in ("body_q", "body_v", "body_w", "body_rot", "pair_shear"):
         assert np.array_equal(a[name], b[name]), f"{name} differs after resume"
     for name in a:
         assert a[name].shape == b[name].shape and np.array_equal(a[name], b[name]), f"{name} differs"
-
-
-def test_fresh_solver_on_loaded_state_rebuilds():
-    """A plain Solver(model, options) on a loaded state must survive its first neighbour rebuild."""
-    model = make_model()
-    state = model.state()
-    Solver(model, OPTIONS).advance(state, RESUME_STEP)
-    fresh = Solver(model, OPTIONS)  # same situation as after load_checkpoint: the list is valid
-    try:
-        fresh.advance(state, MORE_STEPS)
-    except AttributeError as e:
-        pytest.xfail(f"solver.py: Solver.prepare skips _ensure_old_buffers for a valid list ({e})")
 
 
 def test_round_trip_every_array(resumed):

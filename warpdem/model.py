@@ -160,6 +160,9 @@ class State:
 
     def __init__(self, model: Model):
         self.model = model
+        #: True once a solver has built the candidate-pair list for these positions (saved in checkpoints,
+        #: so that a resumed run does not rebuild at another step than the uninterrupted one would).
+        self.neighbour_list_valid = False
 
     @classmethod
     def from_initial(cls, model: Model, pair_capacity: int) -> State:
@@ -208,6 +211,7 @@ class State:
         for name in _STATE_ARRAYS:
             setattr(s, name, wp.clone(getattr(self, name)))
         s.particle_x = wp.clone(self.particle_x) if self.model.features.clumps else s.body_q
+        s.neighbour_list_valid = self.neighbour_list_valid
         return s
 
     def assign(self, other: State) -> None:
@@ -216,6 +220,7 @@ class State:
             wp.copy(getattr(self, name), getattr(other, name))
         if self.model.features.clumps:
             wp.copy(self.particle_x, other.particle_x)
+        self.neighbour_list_valid = other.neighbour_list_valid
 
     # -- host views -----------------------------------------------------------------------------------
     @property
@@ -234,9 +239,12 @@ class State:
         return int(self.pair_offsets.numpy()[-1])
 
     def arrays(self) -> dict:
-        """All state arrays as numpy, by name (checkpoints, outputs)."""
-        out = {name: getattr(self, name).numpy() for name in _STATE_ARRAYS}
-        out["particle_x"] = self.particle_x.numpy()
+        """Copies of all state arrays as numpy, by name (checkpoints, outputs).
+
+        Copies, because on the CPU ``wp.array.numpy()`` is a live view that later steps overwrite.
+        """
+        out = {name: getattr(self, name).numpy().copy() for name in _STATE_ARRAYS}
+        out["particle_x"] = self.particle_x.numpy().copy()
         return out
 
     def load_arrays(self, arrays: dict) -> None:

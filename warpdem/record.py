@@ -20,8 +20,9 @@ Layout of a checkpoint file (all quantities in SI units, as in :mod:`warpdem.mod
 the neighbour list, its build positions and the shear history) or in the Model, and all of it is
 stored exactly (float64 as float64). Loading a checkpoint on the same device and advancing it with a
 :class:`~warpdem.solver.Solver` made from the same options gives bit for bit the same result as the run
-that wrote it, on CPU (tested). On CUDA contact forces are summed with float atomics whose order may
-vary from run to run, so bit-identity is not guaranteed there even without a resume. Take checkpoints
+that wrote it, on CPU (tested). On CUDA the default solver sums contact forces with float atomics,
+whose order may vary from run to run, so bit-identity there needs ``SolverOptions(deterministic=True)``
+(fixed-order sums), even without a resume. Take checkpoints
 at **block boundaries**:
 between :meth:`Solver.advance` calls or from its ``callback`` (called after every block), ideally at a
 step that is a multiple of ``steps_per_block``; the automatic timestep is re-estimated at those

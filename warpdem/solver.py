@@ -151,7 +151,7 @@ class Solver:
     def prepare(self, state: State) -> None:
         """Build the neighbour list (unless the state carries a valid one) and set the timestep."""
         self._ensure_pair_scratch(state)
-        if not getattr(state, "neighbour_list_valid", False):
+        if not state.neighbour_list_valid:
             while True:
                 self.overflow_flag.zero_()
                 self._rebuild(state)
