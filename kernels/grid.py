@@ -19,6 +19,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from .arrays import PairArrays, ParticleArrays
 from .features import Features
 
 
@@ -43,100 +44,89 @@ def make_grid_kernels(features: Features) -> SimpleNamespace:
         if wp.length(particle_x[p] - particle_x_at_build[p]) > half_skin:
             rebuild[0] = 1
 
+    @wp.func(module=module)
+    def is_candidate(
+        particles: ParticleArrays, i: int, j: int, xi: wp.vec3d, ri: wp.float64, skin: wp.float64
+    ):
+        """j > i, of another body (pebbles of one clump never pair), gap below the skin."""
+        if j <= i:
+            return False
+        if wp.static(clumps):
+            if particles.body[i] == particles.body[j]:
+                return False
+        return wp.length(particles.x[j] - xi) < ri + particles.radius[j] + skin
+
     def count_candidates(
         grid: wp.uint64,
-        particle_x: wp.array(dtype=wp.vec3d),
-        particle_radius: wp.array(dtype=wp.float64),
-        particle_body: wp.array(dtype=wp.int32),
+        particles: ParticleArrays,
         radius_max: wp.float64,
         skin: wp.float64,
         counts: wp.array(dtype=wp.int32),
     ):
-        """Number of partners j > i within gap < skin (pebbles of one clump never pair)."""
+        """Number of partners j > i within gap < skin."""
         i = wp.tid()
-        xi = particle_x[i]
-        ri = particle_radius[i]
+        xi = particles.x[i]
+        ri = particles.radius[i]
         query = wp.hash_grid_query(grid, xi, ri + radius_max + skin)
         j = int(0)  # int(...) makes a dynamic variable in Warp (a literal would be a constant)
         n = int(0)
         while wp.hash_grid_query_next(query, j):
-            if j > i:
-                same_body = False
-                if wp.static(clumps):
-                    same_body = particle_body[i] == particle_body[j]
-                if not same_body:
-                    if wp.length(particle_x[j] - xi) < ri + particle_radius[j] + skin:
-                        n += 1
+            if is_candidate(particles, i, j, xi, ri, skin):
+                n += 1
         counts[i] = n
 
     def fill_candidates(
         grid: wp.uint64,
-        particle_x: wp.array(dtype=wp.vec3d),
-        particle_radius: wp.array(dtype=wp.float64),
-        particle_body: wp.array(dtype=wp.int32),
+        particles: ParticleArrays,
         radius_max: wp.float64,
         skin: wp.float64,
-        pair_offsets: wp.array(dtype=wp.int32),
         old_pair_offsets: wp.array(dtype=wp.int32),
         old_pair_j: wp.array(dtype=wp.int32),
         old_pair_shear: wp.array(dtype=wp.vec3d),
-        pair_i: wp.array(dtype=wp.int32),
-        pair_j: wp.array(dtype=wp.int32),
-        pair_shear: wp.array(dtype=wp.vec3d),
+        pairs: PairArrays,
         overflow: wp.array(dtype=wp.int32),
     ):
-        """Write the partners of i in query order; a pair that existed before keeps its shear force."""
+        """Write the partners of i in query order (the order count_candidates saw); a pair that existed
+        before keeps its shear force."""
         i = wp.tid()
-        capacity = pair_j.shape[0]
-        xi = particle_x[i]
-        ri = particle_radius[i]
-        slot = pair_offsets[i]
+        capacity = pairs.j.shape[0]
+        xi = particles.x[i]
+        ri = particles.radius[i]
+        slot = pairs.offsets[i]
         old_start = old_pair_offsets[i]
         old_end = old_pair_offsets[i + 1]
         query = wp.hash_grid_query(grid, xi, ri + radius_max + skin)
         j = int(0)
         while wp.hash_grid_query_next(query, j):
-            if j > i:
-                same_body = False
-                if wp.static(clumps):
-                    same_body = particle_body[i] == particle_body[j]
-                if not same_body:
-                    if wp.length(particle_x[j] - xi) < ri + particle_radius[j] + skin:
-                        if slot < capacity:
-                            shear = wp.vec3d()
-                            for s in range(old_start, old_end):
-                                if old_pair_j[s] == j:
-                                    shear = old_pair_shear[s]
-                            pair_i[slot] = i
-                            pair_j[slot] = j
-                            pair_shear[slot] = shear
-                        else:
-                            overflow[0] = 1
-                        slot += 1
+            if is_candidate(particles, i, j, xi, ri, skin):
+                if slot < capacity:
+                    shear = wp.vec3d()
+                    for s in range(old_start, old_end):
+                        if old_pair_j[s] == j:
+                            shear = old_pair_shear[s]
+                    pairs.i[slot] = i
+                    pairs.j[slot] = j
+                    pairs.shear[slot] = shear
+                else:
+                    overflow[0] = 1
+                slot += 1
 
-    def count_columns(
-        particle_count: int,
-        pair_offsets: wp.array(dtype=wp.int32),
-        pair_j: wp.array(dtype=wp.int32),
-        column_counts: wp.array(dtype=wp.int32),
-    ):
+    def count_columns(pairs: PairArrays, column_counts: wp.array(dtype=wp.int32)):
         """Deterministic mode: how many pairs each particle is the second member of."""
         t = wp.tid()
-        if t < pair_offsets[particle_count]:
-            wp.atomic_add(column_counts, pair_j[t], 1)
+        if t < pairs.offsets[pairs.particle_count]:
+            wp.atomic_add(column_counts, pairs.j[t], 1)
 
     def fill_columns(
-        particle_count: int,
-        pair_offsets: wp.array(dtype=wp.int32),
-        pair_j: wp.array(dtype=wp.int32),
+        pairs: PairArrays,
         column_offsets: wp.array(dtype=wp.int32),
         column_fill: wp.array(dtype=wp.int32),
         column_pairs: wp.array(dtype=wp.int32),
     ):
         """Deterministic mode: list each particle's pairs as second member (order fixed by sort_columns)."""
         t = wp.tid()
-        if t < pair_offsets[particle_count]:
-            j = pair_j[t]
+        if t < pairs.offsets[pairs.particle_count]:
+            j = pairs.j[t]
             column_pairs[column_offsets[j] + wp.atomic_add(column_fill, j, 1)] = t
 
     def sort_columns(column_offsets: wp.array(dtype=wp.int32), column_pairs: wp.array(dtype=wp.int32)):

@@ -16,10 +16,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from types import SimpleNamespace
 
 import numpy as np
 import warp as wp
 
+from warpdem.kernels.arrays import BodyArrays, PairArrays, ParticleArrays, WallArrays
 from warpdem.kernels.bodies import NO_BAD_BODY, make_body_kernels
 from warpdem.kernels.contacts import make_contact_kernels
 from warpdem.kernels.grid import make_grid_kernels
@@ -129,6 +131,8 @@ class Solver:
         self._old_pair_offsets = wp.zeros(n + 1, dtype=wp.int32, device=dev)
         self._scratch_capacity = 0
         self._columns_built_for = None
+        self._bound_key = None
+        self._bound = None
         # Deterministic mode: per-pair results, the pair list transposed by second particle, and (clumps)
         # per-particle sums; elsewhere one-element placeholders stand in for the unused kernel arguments.
         det = self.features.deterministic
@@ -240,19 +244,11 @@ class Solver:
     def contact_count(self, state: State) -> int:
         """Particle-particle pairs that overlap now (wall contacts not included)."""
         touching = wp.zeros(1, dtype=wp.int32, device=self.device)
-        m = self.model
+        bound = self._bind(state)
         wp.launch(
             self.contact_kernels.count_touching_pairs,
             state.pair_capacity,
-            [
-                m.particle_count,
-                state.pair_offsets,
-                state.pair_i,
-                state.pair_j,
-                state.particle_x,
-                m.particle_radius,
-                touching,
-            ],
+            [bound.pairs, bound.particles, touching],
             device=self.device,
         )
         return int(touching.numpy()[0])
@@ -276,13 +272,13 @@ class Solver:
         while True:
             self.overflow_flag.zero_()
             if self.use_graph:
-                key = (id(state), n, estimate, state.pair_capacity)
+                key = (self._bind(state).key, n, estimate)
                 graph = self._graphs.get(key)
                 if graph is None:
                     with wp.ScopedCapture(self.device, force_module_load=False) as capture:
                         self._block(state, n, estimate)
                     graph = capture.graph
-                    self._graphs = {k: g for k, g in self._graphs.items() if k[0] == id(state)}
+                    self._graphs = {k: g for k, g in self._graphs.items() if k[0] == key[0]}
                     self._graphs[key] = graph
                 wp.capture_launch(graph)
             else:
@@ -318,6 +314,7 @@ class Solver:
         dev = self.device
         kb = self.body_kernels
         kc = self.contact_kernels
+        bound = self._bind(state)
         # The flag was raised by the previous step's integration (or by prepare()).
         wp.capture_if(self.rebuild_flag, on_true=lambda: self._rebuild(state))
         gravity = wp.vec3d(*m.gravity)
@@ -333,23 +330,10 @@ class Solver:
             kc.pair_contact_forces,
             state.pair_capacity,
             [
-                m.particle_count,
-                state.pair_offsets,
-                state.pair_i,
-                state.pair_j,
-                state.particle_x,
-                m.particle_radius,
-                m.particle_body,
-                m.particle_kn,
-                m.particle_ks,
-                m.particle_friction,
-                state.body_q,
-                state.body_v,
-                state.body_w,
+                bound.pairs,
+                bound.particles,
+                bound.bodies,
                 state.dt,
-                state.pair_shear,
-                state.body_force,
-                state.body_torque,
                 self.energy,
                 self.pair_force,
                 self.pair_torque_i,
@@ -362,14 +346,13 @@ class Solver:
                 kc.gather_particle_forces,
                 m.particle_count,
                 [
-                    state.pair_offsets,
+                    bound.pairs,
                     self.column_offsets,
                     self.column_pairs,
                     self.pair_force,
                     self.pair_torque_i,
                     self.pair_torque_j,
-                    state.body_force,
-                    state.body_torque,
+                    bound.bodies,
                     self.particle_force,
                     self.particle_torque,
                 ],
@@ -380,28 +363,10 @@ class Solver:
                 kc.wall_contact_forces,
                 m.particle_count,
                 [
-                    m.wall_count,
-                    m.wall_kind,
-                    state.wall_point,
-                    m.wall_axis,
-                    m.wall_radius,
-                    m.wall_velocity,
-                    m.wall_youngs_modulus,
-                    m.wall_poisson_ratio,
-                    m.wall_friction,
-                    state.particle_x,
-                    m.particle_radius,
-                    m.particle_body,
-                    m.particle_kn,
-                    m.particle_ks,
-                    m.particle_friction,
-                    state.body_q,
-                    state.body_v,
-                    state.body_w,
+                    bound.walls,
+                    bound.particles,
+                    bound.bodies,
                     state.dt,
-                    state.wall_shear,
-                    state.body_force,
-                    state.body_torque,
                     self.energy,
                     self.particle_wall_force,
                     self.particle_wall_torque,
@@ -419,8 +384,7 @@ class Solver:
                     self.particle_torque,
                     self.particle_wall_force,
                     self.particle_wall_torque,
-                    state.body_force,
-                    state.body_torque,
+                    bound.bodies,
                 ],
                 device=dev,
             )
@@ -476,6 +440,50 @@ class Solver:
             device=dev,
         )
 
+    def _bind(self, state: State) -> SimpleNamespace:
+        """The Warp structs that group this state's and the model's arrays for the contact kernels.
+
+        Rebuilt only when the state's arrays changed (a new state, grown pair buffers, a load), so a
+        captured graph and the structs always point at the same memory.
+        """
+        key = (id(state), state.body_q.ptr, state.pair_j.ptr, state.particle_x.ptr, state.wall_shear.ptr)
+        if self._bound_key == key:
+            return self._bound
+        m = self.model
+        particles = ParticleArrays()
+        particles.x = state.particle_x
+        particles.radius = m.particle_radius
+        particles.body = m.particle_body
+        particles.kn = m.particle_kn
+        particles.ks = m.particle_ks
+        particles.friction = m.particle_friction
+        bodies = BodyArrays()
+        bodies.q = state.body_q
+        bodies.v = state.body_v
+        bodies.w = state.body_w
+        bodies.force = state.body_force
+        bodies.torque = state.body_torque
+        pairs = PairArrays()
+        pairs.particle_count = m.particle_count
+        pairs.offsets = state.pair_offsets
+        pairs.i = state.pair_i
+        pairs.j = state.pair_j
+        pairs.shear = state.pair_shear
+        walls = WallArrays()
+        walls.count = m.wall_count
+        walls.kind = m.wall_kind
+        walls.point = state.wall_point
+        walls.axis = m.wall_axis
+        walls.radius = m.wall_radius
+        walls.velocity = m.wall_velocity
+        walls.youngs_modulus = m.wall_youngs_modulus
+        walls.poisson_ratio = m.wall_poisson_ratio
+        walls.friction = m.wall_friction
+        walls.shear = state.wall_shear
+        self._bound = SimpleNamespace(particles=particles, bodies=bodies, pairs=pairs, walls=walls, key=key)
+        self._bound_key = key
+        return self._bound
+
     # -- neighbour list -------------------------------------------------------------------------------
     def _ensure_pair_scratch(self, state: State) -> None:
         """Solver buffers sized like the pair list (old list for history matching, deterministic sums)."""
@@ -502,18 +510,11 @@ class Solver:
         wp.copy(self._old_pair_shear, state.pair_shear)
         wp.copy(state.particle_x_at_build, state.particle_x)
         self.grid.build(state.particle_x, self.cell_size)
+        bound = self._bind(state)
         wp.launch(
             kg.count_candidates,
             m.particle_count,
-            [
-                self.grid.id,
-                state.particle_x,
-                m.particle_radius,
-                m.particle_body,
-                m.radius_max,
-                self.skin,
-                self.candidate_counts,
-            ],
+            [self.grid.id, bound.particles, m.radius_max, self.skin, self.candidate_counts],
             device=dev,
         )
         wp.utils.array_scan(self.candidate_counts, state.pair_offsets, inclusive=False)
@@ -522,18 +523,13 @@ class Solver:
             m.particle_count,
             [
                 self.grid.id,
-                state.particle_x,
-                m.particle_radius,
-                m.particle_body,
+                bound.particles,
                 m.radius_max,
                 self.skin,
-                state.pair_offsets,
                 self._old_pair_offsets,
                 self._old_pair_j,
                 self._old_pair_shear,
-                state.pair_i,
-                state.pair_j,
-                state.pair_shear,
+                bound.pairs,
                 self.overflow_flag,
             ],
             device=dev,
@@ -550,24 +546,13 @@ class Solver:
         kg = self.grid_kernels
         self.column_counts.zero_()
         self.column_fill.zero_()
-        wp.launch(
-            kg.count_columns,
-            state.pair_capacity,
-            [m.particle_count, state.pair_offsets, state.pair_j, self.column_counts],
-            device=dev,
-        )
+        pairs = self._bind(state).pairs
+        wp.launch(kg.count_columns, state.pair_capacity, [pairs, self.column_counts], device=dev)
         wp.utils.array_scan(self.column_counts, self.column_offsets, inclusive=False)
         wp.launch(
             kg.fill_columns,
             state.pair_capacity,
-            [
-                m.particle_count,
-                state.pair_offsets,
-                state.pair_j,
-                self.column_offsets,
-                self.column_fill,
-                self.column_pairs,
-            ],
+            [pairs, self.column_offsets, self.column_fill, self.column_pairs],
             device=dev,
         )
         wp.launch(kg.sort_columns, m.particle_count, [self.column_offsets, self.column_pairs], device=dev)
@@ -593,46 +578,18 @@ class Solver:
         self.body_kt.zero_()
         self.body_kr.zero_()
         self.dt_min.fill_(1.0e30)
+        bound = self._bind(state)
         wp.launch(
             kc.pair_stiffness,
             state.pair_capacity,
-            [
-                m.particle_count,
-                state.pair_offsets,
-                state.pair_i,
-                state.pair_j,
-                state.particle_x,
-                m.particle_radius,
-                m.particle_body,
-                m.particle_kn,
-                m.particle_ks,
-                state.body_q,
-                self.body_kt,
-                self.body_kr,
-            ],
+            [bound.pairs, bound.particles, bound.bodies, self.body_kt, self.body_kr],
             device=dev,
         )
         if self.features.walls:
             wp.launch(
                 kc.wall_stiffness,
                 m.particle_count,
-                [
-                    m.wall_count,
-                    m.wall_kind,
-                    state.wall_point,
-                    m.wall_axis,
-                    m.wall_radius,
-                    m.wall_youngs_modulus,
-                    m.wall_poisson_ratio,
-                    state.particle_x,
-                    m.particle_radius,
-                    m.particle_body,
-                    m.particle_kn,
-                    m.particle_ks,
-                    state.body_q,
-                    self.body_kt,
-                    self.body_kr,
-                ],
+                [bound.walls, bound.particles, bound.bodies, self.body_kt, self.body_kr],
                 device=dev,
             )
         wp.launch(
