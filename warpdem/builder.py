@@ -12,6 +12,7 @@ from warpdem.kernels.features import Features
 from .massprops import MassProperties, union_mass_properties
 from .materials import Material
 from .model import Model, Phase, WallKind
+from .rotations import matrix_to_quat, quat_multiply, quat_rotate, quat_rotate_inverse
 from .validation import ValidationError, require_range, require_vector
 
 
@@ -46,27 +47,6 @@ class _Body:
     phase: int
     kinematic: bool
     clump: bool
-
-
-def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of quaternions stored (x, y, z, w)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ]
-    )
-
-
-def _matrix_to_quat(m: np.ndarray) -> np.ndarray:
-    """Rotation matrix -> unit quaternion (x, y, z, w) (Shepperd's method, stable for all rotations)."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(m).as_quat()
 
 
 def morton_order(points: np.ndarray) -> np.ndarray:
@@ -295,7 +275,7 @@ class ModelBuilder:
         props = tpl.mass_properties(scale, mat.density)
         axes = props.principal_axes  # columns: principal axes in the template frame
         offsets = (tpl.centers * scale - props.center_of_mass) @ axes  # principal-frame coordinates
-        q_body = _quat_multiply(q_user / norm, _matrix_to_quat(axes))
+        q_body = quat_multiply(q_user / norm, matrix_to_quat(axes))
         self._bodies.append(
             _Body(
                 require_vector(f"{what}: position [m]", position),
@@ -405,16 +385,13 @@ class ModelBuilder:
         nominal = np.maximum.reduceat(0.5 * (p_kn + p_ks), starts)
         min_radius = np.minimum.reduceat(p_radius, starts)
 
-        from scipy.spatial.transform import Rotation
-
         rot = np.array([b.orientation for b in bodies])
         pos = np.array([b.position for b in bodies])
         vel = np.array([b.velocity for b in bodies])
         omega = np.array([b.angular_velocity for b in bodies])
-        rotation = Rotation.from_quat(rot)
         # World angular momentum L = R I R^T omega (the integrator's variable for clumps).
-        momentum = rotation.apply(inertia * rotation.inv().apply(omega))
-        particle_x = pos[p_body] + Rotation.from_quat(rot[p_body]).apply(p_offset)
+        momentum = quat_rotate(rot, inertia * quat_rotate_inverse(rot, omega))
+        particle_x = pos[p_body] + quat_rotate(rot[p_body], p_offset)
 
         walls = self._walls
         n_walls = len(walls)

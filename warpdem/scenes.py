@@ -10,6 +10,7 @@ import numpy as np
 from .builder import ModelBuilder
 from .materials import AGGREGATE_BASALT, MORTAR_CA
 from .model import Phase
+from .rotations import random_quaternions
 
 MORTAR_RADIUS = 1.33e-3  # m, the paper's 2.66 mm mortar spheres
 
@@ -84,11 +85,9 @@ def granular_column(
     velocities = np.zeros_like(sites) if spacing_factor == 1.0 else rng.normal(0.0, 0.05, sites.shape)
     builder.add_spheres(sites[~is_clump], r, mortar, velocities=velocities[~is_clump], phase=Phase.MORTAR)
     if np.any(is_clump):
-        from scipy.spatial.transform import Rotation
-
         centers, radii = tetrad_template(r)
         template = builder.add_clump_template(centers, radii, "tetrad")
-        rotations = Rotation.random(int(is_clump.sum()), random_state=rng).as_quat()
+        rotations = random_quaternions(int(is_clump.sum()), rng)
         for p, q, v in zip(sites[is_clump], rotations, velocities[is_clump], strict=True):
             builder.add_clump(template, p, aggregate, orientation=q, velocity=v, phase=Phase.AGGREGATE)
     builder.add_plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), mortar)

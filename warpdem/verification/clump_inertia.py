@@ -5,7 +5,7 @@ theorem in each slab) is compared with references that share none of its machine
 
 * one sphere: the closed forms ``m = 4/3 pi r^3 rho`` and ``I = 2/5 m r^2``;
 * two overlapping equal spheres: the union volume in closed form (two spheres minus the lens) and the
-  axial and transverse moments as 1-D ``scipy.integrate.quad`` integrals over disc slices along the
+  axial and transverse moments as 1-D Gauss-Legendre integrals (exact here) over disc slices along the
   line of centres, which is tilted against the coordinate axes so that no grid aligns with it;
 * two random clumps of overlapping pebbles (20 and 60): a brute-force count of the voxels of a fine
   regular grid whose centres lie inside any pebble.
@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.integrate import quad
 
 from warpdem.massprops import union_mass_properties
 from warpdem.verification.core import Check, check_below, check_close
@@ -62,13 +61,15 @@ def _two_spheres_reference(r: float, d: float, rho: float) -> tuple[float, float
     by symmetry). The union is symmetric in z, so twice the z >= 0 half is integrated, where the
     nearer sphere is the one at +d/2.
     """
-    def r2(z: float) -> float:  # squared slice radius of the union at height z >= 0
-        return max(r * r - (z - 0.5 * d) ** 2, 0.0)
-
     top = 0.5 * d + r
-    opts = dict(epsabs=0.0, epsrel=1e-12, limit=200)
-    axial = 2.0 * rho * quad(lambda z: 0.5 * math.pi * r2(z) ** 2, 0.0, top, **opts)[0]
-    trans = 2.0 * rho * quad(lambda z: math.pi * (0.25 * r2(z) ** 2 + r2(z) * z * z), 0.0, top, **opts)[0]
+    # On [0, top] the slice radius^2 is r^2 - (z - d/2)^2, a polynomial (d < 2 r): the integrands are
+    # polynomials of degree 4, which 8-point Gauss-Legendre quadrature integrates exactly.
+    nodes, weights = np.polynomial.legendre.leggauss(8)
+    z = 0.5 * top * (nodes + 1.0)
+    w = 0.5 * top * weights
+    r2 = r * r - (z - 0.5 * d) ** 2
+    axial = 2.0 * rho * float(np.sum(w * 0.5 * math.pi * r2**2))
+    trans = 2.0 * rho * float(np.sum(w * math.pi * (0.25 * r2**2 + r2 * z * z)))
     volume = 2.0 * (4.0 / 3.0) * math.pi * r ** 3 - math.pi * (4.0 * r + d) * (2.0 * r - d) ** 2 / 12.0
     return volume, axial, trans
 

@@ -13,6 +13,7 @@ import numpy as np
 from warpdem.builder import ModelBuilder
 from warpdem.materials import Material
 from warpdem.model import State
+from warpdem.rotations import quat_to_matrix
 from warpdem.solver import SimulationError, Solver
 
 from .core import Check, check_below, check_close, check_true
@@ -276,9 +277,7 @@ def _spinning_clump(device: str, spin_axis: int, omega: float, dt: float):
 
 
 def _rotor_invariants(model, state: State, i: int):
-    from scipy.spatial.transform import Rotation
-
-    rot = Rotation.from_quat(state.body_rot.numpy()[i]).as_matrix()
+    rot = quat_to_matrix(state.body_rot.numpy()[i])
     inertia = model.body_inertia.numpy()[i]
     w = state.body_w.numpy()[i]
     w_body = rot.T @ w
