@@ -11,8 +11,10 @@ python -m warpdem verify --device cuda --json > "$out/verify_cuda.jsonl" 2> "$ou
 echo "verify exit $?"; grep -c '"passed": true' "$out/verify_cuda.jsonl"; grep '"passed": false' "$out/verify_cuda.jsonl"
 tail -3 "$out/verify_cuda.err"
 echo "== pytest on cuda"
+# pytest and tqdm are not on the GPU machine: install the carried wheels (.gpu_wheels, see docs/performance.md).
+if [ -d .gpu_wheels ]; then python -m pip install -q --no-index --find-links .gpu_wheels --target /tmp/site/_wheels pytest tqdm >/dev/null 2>&1 && export PYTHONPATH=$PYTHONPATH:/tmp/site/_wheels; fi
 if python -c "import pytest" 2>/dev/null; then
-  WARPDEM_TEST_DEVICE=cuda timeout 200 python -m pytest -q -x tests/test_engine.py -p no:cacheprovider 2>&1 | tail -5
+  WARPDEM_TEST_DEVICE=cuda timeout 240 python -m pytest -q tests/test_engine.py -p no:cacheprovider 2>&1 | tail -8
 else
   echo "pytest not on the GPU machine"
 fi
