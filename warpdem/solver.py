@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from collections.abc import Callable
 from types import SimpleNamespace
 
@@ -133,6 +134,7 @@ class Solver:
         self._columns_built_for = None
         self._bound_key = None
         self._bound = None
+        self.graph_error: str | None = None  # why graph capture was switched off, if it was
         # Deterministic mode: per-pair results, the pair list transposed by second particle, and (clumps)
         # per-particle sums; elsewhere one-element placeholders stand in for the unused kernel arguments.
         det = self.features.deterministic
@@ -275,12 +277,14 @@ class Solver:
                 key = (self._bind(state).key, n, estimate)
                 graph = self._graphs.get(key)
                 if graph is None:
-                    with wp.ScopedCapture(self.device, force_module_load=False) as capture:
-                        self._block(state, n, estimate)
-                    graph = capture.graph
-                    self._graphs = {k: g for k, g in self._graphs.items() if k[0] == key[0]}
-                    self._graphs[key] = graph
-                wp.capture_launch(graph)
+                    graph = self._capture_block(state, n, estimate)
+                    if graph is not None:
+                        self._graphs = {k: g for k, g in self._graphs.items() if k[0] == key[0]}
+                        self._graphs[key] = graph
+                if graph is not None:
+                    wp.capture_launch(graph)
+                else:
+                    self._block(state, n, estimate)
             else:
                 self._block(state, n, estimate)
             if not self._grow_if_overflowed(state):
@@ -288,6 +292,28 @@ class Solver:
             # The pair buffer was too small somewhere in the block: redo it from its start.
             self._restore(state)
         self._check_block(state, n)
+
+    def _capture_block(self, state: State, n: int, estimate: bool):
+        """Capture a block as a graph; on failure warn, switch graphs off and return None.
+
+        Only this solver's three kernel modules are loaded before capture (loading modules is not
+        allowed while capturing, and ``force_module_load`` would compile every module in the process).
+        """
+        try:
+            for kernels in (self.body_kernels, self.contact_kernels, self.grid_kernels):
+                next(iter(vars(kernels).values())).module.load(self.device)
+            with wp.ScopedCapture(self.device, force_module_load=False) as capture:
+                self._block(state, n, estimate)
+            return capture.graph
+        except Exception as exc:  # a driver without conditional nodes, an unsupported operation, ...
+            warnings.warn(
+                f"warpdem: graph capture failed on {self.device} ({exc}); running without graphs",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            self.use_graph = False
+            self.graph_error = f"{type(exc).__name__}: {exc}"
+            return None
 
     def _restore(self, state: State) -> None:
         """Put back the block's starting state into the (regrown) buffers and rebuild its pair list."""
