@@ -16,8 +16,27 @@ import time
 import warp as wp
 
 
-def run_case(device: str, bodies: int, steps: int, warmup: int, clump_fraction: float,
-             deterministic: bool = False) -> dict:
+def kernel_profile(solver, state, steps: int) -> dict:
+    """Per-kernel GPU time [us/step] over ``steps`` graph-launched steps (CUDA activity timing)."""
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+    solver.advance(state, steps)
+    results = wp.timing_end()
+    totals: dict = {}
+    for r in results:
+        name = r.name.split("_cuda_kernel")[0].replace("make_", "")
+        totals[name] = totals.get(name, 0.0) + r.elapsed * 1e3 / steps
+    return dict(sorted(((k, round(v, 2)) for k, v in totals.items()), key=lambda kv: -kv[1]))
+
+
+def run_case(
+    device: str,
+    bodies: int,
+    steps: int,
+    warmup: int,
+    clump_fraction: float,
+    deterministic: bool = False,
+    profile: bool = False,
+) -> dict:
     from warpdem.scenes import granular_column
     from warpdem.solver import Solver
 
@@ -42,6 +61,7 @@ def run_case(device: str, bodies: int, steps: int, warmup: int, clump_fraction: 
             peak = wp.get_mempool_used_mem_high(dev) / 2**20
         except Exception:
             peak = None
+    profile_result = kernel_profile(solver, state, 200) if profile and wp.get_device(device).is_cuda else None
     return {
         "bench": "engine-granular",
         "device": dev.name if dev.is_cuda else "cpu",
@@ -60,6 +80,7 @@ def run_case(device: str, bodies: int, steps: int, warmup: int, clump_fraction: 
         "graph": solver.use_graph,
         "build_seconds": build_seconds,
         "peak_memory_mb": peak,
+        "kernel_us_per_step": profile_result,
     }
 
 
@@ -73,12 +94,15 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=500)
     parser.add_argument("--clump-fraction", type=float, default=0.1)
     parser.add_argument("--deterministic", action="store_true", help="fixed-order force sums")
+    parser.add_argument("--profile", action="store_true", help="also report GPU time per kernel")
     args = parser.parse_args()
     wp.config.quiet = True
     wp.init()
     device = args.device or ("cuda" if wp.is_cuda_available() else "cpu")
     for n in args.bodies:
-        result = run_case(device, n, args.steps, args.warmup, args.clump_fraction, args.deterministic)
+        result = run_case(
+            device, n, args.steps, args.warmup, args.clump_fraction, args.deterministic, args.profile
+        )
         print(json.dumps(result), flush=True)
 
 

@@ -19,5 +19,5 @@ else
   echo "pytest not on the GPU machine"
 fi
 echo "== bench"
-timeout 300 python bench/bench_engine.py --device cuda --bodies 40000 1000000 | tee "$out/bench_engine_cuda.jsonl"
+timeout 300 python bench/bench_engine.py --device cuda --bodies 40000 1000000 --profile | tee "$out/bench_engine_cuda.jsonl"
 timeout 120 python bench/bench_engine.py --device cuda --bodies 40000 1000000 --deterministic | tee -a "$out/bench_engine_cuda.jsonl"
