@@ -199,7 +199,8 @@ class State:
         return self.pair_j.shape[0]
 
     def grow_pairs(self, capacity: int) -> None:
-        """Reallocate the candidate-pair buffers to ``capacity`` (contents are rebuilt by the solver)."""
+        """Reallocate the candidate-pair buffers to ``capacity`` (contents are rebuilt by the solver;
+        used to grow on overflow and to fit the buffer after the first build)."""
         dev = self.model.device
         self.pair_i = wp.zeros(capacity, dtype=wp.int32, device=dev)
         self.pair_j = wp.zeros(capacity, dtype=wp.int32, device=dev)

@@ -151,6 +151,7 @@ class Solver:
         self._graphs: dict = {}
         self._snapshot: State | None = None
         self._kinetic_previous = None
+        self._smallest_body_radius = float(model.body_min_radius.numpy().min())
         self.total_mass = float(model.body_mass.numpy()[(model.body_flags.numpy() & 1) == 0].sum())
 
     # -- public ---------------------------------------------------------------------------------------
@@ -163,6 +164,13 @@ class Solver:
                 self._rebuild(state)
                 if not self._grow_if_overflowed(state):
                     break
+            needed = state.pair_count
+            if state.pair_capacity > 2 * needed + 1024:
+                # Pair kernels run one thread per slot: fit the buffer to the scene (it grows again if
+                # the contact network densifies).
+                state.grow_pairs(int(1.5 * needed) + 1024)
+                self._ensure_pair_scratch(state)
+                self._rebuild(state)
             state.neighbour_list_valid = True
         elif self.features.deterministic and self._columns_built_for is not state:
             self._build_columns(state)  # derived from the pair list a loaded state carries
@@ -657,7 +665,7 @@ class Solver:
             # Floor: every free body at 1 % of the runaway speed (half its radius per step); below it a
             # jump is just a scene starting to move.
             dt = float(state.dt.numpy()[0])
-            r_min = float(self.model.body_min_radius.numpy().min())
+            r_min = self._smallest_body_radius
             floor = 0.5 * self.total_mass * (0.01 * 0.5 * r_min / dt) ** 2
             if kinetic > self.options.ke_jump_factor * max(previous, floor):
                 v = np.linalg.norm(state.body_v.numpy(), axis=1)
