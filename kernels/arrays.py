@@ -39,6 +39,7 @@ class PairArrays:
     i: wp.array(dtype=wp.int32)
     j: wp.array(dtype=wp.int32)
     shear: wp.array(dtype=wp.vec3d)  # shear force on j [N], global frame (history)
+    bond: wp.array(dtype=wp.int32)  # bond joining the pair, or -1 (bond scenes; else one placeholder)
 
 
 @wp.struct

@@ -18,6 +18,7 @@ from types import SimpleNamespace
 import warp as wp
 
 from .arrays import BodyArrays, PairArrays, ParticleArrays, WallArrays
+from .bonds import BOND_BROKEN
 from .features import Features
 from .laws import (
     FOUR,
@@ -92,10 +93,11 @@ def elastic_energy(normal_force: wp.float64, overlap: wp.float64, shear: wp.vec3
 def make_contact_kernels(features: Features) -> SimpleNamespace:
     """Build the contact kernels specialised on ``features``."""
     clumps = features.clumps
+    bonds_on = features.bonds
     walls_on = features.walls
     track_energy = features.track_energy
     deterministic = features.deterministic
-    module = f"warpdem_contacts_c{int(clumps)}w{int(walls_on)}e{int(track_energy)}x{int(deterministic)}"
+    module = f"warpdem_contacts_c{int(clumps)}b{int(bonds_on)}w{int(walls_on)}e{int(track_energy)}x{int(deterministic)}"
 
     def pair_contact_forces(
         pairs: PairArrays,
@@ -106,8 +108,11 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         pair_force: wp.array(dtype=wp.vec3d),
         pair_torque_i: wp.array(dtype=wp.vec3d),
         pair_torque_j: wp.array(dtype=wp.vec3d),
+        bond_status: wp.array(dtype=wp.int32),
     ):
         """Linear contact of one candidate pair; a pair that is apart forgets its shear force.
+
+        A pair joined by an intact or residual bond is the bond's alone (MODEL.md §3): skipped here.
 
         Fast path: atomics into the two bodies. Deterministic path: the force on j and the torques on
         both bodies are stored per pair, and :func:`gather_particle_forces` sums them in a fixed order.
@@ -121,6 +126,11 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
             pair_torque_j[t] = wp.vec3d(ZERO, ZERO, ZERO)
         i = pairs.i[t]
         j = pairs.j[t]
+        if wp.static(bonds_on):
+            bond = pairs.bond[t]
+            if bond >= 0:
+                if bond_status[bond] != BOND_BROKEN:
+                    return
         overlap, n, c = pair_geometry(particles, i, j)
         if overlap <= ZERO:
             pairs.shear[t] = wp.vec3d(ZERO, ZERO, ZERO)
@@ -216,12 +226,26 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         bodies: BodyArrays,
         particle_force: wp.array(dtype=wp.vec3d),
         particle_torque: wp.array(dtype=wp.vec3d),
+        bond_row_offsets: wp.array(dtype=wp.int32),
+        bond_column_offsets: wp.array(dtype=wp.int32),
+        bond_column: wp.array(dtype=wp.int32),
+        bond_force: wp.array(dtype=wp.vec3d),
+        bond_torque_i: wp.array(dtype=wp.vec3d),
+        bond_torque_j: wp.array(dtype=wp.vec3d),
     ):
-        """Deterministic sum of a particle's pair forces: its row (it is i) then its column (it is j),
-        each in pair order. Without clumps the particle is its body and owns its force entry."""
+        """Deterministic sum of a particle's pair (and bond) forces: its row (it is i) then its column
+        (it is j), each in index order. Without clumps the particle is its body and owns its entry."""
         p = wp.tid()
         force = wp.vec3d(ZERO, ZERO, ZERO)
         torque = wp.vec3d(ZERO, ZERO, ZERO)
+        if wp.static(bonds_on):
+            for k in range(bond_row_offsets[p], bond_row_offsets[p + 1]):
+                force = force - bond_force[k]
+                torque = torque + bond_torque_i[k]
+            for m in range(bond_column_offsets[p], bond_column_offsets[p + 1]):
+                k = bond_column[m]
+                force = force + bond_force[k]
+                torque = torque + bond_torque_j[k]
         for t in range(pairs.offsets[p], pairs.offsets[p + 1]):
             force = force - pair_force[t]
             torque = torque + pair_torque_i[t]

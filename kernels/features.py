@@ -12,6 +12,7 @@ class Features:
     Attributes:
         clumps: some body has more than one particle (rigid clumps), so particle and body indices differ
             and forces on pebbles reduce onto their body with a lever arm.
+        bonds: the model has a bond list (modified parallel bonds, kernels/bonds.py).
         walls: the scene has planar or cylindrical walls.
         moving_walls: some wall has a non-zero prescribed velocity.
         kinematic: some body moves at a prescribed velocity (platens, fixed bodies).
@@ -22,6 +23,7 @@ class Features:
     """
 
     clumps: bool = False
+    bonds: bool = False
     walls: bool = False
     moving_walls: bool = False
     kinematic: bool = False
@@ -34,6 +36,7 @@ class Features:
         """A short, stable name for the Warp module of this feature set (e.g. ``"c1w0m0k1d1e0x0"``)."""
         letters = {
             "clumps": "c",
+            "bonds": "b",
             "walls": "w",
             "moving_walls": "m",
             "kinematic": "k",

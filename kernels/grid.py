@@ -27,7 +27,8 @@ from .features import Features
 def make_grid_kernels(features: Features) -> SimpleNamespace:
     """Build the neighbour-search kernels specialised on ``features``."""
     clumps = features.clumps
-    module = f"warpdem_grid_{int(clumps)}"
+    bonds_on = features.bonds
+    module = f"warpdem_grid_c{int(clumps)}b{int(bonds_on)}"
 
     def skin_exceeded(
         particle_x: wp.array(dtype=wp.vec3d),
@@ -85,9 +86,11 @@ def make_grid_kernels(features: Features) -> SimpleNamespace:
         old_pair_shear: wp.array(dtype=wp.vec3d),
         pairs: PairArrays,
         overflow: wp.array(dtype=wp.int32),
+        bond_row_offsets: wp.array(dtype=wp.int32),
+        bond_j: wp.array(dtype=wp.int32),
     ):
         """Write the partners of i in query order (the order count_candidates saw); a pair that existed
-        before keeps its shear force."""
+        before keeps its shear force; a bonded pair records its bond (rows of bonds sorted by i, j)."""
         i = wp.tid()
         capacity = pairs.j.shape[0]
         xi = particles.x[i]
@@ -107,6 +110,12 @@ def make_grid_kernels(features: Features) -> SimpleNamespace:
                     pairs.i[slot] = i
                     pairs.j[slot] = j
                     pairs.shear[slot] = shear
+                    if wp.static(bonds_on):
+                        bond = int(-1)
+                        for k in range(bond_row_offsets[i], bond_row_offsets[i + 1]):
+                            if bond_j[k] == j:
+                                bond = k
+                        pairs.bond[slot] = bond
                 else:
                     overflow[0] = 1
                 slot += 1

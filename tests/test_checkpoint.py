@@ -64,8 +64,13 @@ def resumed(tmp_path_factory):
     save_checkpoint(path, model, state, OPTIONS, extra_attrs={"experiment": "resume-test", "load_step": 3})
     rebuilds_before = solver.rebuild_count
     solver.advance(state, MORE_STEPS)
-    return dict(path=path, model=model, saved=saved, final=snapshot(state),
-                rebuilds_after=solver.rebuild_count - rebuilds_before)
+    return dict(
+        path=path,
+        model=model,
+        saved=saved,
+        final=snapshot(state),
+        rebuilds_after=solver.rebuild_count - rebuilds_before,
+    )
 
 
 def test_resume_is_bit_identical(resumed):

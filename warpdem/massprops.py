@@ -133,12 +133,12 @@ def _arc_antiderivatives(t: np.ndarray, a: np.ndarray, b: np.ndarray, R: np.ndar
     # J_pq = ∫ cos^p t sin^q t dt
     j10 = s
     j20 = 0.5 * (t + s * c)
-    j30 = s - s ** 3 / 3.0
+    j30 = s - s**3 / 3.0
     j40 = 0.375 * t + 0.25 * s2t + s4t / 32.0
     j11 = 0.5 * s * s
-    j21 = -(c ** 3) / 3.0
-    j31 = -0.25 * c ** 4
-    j12 = s ** 3 / 3.0
+    j21 = -(c**3) / 3.0
+    j31 = -0.25 * c**4
+    j12 = s**3 / 3.0
     j22 = 0.125 * t - s4t / 32.0
     R2 = R * R
     # The pieces below are (a + R c)^k expanded; the shared factor R comes from dv = R cos t dt.
@@ -151,14 +151,15 @@ def _arc_antiderivatives(t: np.ndarray, a: np.ndarray, b: np.ndarray, R: np.ndar
     out[0] = R * p1
     out[1] = 0.5 * R * p2
     out[2] = R * (b * p1 + R * p1s)
-    out[3] = R * (a ** 3 * j10 + 3.0 * a * a * R * j20 + 3.0 * a * R2 * j30 + R2 * R * j40) / 3.0
+    out[3] = R * (a**3 * j10 + 3.0 * a * a * R * j20 + 3.0 * a * R2 * j30 + R2 * R * j40) / 3.0
     out[4] = R * (b * b * p1 + 2.0 * b * R * p1s + R2 * p1ss)
     out[5] = 0.5 * R * (b * p2 + R * p2s)
     return out
 
 
-def _subtract_hidden_arcs(mom: np.ndarray, pi_: np.ndarray, pj_: np.ndarray, lo_s: np.ndarray,
-                          m: np.ndarray, geom: tuple) -> None:
+def _subtract_hidden_arcs(
+    mom: np.ndarray, pi_: np.ndarray, pj_: np.ndarray, lo_s: np.ndarray, m: np.ndarray, geom: tuple
+) -> None:
     """Subtract from each disc's full-circle moments ``mom`` (6, n_discs) the arcs of its circle that
     the discs of other spheres hide, for the sphere pairs ``(pi_, pj_)`` (all of them for each first
     sphere present) in their ``m`` shared slabs starting at ``lo_s``. See :func:`union_mass_properties`.
@@ -215,8 +216,9 @@ def _subtract_hidden_arcs(mom: np.ndarray, pi_: np.ndarray, pj_: np.ndarray, lo_
         run_last = np.r_[run_first[1:] - 1, n_iv - 1]
         disc_of_run = iv_disc[run_first]
         a_, b_, R_ = disc_a[disc_of_run], disc_b[disc_of_run], disc_R[disc_of_run]
-        hidden = (_arc_antiderivatives(reach[run_last], a_, b_, R_)
-                  - _arc_antiderivatives(iv_t0[run_first], a_, b_, R_))
+        hidden = _arc_antiderivatives(reach[run_last], a_, b_, R_) - _arc_antiderivatives(
+            iv_t0[run_first], a_, b_, R_
+        )
         for q in range(6):  # exposed boundary = full circle minus its hidden runs
             mom[q] -= np.bincount(disc_of_run, weights=hidden[q], minlength=mom.shape[1])
 
@@ -296,10 +298,18 @@ def union_mass_properties(centers, radii, density, resolution=None) -> MassPrope
     disc_b = c[disc_sphere, 2]
 
     # Full-circle integrals of each disc: [A, ∬u, ∬v, ∬u², ∬v², ∬uv] for a disc of radius R at (a, b).
-    R2 = disc_R ** 2
+    R2 = disc_R**2
     area = math.pi * R2
-    mom = np.stack([area, area * disc_a, area * disc_b, area * (0.25 * R2 + disc_a ** 2),
-                    area * (0.25 * R2 + disc_b ** 2), area * disc_a * disc_b])
+    mom = np.stack(
+        [
+            area,
+            area * disc_a,
+            area * disc_b,
+            area * (0.25 * R2 + disc_a**2),
+            area * (0.25 * R2 + disc_b**2),
+            area * disc_a * disc_b,
+        ]
+    )
 
     # --- Arcs hidden by other discs, for every overlapping sphere pair and every slab they share. The
     # pairs come ordered by their first sphere, and every interval hidden on a disc of sphere i comes
@@ -345,5 +355,11 @@ def union_mass_properties(centers, radii, density, resolution=None) -> MassPrope
     com = com_local + ref
     for arr in (com, inertia, moments, axes):
         arr.setflags(write=False)  # the dataclass is frozen; keep its arrays from being edited in place
-    return MassProperties(volume=vol, mass=rho * vol, center_of_mass=com, inertia=inertia,
-                          principal_moments=moments, principal_axes=axes)
+    return MassProperties(
+        volume=vol,
+        mass=rho * vol,
+        center_of_mass=com,
+        inertia=inertia,
+        principal_moments=moments,
+        principal_axes=axes,
+    )

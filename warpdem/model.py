@@ -104,6 +104,7 @@ class Model:
     wall_point_initial: np.ndarray
 
     initial: dict  # numpy arrays of the initial state, in stored order (see ModelBuilder.finalize)
+    bonds: object = None  # warpdem.bonds.Bonds once install_bonds() has run, else None
 
     def state(self, pair_capacity: int | None = None) -> State:
         """A new State at the builder's initial conditions.
@@ -121,6 +122,7 @@ class Model:
 
 
 _STATE_ARRAYS = (
+    "pair_bond",
     "body_q",
     "body_rot",
     "body_v",
@@ -188,6 +190,9 @@ class State:
         s.pair_i = wp.zeros(pair_capacity, dtype=wp.int32, device=dev)
         s.pair_j = wp.zeros(pair_capacity, dtype=wp.int32, device=dev)
         s.pair_shear = wp.zeros(pair_capacity, dtype=wp.vec3d, device=dev)
+        s.pair_bond = wp.full(pair_capacity if model.bonds is not None else 1, -1, dtype=wp.int32, device=dev)
+        if model.bonds is not None:
+            s.add_bond_arrays()
         s.clock_time = wp.zeros(1, dtype=wp.float64, device=dev)
         s.clock_step = wp.zeros(1, dtype=wp.int64, device=dev)
         s.dt = wp.zeros(1, dtype=wp.float64, device=dev)
@@ -205,11 +210,38 @@ class State:
         self.pair_i = wp.zeros(capacity, dtype=wp.int32, device=dev)
         self.pair_j = wp.zeros(capacity, dtype=wp.int32, device=dev)
         self.pair_shear = wp.zeros(capacity, dtype=wp.vec3d, device=dev)
+        self.pair_bond = wp.full(
+            capacity if self.model.bonds is not None else 1, -1, dtype=wp.int32, device=dev
+        )
+
+    def add_bond_arrays(self) -> None:
+        """Allocate the bond state (all intact, no force) for ``model.bonds``; pair_bond per pair slot."""
+        count = self.model.bonds.count
+        dev = self.model.device
+        self.bond_status = wp.zeros(count, dtype=wp.int32, device=dev)
+        self.bond_shear = wp.zeros(count, dtype=wp.vec3d, device=dev)
+        self.bond_bending = wp.zeros(count, dtype=wp.vec3d, device=dev)
+        self.bond_twisting = wp.zeros(count, dtype=wp.float64, device=dev)
+        self.bond_opening_at_failure = wp.zeros(count, dtype=wp.float64, device=dev)
+        self.bond_opening_max = wp.zeros(count, dtype=wp.float64, device=dev)
+        self.bond_force_at_max = wp.zeros(count, dtype=wp.float64, device=dev)
+        if self.pair_bond.shape[0] != self.pair_capacity:
+            self.pair_bond = wp.full(self.pair_capacity, -1, dtype=wp.int32, device=dev)
+        self.neighbour_list_valid = False  # pairs must learn which of them are bonded
+
+    @property
+    def array_names(self) -> tuple:
+        """Names of this state's arrays (bond arrays included when the model has bonds)."""
+        if self.model.bonds is None:
+            return _STATE_ARRAYS
+        from warpdem.bonds import BOND_STATE_ARRAYS
+
+        return _STATE_ARRAYS + BOND_STATE_ARRAYS
 
     def clone(self) -> State:
         """A deep copy on the same device."""
         s = State(self.model)
-        for name in _STATE_ARRAYS:
+        for name in self.array_names:
             setattr(s, name, wp.clone(getattr(self, name)))
         s.particle_x = wp.clone(self.particle_x) if self.model.features.clumps else s.body_q
         s.neighbour_list_valid = self.neighbour_list_valid
@@ -217,7 +249,7 @@ class State:
 
     def assign(self, other: State) -> None:
         """Copy ``other`` into this state's arrays (same shapes; pointers stay, so graphs stay valid)."""
-        for name in _STATE_ARRAYS:
+        for name in self.array_names:
             wp.copy(getattr(self, name), getattr(other, name))
         if self.model.features.clumps:
             wp.copy(self.particle_x, other.particle_x)
@@ -244,7 +276,7 @@ class State:
 
         Copies, because on the CPU ``wp.array.numpy()`` is a live view that later steps overwrite.
         """
-        out = {name: getattr(self, name).numpy().copy() for name in _STATE_ARRAYS}
+        out = {name: getattr(self, name).numpy().copy() for name in self.array_names}
         out["particle_x"] = self.particle_x.numpy().copy()
         return out
 
@@ -254,7 +286,7 @@ class State:
         if cap != self.pair_capacity:
             self.grow_pairs(cap)
         dev = self.model.device
-        for name in _STATE_ARRAYS:
+        for name in self.array_names:
             current = getattr(self, name)
             setattr(self, name, wp.array(arrays[name], dtype=current.dtype, device=dev))
         if self.model.features.clumps:

@@ -13,7 +13,7 @@ Layout of a checkpoint file (all quantities in SI units, as in :mod:`warpdem.mod
             materials                compound dataset, one row per Material (name, density [kg/m^3],
                                      youngs_modulus [Pa], poisson_ratio, friction)
         /state                       attrs: neighbour_list_valid
-            <state array>            dataset, attr ``warp_dtype``: State.STATE_ARRAYS and particle_x
+            <state array>            dataset, attr ``warp_dtype``: State.array_names and particle_x
         /solver_options              attrs: the SolverOptions fields (None stored as "none"); optional
 
 **Bit-identical resume.** Everything that decides the future of a run lives in the State (including
@@ -53,16 +53,44 @@ FORMAT_VERSION = 1
 _WARP_DTYPES = {
     t.__name__: t
     for t in (
-        wp.bool, wp.int8, wp.uint8, wp.int16, wp.uint16, wp.int32, wp.uint32, wp.int64, wp.uint64,
-        wp.float16, wp.float32, wp.float64,
-        wp.vec2f, wp.vec3f, wp.vec4f, wp.vec2d, wp.vec3d, wp.vec4d, wp.vec2i, wp.vec3i, wp.vec4i,
-        wp.quatf, wp.quatd, wp.mat22f, wp.mat33f, wp.mat44f, wp.mat22d, wp.mat33d, wp.mat44d,
-        wp.transformf, wp.transformd, wp.spatial_vectorf, wp.spatial_vectord,
+        wp.bool,
+        wp.int8,
+        wp.uint8,
+        wp.int16,
+        wp.uint16,
+        wp.int32,
+        wp.uint32,
+        wp.int64,
+        wp.uint64,
+        wp.float16,
+        wp.float32,
+        wp.float64,
+        wp.vec2f,
+        wp.vec3f,
+        wp.vec4f,
+        wp.vec2d,
+        wp.vec3d,
+        wp.vec4d,
+        wp.vec2i,
+        wp.vec3i,
+        wp.vec4i,
+        wp.quatf,
+        wp.quatd,
+        wp.mat22f,
+        wp.mat33f,
+        wp.mat44f,
+        wp.mat22d,
+        wp.mat33d,
+        wp.mat44d,
+        wp.transformf,
+        wp.transformd,
+        wp.spatial_vectorf,
+        wp.spatial_vectord,
     )
 }
 
 # Model fields that are not plain arrays or scalars; stored in their own way.
-_SPECIAL_MODEL_FIELDS = ("device", "features", "materials", "initial")
+_SPECIAL_MODEL_FIELDS = ("device", "features", "materials", "initial", "bonds")
 # Names the writer sets on /checkpoint; extra_attrs may not use them.
 _RESERVED_ATTRS = ("format_version", "warpdem_version", "warp_version", "device", "created", "step", "time")
 
@@ -90,8 +118,10 @@ def _warpdem_version() -> str:
 def _write_warp_array(group: h5py.Group, name: str, array: wp.array) -> None:
     dtype_name = getattr(array.dtype, "__name__", str(array.dtype))
     if _WARP_DTYPES.get(dtype_name) is not array.dtype:
-        raise TypeError(f"checkpoint: array '{name}' has Warp dtype {dtype_name!r}, which checkpoints do not "
-                        f"support (known: {', '.join(sorted(_WARP_DTYPES))})")
+        raise TypeError(
+            f"checkpoint: array '{name}' has Warp dtype {dtype_name!r}, which checkpoints do not "
+            f"support (known: {', '.join(sorted(_WARP_DTYPES))})"
+        )
     ds = group.create_dataset(name, data=array.numpy())
     ds.attrs["warp_dtype"] = dtype_name
 
@@ -134,8 +164,9 @@ def save_checkpoint(path, model: Model, state: State, solver_options=None, extra
     extra_attrs = dict(extra_attrs or {})
     clash = sorted(set(extra_attrs) & set(_RESERVED_ATTRS))
     if clash:
-        raise ValueError(f"save_checkpoint({path!r}): extra_attrs {clash} clash with attributes the writer "
-                         f"sets")
+        raise ValueError(
+            f"save_checkpoint({path!r}): extra_attrs {clash} clash with attributes the writer sets"
+        )
     options = _options_to_dict(solver_options) if solver_options is not None else None
     tmp = path + ".tmp"
     try:
@@ -179,6 +210,8 @@ def _write_model(group: h5py.Group, model: Model) -> None:
     for key, value in model.initial.items():
         initial.create_dataset(key, data=np.asarray(value))
     _write_materials(group, model.materials)
+    if model.bonds is not None:
+        _write_bonds(group.create_group("bonds"), model.bonds)
     for f in dataclasses.fields(Model):
         name = f.name
         if name in _SPECIAL_MODEL_FIELDS:
@@ -191,8 +224,10 @@ def _write_model(group: h5py.Group, model: Model) -> None:
         elif isinstance(value, (bool, int, float, str, np.generic)):
             group.attrs[name] = value
         else:
-            raise TypeError(f"checkpoint: Model.{name} is a {type(value).__name__}, which save_checkpoint "
-                            f"does not know how to store")
+            raise TypeError(
+                f"checkpoint: Model.{name} is a {type(value).__name__}, which save_checkpoint "
+                f"does not know how to store"
+            )
 
 
 def _write_materials(group: h5py.Group, materials: list) -> None:
@@ -205,9 +240,33 @@ def _write_materials(group: h5py.Group, materials: list) -> None:
     group.create_dataset("materials", data=table)
 
 
+def _write_bonds(group: h5py.Group, bonds) -> None:
+    """The bond list: its arrays, its count and seed, and the BondModel's fields as attrs."""
+    group.attrs["count"] = bonds.count
+    group.attrs["seed"] = bonds.seed
+    model_attrs = group.create_group("bond_model").attrs
+    for f in dataclasses.fields(bonds.bond_model):
+        model_attrs[f.name] = getattr(bonds.bond_model, f.name)
+    for f in dataclasses.fields(bonds):
+        value = getattr(bonds, f.name)
+        if isinstance(value, wp.array):
+            _write_warp_array(group, f.name, value)
+
+
+def _read_bonds(path: str, group: h5py.Group, device):
+    from .bond_params import BondModel
+    from .bonds import Bonds
+
+    bond_model = BondModel(**{k: _to_python(v) for k, v in group["bond_model"].attrs.items()})
+    arrays = {name: _read_warp_array(path, group[name], device) for name in group if name != "bond_model"}
+    return Bonds(
+        count=int(group.attrs["count"]), bond_model=bond_model, seed=int(group.attrs["seed"]), **arrays
+    )
+
+
 def _write_state(group: h5py.Group, state: State) -> None:
     group.attrs["neighbour_list_valid"] = bool(getattr(state, "neighbour_list_valid", False))
-    for name in (*State.STATE_ARRAYS, "particle_x"):
+    for name in (*state.array_names, "particle_x"):
         _write_warp_array(group, name, getattr(state, name))
 
 
@@ -258,8 +317,10 @@ def load_checkpoint(path, device=None) -> tuple[Model, State, dict]:
         root = f["checkpoint"]
         version = int(root.attrs.get("format_version", 0))
         if version > FORMAT_VERSION:
-            raise ValueError(f"checkpoint {path!r} has format version {version}; this warpdem reads up to "
-                             f"{FORMAT_VERSION} (upgrade warpdem)")
+            raise ValueError(
+                f"checkpoint {path!r} has format version {version}; this warpdem reads up to "
+                f"{FORMAT_VERSION} (upgrade warpdem)"
+            )
         for key in ("model", "state"):
             if key not in root:
                 raise ValueError(f"checkpoint {path!r} has no /checkpoint/{key} group")
@@ -276,8 +337,9 @@ def load_checkpoint(path, device=None) -> tuple[Model, State, dict]:
 
 def _read_model(path: str, group: h5py.Group, device) -> Model:
     def missing(what: str) -> ValueError:
-        return ValueError(f"checkpoint {path!r}: /checkpoint/model has no {what} (written by another "
-                          f"warpdem version?)")
+        return ValueError(
+            f"checkpoint {path!r}: /checkpoint/model has no {what} (written by another warpdem version?)"
+        )
 
     if "features" not in group or "initial" not in group or "materials" not in group:
         raise missing("features, initial or materials")
@@ -292,6 +354,7 @@ def _read_model(path: str, group: h5py.Group, device) -> Model:
         materials.append(Material(**values))
 
     kwargs = dict(device=device, features=features, initial=initial, materials=materials)
+    kwargs["bonds"] = _read_bonds(path, group["bonds"], device) if "bonds" in group else None
     for f in dataclasses.fields(Model):
         name = f.name
         if name in kwargs:
@@ -307,7 +370,7 @@ def _read_model(path: str, group: h5py.Group, device) -> Model:
 
 
 def _read_state(path: str, group: h5py.Group, model: Model) -> State:
-    names = (*State.STATE_ARRAYS, "particle_x")
+    names = (*State(model).array_names, "particle_x")
     absent = [n for n in names if n not in group]
     if absent:
         raise ValueError(f"checkpoint {path!r}: /checkpoint/state lacks {absent}")

@@ -24,13 +24,32 @@ import warp as wp
 
 from warpdem.kernels.arrays import BodyArrays, PairArrays, ParticleArrays, WallArrays
 from warpdem.kernels.bodies import NO_BAD_BODY, make_body_kernels
+from warpdem.kernels.bonds import CrackEvents, make_bond_kernels
 from warpdem.kernels.contacts import make_contact_kernels
 from warpdem.kernels.grid import make_grid_kernels
 
+from .bonds import bond_struct
 from .model import Model, State
 from .validation import require_range
 
 _BAD_NONE = NO_BAD_BODY
+
+
+_EVENT_FIELDS = {
+    "bond": wp.int32,
+    "step": wp.int64,
+    "time": wp.float64,
+    "position": wp.vec3d,
+    "normal": wp.vec3d,
+    "mode": wp.int32,
+    "contact_class": wp.int32,
+    "sigma_max": wp.float64,
+    "sigma_min": wp.float64,
+    "tau_max": wp.float64,
+    "tensile": wp.float64,
+    "compressive": wp.float64,
+    "shear_strength": wp.float64,
+}
 
 
 class SimulationError(RuntimeError):
@@ -142,6 +161,7 @@ class Solver:
         self.column_counts = wp.zeros(n + 1 if det else 1, dtype=wp.int32, device=dev)
         self.column_offsets = wp.zeros(n + 1 if det else 1, dtype=wp.int32, device=dev)
         self.column_fill = wp.zeros(n + 1 if det else 1, dtype=wp.int32, device=dev)
+        self._init_bond_buffers()
         size = n if det_clumps else 1
         self.particle_force = wp.zeros(size, dtype=wp.vec3d, device=dev)
         self.particle_torque = wp.zeros(size, dtype=wp.vec3d, device=dev)
@@ -154,9 +174,37 @@ class Solver:
         self._smallest_body_radius = float(model.body_min_radius.numpy().min())
         self.total_mass = float(model.body_mass.numpy()[(model.body_flags.numpy() & 1) == 0].sum())
 
+    def _init_bond_buffers(self) -> None:
+        """Bond kernels, the crack-event buffer and (deterministic mode) per-bond results."""
+        dev = self.device
+        bonds = self.model.bonds
+        count = bonds.count if bonds is not None else 1
+        self.bond_kernels = make_bond_kernels(self.features) if self.features.bonds else None
+        det = self.features.deterministic and self.features.bonds
+        self.bond_force = wp.zeros(count if det else 1, dtype=wp.vec3d, device=dev)
+        self.bond_torque_i = wp.zeros(count if det else 1, dtype=wp.vec3d, device=dev)
+        self.bond_torque_j = wp.zeros(count if det else 1, dtype=wp.vec3d, device=dev)
+        self._placeholder_int = wp.zeros(2, dtype=wp.int32, device=dev)
+        self._bond_status_placeholder = wp.zeros(1, dtype=wp.int32, device=dev)
+        self._events = self._allocate_events(max(256, count // 100) if bonds is not None else 1)
+        self._event_chunks: list[dict] = []
+
+    def _allocate_events(self, capacity: int) -> CrackEvents:
+        dev = self.device
+        e = CrackEvents()
+        e.count = wp.zeros(1, dtype=wp.int32, device=dev)
+        e.overflow = wp.zeros(1, dtype=wp.int32, device=dev)
+        for name, dtype in _EVENT_FIELDS.items():
+            setattr(e, name, wp.zeros(capacity, dtype=dtype, device=dev))
+        return e
+
     # -- public ---------------------------------------------------------------------------------------
     def prepare(self, state: State) -> None:
         """Build the neighbour list (unless the state carries a valid one) and set the timestep."""
+        if self.features.bonds != (self.model.bonds is not None):
+            raise RuntimeError("the model's bonds changed after this Solver was made: make a new Solver")
+        if self.model.bonds is not None and not hasattr(state, "bond_status"):
+            state.add_bond_arrays()
         self._ensure_pair_scratch(state)
         if not state.neighbour_list_valid:
             while True:
@@ -281,6 +329,9 @@ class Solver:
             self._snapshot.assign(state)
         while True:
             self.overflow_flag.zero_()
+            if self.features.bonds:
+                self._events.count.zero_()
+                self._events.overflow.zero_()
             if self.use_graph:
                 key = (self._bind(state).key, n, estimate)
                 graph = self._graphs.get(key)
@@ -295,10 +346,14 @@ class Solver:
                     self._block(state, n, estimate)
             else:
                 self._block(state, n, estimate)
-            if not self._grow_if_overflowed(state):
+            grew_pairs = self._grow_if_overflowed(state)
+            grew_events = self._grow_events_if_overflowed()
+            if not (grew_pairs or grew_events):
                 break
-            # The pair buffer was too small somewhere in the block: redo it from its start.
+            # A buffer was too small somewhere in the block: redo the block from its start.
             self._restore(state)
+        if self.features.bonds:
+            self._drain_events()
         self._check_block(state, n)
 
     def _capture_block(self, state: State, n: int, estimate: bool):
@@ -323,17 +378,98 @@ class Solver:
             self.graph_error = f"{type(exc).__name__}: {exc}"
             return None
 
+    def _bond_lookup_arrays(self) -> tuple:
+        """fill_candidates' view of the bond rows (placeholders without bonds)."""
+        if self.features.bonds:
+            return (self.model.bonds.row_offsets, self.model.bonds.j)
+        return (self._placeholder_int, self._placeholder_int)
+
+    def _bond_gather_arrays(self) -> tuple:
+        """gather_particle_forces' view of bond rows, columns and per-bond results."""
+        if self.features.bonds:
+            b = self.model.bonds
+            return (
+                b.row_offsets,
+                b.column_offsets,
+                b.column,
+                self.bond_force,
+                self.bond_torque_i,
+                self.bond_torque_j,
+            )
+        return (
+            self._placeholder_int,
+            self._placeholder_int,
+            self._placeholder_int,
+            self.bond_force,
+            self.bond_torque_i,
+            self.bond_torque_j,
+        )
+
+    def _grow_events_if_overflowed(self) -> bool:
+        if not self.features.bonds or not int(self._events.overflow.numpy()[0]):
+            return False
+        needed = int(self._events.count.numpy()[0])
+        self._events = self._allocate_events(max(2 * self._events.bond.shape[0], int(1.5 * needed) + 256))
+        self._graphs.clear()
+        return True
+
+    def _drain_events(self) -> None:
+        """Move this block's crack events to the host (the device buffer starts empty each block)."""
+        count = int(self._events.count.numpy()[0])
+        if count:
+            self._event_chunks.append(
+                {name: getattr(self._events, name).numpy()[:count].copy() for name in _EVENT_FIELDS}
+            )
+
+    def crack_events(self, clear: bool = False) -> dict:
+        """All bond failures so far, as numpy arrays by field (one row per failure, in block order):
+        bond, step, time [s], position [m], normal, mode (0 tension, 1 compression, 2 shear),
+        contact_class (0 mortar, 1 ITZ, 2 wall), sigma_max, sigma_min, tau_max [Pa] and the strengths at
+        failure tensile, compressive, shear_strength [Pa]. ``clear`` empties the host list afterwards."""
+        chunks = self._event_chunks
+        out = {}
+        for name, dtype in _EVENT_FIELDS.items():
+            width = 3 if dtype is wp.vec3d else None
+            parts = [c[name] for c in chunks]
+            if parts:
+                out[name] = np.concatenate(parts)
+            else:
+                out[name] = np.zeros(
+                    (0, 3) if width else 0, dtype=np.float64 if width else wp.dtype_to_numpy(dtype)
+                )
+        if clear:
+            self._event_chunks = []
+        return out
+
+    def bond_counts(self, state: State) -> dict:
+        """Bonds by state now: {"intact": n, "residual": n, "broken": n}."""
+        if not self.features.bonds:
+            return {"intact": 0, "residual": 0, "broken": 0}
+        counts = wp.zeros(3, dtype=wp.int32, device=self.device)
+        wp.launch(
+            self.bond_kernels.count_bonds_by_status,
+            self.model.bonds.count,
+            [self._bind(state).bonds, counts],
+            device=self.device,
+        )
+        c = counts.numpy()
+        return {"intact": int(c[0]), "residual": int(c[1]), "broken": int(c[2])}
+
     def _restore(self, state: State) -> None:
         """Put back the block's starting state into the (regrown) buffers and rebuild its pair list."""
         snap = self._snapshot
-        for name in State.STATE_ARRAYS:
-            if name in ("pair_i", "pair_j", "pair_shear"):
+        for name in state.array_names:
+            if name in ("pair_i", "pair_j", "pair_shear", "pair_bond"):
                 continue
             wp.copy(getattr(state, name), getattr(snap, name))
         if self.model.features.clumps:
             wp.copy(state.particle_x, snap.particle_x)
         count = snap.pair_count
-        for name in ("pair_i", "pair_j", "pair_shear"):
+        for name in (
+            ("pair_i", "pair_j", "pair_shear", "pair_bond")
+            if self.features.bonds
+            else ("pair_i", "pair_j", "pair_shear")
+        ):
             wp.copy(getattr(state, name), getattr(snap, name), count=count)
         self._snapshot = state.clone()
 
@@ -372,9 +508,28 @@ class Solver:
                 self.pair_force,
                 self.pair_torque_i,
                 self.pair_torque_j,
+                state.bond_status if self.features.bonds else self._bond_status_placeholder,
             ],
             device=dev,
         )
+        if self.features.bonds:
+            wp.launch(
+                self.bond_kernels.update_bonds,
+                self.model.bonds.count,
+                [
+                    bound.bonds,
+                    bound.particles,
+                    bound.bodies,
+                    state.dt,
+                    state.clock_time,
+                    state.clock_step,
+                    self._events,
+                    self.bond_force,
+                    self.bond_torque_i,
+                    self.bond_torque_j,
+                ],
+                device=dev,
+            )
         if self.features.deterministic:
             wp.launch(
                 kc.gather_particle_forces,
@@ -389,6 +544,7 @@ class Solver:
                     bound.bodies,
                     self.particle_force,
                     self.particle_torque,
+                    *self._bond_gather_arrays(),
                 ],
                 device=dev,
             )
@@ -480,7 +636,15 @@ class Solver:
         Rebuilt only when the state's arrays changed (a new state, grown pair buffers, a load), so a
         captured graph and the structs always point at the same memory.
         """
-        key = (id(state), state.body_q.ptr, state.pair_j.ptr, state.particle_x.ptr, state.wall_shear.ptr)
+        key = (
+            id(state),
+            state.body_q.ptr,
+            state.pair_j.ptr,
+            state.particle_x.ptr,
+            state.wall_shear.ptr,
+            state.bond_status.ptr if self.features.bonds else 0,
+            self._events.bond.ptr,
+        )
         if self._bound_key == key:
             return self._bound
         m = self.model
@@ -503,6 +667,7 @@ class Solver:
         pairs.i = state.pair_i
         pairs.j = state.pair_j
         pairs.shear = state.pair_shear
+        pairs.bond = state.pair_bond
         walls = WallArrays()
         walls.count = m.wall_count
         walls.kind = m.wall_kind
@@ -514,7 +679,10 @@ class Solver:
         walls.poisson_ratio = m.wall_poisson_ratio
         walls.friction = m.wall_friction
         walls.shear = state.wall_shear
-        self._bound = SimpleNamespace(particles=particles, bodies=bodies, pairs=pairs, walls=walls, key=key)
+        bonds = bond_struct(m.bonds, state) if self.features.bonds else None
+        self._bound = SimpleNamespace(
+            particles=particles, bodies=bodies, pairs=pairs, walls=walls, bonds=bonds, key=key
+        )
         self._bound_key = key
         return self._bound
 
@@ -565,6 +733,7 @@ class Solver:
                 self._old_pair_shear,
                 bound.pairs,
                 self.overflow_flag,
+                *self._bond_lookup_arrays(),
             ],
             device=dev,
         )
@@ -619,6 +788,13 @@ class Solver:
             [bound.pairs, bound.particles, bound.bodies, self.body_kt, self.body_kr],
             device=dev,
         )
+        if self.features.bonds:
+            wp.launch(
+                self.bond_kernels.bond_stiffness,
+                m.bonds.count,
+                [bound.bonds, bound.particles, bound.bodies, self.body_kt, self.body_kr],
+                device=dev,
+            )
         if self.features.walls:
             wp.launch(
                 kc.wall_stiffness,

@@ -88,9 +88,16 @@ class UsdWriter:
     Cost: about 0.1 s per frame of 1e6 points (CPU, float32 conversion plus USD copies).
     """
 
-    def __init__(self, path, model: Model, fps: float | None = None, up_axis: str = "Z",
-                 meters_per_unit: float = 1.0, phase_colors: dict | None = None,
-                 save_every: int | None = None):
+    def __init__(
+        self,
+        path,
+        model: Model,
+        fps: float | None = None,
+        up_axis: str = "Z",
+        meters_per_unit: float = 1.0,
+        phase_colors: dict | None = None,
+        save_every: int | None = None,
+    ):
         from pxr import Sdf, Usd, UsdGeom
 
         self.path = os.fspath(path)
@@ -164,13 +171,24 @@ class UsdWriter:
             prim.SetWidthsInterpolation(UsdGeom.Tokens.vertex)
             default_colors = np.tile(np.asarray(colors[p], dtype=np.float32), (len(idx), 1))
             primvar = UsdGeom.PrimvarsAPI(prim.GetPrim()).CreatePrimvar(
-                "displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex)
+                "displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex
+            )
             primvar.Set(Vt.Vec3fArray.FromNumpy(default_colors))
-            index_attr = prim.GetPrim().CreateAttribute("warpdem:particleIndex", Sdf.ValueTypeNames.IntArray,
-                                                        custom=True)
+            index_attr = prim.GetPrim().CreateAttribute(
+                "warpdem:particleIndex", Sdf.ValueTypeNames.IntArray, custom=True
+            )
             index_attr.Set(Vt.IntArray.FromNumpy(idx.astype(np.int32)))
-            groups.append(_PhaseGroup(name, idx, 0.5 * widths, default_colors, prim.CreatePointsAttr(),
-                                      prim.CreateExtentAttr(), primvar))
+            groups.append(
+                _PhaseGroup(
+                    name,
+                    idx,
+                    0.5 * widths,
+                    default_colors,
+                    prim.CreatePointsAttr(),
+                    prim.CreateExtentAttr(),
+                    primvar,
+                )
+            )
         return groups
 
     def _define_walls(self, stage) -> list:
@@ -210,8 +228,14 @@ class UsdWriter:
                 # A square 3 x the cloud's size, centred under the cloud, wound so its normal is +axis.
                 centre = centroid - np.dot(centroid - point, axis) * axis
                 half = 1.5 * span
-                verts = np.array([centre - half * u - half * v, centre + half * u - half * v,
-                                  centre + half * u + half * v, centre - half * u + half * v])
+                verts = np.array(
+                    [
+                        centre - half * u - half * v,
+                        centre + half * u - half * v,
+                        centre + half * u + half * v,
+                        centre - half * u + half * v,
+                    ]
+                )
                 indices = np.arange(4)
                 counts = np.array([4])
                 color, opacity = _PLANE_COLOR, _PLANE_OPACITY
@@ -220,14 +244,18 @@ class UsdWriter:
             mesh.CreatePointsAttr().Set(Vt.Vec3fArray.FromNumpy(verts_f))
             mesh.CreateFaceVertexCountsAttr().Set(Vt.IntArray.FromNumpy(counts.astype(np.int32)))
             mesh.CreateFaceVertexIndicesAttr().Set(Vt.IntArray.FromNumpy(indices.astype(np.int32)))
-            mesh.CreateExtentAttr().Set(Vt.Vec3fArray([Gf.Vec3f(*verts_f.min(axis=0).tolist()),
-                                                       Gf.Vec3f(*verts_f.max(axis=0).tolist())]))
+            mesh.CreateExtentAttr().Set(
+                Vt.Vec3fArray(
+                    [Gf.Vec3f(*verts_f.min(axis=0).tolist()), Gf.Vec3f(*verts_f.max(axis=0).tolist())]
+                )
+            )
             mesh.CreateDoubleSidedAttr().Set(True)
             mesh.CreateSubdivisionSchemeAttr().Set(UsdGeom.Tokens.none)
             mesh.CreateDisplayColorAttr().Set(Vt.Vec3fArray([Gf.Vec3f(*color)]))
             mesh.CreateDisplayOpacityAttr().Set(Vt.FloatArray([opacity]))
-            kind_attr = mesh.GetPrim().CreateAttribute("warpdem:wallKind", Sdf.ValueTypeNames.String,
-                                                       custom=True)
+            kind_attr = mesh.GetPrim().CreateAttribute(
+                "warpdem:wallKind", Sdf.ValueTypeNames.String, custom=True
+            )
             kind_attr.Set(WallKind(int(kinds[k])).name.lower())
             if np.any(velocities[k] != 0.0):
                 moving.append((mesh.AddTranslateOp(), k))

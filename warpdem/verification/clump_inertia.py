@@ -31,22 +31,28 @@ def _principal_checks(label: str, expected_moments, got_moments) -> list[Check]:
     """One check per principal moment, both sorted ascending so the pairs correspond."""
     exp = np.sort(np.asarray(expected_moments, dtype=float))
     got = np.sort(np.asarray(got_moments, dtype=float))
-    return [check_close(CASE, f"principal inertia {k + 1} [kg m^2] ({label})", exp[k], got[k], TOLERANCE)
-            for k in range(3)]
+    return [
+        check_close(CASE, f"principal inertia {k + 1} [kg m^2] ({label})", exp[k], got[k], TOLERANCE)
+        for k in range(3)
+    ]
 
 
 def _single_sphere() -> list[Check]:
     r = 1.2e-3
     center = np.array([[1.3e-3, -0.7e-3, 2.1e-3]])  # off the origin so nothing is centred on it
     props = union_mass_properties(center, [r], DENSITY)
-    mass = 4.0 / 3.0 * math.pi * r ** 3 * DENSITY
+    mass = 4.0 / 3.0 * math.pi * r**3 * DENSITY
     inertia = 0.4 * mass * r * r
     label = "single sphere"
     return [
         check_close(CASE, f"mass [kg] ({label})", mass, props.mass, TOLERANCE),
         *_principal_checks(label, [inertia] * 3, props.principal_moments),
-        check_below(CASE, f"centre of mass offset / r [-] ({label})",
-                    1e-3, np.linalg.norm(props.center_of_mass - center[0]) / r),
+        check_below(
+            CASE,
+            f"centre of mass offset / r [-] ({label})",
+            1e-3,
+            np.linalg.norm(props.center_of_mass - center[0]) / r,
+        ),
     ]
 
 
@@ -70,7 +76,7 @@ def _two_spheres_reference(r: float, d: float, rho: float) -> tuple[float, float
     r2 = r * r - (z - 0.5 * d) ** 2
     axial = 2.0 * rho * float(np.sum(w * 0.5 * math.pi * r2**2))
     trans = 2.0 * rho * float(np.sum(w * math.pi * (0.25 * r2**2 + r2 * z * z)))
-    volume = 2.0 * (4.0 / 3.0) * math.pi * r ** 3 - math.pi * (4.0 * r + d) * (2.0 * r - d) ** 2 / 12.0
+    volume = 2.0 * (4.0 / 3.0) * math.pi * r**3 - math.pi * (4.0 * r + d) * (2.0 * r - d) ** 2 / 12.0
     return volume, axial, trans
 
 
@@ -89,15 +95,24 @@ def _two_spheres() -> list[Check]:
         check_close(CASE, f"axial inertia [kg m^2] ({label})", axial, m[0], TOLERANCE),
         check_close(CASE, f"transverse inertia a [kg m^2] ({label})", trans, m[1], TOLERANCE),
         check_close(CASE, f"transverse inertia b [kg m^2] ({label})", trans, m[2], TOLERANCE),
-        check_below(CASE, f"centre of mass offset / r [-] ({label})",
-                    1e-3, np.linalg.norm(props.center_of_mass - mid) / r),
-        check_below(CASE, f"axial principal axis misalignment 1 - |cos| [-] ({label})",
-                    1e-6, 1.0 - abs(float(props.principal_axes[:, 0] @ axis))),
+        check_below(
+            CASE,
+            f"centre of mass offset / r [-] ({label})",
+            1e-3,
+            np.linalg.norm(props.center_of_mass - mid) / r,
+        ),
+        check_below(
+            CASE,
+            f"axial principal axis misalignment 1 - |cos| [-] ({label})",
+            1e-6,
+            1.0 - abs(float(props.principal_axes[:, 0] @ axis)),
+        ),
     ]
 
 
-def random_clump(n: int, seed: int, r_min: float = 0.9e-3, r_max: float = 1.5e-3,
-                 bound: float = 5.0e-3) -> tuple[np.ndarray, np.ndarray]:
+def random_clump(
+    n: int, seed: int, r_min: float = 0.9e-3, r_max: float = 1.5e-3, bound: float = 5.0e-3
+) -> tuple[np.ndarray, np.ndarray]:
     """A seeded clump of ``n`` overlapping pebbles [m] grown by aggregation.
 
     Each new pebble (radius uniform in [r_min, r_max]) is placed in a random direction from a random
@@ -119,8 +134,9 @@ def random_clump(n: int, seed: int, r_min: float = 0.9e-3, r_max: float = 1.5e-3
     return np.array(centers), np.array(radii)
 
 
-def voxel_mass_properties(centers, radii, density: float, voxels_per_radius: float = 60.0,
-                          chunk_bytes: int = 64 << 20) -> tuple[float, np.ndarray, np.ndarray]:
+def voxel_mass_properties(
+    centers, radii, density: float, voxels_per_radius: float = 60.0, chunk_bytes: int = 64 << 20
+) -> tuple[float, np.ndarray, np.ndarray]:
     """Brute-force reference: mass [kg], centre of mass [m] and inertia about it [kg m^2] of the union.
 
     A regular cubic grid of spacing ``min(radii) / voxels_per_radius`` covers the clump; a voxel
@@ -159,20 +175,23 @@ def voxel_mass_properties(centers, radii, density: float, voxels_per_radius: flo
                 continue
             ja, jb = np.searchsorted(ys, [cy - rk, cy + rk])
             ka, kb = np.searchsorted(zs, [cz - rk, cz + rk])
-            inside = ((x[ia:ib, None, None] - cx) ** 2 + (ys[None, ja:jb, None] - cy) ** 2
-                      + (zs[None, None, ka:kb] - cz) ** 2) <= rk * rk
+            inside = (
+                (x[ia:ib, None, None] - cx) ** 2
+                + (ys[None, ja:jb, None] - cy) ** 2
+                + (zs[None, None, ka:kb] - cz) ** 2
+            ) <= rk * rk
             occ[ia:ib, ja:jb, ka:kb] |= inside
         p_xy[i0:i1] = np.count_nonzero(occ, axis=2)
         p_xz[i0:i1] = np.count_nonzero(occ, axis=1)
         p_yz += np.count_nonzero(occ, axis=0)
 
-    dv = h ** 3
+    dv = h**3
     vol = dv * p_xy.sum()
     s1 = dv * np.array([xs @ p_xy.sum(axis=1), ys @ p_xy.sum(axis=0), zs @ p_xz.sum(axis=0)])
     own = h * h / 12.0  # a cube's own second moment per axis, per unit volume
-    sxx = dv * (xs ** 2 @ p_xy.sum(axis=1)) + own * vol
-    syy = dv * (ys ** 2 @ p_xy.sum(axis=0)) + own * vol
-    szz = dv * (zs ** 2 @ p_xz.sum(axis=0)) + own * vol
+    sxx = dv * (xs**2 @ p_xy.sum(axis=1)) + own * vol
+    syy = dv * (ys**2 @ p_xy.sum(axis=0)) + own * vol
+    szz = dv * (zs**2 @ p_xz.sum(axis=0)) + own * vol
     sxy = dv * (xs @ p_xy @ ys)
     sxz = dv * (xs @ p_xz @ zs)
     syz = dv * (ys @ p_yz @ zs)
@@ -191,8 +210,14 @@ def _random_clumps() -> list[Check]:
         label = f"{n} pebbles"
         checks.append(check_close(CASE, f"mass [kg] ({label})", mass, props.mass, TOLERANCE))
         checks.extend(_principal_checks(label, np.linalg.eigvalsh(inertia), props.principal_moments))
-        checks.append(check_below(CASE, f"centre of mass offset / min radius [-] ({label})",
-                                  1e-3, np.linalg.norm(props.center_of_mass - com) / radii.min()))
+        checks.append(
+            check_below(
+                CASE,
+                f"centre of mass offset / min radius [-] ({label})",
+                1e-3,
+                np.linalg.norm(props.center_of_mass - com) / radii.min(),
+            )
+        )
     return checks
 
 

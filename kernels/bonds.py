@@ -1,0 +1,302 @@
+"""The modified parallel bond (MPB, MODEL.md §3-4): intact law, failure, residual state, crack events.
+
+One thread per bond. A bond is the only interaction of its pair while it is intact or residual (the
+pair-contact kernel skips such pairs); once broken the pair is an ordinary linear contact.
+
+Conventions (MODEL.md §3): n points from particle i (A) to j (B); relative motion is that of j with
+respect to i; F_n is the bond's normal force, tension positive; the bond acts on j with
+F_j = -F_n n + F_s and moment M_b + M_t n, and on i with the opposite; each body also receives
+(c - x_body) x F. Shear force and bending moment are stored as global vectors and carried onto the
+current contact plane each step; the twisting moment is stored as its signed component along n.
+"""
+
+from __future__ import annotations
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from .arrays import BodyArrays, ParticleArrays
+from .features import Features
+from .laws import HALF, ONE, ZERO, point_velocity, rotate_shear_onto_plane, series_stiffness
+
+BOND_INTACT = wp.constant(0)
+BOND_RESIDUAL = wp.constant(1)
+BOND_BROKEN = wp.constant(2)
+
+MODE_TENSION = wp.constant(0)
+MODE_COMPRESSION = wp.constant(1)
+MODE_SHEAR = wp.constant(2)
+
+INFINITE_RATIO = wp.constant(wp.float64(1.0e300))
+
+
+@wp.struct
+class BondArrays:
+    """Bond constants (Model) and bond state (State); SI units, stiffnesses per unit area [Pa/m]."""
+
+    count: int
+    i: wp.array(dtype=wp.int32)  # first particle (A), i < j
+    j: wp.array(dtype=wp.int32)  # second particle (B)
+    contact_class: wp.array(dtype=wp.int32)  # 0 mortar, 1 ITZ, 2 wall (warpdem.bond_params.ContactClass)
+    kn: wp.array(dtype=wp.float64)  # normal stiffness k_n [Pa/m] (Eq. 20)
+    ks: wp.array(dtype=wp.float64)  # shear stiffness k_s [Pa/m] (Eq. 21)
+    radius: wp.array(dtype=wp.float64)  # R [m] (Eq. 1)
+    area: wp.array(dtype=wp.float64)  # A = pi R^2 [m^2]
+    inertia: wp.array(dtype=wp.float64)  # I = pi R^4 / 4 [m^4]
+    polar: wp.array(dtype=wp.float64)  # J = 2 I [m^4]
+    tensile: wp.array(dtype=wp.float64)  # sigma_t [Pa]
+    compressive: wp.array(dtype=wp.float64)  # sigma_c [Pa]
+    cohesion: wp.array(dtype=wp.float64)  # c [Pa]
+    overlap0: wp.array(dtype=wp.float64)  # U_n at installation [m]
+    residual_allowed: wp.array(dtype=wp.int32)  # 1: tensile failure enters the residual state (mortar)
+    tan_phi: wp.float64  # tan of the friction angle (Eq. 36)
+    residual_exponent: wp.float64  # attenuation exponent (0.7, Eq. 8)
+    removal_fraction: wp.float64  # residual bond removed when F_im < this x A sigma_t
+    # state
+    status: wp.array(dtype=wp.int32)  # BOND_INTACT / BOND_RESIDUAL / BOND_BROKEN
+    shear: wp.array(dtype=wp.vec3d)  # shear force on j [N]
+    bending: wp.array(dtype=wp.vec3d)  # bending moment on j [N m]
+    twisting: wp.array(dtype=wp.float64)  # twisting moment on j along n [N m]
+    opening_at_failure: wp.array(dtype=wp.float64)  # delta_p [m]
+    opening_max: wp.array(dtype=wp.float64)  # delta_max [m]
+    force_at_max: wp.array(dtype=wp.float64)  # F_im [N], tension positive
+
+
+@wp.struct
+class CrackEvents:
+    """Growable device buffer of bond failures, drained to the host between blocks."""
+
+    count: wp.array(dtype=wp.int32)  # [1]
+    overflow: wp.array(dtype=wp.int32)  # [1]
+    bond: wp.array(dtype=wp.int32)
+    step: wp.array(dtype=wp.int64)
+    time: wp.array(dtype=wp.float64)
+    position: wp.array(dtype=wp.vec3d)  # contact point [m]
+    normal: wp.array(dtype=wp.vec3d)  # unit bond normal
+    mode: wp.array(dtype=wp.int32)  # MODE_TENSION / MODE_COMPRESSION / MODE_SHEAR
+    contact_class: wp.array(dtype=wp.int32)
+    sigma_max: wp.array(dtype=wp.float64)  # [Pa]
+    sigma_min: wp.array(dtype=wp.float64)  # [Pa]
+    tau_max: wp.array(dtype=wp.float64)  # [Pa]
+    tensile: wp.array(dtype=wp.float64)  # strengths at failure [Pa]
+    compressive: wp.array(dtype=wp.float64)
+    shear_strength: wp.array(dtype=wp.float64)  # Mohr-Coulomb tau at the bond's mean stress [Pa]
+
+
+@wp.func
+def mohr_coulomb(cohesion: wp.float64, mean_compression: wp.float64, tan_phi: wp.float64) -> wp.float64:
+    """Shear strength, Eq. 36: tau = c + sigma tan(phi), sigma compression positive, tau >= 0 [choice]."""
+    return wp.max(cohesion + mean_compression * tan_phi, ZERO)
+
+
+@wp.func
+def failure_ratio(stress: wp.float64, strength: wp.float64) -> wp.float64:
+    """stress / strength, with a zero strength failing any positive stress."""
+    if strength > ZERO:
+        return stress / strength
+    if stress > ZERO:
+        return INFINITE_RATIO
+    return ZERO
+
+
+@functools.cache
+def make_bond_kernels(features: Features) -> SimpleNamespace:
+    """Build the bond kernels specialised on ``features``."""
+    clumps = features.clumps
+    deterministic = features.deterministic
+    module = f"warpdem_bonds_c{int(clumps)}x{int(deterministic)}"
+
+    def update_bonds(
+        bonds: BondArrays,
+        particles: ParticleArrays,
+        bodies: BodyArrays,
+        dt_array: wp.array(dtype=wp.float64),
+        clock_time: wp.array(dtype=wp.float64),
+        clock_step: wp.array(dtype=wp.int64),
+        events: CrackEvents,
+        bond_force: wp.array(dtype=wp.vec3d),
+        bond_torque_i: wp.array(dtype=wp.vec3d),
+        bond_torque_j: wp.array(dtype=wp.vec3d),
+    ):
+        """Advance one bond: forces and moments (intact or residual), failure test, crack event."""
+        b = wp.tid()
+        status = bonds.status[b]
+        if wp.static(deterministic):
+            bond_force[b] = wp.vec3d(ZERO, ZERO, ZERO)
+            bond_torque_i[b] = wp.vec3d(ZERO, ZERO, ZERO)
+            bond_torque_j[b] = wp.vec3d(ZERO, ZERO, ZERO)
+        if status == BOND_BROKEN:
+            return
+        i = bonds.i[b]
+        j = bonds.j[b]
+        xi = particles.x[i]
+        ri = particles.radius[i]
+        d = particles.x[j] - xi
+        distance = wp.length(d)
+        n = d / distance
+        overlap = ri + particles.radius[j] - distance
+        c = xi + n * (ri - HALF * overlap)
+        bi = i
+        bj = j
+        if wp.static(clumps):
+            bi = particles.body[i]
+            bj = particles.body[j]
+        xbi = bodies.q[bi]
+        xbj = bodies.q[bj]
+        dt = dt_array[0]
+        v_rel = point_velocity(bodies.v[bj], bodies.w[bj], xbj, c) - point_velocity(
+            bodies.v[bi], bodies.w[bi], xbi, c
+        )
+        sliding = v_rel - wp.dot(v_rel, n) * n
+        w_rel = bodies.w[bj] - bodies.w[bi]
+        twist_rate = wp.dot(w_rel, n)
+        bend_rate = w_rel - twist_rate * n
+
+        area = bonds.area[b]
+        inertia = bonds.inertia[b]
+        polar = bonds.polar[b]
+        radius = bonds.radius[b]
+        kn = bonds.kn[b]
+        ks = bonds.ks[b]
+        opening = bonds.overlap0[b] - overlap  # delta > 0 in tension
+        shear = rotate_shear_onto_plane(bonds.shear[b], n) - (ks * area * dt) * sliding
+        bending = rotate_shear_onto_plane(bonds.bending[b], n)
+        twisting = bonds.twisting[b]
+        normal_force = ZERO  # tension positive
+
+        if status == BOND_INTACT:
+            # Eq. 22-25, 31-33: normal force from the total elongation, increments for the rest.
+            normal_force = kn * area * opening
+            bending = bending - (kn * inertia * dt) * bend_rate
+            twisting = twisting - ks * polar * twist_rate * dt
+            bend_stress = wp.length(bending) * radius / inertia
+            sigma_max = normal_force / area + bend_stress
+            sigma_min = -normal_force / area + bend_stress
+            tau_max = wp.length(shear) / area + wp.abs(twisting) * radius / polar
+            tau_strength = mohr_coulomb(bonds.cohesion[b], -normal_force / area, bonds.tan_phi)
+            r_t = failure_ratio(sigma_max, bonds.tensile[b])
+            r_c = failure_ratio(sigma_min, bonds.compressive[b])
+            r_s = failure_ratio(tau_max, tau_strength)
+            if r_t >= ONE or r_c >= ONE or r_s >= ONE:
+                mode = MODE_TENSION
+                worst = r_t
+                if r_c > worst:
+                    mode = MODE_COMPRESSION
+                    worst = r_c
+                if r_s > worst:
+                    mode = MODE_SHEAR
+                k = wp.atomic_add(events.count, 0, 1)
+                if k < events.bond.shape[0]:
+                    events.bond[k] = b
+                    events.step[k] = clock_step[0]
+                    events.time[k] = clock_time[0]
+                    events.position[k] = c
+                    events.normal[k] = n
+                    events.mode[k] = mode
+                    events.contact_class[k] = bonds.contact_class[b]
+                    events.sigma_max[k] = sigma_max
+                    events.sigma_min[k] = sigma_min
+                    events.tau_max[k] = tau_max
+                    events.tensile[k] = bonds.tensile[b]
+                    events.compressive[k] = bonds.compressive[b]
+                    events.shear_strength[k] = tau_strength
+                else:
+                    events.overflow[0] = 1
+                if mode == MODE_TENSION and bonds.residual_allowed[b] == 1:
+                    # Eq. 8-11: enter the residual state at the opening reached now (bending included
+                    # through the failure test); the force that step is the intact one.
+                    bonds.status[b] = BOND_RESIDUAL
+                    bonds.opening_at_failure[b] = opening
+                    bonds.opening_max[b] = opening
+                    bonds.force_at_max[b] = area * bonds.tensile[b]
+                else:
+                    bonds.status[b] = BOND_BROKEN
+        else:
+            # Residual state of a mortar bond after tensile failure (MODEL.md §4.2, Eq. 8-11).
+            delta_p = bonds.opening_at_failure[b]
+            sigma_t = bonds.tensile[b]
+            force_at_max = bonds.force_at_max[b]
+            if opening >= bonds.opening_max[b]:
+                normal_force = area * sigma_t * wp.pow(opening / delta_p, -bonds.residual_exponent)
+                bonds.opening_max[b] = opening
+                force_at_max = normal_force
+                bonds.force_at_max[b] = force_at_max
+            elif opening < ZERO:
+                # Closed into compression: the linear contact of §4.1 carries it (no tension).
+                if overlap > ZERO:
+                    k_contact = series_stiffness(particles.kn[i], particles.kn[j])
+                    normal_force = -k_contact * overlap
+            # Secant stiffness for bending (Eq. 11) and the same reduction for twisting [choice].
+            secant = wp.abs(force_at_max) / (area * bonds.opening_max[b])
+            bending = bending - (secant * inertia * dt) * bend_rate
+            twisting = twisting - (secant / kn) * ks * polar * twist_rate * dt
+            cap = bonds.cohesion[b] / sigma_t * wp.abs(force_at_max)  # Eq. 9-10 with tau = c [choice]
+            magnitude = wp.length(shear)
+            if magnitude > cap:
+                shear = shear * (cap / magnitude)
+            if wp.abs(force_at_max) < bonds.removal_fraction * area * sigma_t:
+                bonds.status[b] = BOND_BROKEN  # [choice] the residual bond is removed: linear contact
+
+        bonds.shear[b] = shear
+        bonds.bending[b] = bending
+        bonds.twisting[b] = twisting
+        force_on_j = -normal_force * n + shear
+        moment_on_j = bending + twisting * n
+        torque_j = wp.cross(c - xbj, force_on_j) + moment_on_j
+        torque_i = -wp.cross(c - xbi, force_on_j) - moment_on_j
+        if wp.static(deterministic):
+            bond_force[b] = force_on_j
+            bond_torque_i[b] = torque_i
+            bond_torque_j[b] = torque_j
+        else:
+            wp.atomic_add(bodies.force, bj, force_on_j)
+            wp.atomic_sub(bodies.force, bi, force_on_j)
+            wp.atomic_add(bodies.torque, bj, torque_j)
+            wp.atomic_add(bodies.torque, bi, torque_i)
+
+    def bond_stiffness(
+        bonds: BondArrays,
+        particles: ParticleArrays,
+        bodies: BodyArrays,
+        body_translational_stiffness: wp.array(dtype=wp.float64),
+        body_rotational_stiffness: wp.array(dtype=wp.float64),
+    ):
+        """Intact bonds' share of the timestep estimate (MODEL.md §6): K_t += (k_n + k_s) A,
+        K_r += k_n I + k_s J + (k_n + k_s) A |c - x|^2."""
+        b = wp.tid()
+        if bonds.status[b] != BOND_INTACT:
+            return
+        i = bonds.i[b]
+        j = bonds.j[b]
+        xi = particles.x[i]
+        ri = particles.radius[i]
+        d = particles.x[j] - xi
+        distance = wp.length(d)
+        overlap = ri + particles.radius[j] - distance
+        c = xi + d * ((ri - HALF * overlap) / distance)
+        k_t = (bonds.kn[b] + bonds.ks[b]) * bonds.area[b]
+        k_r = bonds.kn[b] * bonds.inertia[b] + bonds.ks[b] * bonds.polar[b]
+        bi = i
+        bj = j
+        if wp.static(clumps):
+            bi = particles.body[i]
+            bj = particles.body[j]
+        arm_i = c - bodies.q[bi]
+        arm_j = c - bodies.q[bj]
+        wp.atomic_add(body_translational_stiffness, bi, k_t)
+        wp.atomic_add(body_translational_stiffness, bj, k_t)
+        wp.atomic_add(body_rotational_stiffness, bi, k_r + k_t * wp.dot(arm_i, arm_i))
+        wp.atomic_add(body_rotational_stiffness, bj, k_r + k_t * wp.dot(arm_j, arm_j))
+
+    def count_bonds_by_status(bonds: BondArrays, counts: wp.array(dtype=wp.int32)):
+        """counts[status] += 1 (intact, residual, broken)."""
+        b = wp.tid()
+        wp.atomic_add(counts, bonds.status[b], 1)
+
+    kernels = {
+        fn.__name__: wp.kernel(fn, enable_backward=False, module=module)
+        for fn in (update_bonds, bond_stiffness, count_bonds_by_status)
+    }
+    return SimpleNamespace(**kernels)

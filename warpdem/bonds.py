@@ -1,0 +1,228 @@
+"""Bond installation and the persistent bond list (MODEL.md §3), independent of the neighbour search.
+
+``install_bonds(model, state, bond_model)`` bonds every pair of particles (of different bodies) whose
+gap is within the bond model's tolerance, records U_n at installation, the bond geometry, the contact
+class (mortar / ITZ / wall, from the particles' phases), stiffnesses and strengths with the seeded
+random variation, and attaches the list to the model (``model.bonds``) and its state arrays to the
+state. Bonds are stored sorted by (i, j), so bond rows of a particle are contiguous (the neighbour
+search looks pairs up there, and the deterministic mode gathers forces by row and column).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import warp as wp
+
+from warpdem.kernels.bonds import BondArrays
+
+from .bond_params import BondModel, ContactClass
+from .model import Model, Phase, State
+
+#: State arrays of bonds (all bond-sized), saved in checkpoints with the rest of the State.
+BOND_STATE_ARRAYS = (
+    "bond_status",
+    "bond_shear",
+    "bond_bending",
+    "bond_twisting",
+    "bond_opening_at_failure",
+    "bond_opening_max",
+    "bond_force_at_max",
+)
+
+
+@dataclasses.dataclass
+class Bonds:
+    """The bond list of a model (device arrays, bond-sized unless noted; SI units).
+
+    i, j (int32, i < j: particle indices), contact_class (int32, :class:`ContactClass`), kn, ks
+    (float64, Pa/m), radius (m), area (m^2), inertia, polar (m^4), tensile, compressive, cohesion (Pa),
+    overlap0 (m, U_n at installation), residual_allowed (int32), row_offsets (int32, particle_count + 1:
+    bonds of particle p as first member), column_offsets (particle_count + 1) and column (int32, bond
+    indices with particle p as second member, ascending), and the scalars tan_phi, residual_exponent,
+    removal_fraction. ``bond_model`` is the :class:`BondModel` they were made from, ``seed`` the
+    seed of the random variation.
+    """
+
+    count: int
+    bond_model: BondModel
+    seed: int
+    i: wp.array
+    j: wp.array
+    contact_class: wp.array
+    kn: wp.array
+    ks: wp.array
+    radius: wp.array
+    area: wp.array
+    inertia: wp.array
+    polar: wp.array
+    tensile: wp.array
+    compressive: wp.array
+    cohesion: wp.array
+    overlap0: wp.array
+    residual_allowed: wp.array
+    row_offsets: wp.array
+    column_offsets: wp.array
+    column: wp.array
+
+    def class_counts(self) -> dict:
+        """Number of bonds per contact class, e.g. {"MORTAR": 120, "ITZ": 30, "WALL": 0}."""
+        classes = self.contact_class.numpy()
+        return {c.name: int(np.count_nonzero(classes == c)) for c in ContactClass}
+
+
+def classify_pairs(phase_i: np.ndarray, phase_j: np.ndarray) -> np.ndarray:
+    """Contact class of particle pairs from their phases (MODEL.md §1): platen -> WALL; mortar-mortar ->
+    MORTAR; anything with an aggregate (coarse or fine) -> ITZ. Other phases count as mortar."""
+    platen = (phase_i == Phase.PLATEN) | (phase_j == Phase.PLATEN)
+    aggregate_i = (phase_i == Phase.AGGREGATE) | (phase_i == Phase.FINE_AGGREGATE)
+    aggregate_j = (phase_j == Phase.AGGREGATE) | (phase_j == Phase.FINE_AGGREGATE)
+    out = np.full(len(phase_i), int(ContactClass.MORTAR), dtype=np.int32)
+    out[aggregate_i | aggregate_j] = int(ContactClass.ITZ)
+    out[platen] = int(ContactClass.WALL)
+    return out
+
+
+def find_bond_pairs(model: Model, state: State, gap_tolerance: float) -> np.ndarray:
+    """Particle pairs (k, 2), i < j, of different bodies with gap (distance - R_i - R_j) <= tolerance [m].
+
+    Uses the engine's own neighbour search (a solver with the tolerance as its skin), so it scales
+    like a simulation step and runs on the model's device.
+    """
+    from .solver import Solver
+
+    probe = Solver(model, skin=max(float(gap_tolerance), 1e-12), damping=0.0, use_graph=False)
+    probe_state = state.clone()
+    probe_state.neighbour_list_valid = False
+    probe.prepare(probe_state)
+    pairs = probe.candidate_pairs(probe_state)
+    x = state.particle_x.numpy()
+    r = model.particle_radius.numpy()
+    gap = np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1) - r[pairs[:, 0]] - r[pairs[:, 1]]
+    pairs = pairs[gap <= gap_tolerance]
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+    return pairs[order]
+
+
+def install_bonds(
+    model: Model, state: State, bond_model: BondModel, seed: int = 0, pairs=None, classes=None
+) -> Bonds:
+    """Bond the touching pairs of ``state`` and attach the bond list to ``model`` and ``state``.
+
+    Args:
+        model, state: the scene and the packed configuration to bond.
+        bond_model: bond parameters (:class:`~warpdem.bond_params.BondModel`); its gap tolerance picks the
+            pairs unless ``pairs`` is given.
+        seed: seed of the 3 % random variation of strengths and modulus (reproducible).
+        pairs: optional (k, 2) particle pairs to bond instead of the touching ones.
+        classes: optional (k,) contact classes instead of the phase-based ones.
+
+    Returns:
+        The :class:`Bonds`; also set as ``model.bonds`` (with ``model.features.bonds`` on), and the
+        bond state arrays are added to ``state`` (all bonds intact, no force).
+    """
+    if getattr(model, "bonds", None) is not None:
+        raise ValueError("install_bonds: this model already has bonds; build a new model to re-bond")
+    if pairs is None:
+        pairs = find_bond_pairs(model, state, bond_model.bond_gap_tolerance)
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if len(pairs) == 0:
+        raise ValueError("install_bonds: no pair to bond (no particles within the gap tolerance)")
+    swap = pairs[:, 0] > pairs[:, 1]
+    pairs[swap] = pairs[swap][:, ::-1]
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+    pairs = pairs[order]
+    n_particles = model.particle_count
+    bad = (pairs < 0) | (pairs >= n_particles)
+    if np.any(bad) or np.any(pairs[:, 0] == pairs[:, 1]):
+        raise ValueError(f"install_bonds: pairs must be distinct particle indices in [0, {n_particles - 1}]")
+    body = model.particle_body.numpy()
+    if np.any(body[pairs[:, 0]] == body[pairs[:, 1]]):
+        raise ValueError("install_bonds: a pair joins two pebbles of the same clump (a rigid body)")
+    phase = model.particle_phase.numpy()
+    if classes is None:
+        classes = classify_pairs(phase[pairs[:, 0]], phase[pairs[:, 1]])
+    else:
+        classes = np.asarray(classes, dtype=np.int32)[order]
+    radius = model.particle_radius.numpy()
+    ra = radius[pairs[:, 0]]
+    rb = radius[pairs[:, 1]]
+    x = state.particle_x.numpy()
+    overlap0 = ra + rb - np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
+    geometry = bond_model.geometry(ra, rb)
+    kn, ks = bond_model.stiffness(ra, rb, classes)
+    tensile, compressive, cohesion = bond_model.strengths(classes)
+    rng = np.random.default_rng(seed)
+    strength_factor, modulus_factor = bond_model.random_factors(len(pairs), rng)
+    counts = np.bincount(pairs[:, 0], minlength=n_particles)
+    row_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+    column = np.lexsort((np.arange(len(pairs)), pairs[:, 1])).astype(np.int32)  # by j, then bond index
+    column_counts = np.bincount(pairs[:, 1], minlength=n_particles)
+    column_offsets = np.concatenate([[0], np.cumsum(column_counts)]).astype(np.int32)
+    dev = model.device
+
+    def arr(values, dtype):
+        return wp.array(np.ascontiguousarray(values), dtype=dtype, device=dev)
+
+    bonds = Bonds(
+        count=len(pairs),
+        bond_model=bond_model,
+        seed=int(seed),
+        i=arr(pairs[:, 0], wp.int32),
+        j=arr(pairs[:, 1], wp.int32),
+        contact_class=arr(classes, wp.int32),
+        kn=arr(kn * modulus_factor, wp.float64),
+        ks=arr(ks * modulus_factor, wp.float64),
+        radius=arr(geometry.radius, wp.float64),
+        area=arr(geometry.area, wp.float64),
+        inertia=arr(geometry.inertia, wp.float64),
+        polar=arr(geometry.polar, wp.float64),
+        tensile=arr(np.broadcast_to(tensile, len(pairs)) * strength_factor, wp.float64),
+        compressive=arr(np.broadcast_to(compressive, len(pairs)) * strength_factor, wp.float64),
+        cohesion=arr(np.broadcast_to(cohesion, len(pairs)) * strength_factor, wp.float64),
+        overlap0=arr(overlap0, wp.float64),
+        residual_allowed=arr((classes == int(ContactClass.MORTAR)).astype(np.int32), wp.int32),
+        row_offsets=arr(row_offsets, wp.int32),
+        column_offsets=arr(column_offsets, wp.int32),
+        column=arr(column, wp.int32),
+    )
+    model.bonds = bonds
+    model.features = dataclasses.replace(model.features, bonds=True)
+    state.add_bond_arrays()
+    return bonds
+
+
+def bond_struct(bonds: Bonds, state: State) -> BondArrays:
+    """The Warp struct the bond kernels take, bound to ``state``'s bond arrays."""
+    s = BondArrays()
+    s.count = bonds.count
+    for name in (
+        "i",
+        "j",
+        "contact_class",
+        "kn",
+        "ks",
+        "radius",
+        "area",
+        "inertia",
+        "polar",
+        "tensile",
+        "compressive",
+        "cohesion",
+        "overlap0",
+        "residual_allowed",
+    ):
+        setattr(s, name, getattr(bonds, name))
+    bm = bonds.bond_model
+    s.tan_phi = float(bm.tan_friction)
+    s.residual_exponent = float(bm.residual_exponent)
+    s.removal_fraction = float(bm.residual_removal_fraction)
+    s.status = state.bond_status
+    s.shear = state.bond_shear
+    s.bending = state.bond_bending
+    s.twisting = state.bond_twisting
+    s.opening_at_failure = state.bond_opening_at_failure
+    s.opening_max = state.bond_opening_max
+    s.force_at_max = state.bond_force_at_max
+    return s
