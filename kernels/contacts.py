@@ -97,7 +97,8 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
     walls_on = features.walls
     track_energy = features.track_energy
     deterministic = features.deterministic
-    module = f"warpdem_contacts_c{int(clumps)}b{int(bonds_on)}w{int(walls_on)}e{int(track_energy)}x{int(deterministic)}"
+    flags = f"c{int(clumps)}b{int(bonds_on)}w{int(walls_on)}e{int(track_energy)}x{int(deterministic)}"
+    module = f"warpdem_contacts_{flags}"
 
     def pair_contact_forces(
         pairs: PairArrays,
