@@ -153,10 +153,11 @@ def test_radius_rules_and_multiplier():
 
 
 def test_gap_tolerance():
-    d = np.array([2.0e-3, 2.0e-3 + 1e-9, 2.0e-3 + 2e-6, 1.9e-3])
-    np.testing.assert_array_equal(BOND_CA.gap_is_bonded(d, 1e-3, 1e-3), [True, False, False, True])
+    # Default tolerance 1e-8 m: rounding-level gaps bond, a 2e-8 m gap does not.
+    d = np.array([2.0e-3, 2.0e-3 + 1e-9, 2.0e-3 + 2e-8, 2.0e-3 + 2e-6, 1.9e-3])
+    np.testing.assert_array_equal(BOND_CA.gap_is_bonded(d, 1e-3, 1e-3), [True, True, False, False, True])
     loose = dataclasses.replace(BOND_CA, bond_gap_tolerance=1e-6)
-    np.testing.assert_array_equal(loose.gap_is_bonded(d, 1e-3, 1e-3), [True, True, False, True])
+    np.testing.assert_array_equal(loose.gap_is_bonded(d, 1e-3, 1e-3), [True, True, True, False, True])
 
 
 def test_closed_forms_with_an_aggregate_ball():

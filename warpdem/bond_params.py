@@ -170,9 +170,10 @@ class BondModel:
         wall_strength_factor: > 0; platen bonds (tension test) get this times the mortar strengths.
         wall_stiffness_factor: > 0; platen bonds get this times the mortar bond stiffnesses.
         bond_gap_tolerance: [m], >= 0. At bonding, a pair is bonded when its gap
-            (distance - R_A - R_B) is <= this value. The default 0.0 bonds exactly the pairs that
-            touch or overlap (MODEL.md §7, "bond every touching pair"); a small positive value
-            (e.g. 1e-6 · R) also bonds pairs that a packing left a hair apart.
+            (distance - R_A - R_B) is <= this value. The default 1e-8 m (1e-5 of a mortar radius)
+            bonds the pairs that touch or overlap (MODEL.md §7, "bond every touching pair")
+            including those that floating-point rounding leaves a hair apart (measured: an exact
+            touching lattice bonded only half its pairs with 0.0).
     """
 
     youngs_modulus: float
@@ -193,7 +194,7 @@ class BondModel:
     residual_shear_cap: str = "cohesion"
     wall_strength_factor: float = 100.0
     wall_stiffness_factor: float = 10.0
-    bond_gap_tolerance: float = 0.0
+    bond_gap_tolerance: float = 1.0e-8
 
     def __post_init__(self):
         pos = dict(low=0.0, low_inclusive=False)
