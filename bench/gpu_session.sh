@@ -21,3 +21,4 @@ fi
 echo "== bench"
 timeout 300 python bench/bench_engine.py --device cuda --bodies 40000 1000000 --profile | tee "$out/bench_engine_cuda.jsonl"
 timeout 120 python bench/bench_engine.py --device cuda --bodies 40000 1000000 --deterministic | tee -a "$out/bench_engine_cuda.jsonl"
+timeout 200 python bench/bench_bonded.py --device cuda --particles 40000 1000000 | tee "$out/bench_bonded_cuda.jsonl"
