@@ -11,6 +11,8 @@ See README.md and docs/ for the physics, the verification cases and the benchmar
 
 __version__ = "0.1.0"
 
+from .bond_params import BOND_CA, BOND_CB, BondModel, ContactClass  # noqa: E402
+from .bonds import Bonds, install_bonds  # noqa: E402
 from .builder import ModelBuilder  # noqa: E402
 from .materials import AGGREGATE_BASALT, MORTAR_CA, MORTAR_CB, Material  # noqa: E402
 from .model import Model, Phase, State, WallKind  # noqa: E402
@@ -18,6 +20,12 @@ from .solver import SimulationError, Solver, SolverOptions  # noqa: E402
 
 __all__ = [
     "AGGREGATE_BASALT",
+    "BOND_CA",
+    "BOND_CB",
+    "BondModel",
+    "Bonds",
+    "ContactClass",
+    "install_bonds",
     "MORTAR_CA",
     "MORTAR_CB",
     "Material",
