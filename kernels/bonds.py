@@ -205,11 +205,14 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
                 else:
                     events.overflow[0] = 1
                 if mode == MODE_TENSION and bonds.residual_allowed[b] == 1:
-                    # Eq. 8-11: enter the residual state at the opening reached now (bending included
-                    # through the failure test); the force that step is the intact one.
+                    # Eq. 8-11: enter the residual state at the opening reached now; the force that step
+                    # is the intact one. [choice] A failure driven by bending can happen at a small or
+                    # negative opening: delta_p is at least the pure-tension threshold sigma_t / k_n, so
+                    # the power law stays finite and never pulls while the pair is still closed.
+                    delta_p = wp.max(opening, bonds.tensile[b] / kn)
                     bonds.status[b] = BOND_RESIDUAL
-                    bonds.opening_at_failure[b] = opening
-                    bonds.opening_max[b] = opening
+                    bonds.opening_at_failure[b] = delta_p
+                    bonds.opening_max[b] = delta_p
                     bonds.force_at_max[b] = area * bonds.tensile[b]
                 else:
                     bonds.status[b] = BOND_BROKEN
@@ -236,6 +239,14 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
             magnitude = wp.length(shear)
             if magnitude > cap:
                 shear = shear * (cap / magnitude)
+            # [choice] The moments are capped by the same residual capacity at the periphery: bending
+            # |M_b| <= |F_im| I / (A R) (sigma = F_im / A), twisting |M_t| <= (c / sigma_t) |F_im| J / (A R).
+            bending_cap = wp.abs(force_at_max) * inertia / (area * radius)
+            bending_magnitude = wp.length(bending)
+            if bending_magnitude > bending_cap:
+                bending = bending * (bending_cap / bending_magnitude)
+            twisting_cap = cap * polar / (area * radius)
+            twisting = wp.clamp(twisting, -twisting_cap, twisting_cap)
             if wp.abs(force_at_max) < bonds.removal_fraction * area * sigma_t:
                 bonds.status[b] = BOND_BROKEN  # [choice] the residual bond is removed: linear contact
 

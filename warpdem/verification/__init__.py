@@ -6,6 +6,7 @@ and the pytest suite both run them.
 
 from __future__ import annotations
 
+from .bond import BOND_CASES
 from .clump_inertia import case_clump_inertia
 from .core import Check
 from .engine import (
@@ -29,6 +30,7 @@ CASES = {
     "clump-torque-free": case_clump_torque_free,
     "local-damping": case_local_damping,
     "timestep-blowup": case_timestep_blowup,
+    **BOND_CASES,
 }
 
 __all__ = ["CASES", "Check"]

@@ -1,0 +1,92 @@
+"""Bonds inside the engine: installation, exclusion from linear contacts, deterministic sums, resume."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from warpdem import MORTAR_CA, ModelBuilder, Phase, Solver
+from warpdem.bond_params import BOND_CA, ContactClass
+from warpdem.bonds import install_bonds
+from warpdem.record import load_checkpoint, save_checkpoint
+
+R = 1.33e-3
+
+
+def _bonded_block(device, side=5, speed=0.05, seed=0):
+    """A touching cubic lattice of mortar spheres with two aggregate ones, all touching pairs bonded,
+    random velocities large enough to break some bonds within a few hundred steps."""
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    positions = (grid + 0.5) * 2.0 * R
+    rng = np.random.default_rng(seed)
+    builder = ModelBuilder()
+    mortar = builder.add_material(MORTAR_CA)
+    phases = np.full(len(positions), Phase.MORTAR)
+    phases[[0, len(positions) // 2]] = Phase.FINE_AGGREGATE
+    for p, v, phase in zip(positions, rng.normal(0, speed, positions.shape), phases, strict=True):
+        builder.add_sphere(p, R, mortar, velocity=v, phase=int(phase))
+    model = builder.finalize(device)
+    state = model.state()
+    install_bonds(model, state, BOND_CA, seed=seed)
+    return model, state
+
+
+def test_install_bonds_all_touching_pairs_with_classes(device):
+    model, state = _bonded_block(device, side=4)
+    bonds = model.bonds
+    assert bonds.count == 3 * 4 * 4 * 3  # lattice neighbours along three axes
+    i, j = bonds.i.numpy(), bonds.j.numpy()
+    assert np.all(i < j) and np.all(np.diff(i) >= 0)  # sorted rows
+    counts = bonds.class_counts()
+    assert counts["ITZ"] > 0 and counts["MORTAR"] > 0 and counts["WALL"] == 0
+    # Random variation: seeded, CV about 3 %, mean about the mortar/ITZ value.
+    tensile = bonds.tensile.numpy()[bonds.contact_class.numpy() == ContactClass.MORTAR]
+    assert abs(tensile.mean() / BOND_CA.tensile_strength - 1) < 0.02
+    with pytest.raises(ValueError, match="already has bonds"):
+        install_bonds(model, state, BOND_CA)
+
+
+def test_bonded_pairs_are_not_linear_contacts_until_broken(device):
+    model, state = _bonded_block(device, speed=0.2)
+    solver = Solver(model, damping=0.0)
+    solver.advance(state, 400)
+    counts = solver.bond_counts(state)
+    events = solver.crack_events()
+    assert counts["broken"] + counts["residual"] == len(events["bond"]) > 0  # one event per failure
+    assert len(np.unique(events["bond"])) == len(events["bond"])
+    # Pairs whose bond holds carry no linear-contact shear history (the contact kernel skips them).
+    pair_bond = state.pair_bond.numpy()[: state.pair_count]
+    status = state.bond_status.numpy()
+    held = (pair_bond >= 0) & (status[np.maximum(pair_bond, 0)] != 2)
+    assert np.all(state.pair_shear.numpy()[: state.pair_count][held] == 0.0)
+
+
+def test_deterministic_bond_sums_agree_and_repeat(device):
+    runs = {}
+    for deterministic in (False, True, True):
+        model, state = _bonded_block(device, speed=0.2)
+        Solver(model, damping=0.0, deterministic=deterministic).advance(state, 300)
+        runs.setdefault(deterministic, []).append((state.body_q.numpy(), state.bond_status.numpy()))
+    ((fast_q, fast_status),) = runs[False]
+    (q1, s1), (q2, s2) = runs[True]
+    np.testing.assert_array_equal(q1, q2)
+    np.testing.assert_array_equal(s1, s2)
+    np.testing.assert_array_equal(s1, fast_status)
+    np.testing.assert_allclose(q1, fast_q, rtol=0, atol=1e-12)
+
+
+def test_checkpoint_with_bonds_resumes_bit_identically(device, tmp_path):
+    model, state = _bonded_block(device, speed=0.2)
+    solver = Solver(model, damping=0.0)
+    solver.advance(state, 200)
+    path = tmp_path / "bonded.h5"
+    save_checkpoint(path, model, state, solver.options)
+    solver.advance(state, 200)
+    model2, state2, options = load_checkpoint(path, device=device)
+    assert model2.bonds.count == model.bonds.count
+    assert dataclasses.asdict(model2.bonds.bond_model) == dataclasses.asdict(model.bonds.bond_model)
+    Solver(model2, **options).advance(state2, 200)
+    for name in ("body_q", "body_v", "bond_status", "bond_shear", "bond_force_at_max", "pair_shear"):
+        np.testing.assert_array_equal(
+            getattr(state2, name).numpy(), getattr(state, name).numpy(), err_msg=name
+        )
