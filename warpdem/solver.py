@@ -188,6 +188,9 @@ class Solver:
         self._bond_status_placeholder = wp.zeros(1, dtype=wp.int32, device=dev)
         self._events = self._allocate_events(max(256, count // 100) if bonds is not None else 1)
         self._event_chunks: list[dict] = []
+        #: (step, intact, residual, broken) after every block; the failures of every single step
+        #: follow from crack_events()["step"].
+        self.bond_history: list[tuple[int, int, int, int]] = []
 
     def _allocate_events(self, capacity: int) -> CrackEvents:
         dev = self.device
@@ -354,6 +357,8 @@ class Solver:
             self._restore(state)
         if self.features.bonds:
             self._drain_events()
+            counts = self.bond_counts(state)
+            self.bond_history.append((state.step, counts["intact"], counts["residual"], counts["broken"]))
         self._check_block(state, n)
 
     def _capture_block(self, state: State, n: int, estimate: bool):
