@@ -21,5 +21,5 @@ if [ -d .gpu_wheels ]; then
 fi
 WARPDEM_TEST_DEVICE=cuda timeout 60 python -m pytest -q tests/test_engine.py -k "deterministic or grows or kinematic" -p no:cacheprovider 2>&1 | tail -4
 echo "== bench bonded + deterministic engine"
-timeout 60 python bench/bench_bonded.py --device cuda --particles 40000 1000000 | tee "$out/bench_bonded_cuda.jsonl"
+timeout 60 python bench/bench_bonds.py --device cuda --particles 40000 1000000 | tee "$out/bench_bonds_cuda.jsonl"
 timeout 40 python bench/bench_engine.py --device cuda --bodies 40000 --deterministic | tee -a "$out/bench_engine_cuda.jsonl"

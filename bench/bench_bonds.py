@@ -1,7 +1,9 @@
-"""Bonded-block benchmark: mortar spheres on a touching cubic lattice, every touching pair bonded
-(modified parallel bonds, Group CA), random small velocities; one JSON line per case.
+"""Bonded-block benchmark: mortar spheres on a touching FCC lattice with ~3.8 bonds per particle (the
+concrete specimen's density of bonds; 12 neighbours per site, a seeded random 63 % of the touching
+pairs bonded), modified parallel bonds of Group CA, under slow tension: the bottom layer is fixed and
+the top layer moves up at 0.25 mm/s (the paper's platen speed). One JSON line per case.
 
-    python bench/bench_bonded.py [--device cuda] [--particles 40000 1000000] [--steps 1000]
+    python bench/bench_bonds.py [--device cuda] [--particles 40000 1000000] [--steps 1000]
 
 Each line: device, particles, bonds, contacts, steps, us_per_step, particle_steps_per_s, bonds broken.
 """
@@ -16,24 +18,41 @@ import numpy as np
 import warp as wp
 
 
-def bonded_block(particles: int, device: str, seed: int = 0):
+def bonded_block(particles: int, device: str, seed: int = 0, bonds_per_particle: float = 3.8):
+    """The FCC block (z up), its bottom layer fixed and top layer pulled; returns (model, state)."""
     from warpdem import MORTAR_CA, ModelBuilder, Phase
     from warpdem.bond_params import BOND_CA
-    from warpdem.bonds import install_bonds
+    from warpdem.bonds import find_bond_pairs, install_bonds
 
     r = 1.33e-3
-    side = max(2, round(particles ** (1.0 / 3.0)))
-    grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3)
-    positions = (grid + 0.5) * 2.0 * r
-    rng = np.random.default_rng(seed)
+    a = 2.0 * np.sqrt(2.0) * r  # FCC cube edge for touching spheres
+    cells = max(2, round((particles / 4.0) ** (1.0 / 3.0)))
+    corner = np.stack(np.meshgrid(*[np.arange(cells)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])
+    positions = ((corner[:, None, :] + basis[None]) * a).reshape(-1, 3)
+    z = positions[:, 2]
+    bottom = z < z.min() + 0.25 * a
+    top = z > z.max() - 0.25 * a
     builder = ModelBuilder()
     mortar = builder.add_material(MORTAR_CA)
-    builder.add_spheres(
-        positions, r, mortar, velocities=rng.normal(0.0, 1e-3, positions.shape), phase=Phase.MORTAR
-    )
+    speed = 2.5e-4  # m/s
+    for group, velocity in ((~(bottom | top), 0.0), (bottom, 0.0), (top, speed)):
+        v = np.zeros((int(group.sum()), 3))
+        v[:, 2] = velocity
+        builder.add_spheres(
+            positions[group],
+            r,
+            mortar,
+            velocities=v,
+            phase=Phase.MORTAR,
+            kinematic=not np.array_equal(group, ~(bottom | top)),
+        )
     model = builder.finalize(device)
     state = model.state()
-    install_bonds(model, state, BOND_CA, seed=seed)
+    pairs = find_bond_pairs(model, state, BOND_CA.bond_gap_tolerance)
+    rng = np.random.default_rng(seed)
+    keep = rng.random(len(pairs)) < bonds_per_particle * model.particle_count / len(pairs)
+    install_bonds(model, state, BOND_CA, seed=seed, pairs=pairs[keep])
     return model, state
 
 
@@ -52,10 +71,11 @@ def run_case(device: str, particles: int, steps: int, warmup: int, deterministic
     seconds = time.perf_counter() - t0
     dev = wp.get_device(device)
     return {
-        "bench": "bonded-block",
+        "bench": "bonds-block-tension",
         "device": dev.name if dev.is_cuda else "cpu",
         "particles": model.particle_count,
         "bonds": model.bonds.count,
+        "bonds_per_particle": model.bonds.count / model.particle_count,
         "contacts": solver.contact_count(state),
         "precision": "float64",
         "deterministic": deterministic,
