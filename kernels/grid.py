@@ -170,3 +170,50 @@ def make_grid_kernels(features: Features) -> SimpleNamespace:
         )
     }
     return SimpleNamespace(**kernels)
+
+
+# -- exclusive scan without temporary allocations ------------------------------------------------------
+# wp.utils.array_scan allocates scratch memory, which a CUDA conditional graph node (the neighbour
+# rebuild inside a captured block) may not contain. Rebuilds are rare, so a simple three-pass scan in
+# fixed chunks is fast enough, deterministic, and runs unchanged on the CPU.
+SCAN_CHUNK = 256
+
+
+@wp.kernel(enable_backward=False)
+def scan_chunk_sums(values: wp.array(dtype=wp.int32), count: int, chunk_sums: wp.array(dtype=wp.int32)):
+    """Sum of each chunk of SCAN_CHUNK values."""
+    c = wp.tid()
+    start = c * SCAN_CHUNK
+    end = wp.min(start + SCAN_CHUNK, count)
+    total = int(0)
+    for k in range(start, end):
+        total += values[k]
+    chunk_sums[c] = total
+
+
+@wp.kernel(enable_backward=False)
+def scan_chunk_offsets(chunk_sums: wp.array(dtype=wp.int32), chunks: int):
+    """Exclusive scan of the chunk sums in place, by one thread (a few thousand chunks at most)."""
+    running = int(0)
+    for c in range(chunks):
+        value = chunk_sums[c]
+        chunk_sums[c] = running
+        running += value
+
+
+@wp.kernel(enable_backward=False)
+def scan_chunks(
+    values: wp.array(dtype=wp.int32),
+    count: int,
+    chunk_offsets: wp.array(dtype=wp.int32),
+    out: wp.array(dtype=wp.int32),
+):
+    """Exclusive scan inside each chunk, starting from the chunk's offset."""
+    c = wp.tid()
+    start = c * SCAN_CHUNK
+    end = wp.min(start + SCAN_CHUNK, count)
+    running = chunk_offsets[c]
+    for k in range(start, end):
+        value = values[k]
+        out[k] = running
+        running += value

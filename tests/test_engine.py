@@ -151,7 +151,8 @@ def test_pair_buffer_grows_and_the_block_is_redone_identically(device):
     model, small = scene(8)
     _, large = scene(100_000)
     for state in (small, large):
-        Solver(model, steps_per_block=50).advance(state, 200)
+        # Deterministic sums: on CUDA atomics alone would make the two runs differ in the last bits.
+        Solver(model, steps_per_block=50, deterministic=True).advance(state, 200)
     assert small.pair_capacity > 8
     np.testing.assert_array_equal(small.body_q.numpy(), large.body_q.numpy())
     np.testing.assert_array_equal(small.body_v.numpy(), large.body_v.numpy())

@@ -26,7 +26,13 @@ from warpdem.kernels.arrays import BodyArrays, PairArrays, ParticleArrays, WallA
 from warpdem.kernels.bodies import NO_BAD_BODY, make_body_kernels
 from warpdem.kernels.bonds import CrackEvents, make_bond_kernels
 from warpdem.kernels.contacts import make_contact_kernels
-from warpdem.kernels.grid import make_grid_kernels
+from warpdem.kernels.grid import (
+    SCAN_CHUNK,
+    make_grid_kernels,
+    scan_chunk_offsets,
+    scan_chunk_sums,
+    scan_chunks,
+)
 
 from .bonds import bond_struct
 from .model import Model, State
@@ -153,6 +159,8 @@ class Solver:
         self._columns_built_for = None
         self._bound_key = None
         self._bound = None
+        # Chunk sums of the allocation-free scan, sized for the largest scan (particles + 1).
+        self._scan_sums = wp.zeros((n + 1 + SCAN_CHUNK - 1) // SCAN_CHUNK + 1, dtype=wp.int32, device=dev)
         self.graph_error: str | None = None  # why graph capture was switched off, if it was
         # Deterministic mode: per-pair results, the pair list transposed by second particle, and (clumps)
         # per-particle sums; elsewhere one-element placeholders stand in for the unused kernel arguments.
@@ -382,6 +390,16 @@ class Solver:
             self.use_graph = False
             self.graph_error = f"{type(exc).__name__}: {exc}"
             return None
+
+    def _exclusive_scan(self, values: wp.array, out: wp.array) -> None:
+        """out[k] = sum(values[:k]) without scratch allocations (capturable in a conditional node)."""
+        count = values.shape[0]
+        chunks = (count + SCAN_CHUNK - 1) // SCAN_CHUNK
+        if self._scan_sums is None or self._scan_sums.shape[0] < chunks:
+            self._scan_sums = wp.zeros(chunks, dtype=wp.int32, device=self.device)
+        wp.launch(scan_chunk_sums, chunks, [values, count, self._scan_sums], device=self.device)
+        wp.launch(scan_chunk_offsets, 1, [self._scan_sums, chunks], device=self.device)
+        wp.launch(scan_chunks, chunks, [values, count, self._scan_sums, out], device=self.device)
 
     def _bond_lookup_arrays(self) -> tuple:
         """fill_candidates' view of the bond rows (placeholders without bonds)."""
@@ -724,7 +742,7 @@ class Solver:
             [self.grid.id, bound.particles, m.radius_max, self.skin, self.candidate_counts],
             device=dev,
         )
-        wp.utils.array_scan(self.candidate_counts, state.pair_offsets, inclusive=False)
+        self._exclusive_scan(self.candidate_counts, state.pair_offsets)
         wp.launch(
             kg.fill_candidates,
             m.particle_count,
@@ -756,7 +774,7 @@ class Solver:
         self.column_fill.zero_()
         pairs = self._bind(state).pairs
         wp.launch(kg.count_columns, state.pair_capacity, [pairs, self.column_counts], device=dev)
-        wp.utils.array_scan(self.column_counts, self.column_offsets, inclusive=False)
+        self._exclusive_scan(self.column_counts, self.column_offsets)
         wp.launch(
             kg.fill_columns,
             state.pair_capacity,
