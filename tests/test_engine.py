@@ -240,3 +240,21 @@ def test_deterministic_runs_are_bit_identical(device):
         runs.append((state.body_q.numpy(), state.body_v.numpy(), state.pair_shear.numpy()))
     for a, b in zip(*runs, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_host_decided_rebuilds_match_the_conditional_graph(device):
+    """Where a device refuses the rebuild inside a conditional graph node (seen on an H100), blocks are
+    captured without it and redone directly when a particle leaves its skin: same trajectory."""
+    from warpdem.scenes import granular_column
+
+    results = []
+    for in_graph in (True, False):
+        model = granular_column(200, clump_fraction=0.2, seed=5, spacing_factor=1.1).finalize(device)
+        state = model.state()
+        solver = Solver(model, skin=2e-6, deterministic=True, steps_per_block=25)
+        solver.rebuild_in_graph = in_graph
+        solver.advance(state, 400)
+        assert solver.use_graph and solver.rebuild_count > 3  # the scene does rebuild inside blocks
+        results.append((state.body_q.numpy(), state.body_v.numpy(), state.pair_shear.numpy()))
+    for a, b in zip(*results, strict=True):
+        np.testing.assert_array_equal(a, b)

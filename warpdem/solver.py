@@ -162,6 +162,9 @@ class Solver:
         # Chunk sums of the allocation-free scan, sized for the largest scan (particles + 1).
         self._scan_sums = wp.zeros((n + 1 + SCAN_CHUNK - 1) // SCAN_CHUNK + 1, dtype=wp.int32, device=dev)
         self.graph_error: str | None = None  # why graph capture was switched off, if it was
+        #: True: the neighbour rebuild is a conditional node of the block graph; False: the host decides
+        #: between blocks (set automatically when the device refuses the conditional node).
+        self.rebuild_in_graph = True
         # Deterministic mode: per-pair results, the pair list transposed by second particle, and (clumps)
         # per-particle sums; elsewhere one-element placeholders stand in for the unused kernel arguments.
         det = self.features.deterministic
@@ -351,8 +354,10 @@ class Solver:
                     if graph is not None:
                         self._graphs = {k: g for k, g in self._graphs.items() if k[0] == key[0]}
                         self._graphs[key] = graph
-                if graph is not None:
+                if graph is not None and self.rebuild_in_graph:
                     wp.capture_launch(graph)
+                elif graph is not None:
+                    self._launch_without_conditional(state, graph, n, estimate)
                 else:
                     self._block(state, n, estimate)
             else:
@@ -369,27 +374,64 @@ class Solver:
             self.bond_history.append((state.step, counts["intact"], counts["residual"], counts["broken"]))
         self._check_block(state, n)
 
-    def _capture_block(self, state: State, n: int, estimate: bool):
-        """Capture a block as a graph; on failure warn, switch graphs off and return None.
+    def _capturing(self) -> bool:
+        """Whether a graph capture is being recorded on this solver's device now."""
+        if self.device.is_cuda:
+            return self.device.captures.get(self.device.stream) is not None
+        return wp._src.context._get_apic_capture_for_device(self.device) is not None
 
-        Only this solver's three kernel modules are loaded before capture (loading modules is not
-        allowed while capturing, and ``force_module_load`` would compile every module in the process).
+    def _launch_without_conditional(self, state: State, graph, n: int, estimate: bool) -> None:
+        """Graph mode for devices that refuse the rebuild inside a conditional node: the host rebuilds
+        between blocks, and a block whose particles left their skin is redone without the graph.
+
+        A rebuild requested by the previous block's last step is done first. If the flag rises inside
+        the block, the steps after it may have missed contacts, so the block is run again from its
+        snapshot with direct launches (which rebuild where needed). Quasi-static runs rebuild rarely, so
+        almost every block runs as one graph launch.
         """
-        try:
-            for kernels in (self.body_kernels, self.contact_kernels, self.grid_kernels):
+        if int(self.rebuild_flag.numpy()[0]):
+            self._rebuild(state)
+            self._snapshot.assign(state)
+        wp.capture_launch(graph)
+        if int(self.rebuild_flag.numpy()[0]):
+            self._restore(state)
+            self.overflow_flag.zero_()
+            if self.features.bonds:
+                self._events.count.zero_()
+                self._events.overflow.zero_()
+            self._block(state, n, estimate)
+
+    def _capture_block(self, state: State, n: int, estimate: bool):
+        """Capture a block as a graph, with the neighbour rebuild as a conditional node; if the device
+        refuses that, capture it without the rebuild (see :meth:`_launch_without_conditional`); if
+        capture fails altogether, warn, switch graphs off and return None.
+
+        Only this solver's kernel modules are loaded before capture (loading modules is not allowed
+        while capturing, and ``force_module_load`` would compile every module in the process).
+        """
+        for kernels in (self.body_kernels, self.contact_kernels, self.grid_kernels, self.bond_kernels):
+            if kernels is not None:
                 next(iter(vars(kernels).values())).module.load(self.device)
-            with wp.ScopedCapture(self.device, force_module_load=False) as capture:
-                self._block(state, n, estimate)
-            return capture.graph
-        except Exception as exc:  # a driver without conditional nodes, an unsupported operation, ...
-            warnings.warn(
-                f"warpdem: graph capture failed on {self.device} ({exc}); running without graphs",
-                RuntimeWarning,
-                stacklevel=3,
-            )
-            self.use_graph = False
-            self.graph_error = f"{type(exc).__name__}: {exc}"
-            return None
+        while True:
+            try:
+                with wp.ScopedCapture(self.device, force_module_load=False) as capture:
+                    self._block(state, n, estimate)
+                return capture.graph
+            except Exception as exc:  # conditional nodes unsupported, an allocation inside one, ...
+                if self.rebuild_in_graph:
+                    # Measured on an H100 (warp 1.19): "Conditional body graph contains an unsupported
+                    # operation (memory allocation)". Retry with the rebuild decided by the host.
+                    self.rebuild_in_graph = False
+                    self.graph_error = f"{type(exc).__name__}: {exc}"
+                    continue
+                warnings.warn(
+                    f"warpdem: graph capture failed on {self.device} ({exc}); running without graphs",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
+                self.use_graph = False
+                self.graph_error = f"{type(exc).__name__}: {exc}"
+                return None
 
     def _exclusive_scan(self, values: wp.array, out: wp.array) -> None:
         """out[k] = sum(values[:k]) without scratch allocations (capturable in a conditional node)."""
@@ -509,7 +551,8 @@ class Solver:
         kc = self.contact_kernels
         bound = self._bind(state)
         # The flag was raised by the previous step's integration (or by prepare()).
-        wp.capture_if(self.rebuild_flag, on_true=lambda: self._rebuild(state))
+        if self.rebuild_in_graph or not self._capturing():
+            wp.capture_if(self.rebuild_flag, on_true=lambda: self._rebuild(state))
         gravity = wp.vec3d(*m.gravity)
         wp.launch(
             kb.clear_forces,
