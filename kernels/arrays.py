@@ -56,3 +56,4 @@ class WallArrays:
     poisson_ratio: wp.array(dtype=wp.float64)
     friction: wp.array(dtype=wp.float64)
     shear: wp.array(dtype=wp.vec3d)  # [particle * count + wall], force on the wall [N]
+    near: wp.array(dtype=wp.int32)  # per particle: 1 if within the skin of a wall at the last rebuild

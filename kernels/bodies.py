@@ -156,15 +156,22 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         clock_time: wp.array(dtype=wp.float64),
         clock_step: wp.array(dtype=wp.int64),
         wall_point: wp.array(dtype=wp.vec3d),
+        wall_point_at_build: wp.array(dtype=wp.vec3d),
+        half_skin: wp.float64,
+        rebuild: wp.array(dtype=wp.int32),
     ):
-        """End of step: advance time, step count and the prescribed walls (one thread per wall)."""
+        """End of step: advance time, step count and the prescribed walls (one thread per wall); a wall
+        that has moved half the skin since the last rebuild asks for the next one (near-wall lists)."""
         w = wp.tid()
         dt = dt_array[0]
         if w == 0:
             clock_time[0] = clock_time[0] + dt
             clock_step[0] = clock_step[0] + wp.int64(1)
         if wp.static(moving_walls):
-            wall_point[w] = wall_point[w] + wall_velocity[w] * dt
+            point = wall_point[w] + wall_velocity[w] * dt
+            wall_point[w] = point
+            if wp.length(point - wall_point_at_build[w]) > half_skin:
+                rebuild[0] = 1
 
     def update_particle_positions(
         particle_body: wp.array(dtype=wp.int32),

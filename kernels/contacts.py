@@ -181,6 +181,8 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         particle for :func:`gather_body_forces` (deterministic with clumps).
         """
         p = wp.tid()
+        if walls.near[p] == 0:
+            return  # farther than the skin from every wall at the last rebuild: cannot touch one yet
         x = particles.x[p]
         r = particles.radius[p]
         b = p
@@ -328,6 +330,8 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
     ):
         """Wall contacts' share of each body's stiffness (see :func:`pair_stiffness`)."""
         p = wp.tid()
+        if walls.near[p] == 0:
+            return
         x = particles.x[p]
         r = particles.radius[p]
         b = p
@@ -340,6 +344,22 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
                 arm = c - bodies.q[b]
                 wp.atomic_add(body_translational_stiffness, b, kn + ks)
                 wp.atomic_add(body_rotational_stiffness, b, (kn + ks) * wp.dot(arm, arm))
+
+    def mark_near_walls(walls: WallArrays, particles: ParticleArrays, skin: wp.float64):
+        """At a rebuild: which particles are within the skin of some wall. The others skip the wall
+        kernel until the next rebuild (particles move < skin/2 and walls < skin/2 in between, so their
+        gap cannot close), and lose any wall shear history (they are not touching)."""
+        p = wp.tid()
+        x = particles.x[p]
+        r = particles.radius[p]
+        near = int(0)
+        for w in range(walls.count):
+            overlap, n, c = wall_geometry(walls, w, x, r)
+            if overlap > -skin:
+                near = 1
+            else:
+                walls.shear[p * walls.count + w] = wp.vec3d(ZERO, ZERO, ZERO)
+        walls.near[p] = near
 
     def count_touching_pairs(
         pairs: PairArrays, particles: ParticleArrays, touching: wp.array(dtype=wp.int32)
@@ -362,6 +382,7 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
             pair_stiffness,
             wall_stiffness,
             count_touching_pairs,
+            mark_near_walls,
         )
     }
     return SimpleNamespace(**kernels)

@@ -258,3 +258,18 @@ def test_host_decided_rebuilds_match_the_conditional_graph(device):
         results.append((state.body_q.numpy(), state.body_v.numpy(), state.pair_shear.numpy()))
     for a, b in zip(*results, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_moving_wall_far_away_still_meets_the_sphere(device):
+    """Particles far from every wall skip the wall kernel until a rebuild; a moving wall must trigger
+    rebuilds itself (it may not sneak up on a particle that was far at the last one)."""
+    builder = ModelBuilder()
+    m = builder.add_material(MAT)
+    s = builder.add_sphere((0.0, 0.0, 0.0), R, m)
+    builder.add_plane((-0.01, 0.0, 0.0), (1.0, 0.0, 0.0), m, velocity=(20.0, 0.0, 0.0))  # 10 mm away
+    model = builder.finalize(device)
+    state = model.state()
+    solver = Solver(model, damping=0.0, dt=2e-7)
+    solver.advance(state, 3_000)  # the wall travels 12 mm: it reaches and pushes the sphere
+    assert state.body_v.numpy()[model.body_index(s)][0] > 10.0
+    assert solver.rebuild_count > 10

@@ -132,6 +132,8 @@ _STATE_ARRAYS = (
     "body_torque",
     "particle_x_at_build",
     "wall_point",
+    "wall_point_at_build",
+    "wall_near",
     "wall_shear",
     "pair_offsets",
     "pair_i",
@@ -153,8 +155,9 @@ class State:
         body_force (vec3d, N), body_torque (vec3d, N m): the sums of the last step (kept for reactions).
         particle_x (vec3d, m): particle centres (the same array as body_q when there are no clumps).
         particle_x_at_build (vec3d, m): particle centres at the last neighbour rebuild (skin check).
-        wall_point (vec3d, m): current wall reference points. wall_shear (vec3d, N): shear history of
-        particle-wall contacts, ``[particle * wall_count + wall]``.
+        wall_point (vec3d, m): current wall reference points; wall_point_at_build (vec3d, m): at the last
+        rebuild; wall_near (int32): 1 for particles within the skin of a wall at the last rebuild.
+        wall_shear (vec3d, N): shear history of particle-wall contacts, ``[particle * wall_count + wall]``.
         pair_offsets (int32, particle_count + 1), pair_i, pair_j (int32), pair_shear (vec3d, N): the
         candidate pairs in CSR order with their shear history; pair_offsets[-1] is the pair count.
         clock_time (float64[1], s), clock_step (int64[1]), dt (float64[1], s: the current step).
@@ -185,6 +188,9 @@ class State:
         s.particle_x_at_build = wp.array(init["particle_x"], dtype=wp.vec3d, device=dev)
         wall_points = model.wall_point_initial if model.wall_count else np.zeros((1, 3))
         s.wall_point = wp.array(wall_points, dtype=wp.vec3d, device=dev)
+        s.wall_point_at_build = wp.array(wall_points, dtype=wp.vec3d, device=dev)
+        # Until the first rebuild every particle counts as near a wall (safe).
+        s.wall_near = wp.ones(model.particle_count if model.wall_count else 1, dtype=wp.int32, device=dev)
         s.wall_shear = wp.zeros(max(1, model.particle_count * model.wall_count), dtype=wp.vec3d, device=dev)
         s.pair_offsets = wp.zeros(model.particle_count + 1, dtype=wp.int32, device=dev)
         s.pair_i = wp.zeros(pair_capacity, dtype=wp.int32, device=dev)

@@ -692,7 +692,16 @@ class Solver:
         wp.launch(
             kb.advance_clock,
             max(1, m.wall_count),
-            [state.dt, m.wall_velocity, state.clock_time, state.clock_step, state.wall_point],
+            [
+                state.dt,
+                m.wall_velocity,
+                state.clock_time,
+                state.clock_step,
+                state.wall_point,
+                state.wall_point_at_build,
+                0.5 * self.skin,
+                self.rebuild_flag,
+            ],
             device=dev,
         )
 
@@ -745,6 +754,7 @@ class Solver:
         walls.poisson_ratio = m.wall_poisson_ratio
         walls.friction = m.wall_friction
         walls.shear = state.wall_shear
+        walls.near = state.wall_near
         bonds = bond_struct(m.bonds, state) if self.features.bonds else None
         self._bound = SimpleNamespace(
             particles=particles, bodies=bodies, pairs=pairs, walls=walls, bonds=bonds, key=key
@@ -779,6 +789,14 @@ class Solver:
         wp.copy(state.particle_x_at_build, state.particle_x)
         self.grid.build(state.particle_x, self.cell_size)
         bound = self._bind(state)
+        if self.features.walls:
+            wp.copy(state.wall_point_at_build, state.wall_point)
+            wp.launch(
+                self.contact_kernels.mark_near_walls,
+                m.particle_count,
+                [bound.walls, bound.particles, self.skin],
+                device=dev,
+            )
         wp.launch(
             kg.count_candidates,
             m.particle_count,
