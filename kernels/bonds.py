@@ -19,7 +19,8 @@ import warp as wp
 
 from .arrays import BodyArrays, ParticleArrays
 from .features import Features
-from .laws import HALF, ONE, ZERO, point_velocity, rotate_shear_onto_plane, series_stiffness
+from .geometry import apply_pair_action, pair_geometry
+from .laws import ONE, ZERO, point_velocity, rotate_shear_onto_plane, series_stiffness
 
 BOND_INTACT = wp.constant(0)
 BOND_RESIDUAL = wp.constant(1)
@@ -131,13 +132,7 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
             return
         i = bonds.i[b]
         j = bonds.j[b]
-        xi = particles.x[i]
-        ri = particles.radius[i]
-        d = particles.x[j] - xi
-        distance = wp.length(d)
-        n = d / distance
-        overlap = ri + particles.radius[j] - distance
-        c = xi + n * (ri - HALF * overlap)
+        overlap, n, c = pair_geometry(particles, i, j)
         bi = i
         bj = j
         if wp.static(clumps):
@@ -262,10 +257,7 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
             bond_torque_i[b] = torque_i
             bond_torque_j[b] = torque_j
         else:
-            wp.atomic_add(bodies.force, bj, force_on_j)
-            wp.atomic_sub(bodies.force, bi, force_on_j)
-            wp.atomic_add(bodies.torque, bj, torque_j)
-            wp.atomic_add(bodies.torque, bi, torque_i)
+            apply_pair_action(bodies, bi, bj, force_on_j, torque_i, torque_j)
 
     def bond_stiffness(
         bonds: BondArrays,
@@ -281,12 +273,7 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
             return
         i = bonds.i[b]
         j = bonds.j[b]
-        xi = particles.x[i]
-        ri = particles.radius[i]
-        d = particles.x[j] - xi
-        distance = wp.length(d)
-        overlap = ri + particles.radius[j] - distance
-        c = xi + d * ((ri - HALF * overlap) / distance)
+        overlap, n, c = pair_geometry(particles, i, j)
         k_t = (bonds.kn[b] + bonds.ks[b]) * bonds.area[b]
         k_r = bonds.kn[b] * bonds.inertia[b] + bonds.ks[b] * bonds.polar[b]
         bi = i

@@ -20,53 +20,17 @@ import warp as wp
 from .arrays import BodyArrays, PairArrays, ParticleArrays, WallArrays
 from .bonds import BOND_BROKEN
 from .features import Features
+from .geometry import apply_pair_action, pair_geometry, wall_geometry
 from .laws import (
     FOUR,
     HALF,
     ONE,
     TWO,
-    WALL_CYLINDER,
     ZERO,
     linear_contact_shear,
     point_velocity,
     series_stiffness,
 )
-
-
-@wp.func
-def pair_geometry(particles: ParticleArrays, i: int, j: int):
-    """Overlap U_n [m] (> 0 touching), unit normal from i to j, and the contact point at the middle of
-    the overlap on the line of centres (MODEL.md §2)."""
-    xi = particles.x[i]
-    ri = particles.radius[i]
-    d = particles.x[j] - xi
-    distance = wp.length(d)
-    overlap = ri + particles.radius[j] - distance
-    n = wp.vec3d(ONE, ZERO, ZERO)
-    if distance > ZERO:
-        n = d / distance
-    return overlap, n, xi + n * (ri - HALF * overlap)
-
-
-@wp.func
-def wall_geometry(walls: WallArrays, w: int, x: wp.vec3d, r: wp.float64):
-    """Overlap [m] of a particle (centre x, radius r) with wall w, the unit normal from the particle to
-    the wall, and the contact point. Plane: ``point`` on it, ``axis`` its normal towards the particles.
-    Cylinder: ``point`` on its axis, ``axis`` its direction, particles inside."""
-    point = walls.point[w]
-    axis = walls.axis[w]
-    distance = wp.dot(x - point, axis)
-    n = -axis
-    if walls.kind[w] == WALL_CYLINDER:
-        rel = x - point
-        radial = rel - wp.dot(rel, axis) * axis
-        s = wp.length(radial)
-        n = wp.vec3d(ONE, ZERO, ZERO)
-        if s > ZERO:
-            n = radial / s
-        distance = walls.radius[w] - s
-    overlap = r - distance
-    return overlap, n, x + n * (r - HALF * overlap)
 
 
 @wp.func
@@ -158,10 +122,9 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
             pair_torque_i[t] = -wp.cross(c - xbi, force_on_j)
             pair_torque_j[t] = wp.cross(c - xbj, force_on_j)
         else:
-            wp.atomic_add(bodies.force, bj, force_on_j)
-            wp.atomic_sub(bodies.force, bi, force_on_j)
-            wp.atomic_add(bodies.torque, bj, wp.cross(c - xbj, force_on_j))
-            wp.atomic_sub(bodies.torque, bi, wp.cross(c - xbi, force_on_j))
+            apply_pair_action(
+                bodies, bi, bj, force_on_j, -wp.cross(c - xbi, force_on_j), wp.cross(c - xbj, force_on_j)
+            )
         if wp.static(track_energy):
             wp.atomic_add(energy, 1, elastic_energy(normal_force, overlap, shear, ks))
 

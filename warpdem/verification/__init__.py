@@ -7,6 +7,7 @@ and the pytest suite both run them.
 from __future__ import annotations
 
 from .bond import BOND_CASES
+from .bond_structures import STRUCTURE_CASES
 from .clump_inertia import case_clump_inertia
 from .core import Check
 from .engine import (
@@ -31,6 +32,7 @@ CASES = {
     "local-damping": case_local_damping,
     "timestep-blowup": case_timestep_blowup,
     **BOND_CASES,
+    **STRUCTURE_CASES,
 }
 
 __all__ = ["CASES", "Check"]

@@ -1,0 +1,54 @@
+"""Contact geometry shared by the contact and bond kernels (MODEL.md §2), and how a pair's action
+reaches its two bodies."""
+
+import warp as wp
+
+from .arrays import BodyArrays, ParticleArrays, WallArrays
+from .laws import HALF, ONE, WALL_CYLINDER, ZERO
+
+
+@wp.func
+def pair_geometry(particles: ParticleArrays, i: int, j: int):
+    """Overlap U_n [m] (> 0 touching), unit normal from i to j, and the contact point at the middle of
+    the overlap on the line of centres (MODEL.md §2)."""
+    xi = particles.x[i]
+    ri = particles.radius[i]
+    d = particles.x[j] - xi
+    distance = wp.length(d)
+    overlap = ri + particles.radius[j] - distance
+    n = wp.vec3d(ONE, ZERO, ZERO)
+    if distance > ZERO:
+        n = d / distance
+    return overlap, n, xi + n * (ri - HALF * overlap)
+
+
+@wp.func
+def wall_geometry(walls: WallArrays, w: int, x: wp.vec3d, r: wp.float64):
+    """Overlap [m] of a particle (centre x, radius r) with wall w, the unit normal from the particle to
+    the wall, and the contact point. Plane: ``point`` on it, ``axis`` its normal towards the particles.
+    Cylinder: ``point`` on its axis, ``axis`` its direction, particles inside."""
+    point = walls.point[w]
+    axis = walls.axis[w]
+    distance = wp.dot(x - point, axis)
+    n = -axis
+    if walls.kind[w] == WALL_CYLINDER:
+        rel = x - point
+        radial = rel - wp.dot(rel, axis) * axis
+        s = wp.length(radial)
+        n = wp.vec3d(ONE, ZERO, ZERO)
+        if s > ZERO:
+            n = radial / s
+        distance = walls.radius[w] - s
+    overlap = r - distance
+    return overlap, n, x + n * (r - HALF * overlap)
+
+
+@wp.func
+def apply_pair_action(
+    bodies: BodyArrays, bi: int, bj: int, force_on_j: wp.vec3d, torque_i: wp.vec3d, torque_j: wp.vec3d
+):
+    """Atomically add a pair's force (on j; the opposite on i) and the torques it exerts on both bodies."""
+    wp.atomic_add(bodies.force, bj, force_on_j)
+    wp.atomic_sub(bodies.force, bi, force_on_j)
+    wp.atomic_add(bodies.torque, bj, torque_j)
+    wp.atomic_add(bodies.torque, bi, torque_i)
