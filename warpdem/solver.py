@@ -7,8 +7,14 @@ do (grow buffers, check for blow-up, write output) happens between blocks. The a
 re-estimated at the start of every block whose first step is a multiple of ``steps_per_block``, so a
 run that is stopped and resumed at a block boundary re-estimates at the same steps as one that was not.
 
-Per step: skin check -> (rebuild) -> clear forces (+ gravity) -> pair contacts -> wall contacts ->
-integrate bodies -> pebble positions (clumps) -> clock.
+Per step: (rebuild, if the previous step left the skin) -> clear forces (+ gravity) -> pair contacts
+(bonded pairs skipped) -> bonds -> [deterministic: gather per particle] -> wall contacts (near-wall
+particles only) -> [deterministic with clumps: gather per body] -> integrate bodies (+ skin check) ->
+pebble positions (clumps, + skin check) -> clock (+ walls). Crack events are drained to the host after
+every block.
+
+Where a device refuses the rebuild inside a conditional graph node, blocks are captured without it
+and the host decides rebuilds between blocks (see ``Solver._launch_without_conditional``).
 """
 
 from __future__ import annotations
@@ -40,7 +46,7 @@ from .validation import require_range
 
 _BAD_NONE = NO_BAD_BODY
 
-
+#: Fields of a crack event (kernels/bonds.py CrackEvents) and their Warp types.
 _EVENT_FIELDS = {
     "bond": wp.int32,
     "step": wp.int64,
