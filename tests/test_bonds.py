@@ -90,3 +90,21 @@ def test_checkpoint_with_bonds_resumes_bit_identically(device, tmp_path):
         np.testing.assert_array_equal(
             getattr(state2, name).numpy(), getattr(state, name).numpy(), err_msg=name
         )
+
+
+def test_crack_event_buffer_grows_and_the_block_is_redone(device):
+    from warpdem.events import CrackEventBuffer
+
+    results = []
+    for capacity in (4, 100_000):
+        model, state = _bonded_block(device, speed=0.3)
+        solver = Solver(model, damping=0.0, deterministic=True)
+        solver._crack_events = CrackEventBuffer(model.device, capacity)  # far too small: must grow
+        solver.advance(state, 300)
+        events = solver.crack_events()
+        counts = solver.bond_counts(state)
+        assert len(events["bond"]) == counts["broken"] + counts["residual"] > 4
+        assert len(np.unique(events["bond"])) == len(events["bond"])
+        results.append((state.body_q.numpy(), np.sort(events["bond"])))
+    np.testing.assert_array_equal(results[0][0], results[1][0])  # the redone block changed nothing
+    np.testing.assert_array_equal(results[0][1], results[1][1])

@@ -30,7 +30,7 @@ import warp as wp
 
 from warpdem.kernels.arrays import BodyArrays, PairArrays, ParticleArrays, WallArrays
 from warpdem.kernels.bodies import NO_BAD_BODY, make_body_kernels
-from warpdem.kernels.bonds import CrackEvents, make_bond_kernels
+from warpdem.kernels.bonds import make_bond_kernels
 from warpdem.kernels.contacts import make_contact_kernels
 from warpdem.kernels.grid import (
     SCAN_CHUNK,
@@ -41,27 +41,11 @@ from warpdem.kernels.grid import (
 )
 
 from .bonds import bond_struct
+from .events import CrackEventBuffer
 from .model import Model, State
 from .validation import require_range
 
 _BAD_NONE = NO_BAD_BODY
-
-#: Fields of a crack event (kernels/bonds.py CrackEvents) and their Warp types.
-_EVENT_FIELDS = {
-    "bond": wp.int32,
-    "step": wp.int64,
-    "time": wp.float64,
-    "position": wp.vec3d,
-    "normal": wp.vec3d,
-    "mode": wp.int32,
-    "contact_class": wp.int32,
-    "sigma_max": wp.float64,
-    "sigma_min": wp.float64,
-    "tau_max": wp.float64,
-    "tensile": wp.float64,
-    "compressive": wp.float64,
-    "shear_strength": wp.float64,
-}
 
 
 class SimulationError(RuntimeError):
@@ -203,20 +187,10 @@ class Solver:
         self.bond_torque_j = wp.zeros(count if det else 1, dtype=wp.vec3d, device=dev)
         self._placeholder_int = wp.zeros(2, dtype=wp.int32, device=dev)
         self._bond_status_placeholder = wp.zeros(1, dtype=wp.int32, device=dev)
-        self._events = self._allocate_events(max(256, count // 100) if bonds is not None else 1)
-        self._event_chunks: list[dict] = []
+        self._crack_events = CrackEventBuffer(dev, max(256, count // 100) if bonds is not None else 1)
         #: (step, intact, residual, broken) after every block; the failures of every single step
         #: follow from crack_events()["step"].
         self.bond_history: list[tuple[int, int, int, int]] = []
-
-    def _allocate_events(self, capacity: int) -> CrackEvents:
-        dev = self.device
-        e = CrackEvents()
-        e.count = wp.zeros(1, dtype=wp.int32, device=dev)
-        e.overflow = wp.zeros(1, dtype=wp.int32, device=dev)
-        for name, dtype in _EVENT_FIELDS.items():
-            setattr(e, name, wp.zeros(capacity, dtype=dtype, device=dev))
-        return e
 
     # -- public ---------------------------------------------------------------------------------------
     def prepare(self, state: State) -> None:
@@ -350,8 +324,7 @@ class Solver:
         while True:
             self.overflow_flag.zero_()
             if self.features.bonds:
-                self._events.count.zero_()
-                self._events.overflow.zero_()
+                self._crack_events.reset()
             if self.use_graph:
                 key = (self._bind(state).key, n, estimate)
                 graph = self._graphs.get(key)
@@ -369,13 +342,15 @@ class Solver:
             else:
                 self._block(state, n, estimate)
             grew_pairs = self._grow_if_overflowed(state)
-            grew_events = self._grow_events_if_overflowed()
+            grew_events = self.features.bonds and self._crack_events.grow_if_overflowed()
+            if grew_events:
+                self._graphs.clear()
             if not (grew_pairs or grew_events):
                 break
             # A buffer was too small somewhere in the block: redo the block from its start.
             self._restore(state)
         if self.features.bonds:
-            self._drain_events()
+            self._crack_events.drain()
             counts = self.bond_counts(state)
             self.bond_history.append((state.step, counts["intact"], counts["residual"], counts["broken"]))
         self._check_block(state, n)
@@ -403,8 +378,7 @@ class Solver:
             self._restore(state)
             self.overflow_flag.zero_()
             if self.features.bonds:
-                self._events.count.zero_()
-                self._events.overflow.zero_()
+                self._crack_events.reset()
             self._block(state, n, estimate)
 
     def _capture_block(self, state: State, n: int, estimate: bool):
@@ -476,41 +450,12 @@ class Solver:
             self.bond_torque_j,
         )
 
-    def _grow_events_if_overflowed(self) -> bool:
-        if not self.features.bonds or not int(self._events.overflow.numpy()[0]):
-            return False
-        needed = int(self._events.count.numpy()[0])
-        self._events = self._allocate_events(max(2 * self._events.bond.shape[0], int(1.5 * needed) + 256))
-        self._graphs.clear()
-        return True
-
-    def _drain_events(self) -> None:
-        """Move this block's crack events to the host (the device buffer starts empty each block)."""
-        count = int(self._events.count.numpy()[0])
-        if count:
-            self._event_chunks.append(
-                {name: getattr(self._events, name).numpy()[:count].copy() for name in _EVENT_FIELDS}
-            )
-
     def crack_events(self, clear: bool = False) -> dict:
-        """All bond failures so far, as numpy arrays by field (one row per failure, in block order):
-        bond, step, time [s], position [m], normal, mode (0 tension, 1 compression, 2 shear),
-        contact_class (0 mortar, 1 ITZ, 2 wall), sigma_max, sigma_min, tau_max [Pa] and the strengths at
-        failure tensile, compressive, shear_strength [Pa]. ``clear`` empties the host list afterwards."""
-        chunks = self._event_chunks
-        out = {}
-        for name, dtype in _EVENT_FIELDS.items():
-            width = 3 if dtype is wp.vec3d else None
-            parts = [c[name] for c in chunks]
-            if parts:
-                out[name] = np.concatenate(parts)
-            else:
-                out[name] = np.zeros(
-                    (0, 3) if width else 0, dtype=np.float64 if width else wp.dtype_to_numpy(dtype)
-                )
-        if clear:
-            self._event_chunks = []
-        return out
+        """All bond failures so far, as numpy arrays by field (one row per failure): bond, step, time [s],
+        position [m], normal, mode (0 tension, 1 compression, 2 shear), contact_class (0 mortar, 1 ITZ,
+        2 wall), sigma_max, sigma_min, tau_max [Pa] and the strengths at failure tensile, compressive,
+        shear_strength [Pa] (see :mod:`warpdem.events`). ``clear`` empties the host list afterwards."""
+        return self._crack_events.events(clear)
 
     def bond_counts(self, state: State) -> dict:
         """Bonds by state now: {"intact": n, "residual": n, "broken": n}."""
@@ -595,7 +540,7 @@ class Solver:
                     state.dt,
                     state.clock_time,
                     state.clock_step,
-                    self._events,
+                    self._crack_events.struct,
                     self.bond_force,
                     self.bond_torque_i,
                     self.bond_torque_j,
@@ -724,7 +669,7 @@ class Solver:
             state.particle_x.ptr,
             state.wall_shear.ptr,
             state.bond_status.ptr if self.features.bonds else 0,
-            self._events.bond.ptr,
+            self._crack_events.struct.bond.ptr,
         )
         if self._bound_key == key:
             return self._bound

@@ -1,0 +1,89 @@
+"""Crack events: the growable device buffer the bond kernel writes into, and its host-side record.
+
+Each bond failure is one event (kernels/bonds.py, ``CrackEvents``). The solver empties the device
+buffer at the start of every block and drains it to the host after the block, so the buffer only
+needs room for one block's failures; if it overflows, the solver grows it and redoes the block.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from warpdem.kernels.bonds import CrackEvents
+
+#: Fields of a crack event and their Warp types (units: time s, position m, stresses Pa).
+EVENT_FIELDS = {
+    "bond": wp.int32,
+    "step": wp.int64,
+    "time": wp.float64,
+    "position": wp.vec3d,
+    "normal": wp.vec3d,
+    "mode": wp.int32,
+    "contact_class": wp.int32,
+    "sigma_max": wp.float64,
+    "sigma_min": wp.float64,
+    "tau_max": wp.float64,
+    "tensile": wp.float64,
+    "compressive": wp.float64,
+    "shear_strength": wp.float64,
+}
+
+
+class CrackEventBuffer:
+    """Device buffer of one block's crack events plus the host list of all drained events."""
+
+    def __init__(self, device, capacity: int):
+        self.device = device
+        self.struct = self._allocate(capacity)
+        self._chunks: list[dict] = []
+
+    def _allocate(self, capacity: int) -> CrackEvents:
+        e = CrackEvents()
+        e.count = wp.zeros(1, dtype=wp.int32, device=self.device)
+        e.overflow = wp.zeros(1, dtype=wp.int32, device=self.device)
+        for name, dtype in EVENT_FIELDS.items():
+            setattr(e, name, wp.zeros(capacity, dtype=dtype, device=self.device))
+        return e
+
+    @property
+    def capacity(self) -> int:
+        return self.struct.bond.shape[0]
+
+    def reset(self) -> None:
+        """Empty the device buffer (start of a block)."""
+        self.struct.count.zero_()
+        self.struct.overflow.zero_()
+
+    def grow_if_overflowed(self) -> bool:
+        """Reallocate a larger buffer if the block overflowed it; True if so (the block must be redone,
+        and graphs that captured the old buffer re-captured)."""
+        if not int(self.struct.overflow.numpy()[0]):
+            return False
+        needed = int(self.struct.count.numpy()[0])
+        self.struct = self._allocate(max(2 * self.capacity, int(1.5 * needed) + 256))
+        return True
+
+    def drain(self) -> None:
+        """Move the block's events to the host list."""
+        count = int(self.struct.count.numpy()[0])
+        if count:
+            self._chunks.append(
+                {name: getattr(self.struct, name).numpy()[:count].copy() for name in EVENT_FIELDS}
+            )
+
+    def events(self, clear: bool = False) -> dict:
+        """All drained events as numpy arrays by field (one row per failure, in order of occurrence by
+        block); ``clear`` empties the host list afterwards."""
+        out = {}
+        for name, dtype in EVENT_FIELDS.items():
+            parts = [c[name] for c in self._chunks]
+            if parts:
+                out[name] = np.concatenate(parts)
+            elif dtype is wp.vec3d:
+                out[name] = np.zeros((0, 3))
+            else:
+                out[name] = np.zeros(0, dtype=wp.dtype_to_numpy(dtype))
+        if clear:
+            self._chunks = []
+        return out
