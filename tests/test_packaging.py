@@ -36,4 +36,8 @@ def test_wheel_ships_the_kernels_as_real_files(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     for module in ("bodies", "contacts", "grid", "laws", "features", "arrays"):
         assert f"warpdem/kernels/{module}.py" in names
-    assert "warpdem/solver.py" in names and "warpdem/verification/engine.py" in names
+    # Every sub-package of the source tree ships (pyproject lists them explicitly).
+    root = ROOT / "warpdem"
+    for init in root.rglob("__init__.py"):
+        package = init.parent.relative_to(ROOT).as_posix()
+        assert f"{package}/__init__.py" in names, f"{package} is missing from the wheel (pyproject packages)"
