@@ -1,6 +1,6 @@
 """Picture of the demo's last frame (docs/figures/demo.png), from the HDF5 checkpoint `warpdem demo` writes.
 
-    warpdem demo --out out/demo && python docs/figures/demo_picture.py out/demo/demo.h5
+warpdem demo --out out/demo && python docs/figures/demo_picture.py out/demo/demo.h5
 """
 
 import sys
@@ -27,13 +27,23 @@ def main(path: str) -> None:
     colours = {Phase.MORTAR: "#b9ad96", Phase.AGGREGATE: "#3b3b40"}
     for p, colour in colours.items():
         sel = front & (phase == p)
-        ax.scatter(x[sel, 0], x[sel, 1], x[sel, 2], s=(r[sel] * 5.5) ** 2, c=colour, depthshade=True,
-                   edgecolors="none", label=Phase(p).name.lower())
+        ax.scatter(
+            x[sel, 0],
+            x[sel, 1],
+            x[sel, 2],
+            s=(r[sel] * 5.5) ** 2,
+            c=colour,
+            depthshade=True,
+            edgecolors="none",
+            label=Phase(p).name.lower(),
+        )
     ax.set_box_aspect(np.ptp(x, axis=0))
     ax.view_init(elev=12, azim=-90)
     ax.set_axis_off()
     ax.legend(loc="upper right", fontsize=8, frameon=False)
-    ax.set_title(f"warpdem demo: {model.body_count} bodies, t = {state.time * 1e3:.0f} ms (cutaway)", fontsize=9)
+    ax.set_title(
+        f"warpdem demo: {model.body_count} bodies, t = {state.time * 1e3:.0f} ms (cutaway)", fontsize=9
+    )
     out = Path(__file__).with_name("demo.png")
     fig.savefig(out, bbox_inches="tight")
     print(f"wrote {out}")
