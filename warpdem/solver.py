@@ -371,8 +371,17 @@ class Solver:
         almost every block runs as one graph launch.
         """
         if int(self.rebuild_flag.numpy()[0]):
-            self._rebuild(state)
-            self._snapshot.assign(state)
+            grew = False
+            while True:
+                self.overflow_flag.zero_()
+                self._rebuild(state)
+                if not self._grow_if_overflowed(state):
+                    break
+                grew = True
+            self._snapshot = state.clone()
+            if grew:  # the captured graph points at the old buffers: run this block directly
+                self._block(state, n, estimate)
+                return
         wp.capture_launch(graph)
         if int(self.rebuild_flag.numpy()[0]):
             self._restore(state)
