@@ -1,0 +1,118 @@
+"""Specimen assembly (warpdem.specimen.build / platens): platen lattice, a small bonded specimen."""
+
+import math
+
+import numpy as np
+import pytest
+
+from warpdem.model import Phase
+from warpdem.specimen.build import SUMMARY_KEYS, build_specimen
+from warpdem.specimen.gradation import Cylinder, Mix, MixComponent, Prism
+from warpdem.specimen.platens import platen_pebbles
+
+MM = 1e-3
+
+
+def _neighbour_distances(p):
+    d = np.linalg.norm(p[:, None, :2] - p[None, :, :2], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    return d
+
+
+@pytest.mark.parametrize("face", [Cylinder(0.02, 0.04), Prism(0.02, 0.012, 0.03)])
+def test_platen_lattice_spacing_overlap_and_coverage(face):
+    r = 0.9e-3
+    p = platen_pebbles(face, z=0.01, pebble_radius=r, max_overlap=0.45e-3)
+    assert np.allclose(p[:, 2], 0.01)
+    d = _neighbour_distances(p)
+    nearest = d.min(axis=1)
+    assert np.allclose(nearest, 1.35e-3, rtol=1e-9)  # 2 r - overlap: neighbours overlap by exactly 0.45 mm
+    assert np.all(2 * r - d[np.isfinite(d)] <= 0.45e-3 + 1e-12)
+    # every point of the end face lies under a pebble
+    rng = np.random.default_rng(1)
+    if isinstance(face, Cylinder):
+        rho = face.radius * np.sqrt(rng.random(4000))
+        th = 2 * math.pi * rng.random(4000)
+        q = np.column_stack([rho * np.cos(th), rho * np.sin(th)])
+    else:
+        q = (rng.random((4000, 2)) - 0.5) * np.array([face.length, face.width])
+    dq = np.linalg.norm(q[:, None] - p[None, :, :2], axis=-1).min(axis=1)
+    assert dq.max() < r
+
+
+SMALL_MIX = Mix(
+    (
+        MixComponent("aggregate 4", 8 * MM, 10 * MM, 8.0, "clump", "D"),
+        MixComponent("fine aggregate", 4.75 * MM, 8 * MM, 8.0, "sphere", "sphere"),
+    ),
+    mortar_percent=84.0,
+)
+SMALL = (Cylinder(0.03, 0.03), SMALL_MIX)
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("templates")
+    return build_specimen(SMALL, seed=3, template_cache=str(cache), progress=False), str(cache)
+
+
+def test_small_specimen_builds(small):
+    res, _ = small
+    s = res.summary
+    for key in SUMMARY_KEYS:
+        assert key in s, key
+    model, state = res.model, res.state
+    phase = model.particle_phase.numpy()
+    x = state.particle_x.numpy()
+    r = model.particle_radius.numpy()
+    spec = phase != Phase.PLATEN
+    # counts add up
+    assert (
+        s["particles"]
+        == model.particle_count
+        == s["mortar"] + s["fine_aggregates"] + s["pebbles"] + s["platen_pebbles"]
+    )
+    assert s["clumps"] >= 1 and s["fine_aggregates"] >= 1 and s["mortar"] > 100
+    assert s["platen_pebbles"] == np.count_nonzero(phase == Phase.PLATEN)
+    # no interpenetration beyond the limit (0.1 mm: a few percent of the mortar radius)
+    assert 0.0 < s["max_overlap_mm"] < 0.1
+    # inside the container (radial), above the floor
+    c = res.container
+    tol = 0.1 * MM
+    assert np.all(np.hypot(x[spec, 0], x[spec, 1]) + r[spec] <= c.radius + tol)
+    assert np.all(x[spec, 2] - r[spec] >= -tol)
+    # height: mortar and fines are trimmed to the target; a clump may stand a little above it
+    assert abs(s["height_mm"] - 30.0) < 3.0
+    assert abs(s["diameter_mm"] - 30.0) < 0.5
+    vf = s["volume_fraction_percent"]
+    assert set(vf) == {"aggregate_1", "fine_aggregate", "mortar_solid"}
+    assert 3.0 < vf["aggregate_1"] < 14.0
+    assert vf["mortar_solid"] > 20.0
+    # bonds with their classes
+    classes = s["bond_classes"]
+    assert s["bonds"] == model.bonds.count > 0
+    assert classes["MORTAR"] > 0 and classes["ITZ"] > 0 and classes["WALL"] == 0
+    assert s["contacts_per_particle"] > 0.3
+    # platens: kinematic PLATEN clumps below and above the specimen
+    flags = model.body_flags.numpy()
+    for b in res.platen_bodies:
+        assert flags[b] & 1
+    zp = x[phase == Phase.PLATEN, 2]
+    assert np.isclose(zp.min(), -0.9e-3) and zp.max() > 0.029
+
+
+def test_small_specimen_reproducible(small):
+    res, cache = small
+    again = build_specimen(SMALL, seed=3, template_cache=cache, progress=False)
+    a = res.state.particle_x.numpy()
+    b = again.state.particle_x.numpy()
+    assert a.shape == b.shape
+    assert np.array_equal(np.sort(a, axis=0), np.sort(b, axis=0))
+    assert again.summary["bonds"] == res.summary["bonds"]
+
+
+def test_bad_preset():
+    from warpdem.validation import ValidationError
+
+    with pytest.raises(ValidationError):
+        build_specimen("XX", progress=False)

@@ -1,0 +1,701 @@
+"""Specimen assembly: aggregates from locators, mortar packed by the engine, bonds, platens (MODEL.md §1, §7).
+
+:func:`build_specimen` runs these stages (see docs/specimen.md, "Specimen assembly"):
+
+1. **templates**: the clump templates of the mix (:func:`~warpdem.specimen.templates.load_or_make_template`)
+   and their volume ratio (pebble-union volume / volume of the sphere of diameter W);
+2. **locators**: :func:`~warpdem.specimen.gradation.place_locators` with those ratios;
+3. **aggregates**: each clump locator becomes its template scaled so that W equals the locator diameter,
+   turned by the locator's quaternion (``Phase.AGGREGATE``); each fine locator a sphere
+   (``Phase.FINE_AGGREGATE``), both of aggregate material; clumps poking out of the container are
+   shifted back inside;
+4. **mortar**: 2.66 mm spheres on a jittered cubic lattice (spacing ``lattice_spacing`` x d) over a
+   column taller than the specimen, skipping sites that overlap an aggregate, as many as the target
+   packing (``mortar_packing`` of the space the aggregates leave) times ``mortar_surplus``;
+5. **compaction**: gravity (``compaction_gravity``, in g) on all free bodies in a cylinder wall (or four
+   side planes for a prism) and a floor, frictionless materials whose Young's modulus is scaled by
+   ``compaction_stiffness`` (the packing is quasi-static: a softer contact allows a longer step and the
+   overlaps stay far below the limits), local damping ``compaction_damping``, until the kinetic energy is
+   small (:func:`_settle`);
+6. **trim / top up**: mortar spheres whose top lies above the target height are removed; if the packed
+   mortar does not reach the target height, one more lattice of mortar is added above and step 5 repeats;
+   then the packing settles again (relax) without the removed spheres;
+7. **final model**: the packed positions with the group's real materials, no gravity, the platens
+   (:func:`~warpdem.specimen.platens.add_platens`), and bonds (:func:`~warpdem.bonds.install_bonds` with
+   the group's BondModel) between all touching specimen pairs (platen pairs only with
+   ``platen_bonds=True``).
+
+Only numpy and Warp (no scipy).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from ..bond_params import GROUP_PRESETS
+from ..bonds import find_bond_pairs, install_bonds
+from ..builder import ModelBuilder
+from ..materials import Material
+from ..model import Model, Phase, State
+from ..rotations import matrix_to_quat, quat_multiply, quat_rotate
+from ..solver import Solver
+from ..validation import ValidationError, require_range
+from .gradation import PRESET_CONTAINERS, PRESET_MIXES, Cylinder, Mix, PlacementError, Prism, place_locators
+from .platens import add_platens
+from .templates import load_or_make_template
+
+__all__ = ["MORTAR_DIAMETER", "SpecimenResult", "build_specimen", "SUMMARY_KEYS"]
+
+_DEBUG = bool(__import__("os").environ.get("WARPDEM_SPECIMEN_DEBUG"))
+
+#: Mortar sphere diameter [m] (MODEL.md §1).
+MORTAR_DIAMETER = 2.66e-3
+
+#: Keys of the summary dict (the issue's CLI JSON).
+SUMMARY_KEYS = (
+    "particles",
+    "clumps",
+    "pebbles",
+    "fine_aggregates",
+    "mortar",
+    "platen_pebbles",
+    "bonds",
+    "contacts_per_particle",
+    "height_mm",
+    "diameter_mm",
+    "volume_fraction_percent",
+    "max_overlap_mm",
+    "generation_seconds",
+    "device",
+    "seed",
+)
+
+
+@dataclass
+class SpecimenResult:
+    """What :func:`build_specimen` returns.
+
+    Attributes:
+        model: the final :class:`~warpdem.model.Model` (real materials, platens, bonds attached).
+        state: its :class:`~warpdem.model.State` at the packed configuration (velocities zero).
+        summary: dict with :data:`SUMMARY_KEYS` plus diagnostics (``stage_seconds``, ``locators``,
+            ``compaction_steps``, ``bond_classes``, ``target_height_mm``, ``top_mm``...).
+        platens: builder indices (bottom, top) of the platens, or None; ``platen_bodies``: their stored
+            body indices in ``model``.
+        container: the (scaled) container.
+    """
+
+    model: Model
+    state: State
+    summary: dict
+    container: Cylinder | Prism
+    platens: tuple[int, int] | None = None
+    platen_bodies: tuple[int, int] | None = None
+    extra: dict = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------------------------- bodies
+
+
+@dataclass
+class _Bodies:
+    """The specimen's bodies as host arrays (independent of any builder / model order)."""
+
+    # clumps
+    clump_template: list = field(default_factory=list)  # template key per clump
+    clump_component: list = field(default_factory=list)
+    clump_scale: list = field(default_factory=list)
+    clump_pos: list = field(default_factory=list)  # COM [m]
+    clump_quat: list = field(default_factory=list)  # template frame -> world (x, y, z, w)
+    # spheres
+    sphere_pos: list = field(default_factory=list)
+    sphere_radius: list = field(default_factory=list)
+    sphere_phase: list = field(default_factory=list)
+
+
+class _Templates:
+    """Clump templates by key, with union mass properties cached across builders."""
+
+    def __init__(self, keys, seed, cache_dir):
+        self.tpl = {k: load_or_make_template(k, seed, cache_dir) for k in keys}
+        self._mass_cache = {k: {} for k in keys}
+        self.W = {k: float(t.size[1]) for k, t in self.tpl.items()}
+        self.ratio = {}
+        for k, t in self.tpl.items():
+            self.ratio[k] = t.union_volume() / (math.pi / 6.0 * self.W[k] ** 3)
+
+    def register(self, builder: ModelBuilder) -> dict:
+        ids = {}
+        for k, t in self.tpl.items():
+            i = t.to_builder(builder)
+            builder.templates[i]._mass_cache = self._mass_cache[k]  # share across builders (same pebbles)
+            ids[k] = i
+        return ids
+
+    @staticmethod
+    def axes_quat(builder: ModelBuilder, tid: int, scale: float, density: float):
+        props = builder.templates[tid].mass_properties(scale, density)
+        return matrix_to_quat(props.principal_axes), props.center_of_mass
+
+
+def _container_walls(builder: ModelBuilder, container, material: int) -> None:
+    builder.add_plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), material)
+    if isinstance(container, Cylinder):
+        builder.add_cylinder((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), container.radius, material)
+    else:
+        h = container.half_extents
+        for axis in (0, 1):
+            for sign in (1.0, -1.0):
+                inward = np.zeros(3)
+                inward[axis] = sign
+                builder.add_plane(-h[axis] * inward, inward, material)
+
+
+def _make_builder(bodies: _Bodies, templates: _Templates, mortar: Material, aggregate: Material, gravity):
+    """A builder with all specimen bodies; returns (builder, mortar id, aggregate id, clump ids, sphere ids,
+    template ids)."""
+    b = ModelBuilder(gravity=gravity)
+    m_id = b.add_material(mortar)
+    a_id = b.add_material(aggregate)
+    tids = templates.register(b)
+    clump_ids = []
+    for key, s, p, q in zip(
+        bodies.clump_template, bodies.clump_scale, bodies.clump_pos, bodies.clump_quat, strict=True
+    ):
+        clump_ids.append(b.add_clump(tids[key], p, a_id, orientation=q, scale=s, phase=Phase.AGGREGATE))
+    sphere_ids = np.zeros(0, dtype=np.int64)
+    if bodies.sphere_pos:
+        pos = np.asarray(bodies.sphere_pos)
+        rad = np.asarray(bodies.sphere_radius)
+        ph = np.asarray(bodies.sphere_phase)
+        sphere_ids = np.empty(len(pos), dtype=np.int64)
+        for phase, mat in ((Phase.FINE_AGGREGATE, a_id), (Phase.MORTAR, m_id)):
+            sel = np.flatnonzero(ph == phase)
+            if len(sel):
+                sphere_ids[sel] = b.add_spheres(pos[sel], rad[sel], mat, phase=int(phase))
+    return b, m_id, a_id, np.asarray(clump_ids, dtype=np.int64), sphere_ids, tids
+
+
+def _read_back(bodies: _Bodies, model: Model, state: State, builder, clump_ids, sphere_ids, tids, density):
+    """Copy positions (and clump orientations) of the simulated state into ``bodies``."""
+    q = state.body_q.numpy()
+    rot = state.body_rot.numpy()
+    for k, bid in enumerate(clump_ids):
+        s = model.body_index(int(bid))
+        key = bodies.clump_template[k]
+        q_axes, _ = _Templates.axes_quat(builder, tids[key], bodies.clump_scale[k], density)
+        conj = q_axes * np.array([-1.0, -1.0, -1.0, 1.0])
+        qu = quat_multiply(rot[s], conj)
+        bodies.clump_pos[k] = q[s].copy()
+        bodies.clump_quat[k] = qu / np.linalg.norm(qu)
+    if len(sphere_ids):
+        stored = model.body_of_input[sphere_ids]
+        bodies.sphere_pos = list(q[stored].copy())
+
+
+def _clump_pebbles(template, scale, pos, quat, com):
+    """World pebble centres and radii of a clump placed with its COM at ``pos``."""
+    local = template.centers * scale - com
+    return pos + quat_rotate(np.broadcast_to(quat, (len(local), 4)), local), template.radii * scale
+
+
+# --------------------------------------------------------------------------------------------- mortar sites
+
+
+def _mortar_sites(container, z0, z1, spacing, radius, obstacles, obstacle_radii, rng, jitter):
+    """Cubic-lattice sites (z ascending) inside ``container`` (sphere of ``radius`` fully inside laterally),
+    z in [z0, z1), that overlap no obstacle sphere."""
+    lo, hi = container.bounds()
+    xs = np.arange(lo[0] + radius + 0.5 * (spacing - 2 * radius), hi[0] - radius + 1e-12, spacing)
+    ys = np.arange(lo[1] + radius + 0.5 * (spacing - 2 * radius), hi[1] - radius + 1e-12, spacing)
+    zs = np.arange(z0, z1, spacing)
+    if len(xs) == 0 or len(ys) == 0 or len(zs) == 0:
+        return np.zeros((0, 3))
+    # centre the lateral lattice
+    xs = xs - 0.5 * (xs[0] + xs[-1])
+    ys = ys - 0.5 * (ys[0] + ys[-1])
+    if isinstance(container, Cylinder):
+        X, Y = np.meshgrid(xs, ys, indexing="ij")
+        inside2 = np.hypot(X, Y) <= container.radius - radius - 0.5 * jitter
+    else:
+        inside2 = np.ones((len(xs), len(ys)), dtype=bool)
+    blocked = np.zeros((len(xs), len(ys), len(zs)), dtype=bool)
+    blocked |= ~inside2[:, :, None]
+    axes = (xs, ys, zs)
+    starts = np.array([xs[0], ys[0], zs[0]])
+    for c, r in zip(obstacles, obstacle_radii, strict=True):
+        reach = r + radius + 0.5 * jitter
+        sl = []
+        for a in range(3):
+            i0 = int(max(0, math.floor((c[a] - reach - starts[a]) / spacing)))
+            i1 = int(min(len(axes[a]), math.ceil((c[a] + reach - starts[a]) / spacing) + 1))
+            sl.append(slice(i0, i1))
+        if any(s.start >= s.stop for s in sl):
+            continue
+        gx, gy, gz = np.meshgrid(xs[sl[0]], ys[sl[1]], zs[sl[2]], indexing="ij")
+        d2 = (gx - c[0]) ** 2 + (gy - c[1]) ** 2 + (gz - c[2]) ** 2
+        blocked[sl[0], sl[1], sl[2]] |= d2 < reach * reach
+    ii, jj, kk = np.nonzero(~blocked)
+    order = np.lexsort((jj, ii, kk))
+    pts = np.column_stack([xs[ii], ys[jj], zs[kk]])[order]
+    if jitter > 0:
+        pts = pts + rng.uniform(-0.5, 0.5, pts.shape) * jitter
+    return pts
+
+
+# --------------------------------------------------------------------------------------------- compaction
+
+
+def _settle(model, state, gravity, height, max_steps, damping, ke_tol, bar=None, block=500):
+    """Run until the mean speed sqrt(2 KE / M) is below ``ke_tol`` x sqrt(g H); returns steps taken."""
+    solver = Solver(model, damping=damping)
+    total_mass = solver.total_mass
+    v_ref = math.sqrt(gravity * height)
+    steps = 0
+    calm = 0
+    while steps < max_steps:
+        n = min(block, max_steps - steps)
+        solver.advance(state, n)
+        steps += n
+        if bar is not None:
+            bar.update(n)
+        v = math.sqrt(2.0 * solver.kinetic_energy(state) / max(total_mass, 1e-300))
+        if _DEBUG:
+            print(f"settle: step {steps} dt {float(state.dt.numpy()[0]):.3g} v/v_ref {v / v_ref:.3g}")
+        if v < ke_tol * v_ref:
+            calm += 1
+            if calm >= 2:
+                break
+        else:
+            calm = 0
+    return steps, solver
+
+
+def _tops(bodies: _Bodies, templates: _Templates, builder, tids, density):
+    """Top z (centre z + radius) of every sphere, and of every clump."""
+    sp = np.asarray(bodies.sphere_pos).reshape(-1, 3)
+    sr = np.asarray(bodies.sphere_radius)
+    sphere_top = sp[:, 2] + sr if len(sr) else np.zeros(0)
+    clump_top = []
+    for k, key in enumerate(bodies.clump_template):
+        s = bodies.clump_scale[k]
+        _, com = templates.axes_quat(builder, tids[key], s, density)
+        c, r = _clump_pebbles(templates.tpl[key], s, bodies.clump_pos[k], bodies.clump_quat[k], com)
+        clump_top.append(float(np.max(c[:, 2] + r)))
+    return sphere_top, np.asarray(clump_top)
+
+
+# --------------------------------------------------------------------------------------------- main
+
+
+def _scaled(container, scale):
+    if isinstance(container, Cylinder):
+        return Cylinder(container.diameter * scale, container.height * scale)
+    return Prism(container.length * scale, container.width * scale, container.height * scale)
+
+
+def build_specimen(
+    preset="CA",
+    scale: float = 1.0,
+    seed: int = 0,
+    device="cpu",
+    template_cache=None,
+    progress: bool = True,
+    *,
+    group: str | None = None,
+    template_seed: int = 0,
+    install: bool = True,
+    platens: bool = True,
+    platen_bonds: bool = False,
+    mortar_packing: float = 0.64,
+    mortar_surplus: float = 1.12,
+    lattice_spacing: float = 1.1,
+    compaction_gravity: float = 100.0,
+    compaction_stiffness: float = 0.001,
+    compaction_damping: float = 0.5,
+    settle_tolerance: float = 5e-3,
+    max_compaction_steps: int = 60_000,
+    max_rounds: int = 3,
+    locator_attempts: int = 20_000,
+    max_expansion: float = 4.0,
+) -> SpecimenResult:
+    """Build a bonded concrete specimen with platens.
+
+    Args:
+        preset: ``"CA"``/``"CB"`` (Table 2 mix in its Φ72 mm cylinder, MODEL.md §7), or a
+            ``(container, mix)`` pair (:class:`Cylinder` or :class:`Prism`, :class:`Mix`).
+        scale: factor on the container's dimensions only (particle sizes unchanged), in (0, 1] typically.
+        seed: seed of locators, lattice jitter and bond variation (same seed, same specimen).
+        device: Warp device of the packing and of the returned model.
+        template_cache: directory of the HDF5 template cache (default: ``load_or_make_template``'s).
+        progress: show tqdm bars per stage.
+        group: material group (``"CA"``/``"CB"``: mortar, aggregate and bond model of
+            :data:`~warpdem.bond_params.GROUP_PRESETS`); default the preset's, else ``"CA"``.
+        template_seed: seed of the clump templates.
+        install: install bonds; platens: add the two platens; platen_bonds: bond platen contacts too.
+        mortar_packing, mortar_surplus, lattice_spacing, compaction_*, settle_tolerance,
+        max_compaction_steps, max_rounds: packing controls (module docstring).
+
+    Returns:
+        :class:`SpecimenResult`.
+    """
+    from tqdm.auto import tqdm
+
+    t_start = time.perf_counter()
+    stage_seconds: dict[str, float] = {}
+    if isinstance(preset, str):
+        if preset not in PRESET_CONTAINERS:
+            raise ValidationError(
+                f"preset = {preset!r}; allowed: {sorted(PRESET_CONTAINERS)} or (container, mix)"
+            )
+        container0, mix = PRESET_CONTAINERS[preset], PRESET_MIXES[preset]
+        group = group or preset
+    else:
+        try:
+            container0, mix = preset
+        except (TypeError, ValueError):
+            raise ValidationError(
+                f"preset = {preset!r}; allowed: 'CA', 'CB' or a (container, mix) pair"
+            ) from None
+        if not isinstance(container0, (Cylinder, Prism)) or not isinstance(mix, Mix):
+            raise ValidationError(f"preset = {preset!r}; allowed: (Cylinder | Prism, Mix)")
+        group = group or "CA"
+    if group not in GROUP_PRESETS:
+        raise ValidationError(f"group = {group!r}; allowed: {sorted(GROUP_PRESETS)}")
+    require_range("scale", scale, 0.0, low_inclusive=False)
+    require_range("mortar_surplus", mortar_surplus, 1.0)
+    require_range("lattice_spacing", lattice_spacing, 1.0, low_inclusive=False)
+    container = _scaled(container0, float(scale))
+    H = float(container.height)
+    mortar_mat, agg_mat, bond_model = GROUP_PRESETS[group]
+    rng = np.random.default_rng([int(seed), 7])
+    wp.init()
+    dev = wp.get_device(device)
+
+    stages = ["templates", "locators", "aggregates", "mortar", "compaction", "trim + relax", "final model"]
+    if install:
+        stages.append("bonds")
+    outer = tqdm(total=len(stages), desc="specimen", disable=not progress, leave=False)
+
+    def stage(name, t0):
+        stage_seconds[name] = time.perf_counter() - t0
+        outer.update(1)
+        return time.perf_counter()
+
+    t0 = time.perf_counter()
+    outer.set_postfix_str("templates")
+    keys = sorted({c.template for c in mix.components if c.kind == "clump"})
+    templates = _Templates(keys, template_seed, template_cache)
+    t0 = stage("templates", t0)
+
+    outer.set_postfix_str("locators")
+    # The locators need (aggregate % / ratio) of the volume, beyond what random sequential addition reaches
+    # when the ratio is ~0.5: if placement fails, they go into a column `expansion` times taller (same
+    # counts), and the compaction brings aggregates and mortar down together.
+    expansion = 1.0
+    while True:
+        tall = _taller(container, expansion)
+        tall_mix = _diluted(mix, expansion)
+        try:
+            loc = place_locators(
+                tall, tall_mix, templates.ratio, rng=int(seed), max_attempts=locator_attempts
+            )
+            break
+        except PlacementError:
+            if expansion >= max_expansion:
+                raise
+            expansion = min(max_expansion, expansion * 1.25)
+    column = tall
+    t0 = stage("locators", t0)
+
+    outer.set_postfix_str("aggregates")
+    bodies = _Bodies()
+    scratch = ModelBuilder()
+    scratch.add_material(agg_mat)
+    stids = templates.register(scratch)
+    obstacles, obstacle_r = [], []
+    for k in range(len(loc)):
+        comp = mix.components[int(loc.component[k])]
+        c = loc.centres[k]
+        if comp.kind == "sphere":
+            bodies.sphere_pos.append(c.copy())
+            bodies.sphere_radius.append(0.5 * float(loc.diameters[k]))
+            bodies.sphere_phase.append(int(Phase.FINE_AGGREGATE))
+            obstacles.append(c)
+            obstacle_r.append(0.5 * float(loc.diameters[k]))
+            continue
+        key = comp.template
+        s = float(loc.diameters[k]) / templates.W[key]
+        quat = loc.quaternions[k]
+        # The locator centre is the template frame's origin (the union's centroid for generated templates).
+        _, com = templates.axes_quat(scratch, stids[key], s, agg_mat.density)
+        pos = c + quat_rotate(quat, com)
+        pc, pr = _clump_pebbles(templates.tpl[key], s, pos, quat, com)
+        pos = pos + _inside_shift(column, pc, pr)
+        pc, pr = _clump_pebbles(templates.tpl[key], s, pos, quat, com)
+        bodies.clump_template.append(key)
+        bodies.clump_component.append(int(loc.component[k]))
+        bodies.clump_scale.append(s)
+        bodies.clump_pos.append(pos)
+        bodies.clump_quat.append(np.asarray(quat, dtype=np.float64))
+        obstacles.extend(pc)
+        obstacle_r.extend(pr)
+    t0 = stage("aggregates", t0)
+
+    outer.set_postfix_str("mortar")
+    r_m = 0.5 * MORTAR_DIAMETER
+    v_m = math.pi / 6.0 * MORTAR_DIAMETER**3
+    agg_volume = sum(
+        templates.tpl[k].union_volume() * s**3
+        for k, s in zip(bodies.clump_template, bodies.clump_scale, strict=True)
+    ) + sum(4.0 / 3.0 * math.pi * r**3 for r in bodies.sphere_radius)
+    n_target = int(math.ceil(mortar_packing * max(container.volume - agg_volume, 0.0) / v_m * mortar_surplus))
+    spacing = lattice_spacing * MORTAR_DIAMETER
+    jitter = spacing - MORTAR_DIAMETER
+    lo, hi = container.bounds()
+    area = container.volume / H
+    z_col = float(column.height)
+    sites = np.zeros((0, 3))
+    for _ in range(6):
+        sites = _mortar_sites(
+            container, r_m + 0.5 * jitter, z_col, spacing, r_m, obstacles, obstacle_r, rng, jitter
+        )
+        if len(sites) >= n_target:
+            break
+        z_col += (n_target - len(sites)) * spacing**3 / area * 1.3 + spacing
+    if z_col <= float(column.height) and len(sites) > n_target:
+        # spread the mortar over the whole (expanded) column, among the aggregates
+        sites = sites[np.sort(rng.choice(len(sites), n_target, replace=False))]
+    sites = sites[:n_target]
+    bodies.sphere_pos.extend(sites)
+    bodies.sphere_radius.extend([r_m] * len(sites))
+    bodies.sphere_phase.extend([int(Phase.MORTAR)] * len(sites))
+    t0 = stage("mortar", t0)
+
+    # ---- compaction (soft, frictionless, strong gravity)
+    g = 9.81 * float(compaction_gravity)
+    soft = dict(
+        mortar=dataclasses.replace(
+            mortar_mat.with_friction(0.0), youngs_modulus=mortar_mat.youngs_modulus * compaction_stiffness
+        ),
+        aggregate=dataclasses.replace(
+            agg_mat.with_friction(0.0), youngs_modulus=agg_mat.youngs_modulus * compaction_stiffness
+        ),
+    )
+    outer.set_postfix_str("compaction")
+    steps_total = 0
+    rounds = 0
+    bar = tqdm(
+        total=max_compaction_steps * max_rounds, desc="compaction steps", disable=not progress, leave=False
+    )
+    top_mortar = 0.0
+    while True:
+        rounds += 1
+        b, m_id, a_id, cids, sids, tids = _make_builder(
+            bodies, templates, soft["mortar"], soft["aggregate"], (0, 0, -g)
+        )
+        _container_walls(b, container, m_id)
+        model = b.finalize(dev)
+        state = model.state()
+        steps, _ = _settle(
+            model, state, g, H, max_compaction_steps, compaction_damping, settle_tolerance, bar
+        )
+        steps_total += steps
+        _read_back(bodies, model, state, b, cids, sids, tids, agg_mat.density)
+        sphere_top, clump_top = _tops(bodies, templates, b, tids, agg_mat.density)
+        is_mortar = np.asarray(bodies.sphere_phase) == Phase.MORTAR
+        top_mortar = float(sphere_top[is_mortar].max()) if np.any(is_mortar) else 0.0
+        if top_mortar >= H or rounds >= max_rounds:
+            break
+        # top up: another lattice above the current surface
+        missing = (H - top_mortar) * area * mortar_packing / v_m * mortar_surplus + 1
+        zt = top_mortar + spacing
+        extra = _mortar_sites(
+            container,
+            zt,
+            zt + missing * spacing**3 / area * 1.3 + 2 * spacing,
+            spacing,
+            r_m,
+            [],
+            [],
+            rng,
+            jitter,
+        )[: int(math.ceil(missing))]
+        bodies.sphere_pos.extend(extra)
+        bodies.sphere_radius.extend([r_m] * len(extra))
+        bodies.sphere_phase.extend([int(Phase.MORTAR)] * len(extra))
+    t0 = stage("compaction", t0)
+
+    # ---- trim the mortar (and fine aggregates) whose top is above H, then relax
+    outer.set_postfix_str("trim + relax")
+    keep = sphere_top <= H
+    removed = int(np.count_nonzero(~keep))
+    bodies.sphere_pos = [p for p, k in zip(bodies.sphere_pos, keep, strict=True) if k]
+    bodies.sphere_radius = [r for r, k in zip(bodies.sphere_radius, keep, strict=True) if k]
+    bodies.sphere_phase = [p for p, k in zip(bodies.sphere_phase, keep, strict=True) if k]
+    b, m_id, a_id, cids, sids, tids = _make_builder(
+        bodies, templates, soft["mortar"], soft["aggregate"], (0, 0, -g)
+    )
+    _container_walls(b, container, m_id)
+    model = b.finalize(dev)
+    state = model.state()
+    steps, _ = _settle(model, state, g, H, max_compaction_steps, compaction_damping, settle_tolerance, bar)
+    steps_total += steps
+    bar.close()
+    _read_back(bodies, model, state, b, cids, sids, tids, agg_mat.density)
+    t0 = stage("trim + relax", t0)
+
+    # ---- final model: real materials, no gravity, platens, bonds
+    outer.set_postfix_str("final model")
+    b, m_id, a_id, cids, sids, tids = _make_builder(bodies, templates, mortar_mat, agg_mat, (0.0, 0.0, 0.0))
+    sphere_top, clump_top = _tops(bodies, templates, b, tids, agg_mat.density)
+    top = float(max(sphere_top.max(initial=0.0), clump_top.max(initial=0.0)))
+    platen_ids = None
+    n_platen = 0
+    if platens:
+        platen_ids = add_platens(b, container, 0.0, max(top, H), m_id)
+        n_platen = 2 * len(b.templates[-1].radii)
+    model = b.finalize(dev)
+    state = model.state()
+    t0 = stage("final model", t0)
+
+    phase = model.particle_phase.numpy()
+    body = model.particle_body.numpy()
+    pairs = find_bond_pairs(model, state, bond_model.bond_gap_tolerance)
+    x = state.particle_x.numpy()
+    rad = model.particle_radius.numpy()
+    plat_pair = (phase[pairs[:, 0]] == Phase.PLATEN) | (phase[pairs[:, 1]] == Phase.PLATEN)
+    overlap = rad[pairs[:, 0]] + rad[pairs[:, 1]] - np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
+    bond_classes = {}
+    n_bonds = 0
+    if install:
+        outer.set_postfix_str("bonds")
+        bond_pairs = pairs if platen_bonds else pairs[~plat_pair]
+        bonds = install_bonds(model, state, bond_model, seed=int(seed), pairs=bond_pairs)
+        bond_classes = bonds.class_counts()
+        n_bonds = int(bonds.count)
+        t0 = stage("bonds", t0)
+    outer.close()
+
+    # ---- summary
+    V = container.volume
+    vf = {}
+    for i, c in enumerate(mix.components):
+        if c.kind != "clump":
+            continue
+        vol = sum(
+            templates.tpl[k].union_volume() * s**3
+            for k, s, comp in zip(
+                bodies.clump_template, bodies.clump_scale, bodies.clump_component, strict=True
+            )
+            if comp == i
+        )
+        vf[f"aggregate_{len(vf) + 1}"] = 100.0 * vol / V
+    ph = np.asarray(bodies.sphere_phase)
+    rr = np.asarray(bodies.sphere_radius)
+    vf["fine_aggregate"] = (
+        100.0 * float(np.sum(4.0 / 3.0 * math.pi * rr[ph == Phase.FINE_AGGREGATE] ** 3)) / V
+    )
+    vf["mortar_solid"] = 100.0 * float(np.sum(4.0 / 3.0 * math.pi * rr[ph == Phase.MORTAR] ** 3)) / V
+    n_mortar = int(np.count_nonzero(ph == Phase.MORTAR))
+    n_fine = int(np.count_nonzero(ph == Phase.FINE_AGGREGATE))
+    n_pebbles = int(sum(templates.tpl[k].count for k in bodies.clump_template))
+    particles = int(model.particle_count)
+    spec = phase != Phase.PLATEN
+    xs = x[spec]
+    if isinstance(container, Cylinder):
+        diameter = 2.0 * float(np.max(np.hypot(xs[:, 0], xs[:, 1]) + rad[spec]))
+    else:
+        diameter = float(np.max(xs[:, 1] + rad[spec]) - np.min(xs[:, 1] - rad[spec]))
+    summary = dict(
+        particles=particles,
+        clumps=len(bodies.clump_template),
+        pebbles=n_pebbles,
+        fine_aggregates=n_fine,
+        mortar=n_mortar,
+        platen_pebbles=n_platen,
+        bonds=n_bonds,
+        contacts_per_particle=float(len(pairs)) / particles,
+        height_mm=1e3 * (float(np.max(xs[:, 2] + rad[spec])) - float(np.min(xs[:, 2] - rad[spec]))),
+        diameter_mm=1e3 * diameter,
+        volume_fraction_percent=vf,
+        max_overlap_mm=1e3 * float(overlap.max(initial=0.0)),
+        generation_seconds=time.perf_counter() - t_start,
+        device=str(dev),
+        seed=int(seed),
+        # diagnostics
+        target_height_mm=1e3 * H,
+        target_diameter_mm=1e3 * (container.diameter if isinstance(container, Cylinder) else container.width),
+        contacts=int(len(pairs)),
+        specimen_contacts=int(np.count_nonzero(~plat_pair)),
+        bond_classes=bond_classes,
+        max_overlap_specimen_mm=1e3 * float(overlap[~plat_pair].max(initial=0.0)),
+        target_volume_fraction_percent={
+            **{
+                f"aggregate_{j + 1}": c.volume_percent
+                for j, c in enumerate([c for c in mix.components if c.kind == "clump"])
+            },
+            "fine_aggregate": float(sum(c.volume_percent for c in mix.components if c.kind == "sphere")),
+        },
+        mortar_removed=removed,
+        locator_column_expansion=expansion,
+        compaction_steps=steps_total,
+        compaction_rounds=rounds,
+        stage_seconds=stage_seconds,
+        group=group,
+        scale=float(scale),
+    )
+    del body
+    platen_bodies = None
+    if platen_ids is not None:
+        platen_bodies = (model.body_index(platen_ids[0]), model.body_index(platen_ids[1]))
+    return SpecimenResult(model, state, summary, container, platen_ids, platen_bodies)
+
+
+def _taller(container, factor):
+    if isinstance(container, Cylinder):
+        return Cylinder(container.diameter, container.height * factor)
+    return Prism(container.length, container.width, container.height * factor)
+
+
+def _diluted(mix: Mix, factor: float) -> Mix:
+    return Mix(
+        tuple(dataclasses.replace(c, volume_percent=c.volume_percent / factor) for c in mix.components),
+        mortar_percent=mix.mortar_percent / factor,
+    )
+
+
+def _inside_shift(container, centres, radii) -> np.ndarray:
+    """Smallest simple translation that brings the pebbles (centres, radii) inside ``container``."""
+    shift = np.zeros(3)
+    lo, hi = container.bounds()
+    zmin = float(np.min(centres[:, 2] - radii))
+    zmax = float(np.max(centres[:, 2] + radii))
+    if zmin < 0.0:
+        shift[2] = -zmin
+    elif zmax > hi[2]:
+        shift[2] = hi[2] - zmax
+    if isinstance(container, Cylinder):
+        rho = np.hypot(centres[:, 0], centres[:, 1])
+        k = int(np.argmax(rho + radii))
+        excess = float(rho[k] + radii[k] - container.radius)
+        if excess > 0.0:
+            centre = centres.mean(axis=0)
+            d = np.hypot(centre[0], centre[1])
+            direction = -centre[:2] / d if d > 1e-12 else -centres[k, :2] / max(rho[k], 1e-12)
+            shift[:2] = direction * excess * 1.05
+    else:
+        for a in range(2):
+            lo_a = float(np.min(centres[:, a] - radii))
+            hi_a = float(np.max(centres[:, a] + radii))
+            if lo_a < lo[a]:
+                shift[a] = lo[a] - lo_a
+            elif hi_a > hi[a]:
+                shift[a] = hi[a] - hi_a
+    return shift
