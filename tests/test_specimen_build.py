@@ -116,3 +116,24 @@ def test_bad_preset():
 
     with pytest.raises(ValidationError):
         build_specimen("XX", progress=False)
+
+
+def test_specimen_cli_rejects_bad_arguments(tmp_path):
+    from warpdem.cli import main
+
+    with pytest.raises(SystemExit, match="must end in .h5"):
+        main(["specimen", "--preset", "CA", "--device", "cpu", "--out", str(tmp_path / "ca.txt")])
+    with pytest.raises(SystemExit, match="scale"):
+        main(
+            [
+                "specimen",
+                "--preset",
+                "CA",
+                "--scale",
+                "1.5",
+                "--device",
+                "cpu",
+                "--out",
+                str(tmp_path / "ca.h5"),
+            ]
+        )

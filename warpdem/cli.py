@@ -101,6 +101,39 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_specimen(args) -> int:
+    """Build a bonded specimen with platens; write FILE.h5 (checkpoint) and FILE.json (summary) beside it."""
+    from pathlib import Path
+
+    wp = _init_warp()
+    device = _check_device(wp, args.device)
+    out = Path(args.out)
+    if out.suffix != ".h5":
+        raise SystemExit(
+            f"warpdem specimen: --out = {args.out!r} must end in .h5 (the JSON summary goes beside it)"
+        )
+    if not 0.0 < args.scale <= 1.0:
+        raise SystemExit(f"warpdem specimen: --scale = {args.scale} is out of range; allowed: (0, 1]")
+    from warpdem.record import save_checkpoint
+    from warpdem.specimen.build import build_specimen
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    result = build_specimen(args.preset, scale=args.scale, seed=args.seed, device=device, progress=True)
+    extra = {"preset": args.preset, "scale": args.scale, "seed": args.seed}
+    save_checkpoint(out, result.model, result.state, extra_attrs=extra)
+    summary_path = out.with_suffix(".json")
+    summary_path.write_text(json.dumps(result.summary, indent=2, default=float))
+    s = result.summary
+    print(
+        f"specimen {args.preset} (scale {args.scale}, seed {args.seed}) on {device}: "
+        f"{s['particles']} particles, {s['bonds']} bonds, "
+        f"{s['contacts_per_particle']:.2f} contacts/particle, height {s['height_mm']:.1f} mm, "
+        f"{s['generation_seconds']:.1f} s"
+    )
+    print(f"  specimen: {out}\n  summary : {summary_path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="warpdem",
@@ -120,6 +153,26 @@ def build_parser() -> argparse.ArgumentParser:
         "--case", action="append", metavar="NAME", help="run only this case (repeatable); default: all"
     )
     p.set_defaults(func=cmd_verify)
+
+    p = sub.add_parser(
+        "specimen",
+        help="build a bonded concrete specimen with platens (prototype)",
+        description="Build a Group CA/CB specimen (Table 2 mix, cylinder of MODEL.md §7): clumps, fine "
+        "aggregate and mortar, compacted, bonded, with platens. Writes FILE.h5 (Model + State + bonds) and "
+        "FILE.json (summary) beside it.",
+    )
+    p.add_argument(
+        "--preset", choices=["CA", "CB"], required=True, help="the paper's group (mix and cylinder)"
+    )
+    p.add_argument(
+        "--scale", type=float, default=1.0, help="shrink the container only, in (0, 1] (default 1)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
+    p.add_argument(
+        "--out", required=True, help="output specimen file, e.g. out/ca.h5 (ca.json goes beside it)"
+    )
+    p.set_defaults(func=cmd_specimen)
 
     p = sub.add_parser(
         "demo",
