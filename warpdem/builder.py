@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
@@ -15,6 +15,10 @@ from .model import Model, Phase, WallKind
 from .rotations import matrix_to_quat, quat_multiply, quat_rotate, quat_rotate_inverse
 from .validation import ValidationError, require_range, require_vector
 
+#: Union mass properties by (pebbles, scale, density): specimens add the same template at many scales
+#: to several builders (packing, then the final model), and each union integral costs ~0.1-1 s.
+_MASS_PROPERTIES_CACHE: dict = {}
+
 
 @dataclass
 class ClumpTemplate:
@@ -23,14 +27,16 @@ class ClumpTemplate:
     name: str
     centers: np.ndarray  # (n, 3) m
     radii: np.ndarray  # (n,) m
-    _mass_cache: dict = field(default_factory=dict, repr=False)
 
     def mass_properties(self, scale: float, density: float) -> MassProperties:
-        """Union mass properties of the template scaled by ``scale`` with ``density`` [kg/m^3] (cached)."""
-        key = (float(scale), float(density))
-        if key not in self._mass_cache:
-            self._mass_cache[key] = union_mass_properties(self.centers * scale, self.radii * scale, density)
-        return self._mass_cache[key]
+        """Union mass properties of the template scaled by ``scale`` with ``density`` [kg/m^3] (cached
+        process-wide by the pebbles' bytes, the scale and the density)."""
+        key = (self.centers.tobytes(), self.radii.tobytes(), float(scale), float(density))
+        props = _MASS_PROPERTIES_CACHE.get(key)
+        if props is None:
+            props = union_mass_properties(self.centers * scale, self.radii * scale, density)
+            _MASS_PROPERTIES_CACHE[key] = props
+        return props
 
 
 @dataclass

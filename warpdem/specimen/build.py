@@ -124,7 +124,6 @@ class _Templates:
 
     def __init__(self, keys, seed, cache_dir):
         self.tpl = {k: load_or_make_template(k, seed, cache_dir) for k in keys}
-        self._mass_cache = {k: {} for k in keys}
         self.W = {k: float(t.size[1]) for k, t in self.tpl.items()}
         self.ratio = {}
         for k, t in self.tpl.items():
@@ -133,9 +132,7 @@ class _Templates:
     def register(self, builder: ModelBuilder) -> dict:
         ids = {}
         for k, t in self.tpl.items():
-            i = t.to_builder(builder)
-            builder.templates[i]._mass_cache = self._mass_cache[k]  # share across builders (same pebbles)
-            ids[k] = i
+            ids[k] = t.to_builder(builder)  # mass properties are cached process-wide by the builder
         return ids
 
     @staticmethod
