@@ -31,6 +31,7 @@ multiples, so a resumed run re-estimates at the same steps as an uninterrupted o
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime
 import os
@@ -307,14 +308,7 @@ def load_checkpoint(path, device=None) -> tuple[Model, State, dict]:
         ValueError: ``path`` is not an HDF5 file, has no ``/checkpoint`` group, or lacks a required item.
     """
     path = os.fspath(path)
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"checkpoint {path!r} does not exist")
-    if not h5py.is_hdf5(path):
-        raise ValueError(f"checkpoint {path!r} is not an HDF5 file")
-    with h5py.File(path, "r") as f:
-        if "checkpoint" not in f:
-            raise ValueError(f"{path!r} is an HDF5 file but not a warpdem checkpoint (no /checkpoint group)")
-        root = f["checkpoint"]
+    with _open_checkpoint(path) as root:
         version = int(root.attrs.get("format_version", 0))
         if version > FORMAT_VERSION:
             raise ValueError(
@@ -385,7 +379,13 @@ def _read_state(path: str, group: h5py.Group, model: Model) -> State:
 
 def checkpoint_info(path) -> dict:
     """The ``/checkpoint`` attributes of ``path`` (versions, device, created, step, time [s], extra attrs)."""
-    path = os.fspath(path)
+    with _open_checkpoint(os.fspath(path)) as root:
+        return {k: _to_python(v) for k, v in root.attrs.items()}
+
+
+@contextlib.contextmanager
+def _open_checkpoint(path: str):
+    """The ``/checkpoint`` group of ``path``, open for reading, with errors that name the path."""
     if not os.path.exists(path):
         raise FileNotFoundError(f"checkpoint {path!r} does not exist")
     if not h5py.is_hdf5(path):
@@ -393,7 +393,7 @@ def checkpoint_info(path) -> dict:
     with h5py.File(path, "r") as f:
         if "checkpoint" not in f:
             raise ValueError(f"{path!r} is an HDF5 file but not a warpdem checkpoint (no /checkpoint group)")
-        return {k: _to_python(v) for k, v in f["checkpoint"].attrs.items()}
+        yield f["checkpoint"]
 
 
 __all__ = ["FORMAT_VERSION", "save_checkpoint", "load_checkpoint", "checkpoint_info"]

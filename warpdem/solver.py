@@ -48,6 +48,14 @@ from .validation import require_range
 _BAD_NONE = NO_BAD_BODY
 
 
+def _struct(cls, **fields):
+    """A Warp struct instance with its fields set from keyword arguments."""
+    instance = cls()
+    for name, value in fields.items():
+        setattr(instance, name, value)
+    return instance
+
+
 class SimulationError(RuntimeError):
     """The run went unstable (non-finite values, a runaway body or a kinetic-energy jump)."""
 
@@ -683,38 +691,46 @@ class Solver:
         if self._bound_key == key:
             return self._bound
         m = self.model
-        particles = ParticleArrays()
-        particles.x = state.particle_x
-        particles.radius = m.particle_radius
-        particles.body = m.particle_body
-        particles.kn = m.particle_kn
-        particles.ks = m.particle_ks
-        particles.friction = m.particle_friction
-        bodies = BodyArrays()
-        bodies.q = state.body_q
-        bodies.v = state.body_v
-        bodies.w = state.body_w
-        bodies.force = state.body_force
-        bodies.torque = state.body_torque
-        pairs = PairArrays()
-        pairs.particle_count = m.particle_count
-        pairs.offsets = state.pair_offsets
-        pairs.i = state.pair_i
-        pairs.j = state.pair_j
-        pairs.shear = state.pair_shear
-        pairs.bond = state.pair_bond
-        walls = WallArrays()
-        walls.count = m.wall_count
-        walls.kind = m.wall_kind
-        walls.point = state.wall_point
-        walls.axis = m.wall_axis
-        walls.radius = m.wall_radius
-        walls.velocity = m.wall_velocity
-        walls.youngs_modulus = m.wall_youngs_modulus
-        walls.poisson_ratio = m.wall_poisson_ratio
-        walls.friction = m.wall_friction
-        walls.shear = state.wall_shear
-        walls.near = state.wall_near
+        particles = _struct(
+            ParticleArrays,
+            x=state.particle_x,
+            radius=m.particle_radius,
+            body=m.particle_body,
+            kn=m.particle_kn,
+            ks=m.particle_ks,
+            friction=m.particle_friction,
+        )
+        bodies = _struct(
+            BodyArrays,
+            q=state.body_q,
+            v=state.body_v,
+            w=state.body_w,
+            force=state.body_force,
+            torque=state.body_torque,
+        )
+        pairs = _struct(
+            PairArrays,
+            particle_count=m.particle_count,
+            offsets=state.pair_offsets,
+            i=state.pair_i,
+            j=state.pair_j,
+            shear=state.pair_shear,
+            bond=state.pair_bond,
+        )
+        walls = _struct(
+            WallArrays,
+            count=m.wall_count,
+            kind=m.wall_kind,
+            point=state.wall_point,
+            axis=m.wall_axis,
+            radius=m.wall_radius,
+            velocity=m.wall_velocity,
+            youngs_modulus=m.wall_youngs_modulus,
+            poisson_ratio=m.wall_poisson_ratio,
+            friction=m.wall_friction,
+            shear=state.wall_shear,
+            near=state.wall_near,
+        )
         bonds = bond_struct(m.bonds, state) if self.features.bonds else None
         self._bound = SimpleNamespace(
             particles=particles, bodies=bodies, pairs=pairs, walls=walls, bonds=bonds, key=key
