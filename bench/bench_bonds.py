@@ -84,6 +84,9 @@ def run_case(device: str, particles: int, steps: int, warmup: int, deterministic
         "us_per_step": seconds / steps * 1e6,
         "particle_steps_per_s": model.particle_count * steps / seconds,
         "bonds_broken": solver.bond_counts(state)["broken"],
+        "graph": solver.use_graph,
+        "rebuild_in_graph": solver.rebuild_in_graph,
+        "graph_error": solver.graph_error,
         "build_seconds": build_seconds,
         "peak_memory_mb": wp.get_mempool_used_mem_high(dev) / 2**20 if dev.is_cuda else None,
     }

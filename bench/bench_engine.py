@@ -78,6 +78,8 @@ def run_case(
         "particle_steps_per_s": model.particle_count * steps / seconds,
         "rebuilds": solver.rebuild_count - rebuilds0,
         "graph": solver.use_graph,
+        "rebuild_in_graph": solver.rebuild_in_graph,
+        "graph_error": solver.graph_error,
         "build_seconds": build_seconds,
         "peak_memory_mb": peak,
         "kernel_us_per_step": profile_result,
