@@ -101,6 +101,18 @@ def test_small_specimen_builds(small):
     assert np.isclose(zp.min(), -0.9e-3) and zp.max() > 0.029
 
 
+def test_small_specimen_pressed_and_bonded_within_tolerance(small):
+    res, _ = small
+    s = res.summary
+    # the lid presses the packing (clumps included) down to the target height
+    assert s["press_steps"] > 0
+    assert abs(s["height_mm"] - 30.0) < 1.0
+    # bonds at gap <= 0.05 x mortar radius: at least the touching pairs
+    assert s["bond_gap_tolerance_mm"] == pytest.approx(0.05 * 1.33)
+    assert s["contacts_per_particle"] >= s["touching_contacts_per_particle"] > 0.3
+    assert s["bonds_per_particle"] == pytest.approx(s["bonds"] / s["particles"])
+
+
 def test_small_specimen_reproducible(small):
     res, cache = small
     again = build_specimen(SMALL, seed=3, template_cache=cache, progress=False)

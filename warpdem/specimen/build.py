@@ -17,13 +17,16 @@
    ``compaction_stiffness`` (the packing is quasi-static: a softer contact allows a longer step and the
    overlaps stay far below the limits), local damping ``compaction_damping``, until the kinetic energy is
    small (:func:`_settle`);
-6. **trim / top up**: mortar spheres whose top lies above the target height are removed; if the packed
-   mortar does not reach the target height, one more lattice of mortar is added above and step 5 repeats;
-   then the packing settles again (relax) without the removed spheres;
+6. **trim / top up, press, relax**: spheres whose top lies above ``(1 + press_margin)`` x the target height
+   are removed (if the packed mortar does not reach the target height, one more lattice of mortar is added
+   above and step 5 repeats); a lid (plane wall) then descends from the top of the packing (clumps
+   included) to the target height at ``press_speed`` x sqrt(g H), stops there (its velocity set to zero)
+   and the packing settles again under gravity against it;
 7. **final model**: the packed positions with the group's real materials, no gravity, the platens
    (:func:`~warpdem.specimen.platens.add_platens`), and bonds (:func:`~warpdem.bonds.install_bonds` with
-   the group's BondModel) between all touching specimen pairs (platen pairs only with
-   ``platen_bonds=True``).
+   the group's BondModel, its gap tolerance raised to ``bond_gap_tolerance``, default 0.05 x the mortar
+   radius: PFC-style bonding of the pairs that touch after compaction) between all such specimen pairs
+   (platen pairs only with ``platen_bonds=True``).
 
 Only numpy and Warp (no scipy).
 """
@@ -321,6 +324,9 @@ def build_specimen(
     max_rounds: int = 3,
     locator_attempts: int = 20_000,
     max_expansion: float = 4.0,
+    press_speed: float = 0.1,
+    press_margin: float = 0.03,
+    bond_gap_tolerance: float | None = None,
 ) -> SpecimenResult:
     """Build a bonded concrete specimen with platens.
 
@@ -337,7 +343,10 @@ def build_specimen(
         template_seed: seed of the clump templates.
         install: install bonds; platens: add the two platens; platen_bonds: bond platen contacts too.
         mortar_packing, mortar_surplus, lattice_spacing, compaction_*, settle_tolerance,
-        max_compaction_steps, max_rounds: packing controls (module docstring).
+        max_compaction_steps, max_rounds, press_speed (lid speed / sqrt(g H); 0: no lid), press_margin:
+        packing controls (module docstring).
+        bond_gap_tolerance: gap [m] within which pairs are bonded (and counted in ``contacts_per_particle``);
+            default 0.05 x mortar radius; never below the BondModel's own tolerance.
 
     Returns:
         :class:`SpecimenResult`.
@@ -529,9 +538,9 @@ def build_specimen(
         bodies.sphere_phase.extend([int(Phase.MORTAR)] * len(extra))
     t0 = stage("compaction", t0)
 
-    # ---- trim the mortar (and fine aggregates) whose top is above H, then relax
+    # ---- trim the spheres (mortar, fines) whose top is above the press height, then press and relax
     outer.set_postfix_str("trim + relax")
-    keep = sphere_top <= H
+    keep = sphere_top <= H * (1.0 + press_margin)
     removed = int(np.count_nonzero(~keep))
     bodies.sphere_pos = [p for p, k in zip(bodies.sphere_pos, keep, strict=True) if k]
     bodies.sphere_radius = [r for r, k in zip(bodies.sphere_radius, keep, strict=True) if k]
@@ -540,8 +549,30 @@ def build_specimen(
         bodies, templates, soft["mortar"], soft["aggregate"], (0, 0, -g)
     )
     _container_walls(b, container, m_id)
+    sphere_top, clump_top = _tops(bodies, templates, b, tids, agg_mat.density)
+    top_all = float(max(sphere_top.max(initial=0.0), clump_top.max(initial=0.0)))
+    lid = None
+    press_steps = 0
+    if press_speed > 0.0 and top_all > H:
+        # a lid descends from the top of the packing to H at a prescribed speed, then stops (held)
+        lid = b.add_plane(
+            (0.0, 0.0, top_all), (0.0, 0.0, -1.0), m_id, velocity=(0.0, 0.0, -press_speed * math.sqrt(g * H))
+        )
     model = b.finalize(dev)
     state = model.state()
+    if lid is not None:
+        solver = Solver(model, damping=compaction_damping)
+        while press_steps < max_compaction_steps:
+            solver.advance(state, 100)
+            press_steps += 100
+            bar.update(100)
+            z_lid = float(state.wall_point.numpy()[lid][2])
+            if z_lid <= H:
+                break
+        vel = model.wall_velocity.numpy()
+        vel[lid] = 0.0
+        model.wall_velocity.assign(vel)
+        steps_total += press_steps
     steps, _ = _settle(model, state, g, H, max_compaction_steps, compaction_damping, settle_tolerance, bar)
     steps_total += steps
     bar.close()
@@ -564,7 +595,11 @@ def build_specimen(
 
     phase = model.particle_phase.numpy()
     body = model.particle_body.numpy()
-    pairs = find_bond_pairs(model, state, bond_model.bond_gap_tolerance)
+    gap_tol = 0.05 * r_m if bond_gap_tolerance is None else float(bond_gap_tolerance)
+    gap_tol = max(gap_tol, bond_model.bond_gap_tolerance)
+    touching = find_bond_pairs(model, state, bond_model.bond_gap_tolerance)
+    pairs = find_bond_pairs(model, state, gap_tol)
+    bond_model = dataclasses.replace(bond_model, bond_gap_tolerance=gap_tol)
     x = state.particle_x.numpy()
     rad = model.particle_radius.numpy()
     plat_pair = (phase[pairs[:, 0]] == Phase.PLATEN) | (phase[pairs[:, 1]] == Phase.PLATEN)
@@ -630,6 +665,12 @@ def build_specimen(
         target_height_mm=1e3 * H,
         target_diameter_mm=1e3 * (container.diameter if isinstance(container, Cylinder) else container.width),
         contacts=int(len(pairs)),
+        bond_gap_tolerance_mm=1e3 * bond_model.bond_gap_tolerance,
+        touching_contacts_per_particle=float(len(touching)) / particles,
+        bonds_per_particle=float(n_bonds) / particles,
+        specimen_contacts_per_particle=float(np.count_nonzero(~plat_pair))
+        / max(int(np.count_nonzero(spec)), 1),
+        press_steps=press_steps,
         specimen_contacts=int(np.count_nonzero(~plat_pair)),
         bond_classes=bond_classes,
         max_overlap_specimen_mm=1e3 * float(overlap[~plat_pair].max(initial=0.0)),
