@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 import warp as wp
+from benchlib import common_fields, time_steps
 
 
 def bonded_block(particles: int, device: str, seed: int = 0, bonds_per_particle: float = 3.8):
@@ -63,32 +64,14 @@ def run_case(device: str, particles: int, steps: int, warmup: int, deterministic
     model, state = bonded_block(particles, device)
     solver = Solver(model, deterministic=deterministic)
     build_seconds = time.perf_counter() - t0
-    solver.advance(state, warmup)
-    wp.synchronize_device(device)
-    t0 = time.perf_counter()
-    solver.advance(state, steps)
-    wp.synchronize_device(device)
-    seconds = time.perf_counter() - t0
-    dev = wp.get_device(device)
+    seconds = time_steps(solver, state, device, warmup, steps)
     return {
         "bench": "bonds-block-tension",
-        "device": dev.name if dev.is_cuda else "cpu",
-        "particles": model.particle_count,
+        **common_fields(model, solver, state, device, steps, seconds),
         "bonds": model.bonds.count,
         "bonds_per_particle": model.bonds.count / model.particle_count,
-        "contacts": solver.contact_count(state),
-        "precision": "float64",
-        "deterministic": deterministic,
-        "steps": steps,
-        "dt": float(state.dt.numpy()[0]),
-        "us_per_step": seconds / steps * 1e6,
-        "particle_steps_per_s": model.particle_count * steps / seconds,
         "bonds_broken": solver.bond_counts(state)["broken"],
-        "graph": solver.use_graph,
-        "rebuild_in_graph": solver.rebuild_in_graph,
-        "graph_error": solver.graph_error,
         "build_seconds": build_seconds,
-        "peak_memory_mb": wp.get_mempool_used_mem_high(dev) / 2**20 if dev.is_cuda else None,
     }
 
 

@@ -14,6 +14,7 @@ import json
 import time
 
 import warp as wp
+from benchlib import common_fields, time_steps
 
 
 def kernel_profile(solver, state, steps: int) -> dict:
@@ -48,40 +49,17 @@ def run_case(
     solver = Solver(model, deterministic=deterministic)
     build_seconds = time.perf_counter() - t0
     solver.advance(state, warmup)
-    wp.synchronize_device(device)
-    rebuilds0 = solver.rebuild_count
-    t0 = time.perf_counter()
-    solver.advance(state, steps)
-    wp.synchronize_device(device)
-    seconds = time.perf_counter() - t0
-    dev = wp.get_device(device)
-    peak = None
-    if dev.is_cuda:
-        try:
-            peak = wp.get_mempool_used_mem_high(dev) / 2**20
-        except Exception:
-            peak = None
+    rebuilds0 = solver.rebuild_count  # count the rebuilds of the timed steps only
+    seconds = time_steps(solver, state, device, 0, steps)
     profile_result = kernel_profile(solver, state, 200) if profile and wp.get_device(device).is_cuda else None
     return {
         "bench": "engine-granular",
-        "device": dev.name if dev.is_cuda else "cpu",
+        **common_fields(model, solver, state, device, steps, seconds),
         "bodies": model.body_count,
-        "particles": model.particle_count,
         "clumps": int((model.body_flags.numpy() & 2).astype(bool).sum()),
-        "contacts": solver.contact_count(state),
         "pairs": state.pair_count,
-        "precision": "float64",
-        "deterministic": deterministic,
-        "steps": steps,
-        "dt": float(state.dt.numpy()[0]),
-        "us_per_step": seconds / steps * 1e6,
-        "particle_steps_per_s": model.particle_count * steps / seconds,
         "rebuilds": solver.rebuild_count - rebuilds0,
-        "graph": solver.use_graph,
-        "rebuild_in_graph": solver.rebuild_in_graph,
-        "graph_error": solver.graph_error,
         "build_seconds": build_seconds,
-        "peak_memory_mb": peak,
         "kernel_us_per_step": profile_result,
     }
 

@@ -45,8 +45,6 @@ from .events import CrackEventBuffer
 from .model import Model, State
 from .validation import require_range
 
-_BAD_NONE = NO_BAD_BODY
-
 
 def _struct(cls, **fields):
     """A Warp struct instance with its fields set from keyword arguments."""
@@ -146,7 +144,7 @@ class Solver:
         self.rebuild_flag = wp.zeros(1, dtype=wp.int32, device=dev)
         self.overflow_flag = wp.zeros(1, dtype=wp.int32, device=dev)
         self.rebuild_counter = wp.zeros(1, dtype=wp.int32, device=dev)
-        self.first_bad = wp.full(1, _BAD_NONE, dtype=wp.int64, device=dev)
+        self.first_bad = wp.full(1, NO_BAD_BODY, dtype=wp.int64, device=dev)
         self.energy = wp.zeros(4, dtype=wp.float64, device=dev)
         self.kinetic = wp.zeros(1, dtype=wp.float64, device=dev)
         self.body_kt = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
@@ -887,7 +885,7 @@ class Solver:
     def _check_block(self, state: State, n: int) -> None:
         """Stop with a clear error if the block went unstable (one small device read per block)."""
         bad = int(self.first_bad.numpy()[0])
-        if bad != _BAD_NONE:
+        if bad != NO_BAD_BODY:
             step, body = divmod(bad, 2**32)
             self._raise_unstable(
                 state, step, body, "is not finite or moved more than half its radius in one step"

@@ -1,0 +1,37 @@
+"""What every benchmark measures the same way: timed steps after a warm-up, and the common JSON fields."""
+
+from __future__ import annotations
+
+import time
+
+import warp as wp
+
+
+def time_steps(solver, state, device, warmup: int, steps: int) -> float:
+    """Seconds for ``steps`` steps after ``warmup`` untimed ones (the device synchronised around them)."""
+    solver.advance(state, warmup)
+    wp.synchronize_device(device)
+    start = time.perf_counter()
+    solver.advance(state, steps)
+    wp.synchronize_device(device)
+    return time.perf_counter() - start
+
+
+def common_fields(model, solver, state, device, steps: int, seconds: float) -> dict:
+    """Device, sizes, µs/step, particle-steps/s, graph mode and peak memory of one timed run."""
+    dev = wp.get_device(device)
+    return {
+        "device": dev.name if dev.is_cuda else "cpu",
+        "particles": model.particle_count,
+        "contacts": solver.contact_count(state),
+        "precision": "float64",
+        "deterministic": solver.features.deterministic,
+        "steps": steps,
+        "dt": float(state.dt.numpy()[0]),
+        "us_per_step": seconds / steps * 1e6,
+        "particle_steps_per_s": model.particle_count * steps / seconds,
+        "graph": solver.use_graph,
+        "rebuild_in_graph": solver.rebuild_in_graph,
+        "graph_error": solver.graph_error,
+        "peak_memory_mb": wp.get_mempool_used_mem_high(dev) / 2**20 if dev.is_cuda else None,
+    }
