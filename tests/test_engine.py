@@ -260,6 +260,42 @@ def test_host_decided_rebuilds_match_the_conditional_graph(device):
         np.testing.assert_array_equal(a, b)
 
 
+def test_a_graph_refused_at_launch_falls_back_to_host_decided_rebuilds(device, monkeypatch):
+    """On an H100 the conditional-rebuild graph captured but failed to instantiate ("invalid argument").
+    The block must be redone with host-decided rebuilds, nothing lost, and later solvers on the device
+    must start that way. The failure is simulated here by making the first conditional launch raise."""
+    import warp as wp
+
+    from warpdem import solver as solver_module
+    from warpdem.scenes import granular_column
+
+    monkeypatch.setattr(solver_module, "_CONDITIONAL_REBUILD_REFUSED", set())
+    real_launch = wp.capture_launch
+    refused = []
+
+    def launch_refusing_conditionals(graph, *args, **kwargs):
+        if active.rebuild_in_graph:
+            refused.append(True)
+            raise RuntimeError("Graph creation error: invalid argument (simulated)")
+        return real_launch(graph, *args, **kwargs)
+
+    results = []
+    for simulate in (False, True):
+        model = granular_column(200, clump_fraction=0.2, seed=5, spacing_factor=1.1).finalize(device)
+        state = model.state()
+        active = Solver(model, skin=2e-6, deterministic=True, steps_per_block=25)
+        active.rebuild_in_graph = False if not simulate else True
+        if simulate:
+            monkeypatch.setattr(wp, "capture_launch", launch_refusing_conditionals)
+        active.advance(state, 400)
+        results.append((state.body_q.numpy(), state.body_v.numpy()))
+    monkeypatch.setattr(wp, "capture_launch", real_launch)
+    assert refused == [True] and not active.rebuild_in_graph and "simulated" in active.graph_error
+    assert not Solver(model).rebuild_in_graph  # remembered for the device
+    for a, b in zip(*results, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_a_moving_wall_far_away_still_meets_the_sphere(device):
     """Particles far from every wall skip the wall kernel until a rebuild; a moving wall must trigger
     rebuilds itself (it may not sneak up on a particle that was far at the last one)."""

@@ -45,6 +45,10 @@ from .events import CrackEventBuffer
 from .model import Model, State
 from .validation import require_range
 
+#: Devices (by name) that refused a neighbour rebuild inside a conditional graph node; solvers made later
+#: on them start with host-decided rebuilds instead of failing the same way again.
+_CONDITIONAL_REBUILD_REFUSED: set[str] = set()
+
 
 def _struct(cls, **fields):
     """A Warp struct instance with its fields set from keyword arguments."""
@@ -160,7 +164,7 @@ class Solver:
         self.graph_error: str | None = None  # why graph capture was switched off, if it was
         #: True: the neighbour rebuild is a conditional node of the block graph; False: the host decides
         #: between blocks (set automatically when the device refuses the conditional node).
-        self.rebuild_in_graph = True
+        self.rebuild_in_graph = str(dev) not in _CONDITIONAL_REBUILD_REFUSED
         # Deterministic mode: per-pair results, the pair list transposed by second particle, and (clumps)
         # per-particle sums; elsewhere one-element placeholders stand in for the unused kernel arguments.
         det = self.features.deterministic
@@ -340,7 +344,14 @@ class Solver:
                         self._graphs = {k: g for k, g in self._graphs.items() if k[0] == key[0]}
                         self._graphs[key] = graph
                 if graph is not None and self.rebuild_in_graph:
-                    wp.capture_launch(graph)
+                    try:
+                        wp.capture_launch(graph)
+                    except RuntimeError as exc:
+                        # Measured on an H100 (warp 1.19): the capture records, but instantiating a graph
+                        # whose conditional body holds the hash-grid build (a CUB radix sort) fails with
+                        # "invalid argument". Nothing ran; retry this block with host-decided rebuilds.
+                        self._refuse_conditional_rebuild(exc)
+                        continue
                 elif graph is not None:
                     self._launch_without_conditional(state, graph, n, estimate)
                 else:
@@ -416,8 +427,7 @@ class Solver:
                 if self.rebuild_in_graph:
                     # Measured on an H100 (warp 1.19): "Conditional body graph contains an unsupported
                     # operation (memory allocation)". Retry with the rebuild decided by the host.
-                    self.rebuild_in_graph = False
-                    self.graph_error = f"{type(exc).__name__}: {exc}"
+                    self._refuse_conditional_rebuild(exc)
                     continue
                 warnings.warn(
                     f"warpdem: graph capture failed on {self.device} ({exc}); running without graphs",
@@ -427,6 +437,13 @@ class Solver:
                 self.use_graph = False
                 self.graph_error = f"{type(exc).__name__}: {exc}"
                 return None
+
+    def _refuse_conditional_rebuild(self, exc: Exception) -> None:
+        """Switch this solver (and later solvers on this device) to host-decided rebuilds."""
+        _CONDITIONAL_REBUILD_REFUSED.add(str(self.device))
+        self.rebuild_in_graph = False
+        self.graph_error = f"{type(exc).__name__}: {exc}"
+        self._graphs.clear()
 
     def _exclusive_scan(self, values: wp.array, out: wp.array) -> None:
         """out[k] = sum(values[:k]) without scratch allocations (capturable in a conditional node)."""
