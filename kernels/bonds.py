@@ -55,6 +55,9 @@ class BondArrays:
     tan_phi: wp.float64  # tan of the friction angle (Eq. 36)
     residual_exponent: wp.float64  # attenuation exponent (0.7, Eq. 8)
     removal_fraction: wp.float64  # residual bond removed when F_im < this x A sigma_t
+    # 1: a failed bond's contact counts overlap beyond max(U_n0, 0) (the packing's own overlap is the
+    # zero-force point); 0: the literal F_n = k U_n of MODEL.md §4.1 (BondModel.broken_contact_reference)
+    contact_offset_weight: wp.float64
     # state
     status: wp.array(dtype=wp.int32)  # BOND_INTACT / BOND_RESIDUAL / BOND_BROKEN
     shear: wp.array(dtype=wp.vec3d)  # shear force on j [N]
@@ -223,9 +226,10 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
                 bonds.force_at_max[b] = force_at_max
             elif opening < ZERO:
                 # Closed into compression: the linear contact of §4.1 carries it (no tension).
-                if overlap > ZERO:
+                contact_overlap = overlap - bonds.contact_offset_weight * wp.max(bonds.overlap0[b], ZERO)
+                if contact_overlap > ZERO:
                     k_contact = series_stiffness(particles.kn[i], particles.kn[j])
-                    normal_force = -k_contact * overlap
+                    normal_force = -k_contact * contact_overlap
             # Secant stiffness for bending (Eq. 11) and the same reduction for twisting [choice].
             secant = wp.abs(force_at_max) / (area * bonds.opening_max[b])
             bending = bending - (secant * inertia * dt) * bend_rate

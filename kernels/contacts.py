@@ -74,10 +74,14 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         pair_torque_i: wp.array(dtype=wp.vec3d),
         pair_torque_j: wp.array(dtype=wp.vec3d),
         bond_status: wp.array(dtype=wp.int32),
+        bond_overlap0: wp.array(dtype=wp.float64),
+        contact_offset_weight: wp.float64,
     ):
         """Linear contact of one candidate pair; a pair that is apart forgets its shear force.
 
-        A pair joined by an intact or residual bond is the bond's alone (MODEL.md §3): skipped here.
+        A pair joined by an intact or residual bond is the bond's alone (MODEL.md §3): skipped here. A
+        pair whose bond has failed counts its overlap from ``contact_offset_weight * max(U_n0, 0)`` (the
+        overlap it was bonded at; see ``BondModel.broken_contact_reference``).
 
         Fast path: atomics into the two bodies. Deterministic path: the force on j and the torques on
         both bodies are stored per pair, and :func:`gather_particle_forces` sums them in a fixed order.
@@ -97,6 +101,9 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
                 if bond_status[bond] != BOND_BROKEN:
                     return
         overlap, n, c = pair_geometry(particles, i, j)
+        if wp.static(bonds_on):
+            if bond >= 0:
+                overlap = overlap - contact_offset_weight * wp.max(bond_overlap0[bond], ZERO)
         if overlap <= ZERO:
             pairs.shear[t] = wp.vec3d(ZERO, ZERO, ZERO)
             return

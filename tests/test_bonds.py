@@ -108,3 +108,57 @@ def test_crack_event_buffer_grows_and_the_block_is_redone(device):
         results.append((state.body_q.numpy(), np.sort(events["bond"])))
     np.testing.assert_array_equal(results[0][0], results[1][0])  # the redone block changed nothing
     np.testing.assert_array_equal(results[0][1], results[1][1])
+
+
+@pytest.mark.parametrize("reference", ["installed", "touching"])
+def test_a_failed_bond_pushes_only_beyond_the_overlap_it_was_bonded_at(device, reference):
+    """Two mortar spheres bonded at an overlap U0 = 0.05 R (a soft-compacted packing) are pulled until
+    the bond fails (shear failure: straight to the linear contact, no residual state), then held at
+    overlap U0/2. "installed": the contact is U0/2 short of touching, no force; "touching": the literal
+    F_n = k U_n = k U0/2 of MODEL.md §4.1."""
+    u0 = 0.05 * R
+    builder = ModelBuilder()
+    mortar = builder.add_material(MORTAR_CA)
+    a = builder.add_sphere((0.0, 0.0, 0.0), R, mortar, kinematic=True)
+    b = builder.add_sphere((2 * R - u0, 0.0, 0.0), R, mortar, kinematic=True, velocity=(0.0, 0.5, 0.0))
+    model = builder.finalize(device)
+    state = model.state()
+    bond_model = dataclasses.replace(BOND_CA, broken_contact_reference=reference, bond_gap_tolerance=0.0)
+    install_bonds(model, state, bond_model, pairs=[(model.body_index(a), model.body_index(b))])
+    solver = Solver(model, damping=0.0, dt=1e-8, steps_per_block=10)
+    while not solver.crack_events()["mode"].size:
+        solver.advance(state, 10)
+    assert solver.crack_events()["mode"][0] == 2  # shear
+    # Stop the sideways motion and set the pair at overlap U0 / 2 along x (sideways offset kept).
+    v = state.body_v.numpy()
+    v[:] = 0.0
+    state.body_v.assign(v)
+    q = state.body_q.numpy()
+    jb = model.body_index(b)
+    q[jb][0] = np.sqrt((2 * R - u0 / 2) ** 2 - q[jb][1] ** 2)
+    state.body_q.assign(q)
+    state.neighbour_list_valid = False
+    solver.advance(state, 10)
+    force = np.linalg.norm(state.body_force.numpy()[jb])
+    k = 0.5 * model.particle_kn.numpy()[0]  # two equal entities in series
+    expected = 0.0 if reference == "installed" else k * u0 / 2
+    assert force == pytest.approx(expected, rel=1e-6, abs=1e-9 * k * u0)
+
+
+def test_add_bonds_keeps_the_existing_ones_and_skips_duplicates(device):
+    from warpdem.bonds import add_bonds
+
+    model, state = _bonded_block(device, side=3)
+    before = {name: getattr(model.bonds, name).numpy().copy() for name in ("i", "j", "tensile", "kn")}
+    n = model.bonds.count
+    extra = np.array([[0, 26], [int(before["i"][0]), int(before["j"][0])]])  # a new pair and a bonded one
+    add_bonds(model, state, extra, seed=9)
+    assert model.bonds.count == n + 1
+    i, j = model.bonds.i.numpy(), model.bonds.j.numpy()
+    key = dict(zip(zip(i.tolist(), j.tolist(), strict=True), range(len(i)), strict=True))
+    for k in range(n):  # every old bond is there with its old values
+        new = key[(int(before["i"][k]), int(before["j"][k]))]
+        assert model.bonds.tensile.numpy()[new] == before["tensile"][k]
+        assert model.bonds.kn.numpy()[new] == before["kn"][k]
+    assert (0, 26) in key and np.all(np.diff(i) >= 0)
+    assert state.bond_status.shape[0] == n + 1

@@ -42,6 +42,8 @@ class ContactClass(IntEnum):
 BOND_RADIUS_RULES = ("geometric", "arithmetic", "min")
 #: Allowed values of :attr:`BondModel.residual_shear_cap` (MODEL.md §4.2 [choice]).
 RESIDUAL_SHEAR_CAPS = ("cohesion",)
+#: Allowed values of :attr:`BondModel.broken_contact_reference` (a deviation from MODEL.md §4.1, see there).
+BROKEN_CONTACT_REFERENCES = ("installed", "touching")
 
 
 class BondGeometry(NamedTuple):
@@ -174,6 +176,13 @@ class BondModel:
             bonds the pairs that touch or overlap (MODEL.md §7, "bond every touching pair")
             including those that floating-point rounding leaves a hair apart (measured: an exact
             touching lattice bonded only half its pairs with 0.0).
+        broken_contact_reference: where the linear contact of a failed bond starts to push.
+            ``"installed"`` (default, **deviation** from MODEL.md §4.1): at the overlap the pair was
+            bonded at, F_n = k (U_n - max(U_n0, 0)), so a packed specimen is stress-free before and
+            after failure. ``"touching"``: the literal F_n = k U_n. Measured on a Φ30 mm specimen
+            compacted with soft moduli: overlaps up to 0.1 mm make that k U_n0 ≈ 5 kN against a bond
+            strength of 17 N, and the first failure set off an avalanche (2,838 of 2,975 bonds broke
+            within 800 steps at 0.66 MPa). See docs/model.md.
     """
 
     youngs_modulus: float
@@ -195,6 +204,7 @@ class BondModel:
     wall_strength_factor: float = 100.0
     wall_stiffness_factor: float = 10.0
     bond_gap_tolerance: float = 1.0e-8
+    broken_contact_reference: str = "installed"
 
     def __post_init__(self):
         pos = dict(low=0.0, low_inclusive=False)
@@ -222,6 +232,7 @@ class BondModel:
                 low_inclusive=False,
                 high_inclusive=False,
             )
+        _require_choice("broken_contact_reference", self.broken_contact_reference, BROKEN_CONTACT_REFERENCES)
         require_range("residual_exponent", self.residual_exponent, **pos)
         require_range(
             "residual_removal_fraction",
@@ -258,6 +269,11 @@ class BondModel:
         )
 
     # ------------------------------------------------------------------ geometry
+    @property
+    def contact_offset_weight(self) -> float:
+        """1.0 for ``broken_contact_reference == "installed"``, 0.0 for ``"touching"`` (kernel switch)."""
+        return 1.0 if self.broken_contact_reference == "installed" else 0.0
+
     @property
     def tan_friction(self) -> float:
         """tan φ of the bond friction angle (Eq. 36)."""

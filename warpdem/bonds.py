@@ -123,69 +123,131 @@ def install_bonds(
         bond state arrays are added to ``state`` (all bonds intact, no force).
     """
     if getattr(model, "bonds", None) is not None:
-        raise ValueError("install_bonds: this model already has bonds; build a new model to re-bond")
+        raise ValueError("install_bonds: this model already has bonds; use add_bonds to bond more pairs")
     if pairs is None:
         pairs = find_bond_pairs(model, state, bond_model.bond_gap_tolerance)
-    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    pairs = _normalised_pairs(pairs, model.particle_count)
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))  # the random variation is drawn in bond order
+    if classes is not None:
+        classes = np.asarray(classes, dtype=np.int32)[order]
+    fields = _bond_fields(model, state, bond_model, pairs[order], classes, np.random.default_rng(seed))
+    return _attach(model, state, bond_model, int(seed), fields)
+
+
+def add_bonds(model: Model, state: State, pairs, seed: int = 1, classes=None) -> Bonds:
+    """Bond more pairs in a model that has bonds already, before loading starts (e.g. the platen bonds
+    of a tension test on a specimen stored without them). The existing bonds keep their values; the
+    new ones get the model's :class:`BondModel` and their own random variation (``seed``). Pairs that
+    are bonded already are skipped. All bonds must still be intact and unloaded.
+
+    Returns:
+        The merged :class:`Bonds` (also set as ``model.bonds``); ``state``'s bond arrays are reset.
+    """
+    old = model.bonds
+    if old is None:
+        raise ValueError("add_bonds: the model has no bonds yet; use install_bonds")
+    if np.any(state.bond_status.numpy() != 0) or np.any(state.bond_shear.numpy() != 0):
+        raise ValueError("add_bonds: bonds have been loaded already (status or shear force set)")
+    pairs = _normalised_pairs(pairs, model.particle_count)
+    existing = np.stack([old.i.numpy(), old.j.numpy()], axis=1).astype(np.int64)
+    key = existing[:, 0] * model.particle_count + existing[:, 1]
+    new_key = pairs[:, 0] * model.particle_count + pairs[:, 1]
+    keep = ~np.isin(new_key, key)
+    if classes is not None:
+        classes = np.asarray(classes, dtype=np.int32)[keep]
+    pairs = pairs[keep]
+    if len(pairs) == 0:
+        return old
+    fields = _bond_fields(model, state, old.bond_model, pairs, classes, np.random.default_rng(seed))
+    merged = {name: np.concatenate([getattr(old, name).numpy(), fields[name]]) for name in fields}
+    model.bonds = None
+    return _attach(model, state, old.bond_model, old.seed, merged)
+
+
+_PER_BOND_FIELDS = (
+    "i", "j", "contact_class", "kn", "ks", "radius", "area", "inertia", "polar",
+    "tensile", "compressive", "cohesion", "overlap0", "residual_allowed",
+)  # fmt: skip
+
+
+def _normalised_pairs(pairs, n_particles: int) -> np.ndarray:
+    """(k, 2) int64 pairs with i < j, checked to be distinct valid particle indices."""
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2).copy()
     if len(pairs) == 0:
         raise ValueError("install_bonds: no pair to bond (no particles within the gap tolerance)")
     swap = pairs[:, 0] > pairs[:, 1]
     pairs[swap] = pairs[swap][:, ::-1]
-    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
-    pairs = pairs[order]
-    n_particles = model.particle_count
     bad = (pairs < 0) | (pairs >= n_particles)
     if np.any(bad) or np.any(pairs[:, 0] == pairs[:, 1]):
         raise ValueError(f"install_bonds: pairs must be distinct particle indices in [0, {n_particles - 1}]")
+    return pairs
+
+
+def _bond_fields(model: Model, state: State, bond_model: BondModel, pairs, classes, rng) -> dict:
+    """Per-bond numpy arrays (the fields of :data:`_PER_BOND_FIELDS`) for ``pairs`` in the given order."""
+    pairs = _normalised_pairs(pairs, model.particle_count)
     body = model.particle_body.numpy()
     if np.any(body[pairs[:, 0]] == body[pairs[:, 1]]):
         raise ValueError("install_bonds: a pair joins two pebbles of the same clump (a rigid body)")
     phase = model.particle_phase.numpy()
     if classes is None:
         classes = classify_pairs(phase[pairs[:, 0]], phase[pairs[:, 1]])
-    else:
-        classes = np.asarray(classes, dtype=np.int32)[order]
+    classes = np.asarray(classes, dtype=np.int32)
     radius = model.particle_radius.numpy()
     ra = radius[pairs[:, 0]]
     rb = radius[pairs[:, 1]]
     x = state.particle_x.numpy()
-    overlap0 = ra + rb - np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
     geometry = bond_model.geometry(ra, rb)
     kn, ks = bond_model.stiffness(ra, rb, classes)
     tensile, compressive, cohesion = bond_model.strengths(classes)
-    rng = np.random.default_rng(seed)
     strength_factor, modulus_factor = bond_model.random_factors(len(pairs), rng)
-    counts = np.bincount(pairs[:, 0], minlength=n_particles)
+    n = len(pairs)
+    return dict(
+        i=pairs[:, 0].astype(np.int32),
+        j=pairs[:, 1].astype(np.int32),
+        contact_class=classes,
+        kn=kn * modulus_factor,
+        ks=ks * modulus_factor,
+        radius=np.broadcast_to(geometry.radius, n).astype(np.float64),
+        area=np.broadcast_to(geometry.area, n).astype(np.float64),
+        inertia=np.broadcast_to(geometry.inertia, n).astype(np.float64),
+        polar=np.broadcast_to(geometry.polar, n).astype(np.float64),
+        tensile=np.broadcast_to(tensile, n) * strength_factor,
+        compressive=np.broadcast_to(compressive, n) * strength_factor,
+        cohesion=np.broadcast_to(cohesion, n) * strength_factor,
+        overlap0=ra + rb - np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1),
+        residual_allowed=(classes == int(ContactClass.MORTAR)).astype(np.int32),
+    )
+
+
+def _attach(model: Model, state: State, bond_model: BondModel, seed: int, fields: dict) -> Bonds:
+    """Sort the bonds by (i, j), build the row/column indices, upload, and attach to model and state."""
+    order = np.lexsort((fields["j"], fields["i"]))
+    fields = {name: np.ascontiguousarray(fields[name][order]) for name in _PER_BOND_FIELDS}
+    n_particles = model.particle_count
+    i, j = fields["i"], fields["j"]
+    counts = np.bincount(i, minlength=n_particles)
     row_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
-    column = np.lexsort((np.arange(len(pairs)), pairs[:, 1])).astype(np.int32)  # by j, then bond index
-    column_counts = np.bincount(pairs[:, 1], minlength=n_particles)
+    column = np.lexsort((np.arange(len(i)), j)).astype(np.int32)  # by j, then bond index
+    column_counts = np.bincount(j, minlength=n_particles)
     column_offsets = np.concatenate([[0], np.cumsum(column_counts)]).astype(np.int32)
     dev = model.device
+    int_fields = ("i", "j", "contact_class", "residual_allowed")
 
     def arr(values, dtype):
         return wp.array(np.ascontiguousarray(values), dtype=dtype, device=dev)
 
+    arrays = {
+        name: arr(fields[name], wp.int32 if name in int_fields else wp.float64) for name in _PER_BOND_FIELDS
+    }
     bonds = Bonds(
-        count=len(pairs),
+        count=len(i),
         bond_model=bond_model,
         seed=int(seed),
-        i=arr(pairs[:, 0], wp.int32),
-        j=arr(pairs[:, 1], wp.int32),
-        contact_class=arr(classes, wp.int32),
-        kn=arr(kn * modulus_factor, wp.float64),
-        ks=arr(ks * modulus_factor, wp.float64),
-        radius=arr(geometry.radius, wp.float64),
-        area=arr(geometry.area, wp.float64),
-        inertia=arr(geometry.inertia, wp.float64),
-        polar=arr(geometry.polar, wp.float64),
-        tensile=arr(np.broadcast_to(tensile, len(pairs)) * strength_factor, wp.float64),
-        compressive=arr(np.broadcast_to(compressive, len(pairs)) * strength_factor, wp.float64),
-        cohesion=arr(np.broadcast_to(cohesion, len(pairs)) * strength_factor, wp.float64),
-        overlap0=arr(overlap0, wp.float64),
-        residual_allowed=arr((classes == int(ContactClass.MORTAR)).astype(np.int32), wp.int32),
         row_offsets=arr(row_offsets, wp.int32),
         column_offsets=arr(column_offsets, wp.int32),
         column=arr(column, wp.int32),
+        **arrays,
     )
     model.bonds = bonds
     model.features = dataclasses.replace(model.features, bonds=True)
@@ -218,6 +280,7 @@ def bond_struct(bonds: Bonds, state: State) -> BondArrays:
     s.tan_phi = float(bm.tan_friction)
     s.residual_exponent = float(bm.residual_exponent)
     s.removal_fraction = float(bm.residual_removal_fraction)
+    s.contact_offset_weight = float(bm.contact_offset_weight)
     s.status = state.bond_status
     s.shear = state.bond_shear
     s.bending = state.bond_bending

@@ -146,7 +146,9 @@ def _to_python(value):
     return value
 
 
-def save_checkpoint(path, model: Model, state: State, solver_options=None, extra_attrs=None) -> None:
+def save_checkpoint(
+    path, model: Model, state: State, solver_options=None, extra_attrs=None, write_extra=None
+) -> None:
     """Write ``model`` and ``state`` to the HDF5 file ``path`` (atomically: readers never see half a file).
 
     Take checkpoints at block boundaries (between ``Solver.advance`` calls, or from its ``callback``),
@@ -160,6 +162,9 @@ def save_checkpoint(path, model: Model, state: State, solver_options=None, extra
             stored so the run can be resumed with the same solver; ``None`` values are stored as "none".
         extra_attrs: further attributes for ``/checkpoint`` (str, numbers, small arrays), e.g. the
             load step of an experiment; they must not reuse the writer's own names.
+        write_extra: optional ``write_extra(h5py.File)`` that adds the caller's own groups (outside
+            ``/checkpoint``) to the same file before it is renamed into place, so they are saved atomically
+            with the state (the loading tests keep their measurement series there).
     """
     path = os.fspath(path)
     extra_attrs = dict(extra_attrs or {})
@@ -188,6 +193,8 @@ def save_checkpoint(path, model: Model, state: State, solver_options=None, extra
                 group = root.create_group("solver_options")
                 for key, value in options.items():
                     group.attrs[key] = "none" if value is None else value
+            if write_extra is not None:
+                write_extra(f)
             f.flush()
         # Make the bytes durable before the rename, so a crash leaves either the old file or the new one.
         fd = os.open(tmp, os.O_RDONLY)

@@ -197,6 +197,8 @@ class Solver:
         self.bond_torque_j = wp.zeros(count if det else 1, dtype=wp.vec3d, device=dev)
         self._placeholder_int = wp.zeros(2, dtype=wp.int32, device=dev)
         self._bond_status_placeholder = wp.zeros(1, dtype=wp.int32, device=dev)
+        self._bond_overlap_placeholder = wp.zeros(1, dtype=wp.float64, device=dev)
+        self._contact_offset_weight = bonds.bond_model.contact_offset_weight if bonds is not None else 0.0
         self._crack_events = CrackEventBuffer(dev, max(256, count // 100) if bonds is not None else 1)
         #: (step, intact, residual, broken) after every block; the failures of every single step
         #: follow from crack_events()["step"].
@@ -558,6 +560,8 @@ class Solver:
                 self.pair_torque_i,
                 self.pair_torque_j,
                 state.bond_status if self.features.bonds else self._bond_status_placeholder,
+                self.model.bonds.overlap0 if self.features.bonds else self._bond_overlap_placeholder,
+                self._contact_offset_weight,
             ],
             device=dev,
         )

@@ -1,0 +1,17 @@
+"""Uniaxial tension and compression tests on built specimens (MODEL.md §7, §9): protocols and
+measurement (:mod:`.protocol`), the checkpointed run (:mod:`.run`), figures and the USD stage
+(:mod:`.report`)."""
+
+from .protocol import LoadingOptions, PlatenGauge, cross_section, platen_bodies, prepare_specimen
+from .run import LoadingRun, read_frame, read_results
+
+__all__ = [
+    "LoadingOptions",
+    "LoadingRun",
+    "PlatenGauge",
+    "cross_section",
+    "platen_bodies",
+    "prepare_specimen",
+    "read_frame",
+    "read_results",
+]

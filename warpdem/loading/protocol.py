@@ -1,0 +1,283 @@
+"""Uniaxial tension and compression protocols (MODEL.md §7): what is done to a specimen before loading,
+and how it is measured while loading.
+
+* Tension: every platen–specimen pair within ``platen_bond_gap`` is bonded with a WALL-class bond
+  ``platen_strength_factor`` times stronger and ``platen_stiffness_factor`` times stiffer than a mortar
+  bond (defaults 100 and 10, so it never breaks); the platens move apart, 0.25 mm/s each.
+* Compression: no platen bonds; the platen pebbles get friction μ_w = 0.15 (pair friction is the
+  smaller of the two, MODEL.md §4.1); the platens move together, 2.5 mm/s each.
+
+Measurement (every ``measure_every`` steps; :class:`PlatenGauge`):
+
+* strain ε = (H − H₀)/H₀ (elongation positive in tension, shortening positive in compression) with H
+  the distance between the mean z of the platen–specimen contact points at the two ends (an end with
+  no contact uses its platen's face); also ``strain_platen`` from the platen displacements alone;
+* stress σ = mean of the two platens' axial reactions / A, positive in the sense of the test, with A
+  the specimen's cross-section (π · 0.036² m² for the paper's cylinder; a scaled specimen uses its own);
+* kinetic energy, the unbalanced-force ratio (mean |net force| on free bodies over the mean force per
+  platen contact) and the platen imbalance |F_top + F_bottom| / mean |F| (both → 0 when quasi-static).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import warp as wp
+
+from warpdem.kernels.laws import BODY_KINEMATIC
+from warpdem.kernels.measure import platen_bond_contacts, platen_pair_contacts, unbalanced_force_sum
+
+from ..bond_params import ContactClass
+from ..bonds import add_bonds, bond_struct, find_bond_pairs
+from ..model import Model, Phase, State
+from ..validation import ValidationError, require_range
+
+TESTS = ("tension", "compression")
+#: Platen speeds of the paper [m/s], each platen (MODEL.md §7).
+DEFAULT_PLATEN_SPEED = {"tension": 2.5e-4, "compression": 2.5e-3}
+#: Strain caps that stop a run whose peak never shows (well beyond the paper's 3 x peak strain).
+DEFAULT_MAX_STRAIN = {"tension": 5.0e-3, "compression": 2.0e-2}
+
+
+@dataclasses.dataclass(frozen=True)
+class LoadingOptions:
+    """Options of a uniaxial test (SI units).
+
+    Attributes:
+        test: ``"tension"`` or ``"compression"``.
+        platen_speed: speed of each platen [m/s]; ``None``: the paper's (0.25 mm/s tension, 2.5 mm/s
+            compression).
+        rate_factor: multiplies the platen speed (quick runs), > 0.
+        platen_friction: friction coefficient of the platen pebbles (compression), >= 0.
+        platen_strength_factor, platen_stiffness_factor: platen bonds (tension) against mortar bonds.
+        platen_bond_gap: platen–specimen pairs within this gap [m] are bonded (tension). Default 0.665 mm,
+            a quarter of a mortar diameter: the rough end face of a packed specimen touches a flat platen
+            at few points (Φ30 mm test specimen: 7 particles within 0.0665 mm of the top platen, 74
+            within 0.665 mm), and a real tension test glues the platens on, the glue filling that
+            roughness. ``None``: the specimen's own bond gap tolerance.
+        stop_strain_factor: stop at this multiple of the peak strain (peak recognised once the stress has
+            fallen below ``peak_drop`` x its maximum).
+        max_strain: stop at this strain whatever happens; ``None``: 5e-3 tension, 2e-2 compression.
+        max_steps: stop after this many loading steps; ``None``: no limit.
+        measure_every: steps between measurements, a multiple of the solver's ``steps_per_block``.
+    """
+
+    test: str = "compression"
+    platen_speed: float | None = None
+    rate_factor: float = 1.0
+    platen_friction: float = 0.15
+    platen_strength_factor: float = 100.0
+    platen_stiffness_factor: float = 10.0
+    platen_bond_gap: float | None = 0.665e-3
+    stop_strain_factor: float = 3.0
+    peak_drop: float = 0.9
+    max_strain: float | None = None
+    max_steps: int | None = None
+    measure_every: int = 200
+
+    def __post_init__(self):
+        if self.test not in TESTS:
+            raise ValidationError(f"test = {self.test!r}; allowed: {', '.join(TESTS)}")
+        if self.platen_speed is not None:
+            require_range("platen_speed [m/s]", self.platen_speed, 0.0, low_inclusive=False)
+        require_range("rate_factor", self.rate_factor, 0.0, low_inclusive=False)
+        require_range("platen_friction", self.platen_friction, 0.0)
+        require_range("platen_strength_factor", self.platen_strength_factor, 0.0, low_inclusive=False)
+        require_range("platen_stiffness_factor", self.platen_stiffness_factor, 0.0, low_inclusive=False)
+        if self.platen_bond_gap is not None:
+            require_range("platen_bond_gap [m]", self.platen_bond_gap, 0.0)
+        require_range("stop_strain_factor", self.stop_strain_factor, 1.0, low_inclusive=False)
+        require_range("peak_drop", self.peak_drop, 0.0, 1.0, low_inclusive=False, high_inclusive=False)
+        if self.max_strain is not None:
+            require_range("max_strain", self.max_strain, 0.0, low_inclusive=False)
+        if self.max_steps is not None:
+            require_range("max_steps", self.max_steps, 1)
+        require_range("measure_every", self.measure_every, 1)
+
+    @property
+    def speed(self) -> float:
+        """Speed of each platen [m/s], rate factor included."""
+        base = DEFAULT_PLATEN_SPEED[self.test] if self.platen_speed is None else self.platen_speed
+        return base * self.rate_factor
+
+    @property
+    def strain_cap(self) -> float:
+        return DEFAULT_MAX_STRAIN[self.test] if self.max_strain is None else self.max_strain
+
+
+def platen_bodies(model: Model, state: State) -> tuple[int, int]:
+    """(bottom, top) stored body indices of the two platens: the kinematic bodies of PLATEN particles."""
+    phase = model.particle_phase.numpy()
+    bodies = np.unique(model.particle_body.numpy()[phase == Phase.PLATEN])
+    if len(bodies) != 2:
+        raise ValidationError(
+            f"specimen: {len(bodies)} platen bodies found; allowed: exactly 2 (a specimen from "
+            "warpdem specimen / build_specimen has them)"
+        )
+    flags = model.body_flags.numpy()[bodies]
+    if np.any((flags & int(BODY_KINEMATIC)) == 0):
+        raise ValidationError("specimen: the platens must be kinematic bodies")
+    z = state.body_q.numpy()[bodies][:, 2]
+    order = np.argsort(z)
+    return int(bodies[order[0]]), int(bodies[order[1]])
+
+
+def cross_section(model: Model, state: State) -> float:
+    """Cross-section [m^2] of the specimen (non-platen particles) about its vertical axis: the smaller of
+    π r_max² (r_max: outermost particle surface from the centre line) and the bounding rectangle, which
+    picks the disc for a cylinder and the rectangle for a prism."""
+    phase = model.particle_phase.numpy()
+    x = state.particle_x.numpy()[phase != Phase.PLATEN]
+    r = model.particle_radius.numpy()[phase != Phase.PLATEN]
+    lo = (x[:, :2] - r[:, None]).min(axis=0)
+    hi = (x[:, :2] + r[:, None]).max(axis=0)
+    centre = 0.5 * (lo + hi)
+    r_max = float(np.max(np.hypot(x[:, 0] - centre[0], x[:, 1] - centre[1]) + r))
+    return float(min(math.pi * r_max**2, np.prod(hi - lo)))
+
+
+def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dict:
+    """Make a built specimen ready for ``options.test``: platen bonds (tension) or platen friction
+    (compression), platen velocities. Returns facts for the record: platen bodies, cross-section [m^2],
+    platen bonds added.
+
+    Call once, before the Solver is made (bonds change the model's features).
+    """
+    bottom, top = platen_bodies(model, state)
+    if model.bonds is None:
+        raise ValidationError("specimen: it has no bonds (build it with install=True)")
+    classes = model.bonds.contact_class.numpy()
+    wall_bonds = int(np.count_nonzero(classes == int(ContactClass.WALL)))
+    added = 0
+    phase = model.particle_phase.numpy()
+    if options.test == "tension":
+        bm = dataclasses.replace(
+            model.bonds.bond_model,
+            wall_strength_factor=options.platen_strength_factor,
+            wall_stiffness_factor=options.platen_stiffness_factor,
+        )
+        model.bonds.bond_model = bm
+        gap = bm.bond_gap_tolerance if options.platen_bond_gap is None else options.platen_bond_gap
+        pairs = find_bond_pairs(model, state, max(gap, 1e-12))
+        platen_pair = (phase[pairs[:, 0]] == Phase.PLATEN) != (phase[pairs[:, 1]] == Phase.PLATEN)
+        pairs = pairs[platen_pair]
+        if len(pairs) == 0:
+            raise ValidationError(
+                f"tension: no platen-specimen pair within platen_bond_gap = {gap:g} m; allowed: a gap that "
+                "reaches the specimen's end particles"
+            )
+        before = model.bonds.count
+        add_bonds(model, state, pairs, seed=model.bonds.seed + 1)
+        added = model.bonds.count - before
+        wall_bonds += added
+    else:
+        if wall_bonds:
+            raise ValidationError(
+                f"compression: the specimen has {wall_bonds} platen bonds; allowed: none (build it with "
+                "platen_bonds=False)"
+            )
+        friction = model.particle_friction.numpy()
+        friction[phase == Phase.PLATEN] = options.platen_friction
+        model.particle_friction.assign(friction)
+    sign = 1.0 if options.test == "tension" else -1.0
+    v = state.body_v.numpy()
+    v[bottom] = (0.0, 0.0, -sign * options.speed)
+    v[top] = (0.0, 0.0, sign * options.speed)
+    state.body_v.assign(v)
+    return {
+        "platen_bottom": bottom,
+        "platen_top": top,
+        "area_m2": cross_section(model, state),
+        "platen_bonds": wall_bonds,
+        "platen_bonds_added": added,
+    }
+
+
+class PlatenGauge:
+    """Device-side measurement of strain, stress and equilibrium at the platens (module docstring)."""
+
+    def __init__(self, model: Model, test: str, bottom: int, top: int, area: float):
+        self.model = model
+        self.test = test
+        self.bottom, self.top = bottom, top
+        self.area = float(area)
+        slot = np.full(model.body_count, -1, dtype=np.int32)
+        slot[bottom], slot[top] = 0, 1
+        dev = model.device
+        self.platen_slot = wp.array(slot, dtype=wp.int32, device=dev)
+        self.sums = wp.zeros(4, dtype=wp.float64, device=dev)
+        self.unbalanced = wp.zeros(2, dtype=wp.float64, device=dev)
+        offsets = model.particle_offset.numpy()
+        radius = model.particle_radius.numpy()
+        body = model.particle_body.numpy()
+        # Platen faces relative to the platen body centres (the pebble surfaces facing the specimen).
+        self.face_offset = (
+            float(np.max(offsets[body == bottom][:, 2] + radius[body == bottom])),
+            float(np.min(offsets[body == top][:, 2] - radius[body == top])),
+        )
+        self.h0 = None
+        self.h0_platen = None
+
+    def _ends(self, solver, state: State) -> tuple[np.ndarray, np.ndarray]:
+        self.sums.zero_()
+        bound = solver._bind(state)
+        dev = self.model.device
+        wp.launch(
+            platen_pair_contacts,
+            state.pair_capacity,
+            [bound.pairs, bound.particles, self.platen_slot, self.sums],
+            device=dev,
+        )
+        if self.model.bonds is not None:
+            wp.launch(
+                platen_bond_contacts,
+                self.model.bonds.count,
+                [bond_struct(self.model.bonds, state), bound.particles, self.platen_slot, self.sums],
+                device=dev,
+            )
+        s = self.sums.numpy()
+        q = state.body_q.numpy()
+        faces = np.array([q[self.bottom][2] + self.face_offset[0], q[self.top][2] + self.face_offset[1]])
+        counts = np.array([s[1], s[3]])
+        z = np.where(counts > 0, np.array([s[0], s[2]]) / np.maximum(counts, 1.0), faces)
+        return z, counts, faces
+
+    def measure(self, solver, state: State) -> dict:
+        """One row of the measurement series (floats; see the module docstring)."""
+        z, counts, faces = self._ends(solver, state)
+        height, height_platen = float(z[1] - z[0]), float(faces[1] - faces[0])
+        if self.h0 is None:
+            self.h0, self.h0_platen = height, height_platen
+        sign = 1.0 if self.test == "tension" else -1.0
+        force = state.body_force.numpy()
+        f_bottom, f_top = float(force[self.bottom][2]), float(force[self.top][2])
+        # Tension: the specimen pulls the top platen down (F_top < 0) and the bottom one up.
+        stress_top, stress_bottom = -sign * f_top / self.area, sign * f_bottom / self.area
+        self.unbalanced.zero_()
+        wp.launch(
+            unbalanced_force_sum,
+            self.model.body_count,
+            [state.body_force, self.model.body_flags, int(BODY_KINEMATIC), self.unbalanced],
+            device=self.model.device,
+        )
+        ub = self.unbalanced.numpy()
+        mean_reaction = 0.5 * (abs(f_top) + abs(f_bottom))
+        per_contact = mean_reaction / max(0.5 * float(counts.sum()), 1.0)
+        return {
+            "step": float(state.step),
+            "time": state.time,
+            "strain": sign * (height - self.h0) / self.h0,
+            "strain_platen": sign * (height_platen - self.h0_platen) / self.h0_platen,
+            "stress": 0.5 * (stress_top + stress_bottom),
+            "stress_top": stress_top,
+            "stress_bottom": stress_bottom,
+            "kinetic_energy": solver.kinetic_energy(state),
+            "unbalanced_force_ratio": (ub[0] / max(ub[1], 1.0)) / per_contact
+            if per_contact > 0
+            else math.nan,
+            "platen_imbalance": abs(f_top + f_bottom) / mean_reaction if mean_reaction > 0 else math.nan,
+            "contacts_bottom": float(counts[0]),
+            "contacts_top": float(counts[1]),
+        }

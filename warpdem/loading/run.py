@@ -1,0 +1,332 @@
+"""The loading run: advance, measure, record, checkpoint, stop (MODEL.md §7; issue 5).
+
+A :class:`LoadingRun` owns one test on one specimen. Everything it knows goes into ``DIR/results.h5``:
+
+* ``/checkpoint``: Model + State + solver options (the format of :mod:`warpdem.record`), so the run can
+  be resumed (``LoadingRun.resume``) and the final state inspected;
+* ``/series``: one row per measurement (columns of :meth:`PlatenGauge.measure`, bonds by state,
+  cumulative cracks by mode and class);
+* ``/cracks``: every crack event (fields of :data:`warpdem.events.EVENT_FIELDS`);
+* ``/frames``: particle displacements (float32, from the start of loading) every ``frame_strain``
+  of strain, for the figures and the USD stage;
+* ``/run`` attributes: options, specimen facts, progress (peak so far, wall seconds, status) as JSON.
+
+The file is rewritten atomically (temp file, fsync, rename) every ``checkpoint_seconds`` and at the end,
+so a kill at any moment leaves the previous complete file. Ctrl-C is deferred to the next measurement:
+the run then writes the file and stops with status ``interrupted``; a second Ctrl-C aborts at once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import signal
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ..events import EVENT_FIELDS
+from ..record import load_checkpoint, save_checkpoint
+from ..solver import SimulationError, Solver, SolverOptions
+from .protocol import LoadingOptions, PlatenGauge, prepare_specimen
+
+SERIES_COLUMNS = (
+    "step", "time", "strain", "strain_platen", "stress", "stress_top", "stress_bottom",
+    "kinetic_energy", "unbalanced_force_ratio", "platen_imbalance", "contacts_bottom", "contacts_top",
+    "bonds_intact", "bonds_residual", "bonds_broken",
+    "cracks_total", "cracks_tensile", "cracks_compressive", "cracks_shear",
+    "cracks_mortar", "cracks_itz", "cracks_wall",
+)  # fmt: skip
+MODE_COLUMNS = ("cracks_tensile", "cracks_compressive", "cracks_shear")  # event mode 0, 1, 2
+CLASS_COLUMNS = ("cracks_mortar", "cracks_itz", "cracks_wall")  # event contact_class 0, 1, 2
+RESULTS_FILE = "results.h5"
+
+
+def _json_default(value):
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.floating,)):
+        return float(value)
+    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
+
+
+class LoadingRun:
+    """One uniaxial test (see the module docstring).
+
+    Args:
+        model, state: a built specimen (``build_specimen`` or a specimen file); modified in place
+            (platen bonds or friction, platen velocities) unless ``prepared`` is given.
+        options: :class:`LoadingOptions`.
+        out_dir: folder of ``results.h5``.
+        solver_options: :class:`SolverOptions` of the run (default: the solver's defaults).
+        meta: facts to keep with the results (preset, scale, seed, specimen file, ...).
+        checkpoint_seconds: wall time between rewrites of ``results.h5``.
+        frame_strain: strain between displacement frames; ``None``: 1e-5 tension, 1e-4 compression.
+    """
+
+    def __init__(
+        self,
+        model,
+        state,
+        options: LoadingOptions,
+        out_dir,
+        solver_options: SolverOptions | None = None,
+        meta: dict | None = None,
+        checkpoint_seconds: float = 180.0,
+        frame_strain: float | None = None,
+        prepared: dict | None = None,
+    ):
+        self.model, self.state, self.options = model, state, options
+        self.out_dir = Path(out_dir)
+        self.meta = dict(meta or {})
+        self.checkpoint_seconds = float(checkpoint_seconds)
+        self.frame_strain = frame_strain or (1e-5 if options.test == "tension" else 1e-4)
+        self.specimen = prepared if prepared is not None else prepare_specimen(model, state, options)
+        self.solver_options = solver_options or SolverOptions()
+        if options.measure_every % self.solver_options.steps_per_block:
+            raise ValueError(
+                f"measure_every = {options.measure_every} must be a multiple of steps_per_block = "
+                f"{self.solver_options.steps_per_block}"
+            )
+        self.solver = Solver(model, self.solver_options)
+        self.gauge = PlatenGauge(
+            model, options.test, self.specimen["platen_bottom"], self.specimen["platen_top"],
+            self.specimen["area_m2"],
+        )  # fmt: skip
+        self.series = {name: [] for name in SERIES_COLUMNS}
+        self.cracks = {name: [] for name in EVENT_FIELDS}
+        self.frames = {"step": [], "strain": [], "displacement": []}
+        self.x_start = state.particle_x.numpy().copy()
+        self.progress = {
+            "status": "running", "stop_reason": "", "wall_seconds": 0.0, "peak_stress": -math.inf,
+            "peak_strain": 0.0, "start_step": int(state.step), "h0": None, "h0_platen": None,
+            "last_frame_strain": -math.inf,
+        }  # fmt: skip
+        self._interrupted = False
+
+    # -- running -----------------------------------------------------------------------------------
+    def run(self, progress: bool = True) -> dict:
+        """Run to the stop rule (or Ctrl-C, or instability); write ``results.h5``; return ``progress``."""
+        from tqdm.auto import tqdm
+
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        if not self.series["step"]:
+            self._measure()  # the unloaded state: H0, zero strain
+        opts = self.options
+        bar = tqdm(total=self._estimated_steps(), desc=f"{opts.test}", unit="step", disable=not progress)
+        bar.update(int(self.state.step) - self.progress["start_step"])
+        previous_handler = signal.signal(signal.SIGINT, self._on_interrupt)
+        t_wall, t_saved = time.perf_counter(), time.perf_counter()
+        wall_before = self.progress["wall_seconds"]
+        try:
+            while True:
+                reason = self._stop_reason()
+                if reason:
+                    self.progress.update(status="finished", stop_reason=reason)
+                    break
+                if self._interrupted:
+                    self.progress.update(status="interrupted", stop_reason="interrupted (Ctrl-C)")
+                    break
+                try:
+                    self.solver.advance(self.state, opts.measure_every)
+                except SimulationError as exc:
+                    self.progress.update(status="unstable", stop_reason=str(exc))
+                    break
+                row = self._measure()
+                bar.total = max(bar.n + opts.measure_every, self._estimated_steps())
+                bar.update(opts.measure_every)
+                stress_mpa, cracks = row["stress"] / 1e6, int(row["cracks_total"])
+                bar.set_postfix_str(f"ε {row['strain']:.3e}  σ {stress_mpa:.2f} MPa  cracks {cracks}")
+                self.progress["wall_seconds"] = wall_before + time.perf_counter() - t_wall
+                if time.perf_counter() - t_saved > self.checkpoint_seconds:
+                    self.write()
+                    t_saved = time.perf_counter()
+        finally:
+            signal.signal(signal.SIGINT, previous_handler)
+            bar.close()
+            self.progress["wall_seconds"] = wall_before + time.perf_counter() - t_wall
+            self.write()
+        return self.progress
+
+    def _on_interrupt(self, signum, frame):
+        if self._interrupted:
+            raise KeyboardInterrupt
+        self._interrupted = True
+
+    def _stop_reason(self) -> str:
+        opts, p = self.options, self.progress
+        if not self.series["strain"]:
+            return ""
+        strain, stress = self.series["strain"][-1], self.series["stress"][-1]
+        # The peak counts once the stress has dropped below peak_drop of it; the rule needs the strain
+        # to pass stop_strain_factor x the strain at the maximum, which a still-rising curve never does.
+        if (
+            p["peak_stress"] > 0
+            and stress < opts.peak_drop * p["peak_stress"]
+            and strain >= opts.stop_strain_factor * p["peak_strain"]
+        ):
+            return f"{opts.stop_strain_factor:g} x peak strain"
+        if strain >= opts.strain_cap:
+            return f"strain cap {opts.strain_cap:g}"
+        if opts.max_steps is not None and self.state.step - p["start_step"] >= opts.max_steps:
+            return f"max_steps {opts.max_steps}"
+        return ""
+
+    def _estimated_steps(self) -> int:
+        """Steps to the expected stop, for the progress bar: strain rate from the platen speed."""
+        p = self.progress
+        h0 = self.gauge.h0 or 0.1
+        rate = 2.0 * self.options.speed / h0  # strain per second
+        dt = float(self.state.dt.numpy()[0]) or 1e-8
+        target = self.options.stop_strain_factor * max(p["peak_strain"], 1.2e-4 if self.options.test ==
+                                                       "tension" else 1.5e-3)  # fmt: skip
+        target = min(target, self.options.strain_cap)
+        return int(target / rate / dt)
+
+    def _measure(self) -> dict:
+        row = self.gauge.measure(self.solver, self.state)
+        self.progress["h0"], self.progress["h0_platen"] = self.gauge.h0, self.gauge.h0_platen
+        events = self.solver.crack_events(clear=True)
+        for name in EVENT_FIELDS:
+            self.cracks[name].append(events[name])
+        counts = self.solver.bond_counts(self.state)
+        row.update(
+            bonds_intact=counts["intact"], bonds_residual=counts["residual"], bonds_broken=counts["broken"]
+        )
+        previous = {c: (self.series[c][-1] if self.series[c] else 0.0) for c in SERIES_COLUMNS}
+        row["cracks_total"] = previous["cracks_total"] + len(events["mode"])
+        for k, column in enumerate(MODE_COLUMNS):
+            row[column] = previous[column] + int(np.count_nonzero(events["mode"] == k))
+        for k, column in enumerate(CLASS_COLUMNS):
+            row[column] = previous[column] + int(np.count_nonzero(events["contact_class"] == k))
+        for name in SERIES_COLUMNS:
+            self.series[name].append(float(row[name]))
+        p = self.progress
+        if row["stress"] > p["peak_stress"]:
+            p["peak_stress"], p["peak_strain"] = row["stress"], row["strain"]
+        if row["strain"] - p["last_frame_strain"] >= self.frame_strain or len(self.frames["step"]) == 0:
+            self.frames["step"].append(int(self.state.step))
+            self.frames["strain"].append(row["strain"])
+            self.frames["displacement"].append(
+                (self.state.particle_x.numpy() - self.x_start).astype(np.float32)
+            )
+            p["last_frame_strain"] = row["strain"]
+        return row
+
+    # -- records -----------------------------------------------------------------------------------
+    def arrays(self) -> tuple[dict, dict]:
+        """(series, cracks) as numpy arrays."""
+        series = {name: np.asarray(values, dtype=float) for name, values in self.series.items()}
+        cracks = {}
+        for name, chunks in self.cracks.items():
+            cracks[name] = (
+                np.concatenate(chunks)
+                if chunks
+                else np.zeros((0, 3) if name in ("position", "normal") else 0)
+            )
+        return series, cracks
+
+    def write(self) -> Path:
+        """Rewrite ``results.h5`` atomically with everything so far."""
+        series, cracks = self.arrays()
+        frames = self.frames
+
+        def write_run(f: h5py.File) -> None:
+            run = f.create_group("run")
+            run.attrs["options"] = json.dumps(dataclasses.asdict(self.options))
+            run.attrs["meta"] = json.dumps(self.meta, default=_json_default)
+            run.attrs["specimen"] = json.dumps(self.specimen, default=_json_default)
+            run.attrs["progress"] = json.dumps(self.progress, default=_json_default)
+            run.attrs["frame_strain"] = self.frame_strain
+            run.attrs["checkpoint_seconds"] = self.checkpoint_seconds
+            run.create_dataset("x_start", data=self.x_start)
+            g = f.create_group("series")
+            for name, values in series.items():
+                g.create_dataset(name, data=values)
+            g = f.create_group("cracks")
+            for name, values in cracks.items():
+                g.create_dataset(name, data=values)
+            g = f.create_group("frames")
+            g.create_dataset("step", data=np.asarray(frames["step"], dtype=np.int64))
+            g.create_dataset("strain", data=np.asarray(frames["strain"], dtype=float))
+            shape = (0, self.model.particle_count, 3)
+            disp = np.stack(frames["displacement"]) if frames["displacement"] else np.zeros(shape, np.float32)
+            g.create_dataset("displacement", data=disp, compression="gzip", compression_opts=1)
+
+        path = self.out_dir / RESULTS_FILE
+        save_checkpoint(path, self.model, self.state, self.solver_options, write_extra=write_run)
+        return path
+
+    @classmethod
+    def resume(cls, out_dir, device=None, checkpoint_seconds: float | None = None) -> LoadingRun:
+        """Continue the run whose ``results.h5`` is in ``out_dir`` from its last complete write."""
+        path = Path(out_dir) / RESULTS_FILE
+        if not path.exists():
+            raise FileNotFoundError(f"--resume: no {RESULTS_FILE} in {os.fspath(out_dir)!r} to resume from")
+        model, state, solver_options = load_checkpoint(path, device)
+        with h5py.File(path, "r") as f:
+            run = f["run"]
+            options = LoadingOptions(**json.loads(run.attrs["options"]))
+            progress = json.loads(run.attrs["progress"])
+            specimen = json.loads(run.attrs["specimen"])
+            meta = json.loads(run.attrs["meta"])
+            frame_strain = float(run.attrs["frame_strain"])
+            saved_seconds = float(run.attrs["checkpoint_seconds"])
+            x_start = run["x_start"][...]
+            series = {name: list(f["series"][name][...]) for name in SERIES_COLUMNS}
+            cracks = {name: [f["cracks"][name][...]] for name in EVENT_FIELDS}
+            frames = {
+                "step": list(f["frames/step"][...]),
+                "strain": list(f["frames/strain"][...]),
+                "displacement": list(f["frames/displacement"][...]),
+            }
+        if progress["status"] == "unstable":
+            raise RuntimeError(f"--resume: the run in {os.fspath(out_dir)!r} went unstable; it cannot go on")
+        run = cls(
+            model, state, options, out_dir, SolverOptions(**solver_options), meta,
+            checkpoint_seconds if checkpoint_seconds is not None else saved_seconds, frame_strain,
+            prepared=specimen,
+        )  # fmt: skip
+        run.series, run.cracks, run.frames, run.x_start = series, cracks, frames, x_start
+        run.progress = progress
+        run.progress["status"] = "running"
+        run.gauge.h0, run.gauge.h0_platen = progress["h0"], progress["h0_platen"]
+        return run
+
+
+def read_results(out_dir) -> dict:
+    """The records of ``DIR/results.h5`` as numpy arrays and dicts: series, cracks, frames (step,
+    strain; displacements stay in the file, see :func:`read_frame`), options, meta, specimen, progress,
+    x_start, and model facts (particle phase, radius, count, bonds)."""
+    path = Path(out_dir) / RESULTS_FILE
+    with h5py.File(path, "r") as f:
+        run = f["run"]
+        model = f["checkpoint/model"]
+        out = {
+            "series": {name: f["series"][name][...] for name in f["series"]},
+            "cracks": {name: f["cracks"][name][...] for name in f["cracks"]},
+            "frames": {"step": f["frames/step"][...], "strain": f["frames/strain"][...]},
+            "options": json.loads(run.attrs["options"]),
+            "meta": json.loads(run.attrs["meta"]),
+            "specimen": json.loads(run.attrs["specimen"]),
+            "progress": json.loads(run.attrs["progress"]),
+            "x_start": run["x_start"][...],
+            "particle_phase": model["particle_phase"][...],
+            "particle_radius": model["particle_radius"][...],
+            "particle_count": int(model["particle_phase"].shape[0]),
+            "bonds": int(f["checkpoint/model/bonds"].attrs["count"]) if "bonds" in model else 0,
+            "dt": float(f["checkpoint/state/dt"][0]) if "dt" in f["checkpoint/state"] else math.nan,
+            "device": str(f["checkpoint"].attrs["device"]),
+            "warpdem_version": str(f["checkpoint"].attrs["warpdem_version"]),
+        }
+    return out
+
+
+def read_frame(out_dir, index: int) -> np.ndarray:
+    """Particle displacements (n, 3) [m] of frame ``index`` of ``DIR/results.h5``."""
+    with h5py.File(Path(out_dir) / RESULTS_FILE, "r") as f:
+        return f["frames/displacement"][index].astype(float)
