@@ -1,9 +1,10 @@
 """Measurement kernels of the loading tests (MODEL.md §7): where the platens touch the specimen, and how
 far the free bodies are from equilibrium. They run once per measurement (every M steps), not per step.
 
-``platen_slot[body]`` is 0 for the bottom platen, 1 for the top one, -1 for every other body. The sums
-go into ``sums`` (float64, 2 slots x 2: Σ z of the contact points [m], number of contacts) so that the
-host reads one small array per measurement.
+``platen_slot[body]`` is 0 for the bottom platen, 1 for the top one, -1 for every other body. Each
+platen–specimen contact writes its row: ``key`` (i * particle_count + j, or -1 for no contact), ``z``
+of its contact point [m] and ``end`` (0 bottom, 1 top); pair slots first, then bonds (offset by the pair
+capacity). The host follows contacts by key from one measurement to the next.
 """
 
 import warp as wp
@@ -13,15 +14,18 @@ from .bonds import BOND_INTACT, BondArrays
 
 
 @wp.func
-def _accumulate_platen_contact(
+def _platen_contact_row(
     i: int,
     j: int,
+    row: int,
     particles: ParticleArrays,
     platen_slot: wp.array(dtype=wp.int32),
-    sums: wp.array(dtype=wp.float64),
+    key: wp.array(dtype=wp.int64),
+    z: wp.array(dtype=wp.float64),
+    end: wp.array(dtype=wp.int32),
 ):
-    """Add the contact point of pair (i, j) to its platen's sums if exactly one side is a platen pebble.
-    The point is x_i + n (R_i - U_n / 2), as for crack events (MODEL.md §3)."""
+    """Write the row of pair (i, j) if exactly one side is a platen pebble; the contact point is
+    x_i + n (R_i - U_n / 2), as for crack events (MODEL.md §3)."""
     si = platen_slot[particles.body[i]]
     sj = platen_slot[particles.body[j]]
     if (si >= 0) == (sj >= 0):
@@ -38,8 +42,9 @@ def _accumulate_platen_contact(
     slot = si
     if slot < 0:
         slot = sj
-    wp.atomic_add(sums, 2 * slot, point[2])
-    wp.atomic_add(sums, 2 * slot + 1, wp.float64(1.0))
+    key[row] = wp.int64(i) * wp.int64(particles.x.shape[0]) + wp.int64(j)
+    z[row] = point[2]
+    end[row] = slot
 
 
 @wp.kernel
@@ -47,20 +52,23 @@ def platen_pair_contacts(
     pairs: PairArrays,
     particles: ParticleArrays,
     platen_slot: wp.array(dtype=wp.int32),
-    sums: wp.array(dtype=wp.float64),
+    key: wp.array(dtype=wp.int64),
+    z: wp.array(dtype=wp.float64),
+    end: wp.array(dtype=wp.int32),
 ):
-    """Touching (overlapping) unbonded candidate pairs between a platen and the specimen."""
+    """Touching (overlapping) unbonded candidate pairs between a platen and the specimen (row = slot)."""
     t = wp.tid()
+    key[t] = wp.int64(-1)
     if t >= pairs.offsets[pairs.particle_count]:
         return
     if pairs.bond.shape[0] > 1:
         if pairs.bond[t] >= 0:
-            return  # counted by platen_bond_contacts
+            return  # its bond's row (platen_bond_contacts)
     i = pairs.i[t]
     j = pairs.j[t]
     gap = wp.length(particles.x[j] - particles.x[i]) - particles.radius[i] - particles.radius[j]
     if gap < wp.float64(0.0):
-        _accumulate_platen_contact(i, j, particles, platen_slot, sums)
+        _platen_contact_row(i, j, t, particles, platen_slot, key, z, end)
 
 
 @wp.kernel
@@ -68,13 +76,17 @@ def platen_bond_contacts(
     bonds: BondArrays,
     particles: ParticleArrays,
     platen_slot: wp.array(dtype=wp.int32),
-    sums: wp.array(dtype=wp.float64),
+    row_offset: int,
+    key: wp.array(dtype=wp.int64),
+    z: wp.array(dtype=wp.float64),
+    end: wp.array(dtype=wp.int32),
 ):
-    """Intact bonds between a platen and the specimen (tension tests bond the platens)."""
+    """Intact bonds between a platen and the specimen (tension tests glue the platens on)."""
     b = wp.tid()
+    key[row_offset + b] = wp.int64(-1)
     if bonds.status[b] != BOND_INTACT:
         return
-    _accumulate_platen_contact(bonds.i[b], bonds.j[b], particles, platen_slot, sums)
+    _platen_contact_row(bonds.i[b], bonds.j[b], row_offset + b, particles, platen_slot, key, z, end)
 
 
 @wp.kernel

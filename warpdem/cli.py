@@ -134,6 +134,101 @@ def cmd_specimen(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    """A uniaxial tension or compression test (issue 5): results.h5, summary.json, figures, USD in --out."""
+    from pathlib import Path
+
+    wp = _init_warp()
+    device = _check_device(wp, args.device)
+    out = Path(args.out)
+    from warpdem.loading import LoadingOptions, LoadingRun
+    from warpdem.loading.report import text_summary, write_report
+    from warpdem.solver import SolverOptions
+
+    if args.resume:
+        run = LoadingRun.resume(out, device=device, checkpoint_seconds=60.0 * args.checkpoint_minutes)
+        if run.options.test != args.test:
+            raise SystemExit(
+                f"warpdem run: --resume found a {run.options.test} test in {out}, not {args.test}"
+            )
+        print(f"resuming the {args.test} test in {out} at step {run.state.step}")
+    else:
+        if args.specimen is None and args.preset is None:
+            raise SystemExit("warpdem run: give --preset CA|CB or --specimen FILE.h5")
+        if args.rate_factor <= 0:
+            raise SystemExit(f"warpdem run: --rate-factor = {args.rate_factor} is out of range; allowed: > 0")
+        if (out / "results.h5").exists() and not args.overwrite:
+            raise SystemExit(
+                f"warpdem run: {out / 'results.h5'} exists; use --resume to continue it or --overwrite"
+            )
+        meta = {"device_name": _device_name(wp, device), "scale": args.scale, "seed": args.seed}
+        if args.specimen is not None:
+            from warpdem.record import checkpoint_info, load_checkpoint
+
+            model, state, _ = load_checkpoint(args.specimen, device)
+            info = checkpoint_info(args.specimen)
+            meta.update(specimen=str(args.specimen), preset=info.get("preset"), scale=info.get("scale"),
+                        seed=info.get("seed"))  # fmt: skip
+        else:
+            if not 0.0 < args.scale <= 1.0:
+                raise SystemExit(f"warpdem run: --scale = {args.scale} is out of range; allowed: (0, 1]")
+            from warpdem.specimen.build import build_specimen
+
+            result = build_specimen(
+                args.preset, scale=args.scale, seed=args.seed, device=device, progress=True
+            )
+            model, state = result.model, result.state
+            meta.update(preset=args.preset, specimen_summary=result.summary)
+        meta["group"] = meta.get("preset")
+        options = LoadingOptions(test=args.test, rate_factor=args.rate_factor, max_steps=args.max_steps)
+        meta["platen_speed"] = options.speed
+        solver_options = SolverOptions(deterministic=args.deterministic)
+        run = LoadingRun(
+            model,
+            state,
+            options,
+            out,
+            solver_options,
+            meta,
+            checkpoint_seconds=60.0 * args.checkpoint_minutes,
+        )
+    status = run.run(progress=True)
+    summary = write_report(out)
+    print(text_summary(summary))
+    print(f"  results: {out / 'results.h5'}\n  summary: {out / 'summary.json'}")
+    print(
+        f"  figures: {out}/stress_strain.png, cracks_vs_strain.png, crack_maps.png, displacement_slices.png"
+    )
+    if (out / "loading.usdc").exists():
+        print(f"  USD    : {out / 'loading.usdc'} (usdview, Omniverse, Blender)")
+    if status["status"] == "interrupted":
+        print(f"  interrupted: continue with  warpdem run {args.test} --out {out} --resume")
+        return 130
+    if status["status"] == "unstable":
+        print(f"  the run went unstable: {status['stop_reason']}")
+        return 2
+    return 0
+
+
+def _device_name(wp, device: str) -> str:
+    d = wp.get_device(device)
+    return d.name if d.is_cuda else f"cpu ({d.name})"
+
+
+def cmd_report(args) -> int:
+    """Regenerate summary.json, figures and the USD stage from DIR/results.h5."""
+    from pathlib import Path
+
+    from warpdem.loading.report import text_summary, write_report
+
+    out = Path(args.dir)
+    if not (out / "results.h5").exists():
+        raise SystemExit(f"warpdem report: no results.h5 in {out}")
+    summary = write_report(out)
+    print(text_summary(summary))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="warpdem",
@@ -173,6 +268,39 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", required=True, help="output specimen file, e.g. out/ca.h5 (ca.json goes beside it)"
     )
     p.set_defaults(func=cmd_specimen)
+
+    p = sub.add_parser(
+        "run",
+        help="a uniaxial tension or compression test on a specimen",
+        description="Run a uniaxial test (MODEL.md §7): build the preset specimen (or load one), load it "
+        "at the paper's platen speed (x --rate-factor) to three times the peak strain, and write "
+        "results.h5, summary.json, PNG figures and a USD stage into --out. Ctrl-C stops at the next "
+        "measurement and keeps everything; --resume continues.",
+    )
+    p.add_argument("test", choices=["tension", "compression"])
+    p.add_argument("--preset", choices=["CA", "CB"], default=None, help="build this group's specimen")
+    p.add_argument("--scale", type=float, default=1.0, help="container scale in (0, 1] (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="specimen seed (default 0)")
+    p.add_argument("--specimen", default=None, help="a specimen file from warpdem specimen instead")
+    p.add_argument("--rate-factor", type=float, default=1.0, help="platen speed factor (default 1)")
+    p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
+    p.add_argument("--deterministic", action="store_true", help="fixed-order sums (bit-reproducible)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")
+    p.add_argument("--max-steps", type=int, default=None, help="stop after this many loading steps")
+    p.add_argument(
+        "--checkpoint-minutes", type=float, default=3.0, help="minutes between rewrites of results.h5 (3)"
+    )
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser(
+        "report",
+        help="regenerate summary, figures and USD of a test from DIR/results.h5",
+        description="Read DIR/results.h5 and write summary.json, the PNG figures and loading.usdc again.",
+    )
+    p.add_argument("dir", help="the test's output folder")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser(
         "demo",

@@ -10,8 +10,9 @@ and how it is measured while loading.
 Measurement (every ``measure_every`` steps; :class:`PlatenGauge`):
 
 * strain ε = (H − H₀)/H₀ (elongation positive in tension, shortening positive in compression) with H
-  the distance between the mean z of the platen–specimen contact points at the two ends (an end with
-  no contact uses its platen's face); also ``strain_platen`` from the platen displacements alone;
+  the distance between the platen–specimen contact points at the two ends, followed contact by contact
+  (:class:`PlatenGauge`); also ``strain_platen`` from the platen displacements alone (it includes the
+  platen–specimen contact compliance);
 * stress σ = mean of the two platens' axial reactions / A, positive in the sense of the test, with A
   the specimen's cross-section (π · 0.036² m² for the paper's cylinder; a scaled specimen uses its own);
 * kinetic energy, the unbalanced-force ratio (mean |net force| on free bodies over the mean force per
@@ -148,6 +149,7 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
     bottom, top = platen_bodies(model, state)
     if model.bonds is None:
         raise ValidationError("specimen: it has no bonds (build it with install=True)")
+    seated = seat_platens(model, state, bottom, top)
     classes = model.bonds.contact_class.numpy()
     wall_bonds = int(np.count_nonzero(classes == int(ContactClass.WALL)))
     added = 0
@@ -192,11 +194,56 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
         "area_m2": cross_section(model, state),
         "platen_bonds": wall_bonds,
         "platen_bonds_added": added,
+        "platen_shift_m": seated,
     }
 
 
+def seat_platens(model: Model, state: State, bottom: int, top: int) -> tuple[float, float]:
+    """Move each platen out along z until no platen pebble overlaps a specimen particle (it then touches
+    the outermost one). A specimen compacted with soft moduli can sink into its floor by a tenth of a
+    millimetre; with the real moduli that overlap would be a kilonewton-scale push on the first step.
+    Returns the (bottom, top) shifts [m] (bottom <= 0, top >= 0)."""
+    pairs = find_bond_pairs(model, state, 0.0)
+    body = model.particle_body.numpy()
+    x = state.particle_x.numpy()
+    r = model.particle_radius.numpy()
+    shifts = []
+    for platen, direction in ((bottom, -1.0), (top, 1.0)):
+        on_platen = (body[pairs[:, 0]] == platen) != (body[pairs[:, 1]] == platen)
+        p = pairs[on_platen]
+        shift = 0.0
+        if len(p):
+            pebble = np.where(body[p[:, 0]] == platen, p[:, 0], p[:, 1])
+            other = np.where(body[p[:, 0]] == platen, p[:, 1], p[:, 0])
+            # Smallest translation along z that separates every pair: solve |d + s e_z| = r_a + r_b.
+            d = x[pebble] - x[other]
+            reach = r[pebble] + r[other]
+            lateral2 = d[:, 0] ** 2 + d[:, 1] ** 2
+            needed = np.sqrt(np.maximum(reach**2 - lateral2, 0.0)) - direction * d[:, 2]
+            shift = direction * float(np.max(needed, initial=0.0))
+        shifts.append(shift)
+        if shift != 0.0:
+            mask = body == platen
+            x[mask, 2] += shift
+            q = state.body_q.numpy()
+            q[platen][2] += shift
+            state.body_q.assign(q)
+    state.particle_x.assign(x)
+    state.neighbour_list_valid = False
+    return shifts[0], shifts[1]
+
+
 class PlatenGauge:
-    """Device-side measurement of strain, stress and equilibrium at the platens (module docstring)."""
+    """Device-side measurement of strain, stress and equilibrium at the platens (module docstring).
+
+    Strain follows the platen–specimen contact points: between two measurements, each end moves by the
+    mean z displacement of the contact points present at both (matched by particle pair), and
+    H = H₀ + Σ(Δz̄_top − Δz̄_bottom), with H₀ the distance between the seated platen faces. Contacts that
+    appear or vanish therefore never make H jump (a flat platen on a packed end touches particles at
+    heights that differ by a few tenths of a millimetre, so the plain mean over the current contacts jumps
+    whenever one comes or goes: measured 2.7e-4 strain on the first step of a compression test). An end
+    with no persisting contact does not move.
+    """
 
     def __init__(self, model: Model, test: str, bottom: int, top: int, area: float):
         self.model = model
@@ -207,8 +254,8 @@ class PlatenGauge:
         slot[bottom], slot[top] = 0, 1
         dev = model.device
         self.platen_slot = wp.array(slot, dtype=wp.int32, device=dev)
-        self.sums = wp.zeros(4, dtype=wp.float64, device=dev)
         self.unbalanced = wp.zeros(2, dtype=wp.float64, device=dev)
+        self._rows = None
         offsets = model.particle_offset.numpy()
         radius = model.particle_radius.numpy()
         body = model.particle_body.numpy()
@@ -219,37 +266,72 @@ class PlatenGauge:
         )
         self.h0 = None
         self.h0_platen = None
+        self.end_shift = [0.0, 0.0]
+        self.previous = [(np.zeros(0, np.int64), np.zeros(0)), (np.zeros(0, np.int64), np.zeros(0))]
 
-    def _ends(self, solver, state: State) -> tuple[np.ndarray, np.ndarray]:
-        self.sums.zero_()
-        bound = solver._bind(state)
+    def state_dict(self) -> dict:
+        """What a resumed gauge needs (numpy arrays and floats)."""
+        out = {"h0": self.h0, "h0_platen": self.h0_platen, "end_shift": np.asarray(self.end_shift)}
+        for k, (keys, z) in enumerate(self.previous):
+            out[f"keys_{k}"], out[f"z_{k}"] = keys, z
+        return out
+
+    def load_state_dict(self, values: dict) -> None:
+        self.h0, self.h0_platen = float(values["h0"]), float(values["h0_platen"])
+        self.end_shift = [float(v) for v in values["end_shift"]]
+        self.previous = [(np.asarray(values[f"keys_{k}"]), np.asarray(values[f"z_{k}"])) for k in (0, 1)]
+
+    def _contacts(self, solver, state: State) -> list:
+        """[(keys sorted, z)] of the platen–specimen contacts at each end now."""
+        capacity = state.pair_capacity
+        count = capacity + (self.model.bonds.count if self.model.bonds is not None else 0)
         dev = self.model.device
+        if self._rows is None or self._rows[0].shape[0] != count:
+            self._rows = (
+                wp.zeros(count, dtype=wp.int64, device=dev),
+                wp.zeros(count, dtype=wp.float64, device=dev),
+                wp.zeros(count, dtype=wp.int32, device=dev),
+            )
+        key, z, end = self._rows
+        bound = solver._bind(state)
         wp.launch(
             platen_pair_contacts,
-            state.pair_capacity,
-            [bound.pairs, bound.particles, self.platen_slot, self.sums],
+            capacity,
+            [bound.pairs, bound.particles, self.platen_slot, key, z, end],
             device=dev,
         )
         if self.model.bonds is not None:
+            bonds = bond_struct(self.model.bonds, state)
             wp.launch(
                 platen_bond_contacts,
                 self.model.bonds.count,
-                [bond_struct(self.model.bonds, state), bound.particles, self.platen_slot, self.sums],
+                [bonds, bound.particles, self.platen_slot, capacity, key, z, end],
                 device=dev,
             )
-        s = self.sums.numpy()
-        q = state.body_q.numpy()
-        faces = np.array([q[self.bottom][2] + self.face_offset[0], q[self.top][2] + self.face_offset[1]])
-        counts = np.array([s[1], s[3]])
-        z = np.where(counts > 0, np.array([s[0], s[2]]) / np.maximum(counts, 1.0), faces)
-        return z, counts, faces
+        key_h, z_h, end_h = key.numpy(), z.numpy(), end.numpy()
+        out = []
+        for k in (0, 1):
+            sel = (key_h >= 0) & (end_h == k)
+            order = np.argsort(key_h[sel])
+            out.append((key_h[sel][order], z_h[sel][order]))
+        return out
 
     def measure(self, solver, state: State) -> dict:
         """One row of the measurement series (floats; see the module docstring)."""
-        z, counts, faces = self._ends(solver, state)
-        height, height_platen = float(z[1] - z[0]), float(faces[1] - faces[0])
+        contacts = self._contacts(solver, state)
+        q = state.body_q.numpy()
+        faces = (q[self.bottom][2] + self.face_offset[0], q[self.top][2] + self.face_offset[1])
+        height_platen = float(faces[1] - faces[0])
         if self.h0 is None:
-            self.h0, self.h0_platen = height, height_platen
+            self.h0, self.h0_platen = height_platen, height_platen
+        for k in (0, 1):
+            keys, z = contacts[k]
+            old_keys, old_z = self.previous[k]
+            _, now_idx, old_idx = np.intersect1d(keys, old_keys, assume_unique=True, return_indices=True)
+            if len(now_idx):
+                self.end_shift[k] += float(np.mean(z[now_idx] - old_z[old_idx]))
+            self.previous[k] = contacts[k]
+        height = self.h0 + self.end_shift[1] - self.end_shift[0]
         sign = 1.0 if self.test == "tension" else -1.0
         force = state.body_force.numpy()
         f_bottom, f_top = float(force[self.bottom][2]), float(force[self.top][2])
@@ -264,7 +346,8 @@ class PlatenGauge:
         )
         ub = self.unbalanced.numpy()
         mean_reaction = 0.5 * (abs(f_top) + abs(f_bottom))
-        per_contact = mean_reaction / max(0.5 * float(counts.sum()), 1.0)
+        n_contacts = len(contacts[0][0]) + len(contacts[1][0])
+        per_contact = mean_reaction / max(0.5 * n_contacts, 1.0)
         return {
             "step": float(state.step),
             "time": state.time,
@@ -278,6 +361,6 @@ class PlatenGauge:
             if per_contact > 0
             else math.nan,
             "platen_imbalance": abs(f_top + f_bottom) / mean_reaction if mean_reaction > 0 else math.nan,
-            "contacts_bottom": float(counts[0]),
-            "contacts_top": float(counts[1]),
+            "contacts_bottom": float(len(contacts[0][0])),
+            "contacts_top": float(len(contacts[1][0])),
         }

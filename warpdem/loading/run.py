@@ -117,7 +117,9 @@ class LoadingRun:
         if not self.series["step"]:
             self._measure()  # the unloaded state: H0, zero strain
         opts = self.options
-        bar = tqdm(total=self._estimated_steps(), desc=f"{opts.test}", unit="step", disable=not progress)
+        bar = tqdm(
+            total=self._estimated_steps(), desc=opts.test, unit="step", disable=not progress, mininterval=0.5
+        )
         bar.update(int(self.state.step) - self.progress["start_step"])
         previous_handler = signal.signal(signal.SIGINT, self._on_interrupt)
         t_wall, t_saved = time.perf_counter(), time.perf_counter()
@@ -166,6 +168,7 @@ class LoadingRun:
         # to pass stop_strain_factor x the strain at the maximum, which a still-rising curve never does.
         if (
             p["peak_stress"] > 0
+            and p["peak_strain"] > 0
             and stress < opts.peak_drop * p["peak_stress"]
             and strain >= opts.stop_strain_factor * p["peak_strain"]
         ):
@@ -244,6 +247,9 @@ class LoadingRun:
             run.attrs["frame_strain"] = self.frame_strain
             run.attrs["checkpoint_seconds"] = self.checkpoint_seconds
             run.create_dataset("x_start", data=self.x_start)
+            gauge = run.create_group("gauge")
+            for name, value in self.gauge.state_dict().items():
+                gauge.create_dataset(name, data=np.asarray(value if value is not None else np.nan))
             g = f.create_group("series")
             for name, values in series.items():
                 g.create_dataset(name, data=values)
@@ -277,6 +283,7 @@ class LoadingRun:
             frame_strain = float(run.attrs["frame_strain"])
             saved_seconds = float(run.attrs["checkpoint_seconds"])
             x_start = run["x_start"][...]
+            gauge = {name: run["gauge"][name][...] for name in run["gauge"]}
             series = {name: list(f["series"][name][...]) for name in SERIES_COLUMNS}
             cracks = {name: [f["cracks"][name][...]] for name in EVENT_FIELDS}
             frames = {
@@ -294,7 +301,7 @@ class LoadingRun:
         run.series, run.cracks, run.frames, run.x_start = series, cracks, frames, x_start
         run.progress = progress
         run.progress["status"] = "running"
-        run.gauge.h0, run.gauge.h0_platen = progress["h0"], progress["h0_platen"]
+        run.gauge.load_state_dict(gauge)
         return run
 
 

@@ -144,6 +144,16 @@ class _Templates:
         return matrix_to_quat(props.principal_axes), props.center_of_mass
 
 
+def _rigid_material(builder: ModelBuilder, like: Material) -> int:
+    """A wall material 1000x stiffer than ``like``: a wall is an entity in series with the particle, so a
+    wall of the particle's own modulus halves the contact stiffness and doubles how far the soft packing
+    sinks into floor, lid and mantle (measured at full scale: 0.3 mm, which put the height 0.5 mm and the
+    diameter 0.7 mm over the container's)."""
+    return builder.add_material(
+        dataclasses.replace(like, name=f"rigid wall ({like.name})", youngs_modulus=1e3 * like.youngs_modulus)
+    )
+
+
 def _container_walls(builder: ModelBuilder, container, material: int) -> None:
     builder.add_plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), material)
     if isinstance(container, Cylinder):
@@ -327,6 +337,7 @@ def build_specimen(
     press_speed: float = 0.1,
     press_margin: float = 0.03,
     bond_gap_tolerance: float | None = None,
+    height_tolerance: float = 0.15e-3,
 ) -> SpecimenResult:
     """Build a bonded concrete specimen with platens.
 
@@ -345,6 +356,8 @@ def build_specimen(
         mortar_packing, mortar_surplus, lattice_spacing, compaction_*, settle_tolerance,
         max_compaction_steps, max_rounds, press_speed (lid speed / sqrt(g H); 0: no lid), press_margin:
         packing controls (module docstring).
+        height_tolerance: [m] after pressing, the lid is lowered again (twice at most) while the packing
+            stands more than this above the target height (its particles sink into floor and lid).
         bond_gap_tolerance: gap [m] within which pairs are bonded (and counted in ``contacts_per_particle``);
             default 0.05 x mortar radius; never below the BondModel's own tolerance.
 
@@ -506,7 +519,7 @@ def build_specimen(
         b, m_id, a_id, cids, sids, tids = _make_builder(
             bodies, templates, soft["mortar"], soft["aggregate"], (0, 0, -g)
         )
-        _container_walls(b, container, m_id)
+        _container_walls(b, container, _rigid_material(b, soft["mortar"]))
         model = b.finalize(dev)
         state = model.state()
         steps, _ = _settle(
@@ -548,7 +561,8 @@ def build_specimen(
     b, m_id, a_id, cids, sids, tids = _make_builder(
         bodies, templates, soft["mortar"], soft["aggregate"], (0, 0, -g)
     )
-    _container_walls(b, container, m_id)
+    wall_id = _rigid_material(b, soft["mortar"])
+    _container_walls(b, container, wall_id)
     sphere_top, clump_top = _tops(bodies, templates, b, tids, agg_mat.density)
     top_all = float(max(sphere_top.max(initial=0.0), clump_top.max(initial=0.0)))
     lid = None
@@ -556,7 +570,10 @@ def build_specimen(
     if press_speed > 0.0 and top_all > H:
         # a lid descends from the top of the packing to H at a prescribed speed, then stops (held)
         lid = b.add_plane(
-            (0.0, 0.0, top_all), (0.0, 0.0, -1.0), m_id, velocity=(0.0, 0.0, -press_speed * math.sqrt(g * H))
+            (0.0, 0.0, top_all),
+            (0.0, 0.0, -1.0),
+            wall_id,
+            velocity=(0.0, 0.0, -press_speed * math.sqrt(g * H)),
         )
     model = b.finalize(dev)
     state = model.state()
@@ -575,6 +592,31 @@ def build_specimen(
         steps_total += press_steps
     steps, _ = _settle(model, state, g, H, max_compaction_steps, compaction_damping, settle_tolerance, bar)
     steps_total += steps
+    # The particles sink into floor and lid by their contact overlaps: lower the lid by what the packing
+    # stands above H (at most two corrections, each followed by a settle).
+    corrections = 0
+    while lid is not None and corrections < 2:
+        x = state.particle_x.numpy()
+        rad = model.particle_radius.numpy()
+        excess = float(np.max(x[:, 2] + rad) - np.min(x[:, 2] - rad)) - H
+        if excess <= height_tolerance:
+            break
+        corrections += 1
+        target = float(state.wall_point.numpy()[lid][2]) - excess
+        vel = model.wall_velocity.numpy()
+        vel[lid] = (0.0, 0.0, -press_speed * math.sqrt(g * H))
+        model.wall_velocity.assign(vel)
+        solver = Solver(model, damping=compaction_damping)
+        while float(state.wall_point.numpy()[lid][2]) > target:
+            solver.advance(state, 100)
+            press_steps += 100
+            bar.update(100)
+        vel[lid] = 0.0
+        model.wall_velocity.assign(vel)
+        steps, _ = _settle(
+            model, state, g, H, max_compaction_steps, compaction_damping, settle_tolerance, bar
+        )
+        steps_total += steps
     bar.close()
     _read_back(bodies, model, state, b, cids, sids, tids, agg_mat.density)
     t0 = stage("trim + relax", t0)
@@ -640,6 +682,14 @@ def build_specimen(
     n_pebbles = int(sum(templates.tpl[k].count for k in bodies.clump_template))
     particles = int(model.particle_count)
     spec = phase != Phase.PLATEN
+    # Overlapping pebble pairs inside clumps (rigid: none of them is a contact the engine computes). An
+    # overlap's sign does not change with the clump's scale, so it is counted once per template.
+    internal_per_template = {
+        key: _overlapping_pairs(tpl.centers, tpl.radii) for key, tpl in templates.tpl.items()
+    }
+    clump_internal = int(sum(internal_per_template[k] for k in bodies.clump_template))
+    n_specimen = int(np.count_nonzero(spec))
+    n_specimen_contacts = int(np.count_nonzero(~plat_pair))
     xs = x[spec]
     if isinstance(container, Cylinder):
         diameter = 2.0 * float(np.max(np.hypot(xs[:, 0], xs[:, 1]) + rad[spec]))
@@ -668,10 +718,15 @@ def build_specimen(
         bond_gap_tolerance_mm=1e3 * bond_model.bond_gap_tolerance,
         touching_contacts_per_particle=float(len(touching)) / particles,
         bonds_per_particle=float(n_bonds) / particles,
-        specimen_contacts_per_particle=float(np.count_nonzero(~plat_pair))
-        / max(int(np.count_nonzero(spec)), 1),
+        specimen_contacts_per_particle=n_specimen_contacts / max(n_specimen, 1),
         press_steps=press_steps,
-        specimen_contacts=int(np.count_nonzero(~plat_pair)),
+        # The paper's 39,208 particles / 150,659 contacts (MODEL.md §7) match these counts: specimen
+        # particles without the platen pebbles, and contacts with the clump-internal pebble pairs (see
+        # docs/specimen.md, "How the paper counts").
+        specimen_particles=n_specimen,
+        clump_internal_contacts=clump_internal,
+        contacts_per_particle_with_clump_internal=(n_specimen_contacts + clump_internal) / max(n_specimen, 1),
+        specimen_contacts=n_specimen_contacts,
         bond_classes=bond_classes,
         max_overlap_specimen_mm=1e3 * float(overlap[~plat_pair].max(initial=0.0)),
         target_volume_fraction_percent={
@@ -694,6 +749,13 @@ def build_specimen(
     if platen_ids is not None:
         platen_bodies = (model.body_index(platen_ids[0]), model.body_index(platen_ids[1]))
     return SpecimenResult(model, state, summary, container, platen_ids, platen_bodies)
+
+
+def _overlapping_pairs(centers: np.ndarray, radii: np.ndarray) -> int:
+    """Number of pebble pairs of one clump that overlap or touch (gap <= 1e-8 of the pebble size)."""
+    d = np.linalg.norm(centers[:, None, :] - centers[None, :, :], axis=2)
+    gap = d - (radii[:, None] + radii[None, :])
+    return int(np.count_nonzero(np.triu(gap <= 1e-8 * float(radii.max()), 1)))
 
 
 def _taller(container, factor):

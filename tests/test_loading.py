@@ -1,0 +1,218 @@
+"""Loading tests (issue 5): analysis on synthetic curves, the protocols on a small built specimen, resume
+after an interruption, and the report files."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from warpdem.analysis import (
+    analyse,
+    compare_with_experiment,
+    crack_propagation_point,
+    peak,
+    residual_stress,
+)
+from warpdem.bond_params import EXPERIMENT_CA, ContactClass, empirical_compression_curve
+from warpdem.model import Phase
+
+# -- analysis on synthetic curves ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_crack_propagation_point_finds_a_noisy_knee(seed):
+    """Slow linear rise, then a 15x steeper one from a known knee, with Poisson-like noise: the hinge fit
+    finds the knee within 3 % of the peak strain (the noise moves it by a sample or two)."""
+    rng = np.random.default_rng(seed)
+    strain = np.linspace(0.0, 1.5e-3, 151)
+    knee = rng.uniform(0.4e-3, 1.0e-3)
+    rate = 2e4  # cracks per unit strain before the knee
+    clean = rate * strain + 14 * rate * np.maximum(0.0, strain - knee)
+    cracks = np.maximum.accumulate(clean + rng.normal(0.0, np.sqrt(clean + 1.0)))
+    stress = np.where(strain < 1.5e-3, 1.0, 0.0)  # peak at the end: the window is the whole curve
+    stress[-1] = 2.0
+    point = crack_propagation_point(strain, cracks, stress=stress)
+    assert point is not None
+    assert abs(point.strain - knee) < 0.03 * 1.5e-3
+    assert point.slope_after > 5 * point.slope_before
+
+
+def test_crack_propagation_point_needs_cracks_and_samples():
+    strain = np.linspace(0, 1e-3, 50)
+    assert crack_propagation_point(strain, np.zeros(50)) is None  # no cracks
+    assert crack_propagation_point(strain[:5], np.arange(5.0) * 10) is None  # too few samples
+    with pytest.raises(ValueError, match="differ"):
+        crack_propagation_point(strain, np.zeros(10))
+
+
+def test_peak_and_residual_stress_on_a_piecewise_linear_curve():
+    strain = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0]) * 1e-4
+    stress = np.array([0.0, 2.0, 3.0, 2.0, 1.0, 0.5]) * 1e6
+    assert peak(strain, stress) == (3e6, 2e-4, 2)
+    assert residual_stress(strain, stress, 4e-4) == pytest.approx(1e6)
+    assert residual_stress(strain, stress, 3.5e-4) == pytest.approx(1.5e6)  # interpolated
+    assert math.isnan(residual_stress(strain, stress, 6e-4))  # not reached
+
+
+def test_the_empirical_curve_compares_with_itself_exactly():
+    e = EXPERIMENT_CA
+    strain = np.linspace(0.0, 3 * e.peak_strain, 301)
+    stress = empirical_compression_curve(strain, e.peak_stress, e.peak_strain, e.chi, e.beta)
+    out = compare_with_experiment(strain, stress, e)
+    assert abs(out["peak_stress_rel_error"]) < 1e-12
+    assert abs(out["peak_strain_rel_error"]) < 1e-12
+    assert out["curve_rms_rel_error"] < 1e-12
+    summary = analyse({"strain": strain, "stress": stress, "cracks_total": np.zeros_like(strain)},
+                      "compression", e)  # fmt: skip
+    assert summary["residual_stress_2x_peak_mpa"] == pytest.approx(
+        empirical_compression_curve(2 * e.peak_strain, e.peak_stress, e.peak_strain, e.chi, e.beta) / 1e6,
+        rel=1e-3,
+    )
+
+
+# -- protocols on a small specimen -------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def specimen_file(tmp_path_factory, device):
+    """The small cylinder of the specimen tests (Φ30 × 30 mm, 8 % clumps D, 8 % fine), bonded."""
+    from test_specimen_build import SMALL
+
+    from warpdem.record import save_checkpoint
+    from warpdem.specimen.build import build_specimen
+
+    folder = tmp_path_factory.mktemp("loading")
+    result = build_specimen(SMALL, seed=3, template_cache=str(folder / "templates"), progress=False,
+                            device=device)  # fmt: skip
+    path = folder / "small.h5"
+    save_checkpoint(path, result.model, result.state, extra_attrs={"preset": "small", "seed": 3})
+    return path
+
+
+def _load(path, device):
+    from warpdem.record import load_checkpoint
+
+    model, state, _ = load_checkpoint(path, device)
+    return model, state
+
+
+def test_tension_protocol_bonds_the_platens_stronger_and_stiffer(specimen_file, device):
+    from warpdem.loading import LoadingOptions, prepare_specimen
+
+    model, state = _load(specimen_file, device)
+    n = model.bonds.count
+    facts = prepare_specimen(model, state, LoadingOptions(test="tension"))
+    classes = model.bonds.contact_class.numpy()
+    wall = classes == ContactClass.WALL
+    assert facts["platen_bonds_added"] == np.count_nonzero(wall) == model.bonds.count - n > 20
+    tensile = model.bonds.tensile.numpy()
+    mortar = classes == ContactClass.MORTAR
+    # 100x strength: the ratio of means is 100 up to the 3 % random variation of each set.
+    assert tensile[wall].mean() / tensile[mortar].mean() == pytest.approx(100.0, rel=0.03)
+    v = state.body_v.numpy()
+    assert v[facts["platen_top"]][2] == pytest.approx(2.5e-4)
+    assert v[facts["platen_bottom"]][2] == pytest.approx(-2.5e-4)
+    assert facts["area_m2"] == pytest.approx(math.pi * 0.015**2, rel=0.03)
+
+
+def test_compression_protocol_sets_platen_friction_and_no_platen_bonds(specimen_file, device):
+    from warpdem.loading import LoadingOptions, prepare_specimen
+
+    model, state = _load(specimen_file, device)
+    facts = prepare_specimen(model, state, LoadingOptions(test="compression"))
+    friction = model.particle_friction.numpy()
+    assert np.all(friction[model.particle_phase.numpy() == Phase.PLATEN] == 0.15)
+    assert facts["platen_bonds"] == 0
+    assert state.body_v.numpy()[facts["platen_top"]][2] == pytest.approx(-2.5e-3)
+
+
+def test_tension_run_is_quasi_static_before_the_peak_and_counts_every_failure(specimen_file, device, tmp_path):  # noqa: E501
+    """Rate x 40 on the small specimen: before the peak the two platens carry the same force (mean
+    imbalance < 10 %), the contact-based strain follows the platen displacement (stiff glued platens:
+    within 3 %),
+    the stress rises then falls (the stop rule ends the run past 3 x the peak strain), and every crack
+    event is a bond that is no longer intact."""
+    from warpdem.loading import LoadingOptions, LoadingRun
+
+    model, state = _load(specimen_file, device)
+    run = LoadingRun(model, state, LoadingOptions(test="tension", rate_factor=40.0), tmp_path)
+    progress = run.run(progress=False)
+    series, cracks = run.arrays()
+    assert progress["status"] == "finished" and "peak strain" in progress["stop_reason"]
+    k = int(np.argmax(series["stress"]))
+    pre = slice(len(series["stress"]) // 4, k)  # after the start-up wave, before the peak
+    # Single-step force samples carry the elastic waves of a x40 rate: the mean imbalance is the check
+    # (measured 0.054, largest sample 0.20); a platen lagging the other would show as a steady offset.
+    assert np.mean(series["platen_imbalance"][pre]) < 0.10
+    np.testing.assert_allclose(series["strain"][pre], series["strain_platen"][pre], rtol=0.03)
+    assert series["strain"][-1] >= 3 * series["strain"][k]
+    assert series["stress"][-1] < 0.9 * series["stress"][k]
+    final_counts = run.solver.bond_counts(run.state)
+    failed = final_counts["residual"] + final_counts["broken"]
+    assert len(cracks["bond"]) == failed == series["cracks_total"][-1]
+    assert series["cracks_tensile"][-1] > series["cracks_shear"][-1]  # tension breaks bonds in tension
+
+
+def test_an_interrupted_run_resumes_to_the_same_results(specimen_file, device, tmp_path):
+    """Deterministic mode: a run stopped by Ctrl-C (simulated after 6 measurements) and resumed from its
+    results.h5 ends bit-identical to a run that was never interrupted."""
+    from warpdem.loading import LoadingOptions, LoadingRun
+    from warpdem.solver import SolverOptions
+
+    options = LoadingOptions(test="tension", rate_factor=40.0, max_steps=3000)
+    solver_options = SolverOptions(deterministic=True)
+    model, state = _load(specimen_file, device)
+    whole = LoadingRun(model, state, options, tmp_path / "whole", solver_options)
+    whole.run(progress=False)
+
+    model, state = _load(specimen_file, device)
+    part = LoadingRun(model, state, options, tmp_path / "part", solver_options)
+    measure = part._measure
+
+    def measure_then_interrupt():
+        row = measure()
+        if len(part.series["step"]) == 6:
+            part._on_interrupt(None, None)
+        return row
+
+    part._measure = measure_then_interrupt
+    assert part.run(progress=False)["status"] == "interrupted"
+    resumed = LoadingRun.resume(tmp_path / "part", device=device)
+    assert resumed.state.step == 5 * options.measure_every
+    assert resumed.run(progress=False)["status"] == "finished"
+    a, ca = whole.arrays()
+    b, cb = resumed.arrays()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    np.testing.assert_array_equal(ca["bond"], cb["bond"])
+    np.testing.assert_array_equal(whole.state.body_q.numpy(), resumed.state.body_q.numpy())
+
+
+def test_cli_run_and_report_write_every_output(specimen_file, device, tmp_path):
+    """`warpdem run compression --specimen` (a short run) then `warpdem report`: summary keys, figures and
+    a USD stage whose crack instancer shows the cutaway half of the cracks."""
+    from warpdem.cli import main
+    from warpdem.loading.report import SUMMARY_KEYS
+
+    out = tmp_path / "run"
+    args = ["run", "compression", "--specimen", str(specimen_file), "--rate-factor", "20", "--device", device,
+            "--out", str(out), "--max-steps", "3000"]  # fmt: skip
+    assert main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(SUMMARY_KEYS) <= set(summary)
+    assert summary["test"] == "compression" and summary["steps"] == 3000
+    assert summary["stop_reason"] == "max_steps 3000"
+    assert summary["peak_stress_mpa"] > 0
+    for name in ("stress_strain.png", "cracks_vs_strain.png", "crack_maps.png", "displacement_slices.png"):
+        assert (out / name).stat().st_size > 10_000
+    with pytest.raises(SystemExit, match="exists"):
+        main(args)
+    assert main(["report", str(out)]) == 0
+    pytest.importorskip("pxr")
+    from pxr import Usd
+
+    stage = Usd.Stage.Open(str(out / "loading.usdc"))
+    points = stage.GetPrimAtPath("/World/particles/mortar").GetAttribute("points")
+    last = stage.GetEndTimeCode()
+    assert len(points.Get(last)) > 0 and stage.GetPrimAtPath("/World/cracks").IsValid()

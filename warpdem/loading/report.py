@@ -1,0 +1,311 @@
+"""Figures, summary and USD stage of a loading test, all from ``DIR/results.h5`` (so ``warpdem report DIR``
+regenerates them without re-running anything).
+
+Files written into DIR:
+
+* ``summary.json`` — keys of :data:`SUMMARY_KEYS` (issue 5), plus ``status``, ``stop_reason``,
+  ``strain_at_states`` and the rest of the analysis;
+* ``stress_strain.png`` (the paper's Fig. 13: with the experiment and Eq. 37 for compression of CA),
+  ``cracks_vs_strain.png`` (Fig. 11), ``crack_maps.png`` (projections at crack propagation, peak and
+  3 x peak strain, Fig. 10/12), ``displacement_slices.png`` (axial displacement in tension, radial in
+  compression, on the mid-plane slice y ≈ 0, at the same three states);
+* ``loading.usdc`` — see :mod:`warpdem.io.usd_loading` (needs usd-core; skipped with a message without it).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis import analyse
+from ..bond_params import EXPERIMENT_CA
+from ..model import Phase
+from .run import read_frame, read_results
+
+SUMMARY_KEYS = (
+    "test", "preset", "device", "particles", "bonds", "steps", "dt", "wall_seconds", "peak_stress_mpa",
+    "peak_strain", "crack_propagation_stress_mpa", "crack_propagation_ratio", "residual_stress_2x_peak_mpa",
+    "cracks_total", "cracks_tensile", "cracks_shear", "cracks_compressive", "experiment",
+)  # fmt: skip
+MODE_COLORS = {0: "#d62728", 1: "#2ca02c", 2: "#1f77b4"}  # tensile red, compressive green, shear blue
+MODE_NAMES = {0: "tensile", 1: "compressive", 2: "shear"}
+
+
+def experiment_for(results: dict):
+    """The experiment to compare with: Group CA compression (the only one MODEL.md gives)."""
+    group = results["meta"].get("group") or results["meta"].get("preset")
+    if results["options"]["test"] == "compression" and group == "CA":
+        return EXPERIMENT_CA
+    return None
+
+
+def summarise(results: dict) -> dict:
+    """The summary dict of a run (module docstring)."""
+    series = results["series"]
+    analysis = analyse(series, results["options"]["test"], experiment_for(results))
+    last = {k: (float(v[-1]) if len(v) else 0.0) for k, v in series.items()}
+    progress = results["progress"]
+    states = key_states(results, analysis)
+    summary = {
+        "test": results["options"]["test"],
+        "preset": results["meta"].get("preset"),
+        "device": results["meta"].get("device_name", results["device"]),
+        "particles": results["particle_count"],
+        "bonds": results["bonds"],
+        "steps": int(last.get("step", 0) - progress.get("start_step", 0)),
+        "dt": results["dt"],
+        "wall_seconds": progress["wall_seconds"],
+        **{k: analysis[k] for k in ("peak_stress_mpa", "peak_strain", "crack_propagation_stress_mpa")},
+        "crack_propagation_ratio": analysis["crack_propagation_ratio"],
+        "residual_stress_2x_peak_mpa": analysis["residual_stress_2x_peak_mpa"],
+        "cracks_total": int(last.get("cracks_total", 0)),
+        "cracks_tensile": int(last.get("cracks_tensile", 0)),
+        "cracks_shear": int(last.get("cracks_shear", 0)),
+        "cracks_compressive": int(last.get("cracks_compressive", 0)),
+        "experiment": analysis["experiment"],
+        # beyond the fixed keys
+        "status": progress["status"],
+        "stop_reason": progress["stop_reason"],
+        "crack_propagation_strain": analysis["crack_propagation_strain"],
+        "cracks_by_class": {
+            "mortar": int(last.get("cracks_mortar", 0)),
+            "itz": int(last.get("cracks_itz", 0)),
+            "wall": int(last.get("cracks_wall", 0)),
+        },
+        "rate_factor": results["options"]["rate_factor"],
+        "platen_speed_m_per_s": results["meta"].get("platen_speed"),
+        "area_m2": results["specimen"]["area_m2"],
+        "strain_at_states": {name: s for name, (s, _) in states.items()},
+        "scale": results["meta"].get("scale"),
+        "seed": results["meta"].get("seed"),
+        "warpdem_version": results["warpdem_version"],
+    }
+    return summary
+
+
+def key_states(results: dict, analysis: dict) -> dict:
+    """{name: (strain, frame index)} for crack propagation, peak and 3 x peak strain (the frames
+    nearest those strains; a state the run did not reach is left out)."""
+    frames = results["frames"]["strain"]
+    out = {}
+    if len(frames) == 0:
+        return out
+    wanted = {
+        "crack_propagation": analysis["crack_propagation_strain"],
+        "peak": analysis["peak_strain"],
+        "triple_peak": 3.0 * analysis["peak_strain"],
+    }
+    for name, strain in wanted.items():
+        if strain is None or not math.isfinite(strain) or strain > frames.max() * 1.05 + 1e-12:
+            continue
+        out[name] = (float(strain), int(np.argmin(np.abs(frames - strain))))
+    return out
+
+
+def text_summary(summary: dict) -> str:
+    """The one-screen text the CLI prints at the end."""
+
+    def f(value, fmt):
+        return (
+            "n/a" if value is None or (isinstance(value, float) and not math.isfinite(value)) else fmt % value
+        )
+
+    lines = [
+        f"warpdem {summary['test']} test — {summary['preset'] or 'specimen file'} on {summary['device']}",
+        f"  status            {summary['status']} ({summary['stop_reason']})",
+        f"  particles / bonds {summary['particles']} / {summary['bonds']}",
+        f"  steps             {summary['steps']} (dt {f(summary['dt'], '%.3e')} s), wall "
+        f"{summary['wall_seconds']:.1f} s, rate factor {summary['rate_factor']:g}",
+        f"  peak stress       {f(summary['peak_stress_mpa'], '%.3f')} MPa at strain "
+        f"{f(summary['peak_strain'], '%.3e')}",
+        f"  crack propagation {f(summary['crack_propagation_stress_mpa'], '%.3f')} MPa "
+        f"(ratio to peak {f(summary['crack_propagation_ratio'], '%.2f')})",
+        f"  residual at 2 x peak strain {f(summary['residual_stress_2x_peak_mpa'], '%.3f')} MPa",
+        f"  cracks            {summary['cracks_total']} (tensile {summary['cracks_tensile']}, shear "
+        f"{summary['cracks_shear']}, compressive {summary['cracks_compressive']})",
+    ]
+    e = summary.get("experiment")
+    if e:
+        lines.append(
+            f"  experiment {e['group']}: f_p {e['peak_stress_mpa']:.2f} MPa (error "
+            f"{100 * e['peak_stress_rel_error']:+.1f} %), ε_p {e['peak_strain']:.2e} (error "
+            f"{100 * e['peak_strain_rel_error']:+.1f} %), Eq. 37 RMS "
+            f"{100 * e['curve_rms_rel_error']:.1f} % of f_p"
+        )
+    return "\n".join(lines)
+
+
+# -- figures --------------------------------------------------------------------------------------------
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_stress_strain(results: dict, summary: dict, path: Path) -> None:
+    from ..bond_params import empirical_compression_curve
+
+    plt = _pyplot()
+    s = results["series"]
+    fig, ax = plt.subplots(figsize=(6.0, 4.2))
+    ax.plot(1e3 * s["strain"], s["stress"] / 1e6, color="k", lw=1.4, label="warpdem")
+    experiment = experiment_for(results)
+    if experiment is not None:
+        eps = np.linspace(0.0, max(3.0 * experiment.peak_strain, float(s["strain"].max())), 300)
+        curve = empirical_compression_curve(
+            eps, experiment.peak_stress, experiment.peak_strain, experiment.chi, experiment.beta
+        )
+        ax.plot(
+            1e3 * eps,
+            curve / 1e6,
+            "--",
+            color="#1f77b4",
+            label=f"Eq. 37 (χ={experiment.chi}, β={experiment.beta})",
+        )
+        ax.plot(1e3 * experiment.peak_strain, experiment.peak_stress / 1e6, "o", color="#1f77b4",
+                label=f"experiment {experiment.name}: {experiment.peak_stress / 1e6:.2f} MPa")  # fmt: skip
+    cp = summary["crack_propagation_stress_mpa"]
+    if cp is not None and math.isfinite(cp):
+        ax.plot(1e3 * summary["crack_propagation_strain"], cp, "s", color="#ff7f0e",
+                label=f"crack propagation ({summary['crack_propagation_ratio']:.2f} of peak)")  # fmt: skip
+    if math.isfinite(summary["peak_stress_mpa"]):
+        ax.plot(1e3 * summary["peak_strain"], summary["peak_stress_mpa"], "^", color="#d62728",
+                label=f"peak {summary['peak_stress_mpa']:.2f} MPa")  # fmt: skip
+    ax.set_xlabel("axial strain (‰)")
+    ax.set_ylabel(f"axial {'tensile' if summary['test'] == 'tension' else 'compressive'} stress (MPa)")
+    ax.set_title(f"{summary['test']} — {summary['preset'] or 'specimen'} (rate × {summary['rate_factor']:g})")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def plot_cracks(results: dict, summary: dict, path: Path) -> None:
+    plt = _pyplot()
+    s = results["series"]
+    fig, ax = plt.subplots(figsize=(6.0, 4.2))
+    x = 1e3 * s["strain"]
+    ax.plot(x, s["cracks_total"], color="k", lw=1.4, label="total")
+    ax.plot(x, s["cracks_tensile"], color=MODE_COLORS[0], label="tensile (normal)")
+    ax.plot(x, s["cracks_shear"], color=MODE_COLORS[2], label="shear")
+    ax.plot(x, s["cracks_compressive"], color=MODE_COLORS[1], label="compressive")
+    e = summary["crack_propagation_strain"]
+    if e is not None and math.isfinite(e):
+        ax.axvline(1e3 * e, color="#ff7f0e", ls="--", label="crack propagation point")
+    if math.isfinite(summary["peak_strain"]):
+        ax.axvline(1e3 * summary["peak_strain"], color="#d62728", ls=":", label="peak stress")
+    ax.set_xlabel("axial strain (‰)")
+    ax.set_ylabel("cumulative cracks (broken bonds)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def plot_crack_maps(results: dict, states: dict, path: Path) -> None:
+    """Crack events up to each state, projected on the x–z and y–z planes, coloured by mode."""
+    plt = _pyplot()
+    cracks = results["cracks"]
+    steps = results["frames"]["step"]
+    names = list(states)
+    fig, axes = plt.subplots(2, max(len(names), 1), figsize=(3.2 * max(len(names), 1), 7.0), squeeze=False)
+    x0 = results["x_start"]
+    spec = results["particle_phase"] != Phase.PLATEN
+    lo, hi = x0[spec].min(axis=0), x0[spec].max(axis=0)
+    for col, name in enumerate(names):
+        strain, frame = states[name]
+        upto = cracks["step"] <= steps[frame]
+        for row, (axis, label) in enumerate(((0, "x"), (1, "y"))):
+            ax = axes[row][col]
+            for mode, color in MODE_COLORS.items():
+                sel = upto & (cracks["mode"] == mode)
+                ax.scatter(1e3 * cracks["position"][sel, axis], 1e3 * cracks["position"][sel, 2], s=2,
+                           color=color, label=MODE_NAMES[mode])  # fmt: skip
+            ax.set_xlim(1e3 * lo[axis], 1e3 * hi[axis])
+            ax.set_ylim(1e3 * lo[2], 1e3 * hi[2])
+            ax.set_aspect("equal")
+            ax.set_xlabel(f"{label} (mm)")
+            ax.set_ylabel("z (mm)")
+            if row == 0:
+                ax.set_title(
+                    f"{name.replace('_', ' ')}\nε = {strain:.2e}, {int(upto.sum())} cracks", fontsize=9
+                )
+    axes[0][0].legend(fontsize=7, markerscale=4, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def displacement_component(results: dict, displacement: np.ndarray) -> tuple[np.ndarray, str]:
+    """Axial (tension) or radial (compression) displacement [m] per particle, and its label."""
+    if results["options"]["test"] == "tension":
+        return displacement[:, 2], "axial displacement u_z (µm)"
+    x0 = results["x_start"]
+    spec = results["particle_phase"] != Phase.PLATEN
+    centre = 0.5 * (x0[spec].min(axis=0) + x0[spec].max(axis=0))
+    radial = x0[:, :2] - centre[:2]
+    norm = np.maximum(np.linalg.norm(radial, axis=1), 1e-12)
+    return np.sum(displacement[:, :2] * radial, axis=1) / norm, "radial displacement u_r (µm)"
+
+
+def plot_displacement_slices(out_dir: Path, results: dict, states: dict, path: Path) -> None:
+    plt = _pyplot()
+    names = list(states)
+    x0 = results["x_start"]
+    r = results["particle_radius"]
+    spec = results["particle_phase"] != Phase.PLATEN
+    centre_y = 0.5 * (x0[spec, 1].min() + x0[spec, 1].max())
+    slab = np.abs(x0[:, 1] - centre_y) < r  # particles cut by the mid-plane y = centre
+    fig, axes = plt.subplots(1, max(len(names), 1), figsize=(3.4 * max(len(names), 1), 5.2), squeeze=False)
+    for col, name in enumerate(names):
+        strain, frame = states[name]
+        u = read_frame(out_dir, frame)
+        value, label = displacement_component(results, u)
+        ax = axes[0][col]
+        sel = slab & spec
+        limit = float(np.max(np.abs(value[sel]))) if sel.any() else 1.0
+        sc = ax.scatter(1e3 * x0[sel, 0], 1e3 * x0[sel, 2], c=1e6 * value[sel], s=6, cmap="coolwarm",
+                        vmin=-1e6 * limit, vmax=1e6 * limit)  # fmt: skip
+        ax.set_aspect("equal")
+        ax.set_title(f"{name.replace('_', ' ')}, ε = {strain:.2e}", fontsize=9)
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("z (mm)")
+        fig.colorbar(sc, ax=ax, label=label, shrink=0.8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def write_report(out_dir, usd: bool = True, quiet: bool = False) -> dict:
+    """Regenerate summary.json, the PNG figures and (``usd``) the USD stage from ``DIR/results.h5``."""
+    out_dir = Path(out_dir)
+    results = read_results(out_dir)
+    summary = summarise(results)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    if len(results["series"]["step"]) >= 2:
+        analysis_like = {
+            "crack_propagation_strain": summary["crack_propagation_strain"],
+            "peak_strain": summary["peak_strain"],
+        }
+        states = key_states(results, analysis_like)
+        plot_stress_strain(results, summary, out_dir / "stress_strain.png")
+        plot_cracks(results, summary, out_dir / "cracks_vs_strain.png")
+        plot_crack_maps(results, states, out_dir / "crack_maps.png")
+        plot_displacement_slices(out_dir, results, states, out_dir / "displacement_slices.png")
+        if usd:
+            try:
+                from ..io.usd_loading import write_loading_stage
+
+                write_loading_stage(out_dir, results, states)
+            except ImportError as exc:
+                if not quiet:
+                    print(f"warpdem report: no USD stage ({exc}; pip install usd-core)")
+    return summary
