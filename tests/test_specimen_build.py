@@ -106,7 +106,7 @@ def test_small_specimen_pressed_and_bonded_within_tolerance(small):
     s = res.summary
     # the lid presses the packing (clumps included) down to the target height
     assert s["press_steps"] > 0
-    assert abs(s["height_mm"] - 30.0) < 1.0
+    assert abs(s["height_mm"] - 30.0) < 0.5  # the height tolerance
     # bonds at gap <= 0.05 x mortar radius: at least the touching pairs
     assert s["bond_gap_tolerance_mm"] == pytest.approx(0.05 * 1.33)
     assert s["contacts_per_particle"] >= s["touching_contacts_per_particle"] > 0.3

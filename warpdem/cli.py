@@ -134,6 +134,11 @@ def cmd_specimen(args) -> int:
     return 0
 
 
+#: The reduced test a CPU-only machine runs by default (README's main job): minutes instead of days.
+CPU_REDUCED_SCALE = 0.4
+CPU_REDUCED_RATE = 20.0
+
+
 def cmd_run(args) -> int:
     """A uniaxial tension or compression test (issue 5): results.h5, summary.json, figures, USD in --out."""
     from pathlib import Path
@@ -155,6 +160,17 @@ def cmd_run(args) -> int:
     else:
         if args.specimen is None and args.preset is None:
             raise SystemExit("warpdem run: give --preset CA|CB or --specimen FILE.h5")
+        reduced = not device.startswith("cuda") and args.scale is None and args.rate_factor is None
+        if reduced and args.preset is not None:
+            args.scale, args.rate_factor = CPU_REDUCED_SCALE, CPU_REDUCED_RATE
+            print(
+                f"No CUDA device: running a reduced {args.test} test (specimen scale {args.scale}, "
+                f"platen speed x {args.rate_factor:g}) that finishes in minutes on a CPU. The full test is\n"
+                f"  warpdem run {args.test} --preset {args.preset} --scale 1 --rate-factor 1 --out {out}\n"
+                "(millions of steps of a 44,000-particle specimen: meant for a CUDA GPU)."
+            )
+        args.scale = 1.0 if args.scale is None else args.scale
+        args.rate_factor = 1.0 if args.rate_factor is None else args.rate_factor
         if args.rate_factor <= 0:
             raise SystemExit(f"warpdem run: --rate-factor = {args.rate_factor} is out of range; allowed: > 0")
         if (out / "results.h5").exists() and not args.overwrite:
@@ -279,10 +295,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("test", choices=["tension", "compression"])
     p.add_argument("--preset", choices=["CA", "CB"], default=None, help="build this group's specimen")
-    p.add_argument("--scale", type=float, default=1.0, help="container scale in (0, 1] (default 1)")
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=None,
+        help=f"container scale in (0, 1] (default 1; {CPU_REDUCED_SCALE} on a CPU with --preset)",
+    )
     p.add_argument("--seed", type=int, default=0, help="specimen seed (default 0)")
     p.add_argument("--specimen", default=None, help="a specimen file from warpdem specimen instead")
-    p.add_argument("--rate-factor", type=float, default=1.0, help="platen speed factor (default 1)")
+    p.add_argument(
+        "--rate-factor",
+        type=float,
+        default=None,
+        help=f"platen speed factor (default 1; {CPU_REDUCED_RATE:g} on a CPU with --preset)",
+    )
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
     p.add_argument("--deterministic", action="store_true", help="fixed-order sums (bit-reproducible)")
     p.add_argument("--out", required=True, help="output folder")

@@ -59,7 +59,8 @@ class LoadingOptions:
             within 0.665 mm), and a real tension test glues the platens on, the glue filling that
             roughness. ``None``: the specimen's own bond gap tolerance.
         stop_strain_factor: stop at this multiple of the peak strain (peak recognised once the stress has
-            fallen below ``peak_drop`` x its maximum).
+            fallen below ``peak_drop`` x its maximum, and only a maximum above ``peak_floor_fraction`` x
+            the mortar bond tensile strength counts: seating noise at the start is not a peak).
         max_strain: stop at this strain whatever happens; ``None``: 5e-3 tension, 2e-2 compression.
         max_steps: stop after this many loading steps; ``None``: no limit.
         measure_every: steps between measurements, a multiple of the solver's ``steps_per_block``.
@@ -74,6 +75,7 @@ class LoadingOptions:
     platen_bond_gap: float | None = 0.665e-3
     stop_strain_factor: float = 3.0
     peak_drop: float = 0.9
+    peak_floor_fraction: float = 0.1
     max_strain: float | None = None
     max_steps: int | None = None
     measure_every: int = 200
@@ -91,6 +93,7 @@ class LoadingOptions:
             require_range("platen_bond_gap [m]", self.platen_bond_gap, 0.0)
         require_range("stop_strain_factor", self.stop_strain_factor, 1.0, low_inclusive=False)
         require_range("peak_drop", self.peak_drop, 0.0, 1.0, low_inclusive=False, high_inclusive=False)
+        require_range("peak_floor_fraction", self.peak_floor_fraction, 0.0)
         if self.max_strain is not None:
             require_range("max_strain", self.max_strain, 0.0, low_inclusive=False)
         if self.max_steps is not None:

@@ -107,6 +107,9 @@ class LoadingRun:
             "last_frame_strain": -math.inf,
         }  # fmt: skip
         self._interrupted = False
+        #: A maximum counts as the peak only above this stress [Pa]: options.peak_floor_fraction of the mortar
+        #: bond tensile strength (seating at the start of a compression test wobbles around 0.01 MPa).
+        self.peak_floor = options.peak_floor_fraction * float(model.bonds.bond_model.tensile_strength)
 
     # -- running -----------------------------------------------------------------------------------
     def run(self, progress: bool = True) -> dict:
@@ -164,10 +167,11 @@ class LoadingRun:
         if not self.series["strain"]:
             return ""
         strain, stress = self.series["strain"][-1], self.series["stress"][-1]
-        # The peak counts once the stress has dropped below peak_drop of it; the rule needs the strain
+        # The peak counts once the stress has dropped below peak_drop of it (and the maximum is above the
+        # floor); the rule needs the strain
         # to pass stop_strain_factor x the strain at the maximum, which a still-rising curve never does.
         if (
-            p["peak_stress"] > 0
+            p["peak_stress"] > self.peak_floor
             and p["peak_strain"] > 0
             and stress < opts.peak_drop * p["peak_stress"]
             and strain >= opts.stop_strain_factor * p["peak_strain"]
