@@ -131,6 +131,16 @@ def cmd_specimen(args) -> int:
         f"{s['generation_seconds']:.1f} s"
     )
     print(f"  specimen: {out}\n  summary : {summary_path}")
+    from warpdem.specimen.pictures import write_specimen_pictures
+
+    title = f"{args.preset} (scale {args.scale:g}, seed {args.seed}): mid-plane slice"
+    pictures = write_specimen_pictures(result.model, result.state, out.with_suffix(""), title)
+    print(f"  slice   : {pictures['slice']}")
+    if pictures["usd"] is not None:
+        print(f"  USD     : {pictures['usd']} (all phases)")
+        print(f"            {pictures['usd_aggregates']} (aggregates + platens)")
+    else:
+        print(f"  USD     : skipped ({pictures['note']})")
     return 0
 
 

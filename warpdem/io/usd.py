@@ -79,6 +79,8 @@ class UsdWriter:
             held in memory until saved; a ``.usd``/``.usdc`` crate file is appended to on each save,
             which bounds memory for long runs of large scenes (1e6 points: ~12 MB per frame in memory
             otherwise). A ``.usda`` is rewritten whole on each save, so keep it for small outputs.
+        phases: write only particles of these :class:`Phase` values (e.g. aggregates and platens, as the
+            paper's Fig. 3); ``None``: all.
 
     Example::
 
@@ -97,6 +99,7 @@ class UsdWriter:
         meters_per_unit: float = 1.0,
         phase_colors: dict | None = None,
         save_every: int | None = None,
+        phases=None,
     ):
         from pxr import Sdf, Usd, UsdGeom
 
@@ -117,6 +120,7 @@ class UsdWriter:
         self.fps = float(fps) if fps is not None else 24.0
         self.scale = 1.0 / float(meters_per_unit)
         self.frame_count = 0
+        self.phases = None if phases is None else {int(p) for p in phases}
 
         layer = Sdf.Layer.Find(os.path.abspath(self.path))
         if layer is not None:
@@ -162,7 +166,7 @@ class UsdWriter:
         groups = []
         for p in Phase:
             idx = np.flatnonzero(phase == int(p))
-            if len(idx) == 0:
+            if len(idx) == 0 or (self.phases is not None and int(p) not in self.phases):
                 continue
             name = p.name.lower()
             prim = UsdGeom.Points.Define(stage, f"/World/particles/{name}")

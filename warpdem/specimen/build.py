@@ -323,8 +323,8 @@ def build_specimen(
     install: bool = True,
     platens: bool = True,
     platen_bonds: bool = False,
-    mortar_packing: float = 0.64,
-    mortar_surplus: float = 1.12,
+    mortar_packing: float = 0.50,
+    mortar_surplus: float = 1.08,
     lattice_spacing: float = 1.1,
     compaction_gravity: float = 100.0,
     compaction_stiffness: float = 0.001,
@@ -434,64 +434,69 @@ def build_specimen(
     t0 = stage("locators", t0)
 
     outer.set_postfix_str("aggregates")
-    bodies = _Bodies()
-    scratch = ModelBuilder()
-    scratch.add_material(agg_mat)
-    stids = templates.register(scratch)
-    obstacles, obstacle_r = [], []
-    for k in range(len(loc)):
-        comp = mix.components[int(loc.component[k])]
-        c = loc.centres[k]
-        if comp.kind == "sphere":
-            bodies.sphere_pos.append(c.copy())
-            bodies.sphere_radius.append(0.5 * float(loc.diameters[k]))
-            bodies.sphere_phase.append(int(Phase.FINE_AGGREGATE))
-            obstacles.append(c)
-            obstacle_r.append(0.5 * float(loc.diameters[k]))
-            continue
-        key = comp.template
-        s = float(loc.diameters[k]) / templates.W[key]
-        quat = loc.quaternions[k]
-        # The locator centre is the template frame's origin (the union's centroid for generated templates).
-        _, com = templates.axes_quat(scratch, stids[key], s, agg_mat.density)
-        pos = c + quat_rotate(quat, com)
-        pc, pr = _clump_pebbles(templates.tpl[key], s, pos, quat, com)
-        pos = pos + _inside_shift(column, pc, pr)
-        pc, pr = _clump_pebbles(templates.tpl[key], s, pos, quat, com)
-        bodies.clump_template.append(key)
-        bodies.clump_component.append(int(loc.component[k]))
-        bodies.clump_scale.append(s)
-        bodies.clump_pos.append(pos)
-        bodies.clump_quat.append(np.asarray(quat, dtype=np.float64))
-        obstacles.extend(pc)
-        obstacle_r.extend(pr)
-    t0 = stage("aggregates", t0)
-
-    outer.set_postfix_str("mortar")
     r_m = 0.5 * MORTAR_DIAMETER
     v_m = math.pi / 6.0 * MORTAR_DIAMETER**3
-    agg_volume = sum(
-        templates.tpl[k].union_volume() * s**3
-        for k, s in zip(bodies.clump_template, bodies.clump_scale, strict=True)
-    ) + sum(4.0 / 3.0 * math.pi * r**3 for r in bodies.sphere_radius)
-    n_target = int(math.ceil(mortar_packing * max(container.volume - agg_volume, 0.0) / v_m * mortar_surplus))
     spacing = lattice_spacing * MORTAR_DIAMETER
     jitter = spacing - MORTAR_DIAMETER
-    lo, hi = container.bounds()
     area = container.volume / H
-    z_col = float(column.height)
-    sites = np.zeros((0, 3))
-    for _ in range(6):
+    # The mortar lattice must fit in the same column as the aggregates: where it needed more room, the
+    # first version stacked the extra mortar above them, and the top 20 mm of the full-scale CA cylinder
+    # came out without any aggregate. Instead the aggregate centres are stretched along z (which keeps
+    # them apart) until the lattice fits among them.
+    stretch = 1.0
+    for _ in range(12):
+        bodies = _Bodies()
+        scratch = ModelBuilder()
+        scratch.add_material(agg_mat)
+        stids = templates.register(scratch)
+        obstacles, obstacle_r = [], []
+        for k in range(len(loc)):
+            comp = mix.components[int(loc.component[k])]
+            c = loc.centres[k] * np.array([1.0, 1.0, stretch])
+            if comp.kind == "sphere":
+                bodies.sphere_pos.append(c.copy())
+                bodies.sphere_radius.append(0.5 * float(loc.diameters[k]))
+                bodies.sphere_phase.append(int(Phase.FINE_AGGREGATE))
+                obstacles.append(c)
+                obstacle_r.append(0.5 * float(loc.diameters[k]))
+                continue
+            key = comp.template
+            s = float(loc.diameters[k]) / templates.W[key]
+            quat = loc.quaternions[k]
+            # The locator centre is the template origin (for generated templates, the union centroid).
+            _, com = templates.axes_quat(scratch, stids[key], s, agg_mat.density)
+            pos = c + quat_rotate(quat, com)
+            pc, pr = _clump_pebbles(templates.tpl[key], s, pos, quat, com)
+            pos = pos + _inside_shift(column, pc, pr)
+            pc, pr = _clump_pebbles(templates.tpl[key], s, pos, quat, com)
+            bodies.clump_template.append(key)
+            bodies.clump_component.append(int(loc.component[k]))
+            bodies.clump_scale.append(s)
+            bodies.clump_pos.append(pos)
+            bodies.clump_quat.append(np.asarray(quat, dtype=np.float64))
+            obstacles.extend(pc)
+            obstacle_r.extend(pr)
+
+        agg_volume = sum(
+            templates.tpl[k].union_volume() * s**3
+            for k, s in zip(bodies.clump_template, bodies.clump_scale, strict=True)
+        ) + sum(4.0 / 3.0 * math.pi * r**3 for r in bodies.sphere_radius)
+        n_target = int(
+            math.ceil(mortar_packing * max(container.volume - agg_volume, 0.0) / v_m * mortar_surplus)
+        )
         sites = _mortar_sites(
-            container, r_m + 0.5 * jitter, z_col, spacing, r_m, obstacles, obstacle_r, rng, jitter
+            column, r_m + 0.5 * jitter, float(column.height), spacing, r_m, obstacles, obstacle_r, rng, jitter
         )
         if len(sites) >= n_target:
             break
-        z_col += (n_target - len(sites)) * spacing**3 / area * 1.3 + spacing
-    if z_col <= float(column.height) and len(sites) > n_target:
-        # spread the mortar over the whole (expanded) column, among the aggregates
-        sites = sites[np.sort(rng.choice(len(sites), n_target, replace=False))]
-    sites = sites[:n_target]
+        grow = max(1.05, 1.0 + 1.2 * (n_target - len(sites)) * spacing**3 / column.volume)
+        stretch *= grow
+        column = _taller(column, grow)
+    t0 = stage("aggregates", t0)
+
+    outer.set_postfix_str("mortar")
+    # spread the mortar over the whole column, among the aggregates
+    sites = sites[np.sort(rng.choice(len(sites), min(n_target, len(sites)), replace=False))]
     bodies.sphere_pos.extend(sites)
     bodies.sphere_radius.extend([r_m] * len(sites))
     bodies.sphere_phase.extend([int(Phase.MORTAR)] * len(sites))
@@ -551,9 +556,10 @@ def build_specimen(
         bodies.sphere_phase.extend([int(Phase.MORTAR)] * len(extra))
     t0 = stage("compaction", t0)
 
-    # ---- trim the spheres (mortar, fines) whose top is above the press height, then press and relax
+    # ---- trim the mortar spheres whose top is above the press height, then press and relax
     outer.set_postfix_str("trim + relax")
-    keep = sphere_top <= H * (1.0 + press_margin)
+    # Only mortar is trimmed: fine aggregates are part of the gradation (the lid presses them down).
+    keep = (sphere_top <= H * (1.0 + press_margin)) | (np.asarray(bodies.sphere_phase) != Phase.MORTAR)
     removed = int(np.count_nonzero(~keep))
     bodies.sphere_pos = [p for p, k in zip(bodies.sphere_pos, keep, strict=True) if k]
     bodies.sphere_radius = [r for r, k in zip(bodies.sphere_radius, keep, strict=True) if k]

@@ -1,0 +1,83 @@
+"""Pictures of a specimen (issue 4): a PNG of the mid-plane slice coloured by phase, and USD stages of
+all phases and of the aggregates + platens only (the paper's Fig. 3).
+
+``write_specimen_pictures(model, state, stem)`` writes ``<stem>_slice.png``, ``<stem>.usdc`` and
+``<stem>_aggregates.usdc`` (the USD files need usd-core; without it they are skipped and the function
+says so in its return value).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..io.usd import PHASE_COLORS
+from ..model import Model, Phase, State
+
+
+def plot_mid_plane_slice(model: Model, state: State, path, title: str = "") -> Path:
+    """Particles cut by the plane y = centre, drawn as their cut circles (radius sqrt(r² − dy²)) in the
+    x–z plane, coloured by phase."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Circle, Patch
+
+    x = state.particle_x.numpy()
+    r = model.particle_radius.numpy()
+    phase = model.particle_phase.numpy()
+    spec = phase != Phase.PLATEN
+    y0 = 0.5 * (x[spec, 1].min() + x[spec, 1].max())
+    dy = x[:, 1] - y0
+    cut = np.abs(dy) < r
+    cut_r = np.sqrt(np.maximum(r[cut] ** 2 - dy[cut] ** 2, 0.0))
+    known = {int(p) for p in Phase}
+    colours = [PHASE_COLORS[Phase(int(p)) if int(p) in known else Phase.OTHER] for p in phase[cut]]
+    circles = [
+        Circle((1e3 * cx, 1e3 * cz), 1e3 * cr) for cx, cz, cr in zip(x[cut, 0], x[cut, 2], cut_r, strict=True)
+    ]
+    height = 1e3 * (x[:, 2].max() - x[:, 2].min())
+    width = 1e3 * (x[:, 0].max() - x[:, 0].min())
+    fig, ax = plt.subplots(figsize=(2.0 + 6.0 * width / max(height, 1e-9), 8.0))
+    ax.add_collection(PatchCollection(circles, facecolors=colours, edgecolors="none"))
+    ax.set_xlim(1e3 * (x[cut, 0] - r[cut]).min(), 1e3 * (x[cut, 0] + r[cut]).max())
+    ax.set_ylim(1e3 * (x[cut, 2] - r[cut]).min(), 1e3 * (x[cut, 2] + r[cut]).max())
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("z (mm)")
+    ax.set_title(title or "mid-plane slice (y = centre)", fontsize=10)
+    present = [p for p in Phase if np.any(phase[cut] == int(p))]
+    ax.legend(handles=[Patch(color=PHASE_COLORS[p], label=p.name.lower().replace("_", " ")) for p in present],
+              loc="upper right", fontsize=7, framealpha=0.9)  # fmt: skip
+    fig.tight_layout()
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return Path(path)
+
+
+def write_specimen_pictures(model: Model, state: State, stem, title: str = "") -> dict:
+    """Write the slice PNG and the two USD stages beside ``stem`` (a path without suffix); returns
+    {"slice": path, "usd": path or None, "usd_aggregates": path or None, "note": str}."""
+    stem = Path(stem)
+    out = {"slice": plot_mid_plane_slice(model, state, stem.with_name(stem.name + "_slice.png"), title)}
+    try:
+        from ..io.usd import UsdWriter
+    except ImportError as exc:  # pragma: no cover - usd.py imports pxr lazily
+        out.update(usd=None, usd_aggregates=None, note=str(exc))
+        return out
+    try:
+        for key, suffix, phases in (
+            ("usd", ".usdc", None),
+            ("usd_aggregates", "_aggregates.usdc", (Phase.AGGREGATE, Phase.PLATEN)),
+        ):
+            path = stem.with_name(stem.name + suffix)
+            with UsdWriter(path, model, meters_per_unit=1e-3, phases=phases) as usd:
+                usd.write_frame(state)
+            out[key] = path
+        out["note"] = ""
+    except ImportError as exc:
+        out.update(usd=None, usd_aggregates=None, note=f"no USD ({exc}; pip install usd-core)")
+    return out
