@@ -81,12 +81,21 @@ def platen_bond_contacts(
     z: wp.array(dtype=wp.float64),
     end: wp.array(dtype=wp.int32),
 ):
-    """Intact bonds between a platen and the specimen (tension tests glue the platens on)."""
+    """Bonds between a platen and the specimen: intact ones (tension tests glue the platens on), and
+    failed ones while their contact pushes (compression tests install the platen contacts as failed
+    bonds, which push beyond their installed overlap; see BondModel.broken_contact_reference)."""
     b = wp.tid()
     key[row_offset + b] = wp.int64(-1)
+    i = bonds.i[b]
+    j = bonds.j[b]
     if bonds.status[b] != BOND_INTACT:
-        return
-    _platen_contact_row(bonds.i[b], bonds.j[b], row_offset + b, particles, platen_slot, key, z, end)
+        dist = wp.length(particles.x[j] - particles.x[i])
+        overlap = particles.radius[i] + particles.radius[j] - dist
+        if overlap - bonds.contact_offset_weight * wp.max(bonds.overlap0[b], wp.float64(0.0)) <= wp.float64(
+            0.0
+        ):
+            return
+    _platen_contact_row(i, j, row_offset + b, particles, platen_slot, key, z, end)
 
 
 @wp.kernel

@@ -148,7 +148,7 @@ def test_tension_run_is_quasi_static_before_the_peak_and_counts_every_failure(sp
     np.testing.assert_allclose(series["strain"][pre], series["strain_platen"][pre], rtol=0.03)
     assert series["strain"][-1] >= 3 * series["strain"][k]
     assert series["stress"][-1] < 0.9 * series["stress"][k]
-    final_counts = run.solver.bond_counts(run.state)
+    final_counts = run.bond_counts()
     failed = final_counts["residual"] + final_counts["broken"]
     assert len(cracks["bond"]) == failed == series["cracks_total"][-1]
     assert series["cracks_tensile"][-1] > series["cracks_shear"][-1]  # tension breaks bonds in tension

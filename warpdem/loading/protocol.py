@@ -27,6 +27,7 @@ import math
 import numpy as np
 import warp as wp
 
+from warpdem.kernels.bonds import BOND_BROKEN
 from warpdem.kernels.laws import BODY_KINEMATIC
 from warpdem.kernels.measure import platen_bond_contacts, platen_pair_contacts, unbalanced_force_sum
 
@@ -152,10 +153,10 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
     bottom, top = platen_bodies(model, state)
     if model.bonds is None:
         raise ValidationError("specimen: it has no bonds (build it with install=True)")
-    seated = seat_platens(model, state, bottom, top)
     classes = model.bonds.contact_class.numpy()
     wall_bonds = int(np.count_nonzero(classes == int(ContactClass.WALL)))
     added = 0
+    platen_contacts = 0
     phase = model.particle_phase.numpy()
     if options.test == "tension":
         bm = dataclasses.replace(
@@ -186,6 +187,22 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
         friction = model.particle_friction.numpy()
         friction[phase == Phase.PLATEN] = options.platen_friction
         model.particle_friction.assign(friction)
+        # The end particles lie on the platens with the overlaps the soft compaction left against floor
+        # and lid (up to a few tenths of a millimetre): with the real moduli that is a kilonewton push per
+        # contact. Each touching platen pair becomes a bond that is failed from the start: a frictional
+        # linear contact (no tension, no crack event) that pushes only beyond its installed overlap
+        # (BondModel.broken_contact_reference), like every failed bond.
+        pairs = find_bond_pairs(model, state, model.bonds.bond_model.bond_gap_tolerance)
+        platen_pair = (phase[pairs[:, 0]] == Phase.PLATEN) != (phase[pairs[:, 1]] == Phase.PLATEN)
+        pairs = pairs[platen_pair]
+        if len(pairs):
+            before = model.bonds.count
+            add_bonds(model, state, pairs, seed=model.bonds.seed + 1)
+            classes = model.bonds.contact_class.numpy()
+            status = state.bond_status.numpy()
+            status[classes == int(ContactClass.WALL)] = int(BOND_BROKEN)
+            state.bond_status.assign(status)
+            platen_contacts = model.bonds.count - before
     sign = 1.0 if options.test == "tension" else -1.0
     v = state.body_v.numpy()
     v[bottom] = (0.0, 0.0, -sign * options.speed)
@@ -197,16 +214,21 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
         "area_m2": cross_section(model, state),
         "platen_bonds": wall_bonds,
         "platen_bonds_added": added,
-        "platen_shift_m": seated,
+        "platen_contacts_preset": platen_contacts,
     }
 
 
-def seat_platens(model: Model, state: State, bottom: int, top: int) -> tuple[float, float]:
-    """Move each platen out along z until no platen pebble overlaps a specimen particle (it then touches
-    the outermost one). A specimen compacted with soft moduli can sink into its floor by a tenth of a
-    millimetre; with the real moduli that overlap would be a kilonewton-scale push on the first step.
-    Returns the (bottom, top) shifts [m] (bottom <= 0, top >= 0)."""
-    pairs = find_bond_pairs(model, state, 0.0)
+def seat_platens(
+    model: Model, state: State, bottom: int, top: int, reach: float = 2e-3
+) -> tuple[float, float]:
+    """Move each platen along z until it just touches the outermost specimen particle: out if a pebble
+    overlaps the specimen, in if there is a gap (up to ``reach`` [m]). A specimen compacted with soft
+    moduli sinks into its floor by a tenth of a millimetre, which with the real moduli would be a
+    kilonewton-scale push on the first step; and a platen placed at the nominal height can stand 0.4 mm
+    off a specimen whose top settled lower (measured at scale 0.4), which at the paper's compression speed
+    is 80 ms (millions of steps) of travel before the first contact. Returns the (bottom, top) shifts [m].
+    """
+    pairs = find_bond_pairs(model, state, reach)
     body = model.particle_body.numpy()
     x = state.particle_x.numpy()
     r = model.particle_radius.numpy()
@@ -214,16 +236,15 @@ def seat_platens(model: Model, state: State, bottom: int, top: int) -> tuple[flo
     for platen, direction in ((bottom, -1.0), (top, 1.0)):
         on_platen = (body[pairs[:, 0]] == platen) != (body[pairs[:, 1]] == platen)
         p = pairs[on_platen]
-        shift = 0.0
-        if len(p):
-            pebble = np.where(body[p[:, 0]] == platen, p[:, 0], p[:, 1])
-            other = np.where(body[p[:, 0]] == platen, p[:, 1], p[:, 0])
-            # Smallest translation along z that separates every pair: solve |d + s e_z| = r_a + r_b.
-            d = x[pebble] - x[other]
-            reach = r[pebble] + r[other]
-            lateral2 = d[:, 0] ** 2 + d[:, 1] ** 2
-            needed = np.sqrt(np.maximum(reach**2 - lateral2, 0.0)) - direction * d[:, 2]
-            shift = direction * float(np.max(needed, initial=0.0))
+        pebble = np.where(body[p[:, 0]] == platen, p[:, 0], p[:, 1])
+        other = np.where(body[p[:, 0]] == platen, p[:, 1], p[:, 0])
+        d = x[pebble] - x[other]
+        touch2 = (r[pebble] + r[other]) ** 2 - (d[:, 0] ** 2 + d[:, 1] ** 2)
+        # Outward move t at which a pair just touches: |d + direction t e_z| = r_a + r_b, the root with the
+        # pebble on the platen's side; the platen seats at the largest t (the first particle it meets).
+        can_touch = touch2 > 0.0
+        t = np.sqrt(touch2[can_touch]) - direction * d[can_touch, 2]
+        shift = direction * float(t.max()) if t.size else 0.0
         shifts.append(shift)
         if shift != 0.0:
             mask = body == platen

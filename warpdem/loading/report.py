@@ -238,7 +238,8 @@ def plot_crack_maps(results: dict, states: dict, path: Path) -> None:
                 ax.set_title(
                     f"{name.replace('_', ' ')}\nε = {strain:.2e}, {int(upto.sum())} cracks", fontsize=9
                 )
-    axes[0][0].legend(fontsize=7, markerscale=4, loc="upper right")
+    if len(cracks["mode"]) and names:
+        axes[0][0].legend(fontsize=7, markerscale=4, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)

@@ -200,7 +200,7 @@ class LoadingRun:
         events = self.solver.crack_events(clear=True)
         for name in EVENT_FIELDS:
             self.cracks[name].append(events[name])
-        counts = self.solver.bond_counts(self.state)
+        counts = self.bond_counts()
         row.update(
             bonds_intact=counts["intact"], bonds_residual=counts["residual"], bonds_broken=counts["broken"]
         )
@@ -223,6 +223,12 @@ class LoadingRun:
             )
             p["last_frame_strain"] = row["strain"]
         return row
+
+    def bond_counts(self) -> dict:
+        """Bonds by state, without the platen contacts that compression installs as failed bonds."""
+        counts = self.solver.bond_counts(self.state)
+        counts["broken"] -= int(self.specimen.get("platen_contacts_preset", 0))
+        return counts
 
     # -- records -----------------------------------------------------------------------------------
     def arrays(self) -> tuple[dict, dict]:

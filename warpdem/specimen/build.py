@@ -287,6 +287,69 @@ def _settle(model, state, gravity, height, max_steps, damping, ke_tol, bar=None,
     return steps, solver
 
 
+class _Press:
+    """Press the packing with a rigid lid to a height, and unload it (compaction stage 6)."""
+
+    def __init__(self, bodies, templates, soft, container, g, H, density, dev, damping, tol, max_steps,
+                 press_speed, bar):  # fmt: skip
+        self.bodies, self.templates, self.soft, self.container = bodies, templates, soft, container
+        self.g, self.H, self.density, self.dev = g, H, density, dev
+        self.damping, self.tol, self.max_steps, self.press_speed, self.bar = (
+            damping,
+            tol,
+            max_steps,
+            press_speed,
+            bar,
+        )
+        self.steps = 0
+
+    def _model(self, gravity: float, lid_z=None, lid_speed=0.0):
+        b, m_id, a_id, cids, sids, tids = _make_builder(
+            self.bodies, self.templates, self.soft["mortar"], self.soft["aggregate"], (0, 0, -gravity)
+        )
+        wall_id = _rigid_material(b, self.soft["mortar"])
+        _container_walls(b, self.container, wall_id)
+        lid = None
+        if lid_z is not None:
+            lid = b.add_plane((0.0, 0.0, lid_z), (0.0, 0.0, -1.0), wall_id, velocity=(0.0, 0.0, -lid_speed))
+        model = b.finalize(self.dev)
+        return model, model.state(), lid, (b, cids, sids, tids)
+
+    def _top(self) -> float:
+        b = _make_builder(self.bodies, self.templates, self.soft["mortar"], self.soft["aggregate"], (0, 0, 0))
+        sphere_top, clump_top = _tops(self.bodies, self.templates, b[0], b[5], self.density)
+        return float(max(sphere_top.max(initial=0.0), clump_top.max(initial=0.0)))
+
+    def height(self) -> float:
+        """Height of the packing now [m]: top of the highest particle minus bottom of the lowest."""
+        x, r = self._extent()
+        return float(np.max(x[:, 2] + r) - np.min(x[:, 2] - r))
+
+    def _extent(self):
+        model, state, _, _ = self._model(0.0)
+        return state.particle_x.numpy(), model.particle_radius.numpy()
+
+    def press(self, target: float) -> int:
+        """Lower a lid from the top of the packing to ``target`` at press_speed x sqrt(g H), hold it there
+        and settle under gravity; returns (lid steps, lid height [m])."""
+        top = self._top()
+        speed = self.press_speed * math.sqrt(self.g * self.H)
+        model, state, lid, (b, cids, sids, tids) = self._model(self.g, max(top, target), speed)
+        solver = Solver(model, damping=self.damping)
+        lid_steps = 0
+        while lid_steps < self.max_steps and float(state.wall_point.numpy()[lid][2]) > target:
+            solver.advance(state, 100)
+            lid_steps += 100
+            self.bar.update(100)
+        vel = model.wall_velocity.numpy()
+        vel[lid] = 0.0
+        model.wall_velocity.assign(vel)
+        steps, _ = _settle(model, state, self.g, self.H, self.max_steps, self.damping, self.tol, self.bar)
+        self.steps += lid_steps + steps
+        _read_back(self.bodies, model, state, b, cids, sids, tids, self.density)
+        return lid_steps, float(state.wall_point.numpy()[lid][2])
+
+
 def _tops(bodies: _Bodies, templates: _Templates, builder, tids, density):
     """Top z (centre z + radius) of every sphere, and of every clump."""
     sp = np.asarray(bodies.sphere_pos).reshape(-1, 3)
@@ -338,6 +401,7 @@ def build_specimen(
     press_margin: float = 0.03,
     bond_gap_tolerance: float | None = None,
     height_tolerance: float = 0.15e-3,
+    max_press_rounds: int = 3,
 ) -> SpecimenResult:
     """Build a bonded concrete specimen with platens.
 
@@ -356,8 +420,8 @@ def build_specimen(
         mortar_packing, mortar_surplus, lattice_spacing, compaction_*, settle_tolerance,
         max_compaction_steps, max_rounds, press_speed (lid speed / sqrt(g H); 0: no lid), press_margin:
         packing controls (module docstring).
-        height_tolerance: [m] after pressing, the lid is lowered again (twice at most) while the packing
-            stands more than this above the target height (its particles sink into floor and lid).
+        height_tolerance: [m] the pressed packing may stand this far above the target height; otherwise
+            the lid presses again lower by the excess (``max_press_rounds`` presses at most).
         bond_gap_tolerance: gap [m] within which pairs are bonded (and counted in ``contacts_per_particle``);
             default 0.05 x mortar radius; never below the BondModel's own tolerance.
 
@@ -564,67 +628,25 @@ def build_specimen(
     bodies.sphere_pos = [p for p, k in zip(bodies.sphere_pos, keep, strict=True) if k]
     bodies.sphere_radius = [r for r, k in zip(bodies.sphere_radius, keep, strict=True) if k]
     bodies.sphere_phase = [p for p, k in zip(bodies.sphere_phase, keep, strict=True) if k]
-    b, m_id, a_id, cids, sids, tids = _make_builder(
-        bodies, templates, soft["mortar"], soft["aggregate"], (0, 0, -g)
-    )
-    wall_id = _rigid_material(b, soft["mortar"])
-    _container_walls(b, container, wall_id)
-    sphere_top, clump_top = _tops(bodies, templates, b, tids, agg_mat.density)
-    top_all = float(max(sphere_top.max(initial=0.0), clump_top.max(initial=0.0)))
-    lid = None
+    press = _Press(bodies, templates, soft, container, g, H, agg_mat.density, dev, compaction_damping,
+                   settle_tolerance, max_compaction_steps, press_speed, bar)  # fmt: skip
     press_steps = 0
-    if press_speed > 0.0 and top_all > H:
-        # a lid descends from the top of the packing to H at a prescribed speed, then stops (held)
-        lid = b.add_plane(
-            (0.0, 0.0, top_all),
-            (0.0, 0.0, -1.0),
-            wall_id,
-            velocity=(0.0, 0.0, -press_speed * math.sqrt(g * H)),
-        )
-    model = b.finalize(dev)
-    state = model.state()
-    if lid is not None:
-        solver = Solver(model, damping=compaction_damping)
-        while press_steps < max_compaction_steps:
-            solver.advance(state, 100)
-            press_steps += 100
-            bar.update(100)
-            z_lid = float(state.wall_point.numpy()[lid][2])
-            if z_lid <= H:
+    target = H
+    press_rounds = 0
+    lid_z = None
+    if press_speed > 0.0:
+        # The particles sink into floor and lid by their (soft) contact overlaps: press again lower by what
+        # the loaded packing stands above H (at most ``max_press_rounds`` presses in all).
+        while press_rounds < max_press_rounds:
+            press_rounds += 1
+            lid_steps, lid_z = press.press(target)
+            press_steps += lid_steps
+            excess = press.height() - H
+            if excess <= height_tolerance:
                 break
-        vel = model.wall_velocity.numpy()
-        vel[lid] = 0.0
-        model.wall_velocity.assign(vel)
-        steps_total += press_steps
-    steps, _ = _settle(model, state, g, H, max_compaction_steps, compaction_damping, settle_tolerance, bar)
-    steps_total += steps
-    # The particles sink into floor and lid by their contact overlaps: lower the lid by what the packing
-    # stands above H (at most two corrections, each followed by a settle).
-    corrections = 0
-    while lid is not None and corrections < 2:
-        x = state.particle_x.numpy()
-        rad = model.particle_radius.numpy()
-        excess = float(np.max(x[:, 2] + rad) - np.min(x[:, 2] - rad)) - H
-        if excess <= height_tolerance:
-            break
-        corrections += 1
-        target = float(state.wall_point.numpy()[lid][2]) - excess
-        vel = model.wall_velocity.numpy()
-        vel[lid] = (0.0, 0.0, -press_speed * math.sqrt(g * H))
-        model.wall_velocity.assign(vel)
-        solver = Solver(model, damping=compaction_damping)
-        while float(state.wall_point.numpy()[lid][2]) > target:
-            solver.advance(state, 100)
-            press_steps += 100
-            bar.update(100)
-        vel[lid] = 0.0
-        model.wall_velocity.assign(vel)
-        steps, _ = _settle(
-            model, state, g, H, max_compaction_steps, compaction_damping, settle_tolerance, bar
-        )
-        steps_total += steps
+            target -= excess
+    steps_total += press.steps
     bar.close()
-    _read_back(bodies, model, state, b, cids, sids, tids, agg_mat.density)
     t0 = stage("trim + relax", t0)
 
     # ---- final model: real materials, no gravity, platens, bonds
@@ -635,7 +657,9 @@ def build_specimen(
     platen_ids = None
     n_platen = 0
     if platens:
-        platen_ids = add_platens(b, container, 0.0, max(top, H), m_id)
+        # The platens take the places of floor and lid: the end particles lie on them with the overlaps
+        # of the packing (the loading tests make those contacts stress-free, see docs/loading.md).
+        platen_ids = add_platens(b, container, 0.0, top if lid_z is None else lid_z, m_id)
         n_platen = 2 * len(b.templates[-1].radii)
     model = b.finalize(dev)
     state = model.state()
@@ -726,6 +750,8 @@ def build_specimen(
         bonds_per_particle=float(n_bonds) / particles,
         specimen_contacts_per_particle=n_specimen_contacts / max(n_specimen, 1),
         press_steps=press_steps,
+        press_rounds=press_rounds,
+        platen_distance_mm=1e3 * (top if lid_z is None else lid_z),
         # The paper's 39,208 particles / 150,659 contacts (MODEL.md §7) match these counts: specimen
         # particles without the platen pebbles, and contacts with the clump-internal pebble pairs (see
         # docs/specimen.md, "How the paper counts").
