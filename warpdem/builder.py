@@ -15,8 +15,8 @@ from .model import Model, Phase, WallKind
 from .rotations import matrix_to_quat, quat_multiply, quat_rotate, quat_rotate_inverse
 from .validation import ValidationError, require_range, require_vector
 
-#: Union mass properties by (pebbles, scale, density): specimens add the same template at many scales
-#: to several builders (packing, then the final model), and each union integral costs ~0.1-1 s.
+#: Union mass properties at scale 1 and unit density, by pebbles: specimens add the same template at many
+#: scales to several builders (packing, then the final model), and each union integral costs ~0.1-1 s.
 _MASS_PROPERTIES_CACHE: dict = {}
 
 
@@ -29,14 +29,27 @@ class ClumpTemplate:
     radii: np.ndarray  # (n,) m
 
     def mass_properties(self, scale: float, density: float) -> MassProperties:
-        """Union mass properties of the template scaled by ``scale`` with ``density`` [kg/m^3] (cached
-        process-wide by the pebbles' bytes, the scale and the density)."""
-        key = (self.centers.tobytes(), self.radii.tobytes(), float(scale), float(density))
-        props = _MASS_PROPERTIES_CACHE.get(key)
-        if props is None:
-            props = union_mass_properties(self.centers * scale, self.radii * scale, density)
-            _MASS_PROPERTIES_CACHE[key] = props
-        return props
+        """Union mass properties of the template scaled by ``scale`` with ``density`` [kg/m^3].
+
+        The union integral is done once per template (cached process-wide by the pebbles' bytes) at scale
+        1 and unit density, and scaled exactly: volume s^3, mass rho s^3 V, centre of mass s c, inertia
+        rho s^5 I, same principal axes. A specimen has hundreds of clumps of four templates, each at its
+        own scale; integrating each one took 30 s of a full-scale CA build.
+        """
+        key = (self.centers.tobytes(), self.radii.tobytes())
+        unit = _MASS_PROPERTIES_CACHE.get(key)
+        if unit is None:
+            unit = union_mass_properties(self.centers, self.radii, 1.0)
+            _MASS_PROPERTIES_CACHE[key] = unit
+        s, rho = float(scale), float(density)
+        return MassProperties(
+            volume=unit.volume * s**3,
+            mass=unit.mass * rho * s**3,
+            center_of_mass=unit.center_of_mass * s,
+            inertia=unit.inertia * (rho * s**5),
+            principal_moments=unit.principal_moments * (rho * s**5),
+            principal_axes=unit.principal_axes,
+        )
 
 
 @dataclass
