@@ -127,7 +127,9 @@ def test_compression_protocol_sets_platen_friction_and_no_platen_bonds(specimen_
     assert state.body_v.numpy()[facts["platen_top"]][2] == pytest.approx(-2.5e-3)
 
 
-def test_tension_run_is_quasi_static_before_the_peak_and_counts_every_failure(specimen_file, device, tmp_path):  # noqa: E501
+def test_tension_run_is_quasi_static_before_the_peak_and_counts_every_failure(
+    specimen_file, device, tmp_path
+):  # noqa: E501
     """Rate x 40 on the small specimen: before the peak the two platens carry the same force (mean
     imbalance < 10 %), the contact-based strain follows the platen displacement (stiff glued platens:
     within 3 %),
@@ -216,3 +218,109 @@ def test_cli_run_and_report_write_every_output(specimen_file, device, tmp_path):
     points = stage.GetPrimAtPath("/World/particles/mortar").GetAttribute("points")
     last = stage.GetEndTimeCode()
     assert len(points.Get(last)) > 0 and stage.GetPrimAtPath("/World/cracks").IsValid()
+
+
+def _elastic_column_block(device, n=3, m=8):
+    """An n x n x m simple-cubic lattice of touching mortar spheres (radius R), all lattice neighbours
+    bonded, with a kinematic platen clump of n x n spheres of the same radius touching each end column
+    (Phase.PLATEN). No random variation, so every bond has k̄_n Ā exactly."""
+    import dataclasses
+
+    from warpdem import MORTAR_CA, ModelBuilder
+    from warpdem.bond_params import BOND_CA
+    from warpdem.bonds import install_bonds
+
+    r = 1.33e-3
+    b = ModelBuilder()
+    mat = b.add_material(MORTAR_CA)
+    xy = (
+        (np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="ij"), -1).reshape(-1, 2) - (n - 1) / 2)
+        * 2
+        * r
+    )
+    for k in range(m):
+        for x, y in xy:
+            b.add_sphere((x, y, r + 2 * r * k), r, mat)
+    template = b.add_clump_template(np.c_[xy, np.zeros(len(xy))], np.full(len(xy), r))
+    b.add_clump(template, (0.0, 0.0, -r), mat, phase=int(Phase.PLATEN), kinematic=True)
+    b.add_clump(template, (0.0, 0.0, 2 * r * m + r), mat, phase=int(Phase.PLATEN), kinematic=True)
+    model = b.finalize(device)
+    state = model.state()
+    bond_model = dataclasses.replace(BOND_CA, strength_cv=0.0, modulus_cv=0.0)
+    phase = model.particle_phase.numpy()
+    from warpdem.bonds import find_bond_pairs
+
+    pairs = find_bond_pairs(model, state, 1e-8)
+    specimen = (phase[pairs[:, 0]] != Phase.PLATEN) & (phase[pairs[:, 1]] != Phase.PLATEN)
+    install_bonds(model, state, bond_model, pairs=pairs[specimen])
+    return model, state, bond_model, r
+
+
+def test_elastic_block_modulus_matches_the_bond_chain_hand_calculation(device, tmp_path):
+    """Tension on an elastic bonded column block, well below failure. Each of the n² columns is a chain
+    of m − 1 bonds of stiffness k = k̄_n Ā between two platen bonds 10x stiffer; the contact points sit at
+    the bond mid-planes, so the gauge length H₀ = 2 R m spans the m − 1 bonds and half of each platen bond:
+    ΔH = (F/k)(m − 1 + 2 · 0.5/10). With σ = n² F / A and A = (2 R n)² (the bounding square),
+    E = σ / ε = n² k H₀ / (A (m − 0.9)). The stress–strain slope (least squares over the run) matches it
+    within 2 %: measured +1.05 % at this rate (x4) and +0.63 % at x1, so the excess is the dynamics of the
+    pull, not the gauge; the gauge's own kinematics are checked exactly by the ratio of contact strain
+    to platen strain, (m − 0.9)/(m − 0.8) (lateral bonds carry no axial load in a cubic lattice)."""
+    from warpdem.loading import LoadingOptions, LoadingRun
+
+    n, m = 3, 8
+    model, state, bond_model, r = _elastic_column_block(device, n, m)
+    options = LoadingOptions(test="tension", rate_factor=4.0, max_steps=6000, platen_bond_gap=1e-8)
+    run = LoadingRun(model, state, options, tmp_path)
+    run.run(progress=False)
+    series, cracks = run.arrays()
+    assert len(cracks["bond"]) == 0  # elastic: nothing broke
+    assert run.specimen["platen_bonds_added"] == 2 * n * n  # one glued bond per column end
+    geometry = bond_model.geometry(r, r)
+    k = bond_model.stiffness(r, r)[0] * geometry.area
+    area = (2 * r * n) ** 2
+    assert run.specimen["area_m2"] == pytest.approx(area, rel=1e-9)
+    expected = n * n * k * (2 * r * m) / (area * (m - 0.9))
+    strain, stress = series["strain"][2:], series["stress"][2:]
+    slope = np.polyfit(strain, stress, 1)[0]
+    assert slope == pytest.approx(expected, rel=0.02)
+    ratio = series["strain"][-1] / series["strain_platen"][-1]
+    assert ratio == pytest.approx((m - 0.9) / (m - 0.8), rel=2e-3)
+
+
+def test_a_killed_run_resumes_to_the_same_results(specimen_file, device, tmp_path):
+    """`kill -9` in the middle of a deterministic run, then `--resume`: the same series and cracks as a
+    run that was never killed (results.h5 is rewritten atomically every 0.3 s here)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import h5py
+
+    base = [sys.executable, "-m", "warpdem", "run", "tension", "--specimen", str(specimen_file), "--device",
+            device, "--rate-factor", "40", "--max-steps", "6000", "--deterministic"]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([os.getcwd(), os.environ.get("PYTHONPATH", "")])}
+    subprocess.run(base + ["--out", str(tmp_path / "whole")], check=True, capture_output=True, env=env)
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(base + ["--out", str(killed), "--checkpoint-minutes", "0.005"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.time() + 120
+    step = 0
+    while time.time() < deadline and step < 1000 and proc.poll() is None:
+        time.sleep(0.2)
+        try:
+            with h5py.File(killed / "results.h5", "r") as f:
+                step = int(f["series/step"][-1])
+        except (OSError, KeyError):
+            continue
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert 0 < step < 6000
+    subprocess.run(base[:5] + ["--out", str(killed), "--resume", "--device", device], check=True,
+                   capture_output=True, env=env)  # fmt: skip
+    with h5py.File(tmp_path / "whole" / "results.h5", "r") as a, h5py.File(killed / "results.h5", "r") as b:
+        for name in a["series"]:
+            np.testing.assert_array_equal(a["series"][name][...], b["series"][name][...], err_msg=name)
+        np.testing.assert_array_equal(a["cracks/bond"][...], b["cracks/bond"][...])
