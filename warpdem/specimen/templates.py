@@ -437,13 +437,17 @@ class AggregateTemplate:
     size: tuple[float, float, float]
     seed: int | None = None
     _measures: dict | None = field(default=None, repr=False, compare=False)
+    _volume: float | None = field(default=None, repr=False, compare=False)
 
     @property
     def count(self) -> int:
         return int(len(self.radii))
 
     def union_volume(self) -> float:
-        return float(union_mass_properties(self.centers, self.radii, 1.0).volume)
+        """Volume of the pebble union [m^3] (computed once: a specimen asks for it per clump)."""
+        if self._volume is None:
+            self._volume = float(union_mass_properties(self.centers, self.radii, 1.0).volume)
+        return self._volume
 
     def volume_fraction(self) -> float:
         """Pebble-union volume / polyhedron volume [-] (``nan`` without a polyhedron)."""
