@@ -324,3 +324,22 @@ def test_a_killed_run_resumes_to_the_same_results(specimen_file, device, tmp_pat
         for name in a["series"]:
             np.testing.assert_array_equal(a["series"][name][...], b["series"][name][...], err_msg=name)
         np.testing.assert_array_equal(a["cracks/bond"][...], b["cracks/bond"][...])
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["run", "tension", "--out", "X"], "exactly one of --preset"),
+        (["run", "tension", "--preset", "CA", "--specimen", "a.h5", "--out", "X"], "exactly one of --preset"),
+        (["run", "tension", "--specimen", "missing.h5", "--out", "X"], "does not exist"),
+        (["run", "compression", "--preset", "CA", "--rate-factor", "0", "--out", "X"], "--rate-factor = 0.0"),
+        (["run", "compression", "--preset", "CA", "--scale", "2", "--out", "X"], "--scale = 2.0"),
+        (["run", "tension", "--out", "nowhere", "--resume"], "no results.h5"),
+    ],
+)
+def test_cli_run_rejects_bad_input_with_a_named_message(args, words, tmp_path, monkeypatch):
+    from warpdem.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit, match=words):
+        main([*args, "--device", "cpu"])

@@ -161,15 +161,20 @@ def cmd_run(args) -> int:
     from warpdem.solver import SolverOptions
 
     if args.resume:
-        run = LoadingRun.resume(out, device=device, checkpoint_seconds=60.0 * args.checkpoint_minutes)
+        try:
+            run = LoadingRun.resume(out, device=device, checkpoint_seconds=60.0 * args.checkpoint_minutes)
+        except (FileNotFoundError, RuntimeError) as exc:
+            raise SystemExit(f"warpdem run: {exc}") from None
         if run.options.test != args.test:
             raise SystemExit(
                 f"warpdem run: --resume found a {run.options.test} test in {out}, not {args.test}"
             )
         print(f"resuming the {args.test} test in {out} at step {run.state.step}")
     else:
-        if args.specimen is None and args.preset is None:
-            raise SystemExit("warpdem run: give --preset CA|CB or --specimen FILE.h5")
+        if (args.specimen is None) == (args.preset is None):
+            raise SystemExit("warpdem run: give exactly one of --preset CA|CB and --specimen FILE.h5")
+        if args.specimen is not None and not Path(args.specimen).exists():
+            raise SystemExit(f"warpdem run: --specimen {args.specimen!r} does not exist")
         reduced = not device.startswith("cuda") and args.scale is None and args.rate_factor is None
         if reduced and args.preset is not None:
             args.scale, args.rate_factor = CPU_REDUCED_SCALE, CPU_REDUCED_RATE
@@ -181,6 +186,8 @@ def cmd_run(args) -> int:
             )
         args.scale = 1.0 if args.scale is None else args.scale
         args.rate_factor = 1.0 if args.rate_factor is None else args.rate_factor
+        if args.max_steps is not None and args.max_steps < 1:
+            raise SystemExit(f"warpdem run: --max-steps = {args.max_steps} is out of range; allowed: >= 1")
         if args.rate_factor <= 0:
             raise SystemExit(f"warpdem run: --rate-factor = {args.rate_factor} is out of range; allowed: > 0")
         if (out / "results.h5").exists() and not args.overwrite:
