@@ -91,9 +91,10 @@ def platen_bond_contacts(
     if bonds.status[b] != BOND_INTACT:
         dist = wp.length(particles.x[j] - particles.x[i])
         overlap = particles.radius[i] + particles.radius[j] - dist
-        if overlap - bonds.contact_offset_weight * wp.max(bonds.overlap0[b], wp.float64(0.0)) <= wp.float64(
-            0.0
-        ):
+        # At its installed overlap (the start of a compression test) the contact touches: count it, so the
+        # gauge follows the platen contacts from the first interval (1 nm tolerance for rounding).
+        offset = bonds.contact_offset_weight * wp.max(bonds.overlap0[b], wp.float64(0.0))
+        if overlap - offset < wp.float64(-1.0e-9):
             return
     _platen_contact_row(i, j, row_offset + b, particles, platen_slot, key, z, end)
 

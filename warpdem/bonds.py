@@ -138,7 +138,8 @@ def add_bonds(model: Model, state: State, pairs, seed: int = 1, classes=None) ->
     """Bond more pairs in a model that has bonds already, before loading starts (e.g. the platen bonds
     of a tension test on a specimen stored without them). The existing bonds keep their values; the
     new ones get the model's :class:`BondModel` and their own random variation (``seed``). Pairs that
-    are bonded already are skipped. All bonds must still be intact and unloaded.
+    are bonded already, and repeated pairs, are skipped; the variation is drawn in (i, j) order, as in
+    :func:`install_bonds`. All bonds must still be intact and unloaded.
 
     Returns:
         The merged :class:`Bonds` (also set as ``model.bonds``); ``state``'s bond arrays are reset.
@@ -148,7 +149,13 @@ def add_bonds(model: Model, state: State, pairs, seed: int = 1, classes=None) ->
         raise ValueError("add_bonds: the model has no bonds yet; use install_bonds")
     if np.any(state.bond_status.numpy() != 0) or np.any(state.bond_shear.numpy() != 0):
         raise ValueError("add_bonds: bonds have been loaded already (status or shear force set)")
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if len(pairs) == 0:
+        raise ValueError("add_bonds: pairs is empty; allowed: a (k, 2) array of particle pairs, k >= 1")
     pairs = _normalised_pairs(pairs, model.particle_count)
+    pairs, first = np.unique(pairs, axis=0, return_index=True)  # sorted by (i, j), duplicates dropped
+    if classes is not None:
+        classes = np.asarray(classes, dtype=np.int32)[first]
     existing = np.stack([old.i.numpy(), old.j.numpy()], axis=1).astype(np.int64)
     key = existing[:, 0] * model.particle_count + existing[:, 1]
     new_key = pairs[:, 0] * model.particle_count + pairs[:, 1]

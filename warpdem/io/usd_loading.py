@@ -242,6 +242,12 @@ def write_loading_stage(out_dir, results: dict, states: dict, max_vectors: int =
             bond_step = np.full(int(model_group["bonds"].attrs["count"]), np.iinfo(np.int64).max)
             np.minimum.at(bond_step, cracks["bond"].astype(np.int64), cracks["step"].astype(np.int64))
         rng = np.random.default_rng(0)
+        preset_failed = np.zeros(0, bool)
+        if "bonds" in model_group:
+            status = f["checkpoint/state/bond_status"][...]
+            preset_failed = status != 0
+            if len(cracks["bond"]):
+                preset_failed[cracks["bond"].astype(np.int64)] = False
         for name, (_, frame) in states.items():
             scope = UsdGeom.Scope.Define(stage, f"/World/states/{name}")
             vis = scope.CreateVisibilityAttr()
@@ -266,6 +272,8 @@ def write_loading_stage(out_dir, results: dict, states: dict, max_vectors: int =
             if "bonds" in model_group:
                 count = int(model_group["bonds"].attrs["count"])
                 broken = np.zeros(count, bool) if bond_step is None else bond_step <= frame_steps[frame]
+                # Bonds failed without an event were installed failed (the compression platen contacts).
+                broken |= preset_failed
             si, sj, force = force_chain_segments(model_group, x, broken)
             keep = np.ones(len(force), bool)
             if test == "compression":

@@ -218,45 +218,6 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
     }
 
 
-def seat_platens(
-    model: Model, state: State, bottom: int, top: int, reach: float = 2e-3
-) -> tuple[float, float]:
-    """Move each platen along z until it just touches the outermost specimen particle: out if a pebble
-    overlaps the specimen, in if there is a gap (up to ``reach`` [m]). A specimen compacted with soft
-    moduli sinks into its floor by a tenth of a millimetre, which with the real moduli would be a
-    kilonewton-scale push on the first step; and a platen placed at the nominal height can stand 0.4 mm
-    off a specimen whose top settled lower (measured at scale 0.4), which at the paper's compression speed
-    is 80 ms (millions of steps) of travel before the first contact. Returns the (bottom, top) shifts [m].
-    """
-    pairs = find_bond_pairs(model, state, reach)
-    body = model.particle_body.numpy()
-    x = state.particle_x.numpy()
-    r = model.particle_radius.numpy()
-    shifts = []
-    for platen, direction in ((bottom, -1.0), (top, 1.0)):
-        on_platen = (body[pairs[:, 0]] == platen) != (body[pairs[:, 1]] == platen)
-        p = pairs[on_platen]
-        pebble = np.where(body[p[:, 0]] == platen, p[:, 0], p[:, 1])
-        other = np.where(body[p[:, 0]] == platen, p[:, 1], p[:, 0])
-        d = x[pebble] - x[other]
-        touch2 = (r[pebble] + r[other]) ** 2 - (d[:, 0] ** 2 + d[:, 1] ** 2)
-        # Outward move t at which a pair just touches: |d + direction t e_z| = r_a + r_b, the root with the
-        # pebble on the platen's side; the platen seats at the largest t (the first particle it meets).
-        can_touch = touch2 > 0.0
-        t = np.sqrt(touch2[can_touch]) - direction * d[can_touch, 2]
-        shift = direction * float(t.max()) if t.size else 0.0
-        shifts.append(shift)
-        if shift != 0.0:
-            mask = body == platen
-            x[mask, 2] += shift
-            q = state.body_q.numpy()
-            q[platen][2] += shift
-            state.body_q.assign(q)
-    state.particle_x.assign(x)
-    state.neighbour_list_valid = False
-    return shifts[0], shifts[1]
-
-
 class PlatenGauge:
     """Device-side measurement of strain, stress and equilibrium at the platens (module docstring).
 
@@ -301,7 +262,10 @@ class PlatenGauge:
         return out
 
     def load_state_dict(self, values: dict) -> None:
-        self.h0, self.h0_platen = float(values["h0"]), float(values["h0_platen"])
+        h0, h0_platen = float(values["h0"]), float(values["h0_platen"])
+        # Saved before the first measurement: NaN stands for "not yet measured".
+        self.h0 = None if math.isnan(h0) else h0
+        self.h0_platen = None if math.isnan(h0_platen) else h0_platen
         self.end_shift = [float(v) for v in values["end_shift"]]
         self.previous = [(np.asarray(values[f"keys_{k}"]), np.asarray(values[f"z_{k}"])) for k in (0, 1)]
 
@@ -336,8 +300,9 @@ class PlatenGauge:
         out = []
         for k in (0, 1):
             sel = (key_h >= 0) & (end_h == k)
-            order = np.argsort(key_h[sel])
-            out.append((key_h[sel][order], z_h[sel][order]))
+            # A pair is reported once (bonded pairs by the bond kernel); unique keys guard the matching.
+            keys, first = np.unique(key_h[sel], return_index=True)
+            out.append((keys, z_h[sel][first]))
         return out
 
     def measure(self, solver, state: State) -> dict:
@@ -351,7 +316,7 @@ class PlatenGauge:
         for k in (0, 1):
             keys, z = contacts[k]
             old_keys, old_z = self.previous[k]
-            _, now_idx, old_idx = np.intersect1d(keys, old_keys, assume_unique=True, return_indices=True)
+            _, now_idx, old_idx = np.intersect1d(keys, old_keys, return_indices=True)
             if len(now_idx):
                 self.end_shift[k] += float(np.mean(z[now_idx] - old_z[old_idx]))
             self.previous[k] = contacts[k]

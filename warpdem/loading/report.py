@@ -285,12 +285,25 @@ def plot_displacement_slices(out_dir: Path, results: dict, states: dict, path: P
     plt.close(fig)
 
 
+def _json_safe(value):
+    """The summary with NaN and infinities as null (strict JSON) and numpy scalars as Python numbers."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
 def write_report(out_dir, usd: bool = True, quiet: bool = False) -> dict:
     """Regenerate summary.json, the PNG figures and (``usd``) the USD stage from ``DIR/results.h5``."""
     out_dir = Path(out_dir)
     results = read_results(out_dir)
     summary = summarise(results)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    (out_dir / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2, allow_nan=False))
     if len(results["series"]["step"]) >= 2:
         analysis_like = {
             "crack_propagation_strain": summary["crack_propagation_strain"],

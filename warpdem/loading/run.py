@@ -117,6 +117,8 @@ class LoadingRun:
         from tqdm.auto import tqdm
 
         self.out_dir.mkdir(parents=True, exist_ok=True)
+        # The neighbour list must know the bonds (tension adds platen bonds) before the first gauge reading.
+        self.solver.prepare(self.state)
         if not self.series["step"]:
             self._measure()  # the unloaded state: H0, zero strain
         opts = self.options
@@ -150,11 +152,18 @@ class LoadingRun:
                 if time.perf_counter() - t_saved > self.checkpoint_seconds:
                     self.write()
                     t_saved = time.perf_counter()
-        finally:
+        except BaseException:
+            # An exception in the middle of a block (a second Ctrl-C, an error): the state is not at a
+            # measurement and its crack events are not drained, so the last complete results.h5 is kept.
             signal.signal(signal.SIGINT, previous_handler)
             bar.close()
-            self.progress["wall_seconds"] = wall_before + time.perf_counter() - t_wall
-            self.write()
+            raise
+        signal.signal(signal.SIGINT, previous_handler)
+        bar.close()
+        self.progress["wall_seconds"] = wall_before + time.perf_counter() - t_wall
+        if self.frames["step"] and self.frames["step"][-1] != int(self.state.step):
+            self._append_frame(self.series["strain"][-1])  # the state the run stopped at
+        self.write()
         return self.progress
 
     def _on_interrupt(self, signum, frame):
@@ -216,13 +225,14 @@ class LoadingRun:
         if row["stress"] > p["peak_stress"]:
             p["peak_stress"], p["peak_strain"] = row["stress"], row["strain"]
         if row["strain"] - p["last_frame_strain"] >= self.frame_strain or len(self.frames["step"]) == 0:
-            self.frames["step"].append(int(self.state.step))
-            self.frames["strain"].append(row["strain"])
-            self.frames["displacement"].append(
-                (self.state.particle_x.numpy() - self.x_start).astype(np.float32)
-            )
-            p["last_frame_strain"] = row["strain"]
+            self._append_frame(row["strain"])
         return row
+
+    def _append_frame(self, strain: float) -> None:
+        self.frames["step"].append(int(self.state.step))
+        self.frames["strain"].append(strain)
+        self.frames["displacement"].append((self.state.particle_x.numpy() - self.x_start).astype(np.float32))
+        self.progress["last_frame_strain"] = strain
 
     def bond_counts(self) -> dict:
         """Bonds by state, without the platen contacts that compression installs as failed bonds."""
