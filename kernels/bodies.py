@@ -224,10 +224,22 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         dt_min: wp.array(dtype=wp.float64),
         safety: wp.float64,
         dt_cap: wp.float64,
+        round_bits: int,
         dt_array: wp.array(dtype=wp.float64),
     ):
-        """dt = safety x the critical estimate, capped (the cap also serves scenes with no free body)."""
-        dt_array[0] = wp.min(safety * dt_min[0], dt_cap)
+        """dt = safety x the critical estimate, capped (the cap also serves scenes with no free body).
+
+        ``round_bits`` > 0 (deterministic mode: 20) rounds dt down to that many significant bits (20 bits: a
+        change below 1e-6). The stiffness sums
+        behind the estimate are atomic, so on CUDA their last bits depend on the order of the additions,
+        and a resumed run could otherwise step with a dt one unit in the last place apart (measured on an
+        H100: the clock of a resumed run differed by 1 ulp).
+        """
+        dt = wp.min(safety * dt_min[0], dt_cap)
+        if round_bits > 0:
+            unit = wp.pow(wp.float64(2.0), wp.floor(wp.log2(dt)) - wp.float64(round_bits))
+            dt = wp.floor(dt / unit) * unit
+        dt_array[0] = dt
 
     def kinetic_energy(
         body_mass: wp.array(dtype=wp.float64),

@@ -49,6 +49,10 @@ from .validation import require_range
 #: on them start with host-decided rebuilds instead of failing the same way again.
 _CONDITIONAL_REBUILD_REFUSED: set[str] = set()
 
+#: Deterministic mode rounds the automatic timestep down to this many significant bits, so that it does not
+#: depend on the order of the atomic stiffness sums behind it (kernels/bodies.py, apply_timestep).
+DT_ROUND_BITS = 20
+
 
 def _struct(cls, **fields):
     """A Warp struct instance with its fields set from keyword arguments."""
@@ -898,7 +902,13 @@ class Solver:
         wp.launch(
             kb.apply_timestep,
             1,
-            [self.dt_min, self.options.safety, self.options.dt_max, state.dt],
+            [
+                self.dt_min,
+                self.options.safety,
+                self.options.dt_max,
+                DT_ROUND_BITS if self.features.deterministic else 0,
+                state.dt,
+            ],  # fmt: skip
             device=dev,
         )
 
