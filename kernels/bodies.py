@@ -229,7 +229,7 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
     ):
         """dt = safety x the critical estimate, capped (the cap also serves scenes with no free body).
 
-        ``round_bits`` > 0 (deterministic mode: 20) rounds dt down to that many significant bits (20 bits: a
+        ``round_bits`` > 0 (the solver uses 20) rounds dt down to that many significant bits (20 bits: a
         change below 1e-6). The stiffness sums
         behind the estimate are atomic, so on CUDA their last bits depend on the order of the additions,
         and a resumed run could otherwise step with a dt one unit in the last place apart (measured on an

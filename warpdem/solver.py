@@ -49,8 +49,9 @@ from .validation import require_range
 #: on them start with host-decided rebuilds instead of failing the same way again.
 _CONDITIONAL_REBUILD_REFUSED: set[str] = set()
 
-#: Deterministic mode rounds the automatic timestep down to this many significant bits, so that it does not
-#: depend on the order of the atomic stiffness sums behind it (kernels/bodies.py, apply_timestep).
+#: The automatic timestep is rounded down to this many significant bits, so that it does not depend on the
+#: order of the atomic stiffness sums behind it (kernels/bodies.py, apply_timestep), and the atomic and
+#: deterministic modes step with the same dt.
 DT_ROUND_BITS = 20
 
 
@@ -906,9 +907,9 @@ class Solver:
                 self.dt_min,
                 self.options.safety,
                 self.options.dt_max,
-                DT_ROUND_BITS if self.features.deterministic else 0,
+                DT_ROUND_BITS,
                 state.dt,
-            ],  # fmt: skip
+            ],
             device=dev,
         )
 
