@@ -143,6 +143,13 @@ def cross_section(model: Model, state: State) -> float:
     return float(min(math.pi * r_max**2, np.prod(hi - lo)))
 
 
+def _platen_pairs(model: Model, state: State, gap: float) -> np.ndarray:
+    """(k, 2) platen–specimen particle pairs whose gap is <= ``gap`` [m]."""
+    phase = model.particle_phase.numpy()
+    pairs = find_bond_pairs(model, state, gap)
+    return pairs[(phase[pairs[:, 0]] == Phase.PLATEN) != (phase[pairs[:, 1]] == Phase.PLATEN)]
+
+
 def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dict:
     """Make a built specimen ready for ``options.test``: platen bonds (tension) or platen friction
     (compression), platen velocities. Returns facts for the record: platen bodies, cross-section [m^2],
@@ -166,9 +173,7 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
         )
         model.bonds.bond_model = bm
         gap = bm.bond_gap_tolerance if options.platen_bond_gap is None else options.platen_bond_gap
-        pairs = find_bond_pairs(model, state, max(gap, 1e-12))
-        platen_pair = (phase[pairs[:, 0]] == Phase.PLATEN) != (phase[pairs[:, 1]] == Phase.PLATEN)
-        pairs = pairs[platen_pair]
+        pairs = _platen_pairs(model, state, max(gap, 1e-12))
         if len(pairs) == 0:
             raise ValidationError(
                 f"tension: no platen-specimen pair within platen_bond_gap = {gap:g} m; allowed: a gap that "
@@ -192,9 +197,7 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
         # contact. Each touching platen pair becomes a bond that is failed from the start: a frictional
         # linear contact (no tension, no crack event) that pushes only beyond its installed overlap
         # (BondModel.broken_contact_reference), like every failed bond.
-        pairs = find_bond_pairs(model, state, model.bonds.bond_model.bond_gap_tolerance)
-        platen_pair = (phase[pairs[:, 0]] == Phase.PLATEN) != (phase[pairs[:, 1]] == Phase.PLATEN)
-        pairs = pairs[platen_pair]
+        pairs = _platen_pairs(model, state, model.bonds.bond_model.bond_gap_tolerance)
         if len(pairs):
             before = model.bonds.count
             add_bonds(model, state, pairs, seed=model.bonds.seed + 1)
