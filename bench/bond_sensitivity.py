@@ -1,0 +1,73 @@
+"""Re-bond a specimen with a changed bond model and run a compression test: one JSON line per run.
+
+    python bench/bond_sensitivity.py --specimen out/ca04.h5 --rate-factor 40 \
+        --override '{}' --override '{"radius_multiplier": 1.5}' --override '{"bond_gap_tolerance": 4e-4}'
+
+Used for the sensitivity table of docs/validation.md. The packing stays as built; only the bonds change
+(the specimen's own pairs within the new gap tolerance; platen pairs are left to the protocol).
+"""
+
+import argparse
+import dataclasses
+import json
+import tempfile
+import time
+
+import numpy as np
+import warp as wp
+
+from warpdem.analysis import analyse
+from warpdem.bonds import find_bond_pairs, install_bonds
+from warpdem.loading import LoadingOptions, LoadingRun
+from warpdem.model import Phase
+from warpdem.record import load_checkpoint
+
+
+def run_case(path: str, device: str, rate_factor: float, override: dict) -> dict:
+    model, state, _ = load_checkpoint(path, device)
+    bond_model = dataclasses.replace(model.bonds.bond_model, **override)
+    seed = model.bonds.seed
+    model.bonds = None
+    model.features = dataclasses.replace(model.features, bonds=False)
+    phase = model.particle_phase.numpy()
+    pairs = find_bond_pairs(model, state, bond_model.bond_gap_tolerance)
+    specimen = (phase[pairs[:, 0]] != Phase.PLATEN) & (phase[pairs[:, 1]] != Phase.PLATEN)
+    install_bonds(model, state, bond_model, seed=seed, pairs=pairs[specimen])
+    n_specimen = int(np.count_nonzero(phase != Phase.PLATEN))
+    start = time.perf_counter()
+    run = LoadingRun(
+        model, state, LoadingOptions(test="compression", rate_factor=rate_factor), tempfile.mkdtemp()
+    )
+    run.run(progress=False)
+    series, _ = run.arrays()
+    result = analyse(series, "compression")
+    early = series["strain"] < 3e-4
+    return {
+        "bench": "bond-sensitivity",
+        "device": wp.get_device(device).name,
+        "override": override,
+        "bonds_per_specimen_particle": model.bonds.count / n_specimen,
+        "peak_stress_mpa": result["peak_stress_mpa"],
+        "peak_strain": result["peak_strain"],
+        "slope_gpa": float(np.polyfit(series["strain"][early], series["stress"][early], 1)[0] / 1e9),
+        "crack_propagation_ratio": result["crack_propagation_ratio"],
+        "wall_seconds": time.perf_counter() - start,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--specimen", required=True)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--rate-factor", type=float, default=40.0)
+    parser.add_argument("--override", action="append", default=None, help="BondModel fields as JSON")
+    args = parser.parse_args()
+    wp.config.quiet = True
+    for text in args.override or ["{}"]:
+        print(
+            json.dumps(run_case(args.specimen, args.device, args.rate_factor, json.loads(text))), flush=True
+        )
+
+
+if __name__ == "__main__":
+    main()
