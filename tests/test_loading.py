@@ -211,6 +211,7 @@ def test_cli_run_and_report_write_every_output(specimen_file, device, tmp_path):
     with pytest.raises(SystemExit, match="exists"):
         main(args)
     assert main(["report", str(out)]) == 0
+    _check_results_schema(out)
     pytest.importorskip("pxr")
     from pxr import Usd
 
@@ -343,3 +344,32 @@ def test_cli_run_rejects_bad_input_with_a_named_message(args, words, tmp_path, m
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit, match=words):
         main([*args, "--device", "cpu"])
+
+
+def _check_results_schema(out):
+    """results.h5 holds a loadable checkpoint and consistent series, cracks and frames (docs/loading.md)."""
+    import h5py
+
+    from warpdem.events import EVENT_FIELDS
+    from warpdem.loading import read_results
+    from warpdem.loading.run import SERIES_COLUMNS
+    from warpdem.record import load_checkpoint
+
+    results = read_results(out)
+    n = len(results["series"]["step"])
+    assert set(results["series"]) == set(SERIES_COLUMNS) and n >= 2
+    assert all(len(v) == n for v in results["series"].values())
+    assert np.all(np.diff(results["series"]["step"]) > 0)
+    assert set(results["cracks"]) == set(EVENT_FIELDS)
+    k = len(results["cracks"]["step"])
+    assert all(len(v) == k for v in results["cracks"].values())
+    assert k == results["series"]["cracks_total"][-1]
+    model, state, _ = load_checkpoint(out / "results.h5")
+    assert state.step == int(results["series"]["step"][-1])
+    with h5py.File(out / "results.h5", "r") as f:
+        frames = f["frames/displacement"]
+        assert frames.shape == (len(results["frames"]["step"]), model.particle_count, 3)
+        assert frames.dtype == np.float32
+        assert f["frames/step"][-1] == state.step  # the state the run stopped at
+    for key in ("options", "meta", "specimen", "progress"):
+        assert isinstance(results[key], dict)
