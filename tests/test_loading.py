@@ -373,3 +373,21 @@ def _check_results_schema(out):
         assert f["frames/step"][-1] == state.step  # the state the run stopped at
     for key in ("options", "meta", "specimen", "progress"):
         assert isinstance(results[key], dict)
+
+
+def test_an_unstable_run_stops_with_a_message_and_keeps_its_records(specimen_file, device, tmp_path):
+    """A timestep far above the critical one blows up: the run stops with the solver's message (step and
+    body), keeps what it measured in results.h5 with status "unstable", and refuses to resume."""
+    from warpdem.loading import LoadingOptions, LoadingRun, read_results
+    from warpdem.solver import SolverOptions
+
+    model, state = _load(specimen_file, device)
+    run = LoadingRun(model, state, LoadingOptions(test="tension", rate_factor=40.0), tmp_path,
+                     SolverOptions(dt=2e-6))  # fmt: skip
+    progress = run.run(progress=False)
+    assert progress["status"] == "unstable"
+    assert "step" in progress["stop_reason"]
+    saved = read_results(tmp_path)
+    assert saved["progress"]["status"] == "unstable" and len(saved["series"]["step"]) >= 1
+    with pytest.raises(RuntimeError, match="unstable"):
+        LoadingRun.resume(tmp_path, device=device)
