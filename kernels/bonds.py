@@ -19,7 +19,7 @@ import warp as wp
 
 from .arrays import BodyArrays, ParticleArrays
 from .features import Features
-from .geometry import apply_pair_action, pair_geometry
+from .geometry import apply_pair_action, failed_bond_overlap, pair_geometry
 from .laws import ONE, ZERO, point_velocity, rotate_shear_onto_plane, series_stiffness
 
 BOND_INTACT = wp.constant(0)
@@ -226,7 +226,7 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
                 bonds.force_at_max[b] = force_at_max
             elif opening < ZERO:
                 # Closed into compression: the linear contact of §4.1 carries it (no tension).
-                contact_overlap = overlap - bonds.contact_offset_weight * wp.max(bonds.overlap0[b], ZERO)
+                contact_overlap = failed_bond_overlap(overlap, bonds.overlap0[b], bonds.contact_offset_weight)
                 if contact_overlap > ZERO:
                     k_contact = series_stiffness(particles.kn[i], particles.kn[j])
                     normal_force = -k_contact * contact_overlap

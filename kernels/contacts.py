@@ -20,7 +20,7 @@ import warp as wp
 from .arrays import BodyArrays, PairArrays, ParticleArrays, WallArrays
 from .bonds import BOND_BROKEN
 from .features import Features
-from .geometry import apply_pair_action, pair_geometry, wall_geometry
+from .geometry import apply_pair_action, failed_bond_overlap, pair_geometry, wall_geometry
 from .laws import (
     FOUR,
     HALF,
@@ -103,7 +103,7 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         overlap, n, c = pair_geometry(particles, i, j)
         if wp.static(bonds_on):
             if bond >= 0:
-                overlap = overlap - contact_offset_weight * wp.max(bond_overlap0[bond], ZERO)
+                overlap = failed_bond_overlap(overlap, bond_overlap0[bond], contact_offset_weight)
         if overlap <= ZERO:
             pairs.shear[t] = wp.vec3d(ZERO, ZERO, ZERO)
             return

@@ -23,6 +23,14 @@ def pair_geometry(particles: ParticleArrays, i: int, j: int):
 
 
 @wp.func
+def failed_bond_overlap(overlap: wp.float64, overlap0: wp.float64, offset_weight: wp.float64):
+    """Overlap [m] a failed bond's linear contact pushes with: beyond ``offset_weight * max(U_n0, 0)``, the
+    overlap the pair was bonded at (BondModel.broken_contact_reference: weight 1 "installed", 0 the
+    literal F = k U_n of MODEL.md §4.1)."""
+    return overlap - offset_weight * wp.max(overlap0, ZERO)
+
+
+@wp.func
 def wall_geometry(walls: WallArrays, w: int, x: wp.vec3d, r: wp.float64):
     """Overlap [m] of a particle (centre x, radius r) with wall w, the unit normal from the particle to
     the wall, and the contact point. Plane: ``point`` on it, ``axis`` its normal towards the particles.

@@ -11,6 +11,7 @@ import warp as wp
 
 from .arrays import PairArrays, ParticleArrays
 from .bonds import BOND_INTACT, BondArrays
+from .geometry import failed_bond_overlap, pair_geometry
 
 
 @wp.func
@@ -24,21 +25,13 @@ def _platen_contact_row(
     z: wp.array(dtype=wp.float64),
     end: wp.array(dtype=wp.int32),
 ):
-    """Write the row of pair (i, j) if exactly one side is a platen pebble; the contact point is
-    x_i + n (R_i - U_n / 2), as for crack events (MODEL.md §3)."""
+    """Write the row of pair (i, j) if exactly one side is a platen pebble, with the contact point of
+    :func:`pair_geometry` (as for crack events, MODEL.md §3)."""
     si = platen_slot[particles.body[i]]
     sj = platen_slot[particles.body[j]]
     if (si >= 0) == (sj >= 0):
         return
-    xi = particles.x[i]
-    xj = particles.x[j]
-    d = xj - xi
-    dist = wp.length(d)
-    if dist <= wp.float64(0.0):
-        return
-    n = d / dist
-    overlap = particles.radius[i] + particles.radius[j] - dist
-    point = xi + n * (particles.radius[i] - wp.float64(0.5) * overlap)
+    overlap, n, point = pair_geometry(particles, i, j)
     slot = si
     if slot < 0:
         slot = sj
@@ -66,8 +59,8 @@ def platen_pair_contacts(
             return  # its bond's row (platen_bond_contacts)
     i = pairs.i[t]
     j = pairs.j[t]
-    gap = wp.length(particles.x[j] - particles.x[i]) - particles.radius[i] - particles.radius[j]
-    if gap < wp.float64(0.0):
+    overlap, n, point = pair_geometry(particles, i, j)
+    if overlap > wp.float64(0.0):
         _platen_contact_row(i, j, t, particles, platen_slot, key, z, end)
 
 
@@ -89,12 +82,10 @@ def platen_bond_contacts(
     i = bonds.i[b]
     j = bonds.j[b]
     if bonds.status[b] != BOND_INTACT:
-        dist = wp.length(particles.x[j] - particles.x[i])
-        overlap = particles.radius[i] + particles.radius[j] - dist
         # At its installed overlap (the start of a compression test) the contact touches: count it, so the
         # gauge follows the platen contacts from the first interval (1 nm tolerance for rounding).
-        offset = bonds.contact_offset_weight * wp.max(bonds.overlap0[b], wp.float64(0.0))
-        if overlap - offset < wp.float64(-1.0e-9):
+        overlap, n, point = pair_geometry(particles, i, j)
+        if failed_bond_overlap(overlap, bonds.overlap0[b], bonds.contact_offset_weight) < wp.float64(-1.0e-9):
             return
     _platen_contact_row(i, j, row_offset + b, particles, platen_slot, key, z, end)
 

@@ -87,7 +87,8 @@ def summarise(results: dict) -> dict:
 
 
 def key_states(results: dict, analysis: dict) -> dict:
-    """{name: (strain, frame index)} for crack propagation, peak and 3 x peak strain (the frames
+    """{name: (strain, frame index)} for crack propagation, peak and 3 x peak strain (``analysis``: any
+    mapping with ``crack_propagation_strain`` and ``peak_strain``, e.g. the summary; the frames
     nearest those strains; a state the run did not reach is left out)."""
     frames = results["frames"]["strain"]
     out = {}
@@ -305,11 +306,7 @@ def write_report(out_dir, usd: bool = True, quiet: bool = False) -> dict:
     summary = summarise(results)
     (out_dir / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2, allow_nan=False))
     if len(results["series"]["step"]) >= 2:
-        analysis_like = {
-            "crack_propagation_strain": summary["crack_propagation_strain"],
-            "peak_strain": summary["peak_strain"],
-        }
-        states = key_states(results, analysis_like)
+        states = key_states(results, summary)
         plot_stress_strain(results, summary, out_dir / "stress_strain.png")
         plot_cracks(results, summary, out_dir / "cracks_vs_strain.png")
         plot_crack_maps(results, states, out_dir / "crack_maps.png")

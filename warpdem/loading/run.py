@@ -103,7 +103,7 @@ class LoadingRun:
         self.x_start = state.particle_x.numpy().copy()
         self.progress = {
             "status": "running", "stop_reason": "", "wall_seconds": 0.0, "peak_stress": -math.inf,
-            "peak_strain": 0.0, "start_step": int(state.step), "h0": None, "h0_platen": None,
+            "peak_strain": 0.0, "start_step": int(state.step),
             "last_frame_strain": -math.inf,
         }  # fmt: skip
         self._interrupted = False
@@ -205,7 +205,6 @@ class LoadingRun:
 
     def _measure(self) -> dict:
         row = self.gauge.measure(self.solver, self.state)
-        self.progress["h0"], self.progress["h0_platen"] = self.gauge.h0, self.gauge.h0_platen
         events = self.solver.crack_events(clear=True)
         for name in EVENT_FIELDS:
             self.cracks[name].append(events[name])

@@ -320,18 +320,10 @@ class _Press:
         sphere_top, clump_top = _tops(self.bodies, self.templates, b[0], b[5], self.density)
         return float(max(sphere_top.max(initial=0.0), clump_top.max(initial=0.0)))
 
-    def height(self) -> float:
-        """Height of the packing now [m]: top of the highest particle minus bottom of the lowest."""
-        x, r = self._extent()
-        return float(np.max(x[:, 2] + r) - np.min(x[:, 2] - r))
-
-    def _extent(self):
-        model, state, _, _ = self._model(0.0)
-        return state.particle_x.numpy(), model.particle_radius.numpy()
-
     def press(self, target: float) -> int:
         """Lower a lid from the top of the packing to ``target`` at press_speed x sqrt(g H), hold it there
-        and settle under gravity; returns (lid steps, lid height [m])."""
+        and settle under gravity; returns (lid steps, lid height [m], packing height [m]: top of the highest
+        particle minus bottom of the lowest)."""
         top = self._top()
         speed = self.press_speed * math.sqrt(self.g * self.H)
         model, state, lid, (b, cids, sids, tids) = self._model(self.g, max(top, target), speed)
@@ -347,7 +339,9 @@ class _Press:
         steps, _ = _settle(model, state, self.g, self.H, self.max_steps, self.damping, self.tol, self.bar)
         self.steps += lid_steps + steps
         _read_back(self.bodies, model, state, b, cids, sids, tids, self.density)
-        return lid_steps, float(state.wall_point.numpy()[lid][2])
+        x, r = state.particle_x.numpy(), model.particle_radius.numpy()
+        height = float(np.max(x[:, 2] + r) - np.min(x[:, 2] - r))
+        return lid_steps, float(state.wall_point.numpy()[lid][2]), height
 
 
 def _tops(bodies: _Bodies, templates: _Templates, builder, tids, density):
@@ -639,9 +633,9 @@ def build_specimen(
         # the loaded packing stands above H (at most ``max_press_rounds`` presses in all).
         while press_rounds < max_press_rounds:
             press_rounds += 1
-            lid_steps, lid_z = press.press(target)
+            lid_steps, lid_z, height = press.press(target)
             press_steps += lid_steps
-            excess = press.height() - H
+            excess = height - H
             if excess <= height_tolerance:
                 break
             target -= excess
