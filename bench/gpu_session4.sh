@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# GPU session 4 (issue 4 closure, issue 5 resume check). Two parts, each one device command:
+#   part A: CUDA loading tests, the CA and CB specimens timed after the mass-property speed fix
+#   part B: a ~1M-particle specimen (250 mm cube of the CA mix)
+# Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session4.sh A|B "$OUT"
+set -u
+part=${1:-A}
+out=${2:-out/gpu4}
+work=/tmp/gpu4
+mkdir -p "$out" "$work"
+export WARP_CACHE_PATH=/tmp/warpcache
+if [ -d .gpu_wheels ]; then
+  python -m pip install -q --no-index --find-links .gpu_wheels --target /tmp/site/_wheels pytest tqdm >/dev/null 2>&1
+  export PYTHONPATH=$PYTHONPATH:/tmp/site/_wheels
+fi
+nvidia-smi --query-gpu=name --format=csv,noheader | tee "$out/gpu_$part.txt"
+if [ "$part" = A ]; then
+  echo "== pytest on cuda (loading)"
+  WARPDEM_TEST_DEVICE=cuda timeout 200 python -m pytest -q tests/test_loading.py -p no:cacheprovider > "$work/pytest.txt" 2>&1
+  tail -15 "$work/pytest.txt"
+  for p in CA CB; do
+    echo "== specimen $p"
+    timeout 150 python -m warpdem specimen --preset $p --device cuda --out "$work/$p.h5" > "$work/$p.txt" 2>&1
+    tail -4 "$work/$p.txt"; cp "$work/$p.json" "$out/specimen_${p}.json"
+  done
+else
+  echo "== specimen cube ${SIDE:-250} mm"
+  timeout ${LTIME:-560} python bench/specimen_large.py --side-mm ${SIDE:-250} --device cuda \
+    > "$out/specimen_large.jsonl" 2> "$work/large_err.txt"
+  echo "rc=$?"; tail -c 3000 "$work/large_err.txt" | tr '\r' '\n' | tail -12
+  cat "$out/specimen_large.jsonl"
+fi
