@@ -1,7 +1,7 @@
-"""Re-bond a specimen with a changed bond model and run a compression test: one JSON line per run.
+"""Re-bond a specimen with a changed bond model and run loading tests: one JSON line per run.
 
     python bench/bond_sensitivity.py --specimen out/ca04.h5 --rate-factor 40 \
-        --override '{}' --override '{"radius_multiplier": 1.5}' --override '{"bond_gap_tolerance": 4e-4}'
+        --test compression --test tension --override '{}' --override '{"radius_multiplier": 1.5}' --override '{"bond_gap_tolerance": 4e-4}'
 
 Used for the sensitivity table of docs/validation.md. The packing stays as built; only the bonds change
 (the specimen's own pairs within the new gap tolerance; platen pairs are left to the protocol).
@@ -23,7 +23,7 @@ from warpdem.model import Phase
 from warpdem.record import load_checkpoint
 
 
-def run_case(path: str, device: str, rate_factor: float, override: dict) -> dict:
+def run_case(path: str, device: str, rate_factor: float, override: dict, test: str = "compression") -> dict:
     model, state, _ = load_checkpoint(path, device)
     bond_model = dataclasses.replace(model.bonds.bond_model, **override)
     seed = model.bonds.seed
@@ -36,15 +36,16 @@ def run_case(path: str, device: str, rate_factor: float, override: dict) -> dict
     n_specimen = int(np.count_nonzero(phase != Phase.PLATEN))
     start = time.perf_counter()
     run = LoadingRun(
-        model, state, LoadingOptions(test="compression", rate_factor=rate_factor), tempfile.mkdtemp()
+        model, state, LoadingOptions(test=test, rate_factor=rate_factor), tempfile.mkdtemp()
     )
     run.run(progress=False)
     series, _ = run.arrays()
-    result = analyse(series, "compression")
-    early = series["strain"] < 3e-4
+    result = analyse(series, test)
+    early = np.abs(series["strain"]) < (3e-4 if test == "compression" else 3e-5)
     return {
         "bench": "bond-sensitivity",
         "device": wp.get_device(device).name,
+        "test": test,
         "override": override,
         "bonds_per_specimen_particle": model.bonds.count / n_specimen,
         "peak_stress_mpa": result["peak_stress_mpa"],
@@ -60,13 +61,14 @@ def main() -> None:
     parser.add_argument("--specimen", required=True)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--rate-factor", type=float, default=40.0)
+    parser.add_argument("--test", action="append", choices=("compression", "tension"), default=None)
     parser.add_argument("--override", action="append", default=None, help="BondModel fields as JSON")
     args = parser.parse_args()
     wp.config.quiet = True
     for text in args.override or ["{}"]:
-        print(
-            json.dumps(run_case(args.specimen, args.device, args.rate_factor, json.loads(text))), flush=True
-        )
+        for test in args.test or ["compression"]:
+            line = run_case(args.specimen, args.device, args.rate_factor, json.loads(text), test)
+            print(json.dumps(line), flush=True)
 
 
 if __name__ == "__main__":

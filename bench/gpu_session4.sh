@@ -2,7 +2,8 @@
 # GPU session 4 (issue 4 closure, issue 5 resume check). Two parts, each one device command:
 #   part A: CUDA loading tests, the CA and CB specimens timed after the mass-property speed fix
 #   part B: a ~1M-particle specimen (250 mm cube of the CA mix)
-# Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session4.sh A|B "$OUT"
+#   part C: bond-radius calibration at full scale: CA compression (and tension) for several radius multipliers
+# Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session4.sh A|B|C "$OUT"
 set -u
 part=${1:-A}
 out=${2:-out/gpu4}
@@ -23,6 +24,14 @@ if [ "$part" = A ]; then
     timeout 150 python -m warpdem specimen --preset $p --device cuda --out "$work/$p.h5" > "$work/$p.txt" 2>&1
     tail -4 "$work/$p.txt"; cp "$work/$p.json" "$out/specimen_${p}.json"
   done
+elif [ "$part" = C ]; then
+  [ -f "$work/CA.h5" ] || timeout 150 python -m warpdem specimen --preset CA --device cuda --out "$work/CA.h5" > /dev/null 2>&1
+  echo "== radius sweep, compression x ${CRATE:-10}"
+  overrides=(); for lam in ${LAMBDAS:-1.5 1.65}; do overrides+=(--override "{\"radius_multiplier\": $lam}"); done
+  timeout ${STIME:-420} python bench/bond_sensitivity.py --specimen "$work/CA.h5" --device cuda --rate-factor ${CRATE:-10} \
+    --test compression "${overrides[@]}" \
+    2> "$work/sweep_err.txt" | tee "$out/radius_sweep.jsonl"
+  tail -3 "$work/sweep_err.txt"
 else
   echo "== specimen cube ${SIDE:-250} mm"
   timeout ${LTIME:-560} python bench/specimen_large.py --side-mm ${SIDE:-250} --device cuda \

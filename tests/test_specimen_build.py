@@ -113,6 +113,20 @@ def test_small_specimen_pressed_and_bonded_within_tolerance(small):
     assert s["bonds_per_particle"] == pytest.approx(s["bonds"] / s["particles"])
 
 
+def test_small_specimen_bonds_use_the_calibrated_radius_multiplier(small):
+    from warpdem.bond_params import CALIBRATED_RADIUS_MULTIPLIER
+
+    res, _ = small
+    lam = CALIBRATED_RADIUS_MULTIPLIER["CA"]
+    assert res.summary["bond_radius_multiplier"] == lam
+    b = res.model.bonds
+    i, j = b.i.numpy(), b.j.numpy()
+    r = res.model.particle_radius.numpy()
+    # R̄ = λ̄ sqrt(R_A R_B) (Eq. 1 times λ̄), A = π R̄²: per bond, to rounding
+    np.testing.assert_allclose(b.radius.numpy(), lam * np.sqrt(r[i] * r[j]), rtol=1e-12)
+    np.testing.assert_allclose(b.area.numpy(), np.pi * b.radius.numpy() ** 2, rtol=1e-12)
+
+
 def test_small_specimen_reproducible(small):
     res, cache = small
     again = build_specimen(SMALL, seed=3, template_cache=cache, progress=False)
@@ -133,6 +147,9 @@ def test_bad_preset():
 def test_specimen_cli_rejects_bad_arguments(tmp_path):
     from warpdem.cli import main
 
+    with pytest.raises(SystemExit, match="--bond-radius-multiplier = -1.0 is out of range"):
+        main(["specimen", "--preset", "CA", "--bond-radius-multiplier", "-1", "--device", "cpu",
+              "--out", str(tmp_path / "ca.h5")])  # fmt: skip
     with pytest.raises(SystemExit, match="must end in .h5"):
         main(["specimen", "--preset", "CA", "--device", "cpu", "--out", str(tmp_path / "ca.txt")])
     with pytest.raises(SystemExit, match="scale"):

@@ -12,7 +12,8 @@ per-bond arrays this module computes. Equation numbers (Eq. N) are the paper's.
   :meth:`BondModel.shear_strength` (Eq. 36), :meth:`BondModel.random_factors`.
 * :func:`mohr_coulomb_strength` (Eq. 36), :func:`residual_normal_force` (Eq. 8),
   :func:`empirical_compression_curve` (Eq. 37).
-* Presets :data:`BOND_CA`, :data:`BOND_CB`, :data:`GROUP_PRESETS`, :data:`EXPERIMENT_CA`.
+* Presets :data:`BOND_CA`, :data:`BOND_CB`, :data:`GROUP_PRESETS`, :data:`EXPERIMENT_CA`,
+  :data:`CALIBRATED_RADIUS_MULTIPLIER` (the specimens' calibrated λ̄, a deviation).
 * :func:`two_ball_closed_forms` — closed-form numbers of one bond between two balls, for the
   bond verification cases (MODEL.md §10).
 """
@@ -390,6 +391,15 @@ def _truncated_standard_normal(rng: np.random.Generator, count: int, truncation:
 BOND_CA = BondModel.from_material(MORTAR_CA, 3.02e6, 31.3e6, 9.73e6)
 #: Group CB mortar bond: E 25.9 GPa, nu 0.2, σ_t 4.17 MPa, σ_c 52.2 MPa, c 16.7 MPa, φ 35°.
 BOND_CB = BondModel.from_material(MORTAR_CB, 4.17e6, 52.2e6, 16.7e6)
+#: Bond radius multiplier λ̄ that the specimens of :func:`warpdem.specimen.build.build_specimen` use
+#: by default, per group. **Calibrated, a deviation from Eq. 1 (λ̄ = 1).** With the paper's R̄ the
+#: full-scale CA cylinder is about three times too weak and too compliant in compression (7.77 MPa
+#: against 24.54 MPa; docs/validation.md). λ̄ is fitted once, to the CA compression peak at the
+#: paper's rate on the GPU, and the same value serves both tests and both groups, so the tension test,
+#: the CA stiffness and peak strain, and all of Group CB stay predictions. ``BOND_CA``/``BOND_CB``
+#: keep λ̄ = 1 (the paper's law, MODEL.md §10 worked numbers); pass ``bond_radius_multiplier=1``
+#: to ``build_specimen`` (``--bond-radius-multiplier 1``) for the paper-literal specimen.
+CALIBRATED_RADIUS_MULTIPLIER: dict[str, float] = {"CA": 1.6, "CB": 1.6}
 #: Per group: (mortar Material, aggregate Material, BondModel).
 GROUP_PRESETS: dict[str, tuple[Material, Material, BondModel]] = {
     "CA": (MORTAR_CA, AGGREGATE_BASALT, BOND_CA),
@@ -553,6 +563,7 @@ __all__ = [
     "BOND_RADIUS_RULES",
     "EXPERIMENT_CA",
     "GROUP_PRESETS",
+    "CALIBRATED_RADIUS_MULTIPLIER",
     "RESIDUAL_SHEAR_CAPS",
     "BondGeometry",
     "BondModel",

@@ -101,6 +101,18 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _check_radius_multiplier(args) -> None:
+    value = args.bond_radius_multiplier
+    if value is not None and not value > 0.0:
+        raise SystemExit(f"warpdem: --bond-radius-multiplier = {value} is out of range; allowed: > 0")
+
+
+RADIUS_MULTIPLIER_HELP = (
+    "bond radius multiplier λ̄ (R̄ = λ̄ sqrt(R_A R_B)); default the calibrated "
+    "warpdem.bond_params.CALIBRATED_RADIUS_MULTIPLIER; 1 = the paper's Eq. 1 (docs/validation.md)"
+)
+
+
 def cmd_specimen(args) -> int:
     """Build a bonded specimen with platens; write FILE.h5 (checkpoint) and FILE.json (summary) beside it."""
     from pathlib import Path
@@ -118,7 +130,9 @@ def cmd_specimen(args) -> int:
     from warpdem.specimen.build import build_specimen
 
     out.parent.mkdir(parents=True, exist_ok=True)
-    result = build_specimen(args.preset, scale=args.scale, seed=args.seed, device=device, progress=True)
+    _check_radius_multiplier(args)
+    result = build_specimen(args.preset, scale=args.scale, seed=args.seed, device=device, progress=True,
+                            bond_radius_multiplier=args.bond_radius_multiplier)  # fmt: skip
     extra = {"preset": args.preset, "scale": args.scale, "seed": args.seed}
     save_checkpoint(out, result.model, result.state, extra_attrs=extra)
     summary_path = out.with_suffix(".json")
@@ -173,6 +187,11 @@ def cmd_run(args) -> int:
     else:
         if (args.specimen is None) == (args.preset is None):
             raise SystemExit("warpdem run: give exactly one of --preset CA|CB and --specimen FILE.h5")
+        if args.specimen is not None and args.bond_radius_multiplier is not None:
+            raise SystemExit(
+                "warpdem run: --bond-radius-multiplier applies to --preset only (a --specimen file keeps "
+                "the bonds it was built with)"
+            )
         if args.specimen is not None and not Path(args.specimen).exists():
             raise SystemExit(f"warpdem run: --specimen {args.specimen!r} does not exist")
         reduced = not device.startswith("cuda") and args.scale is None and args.rate_factor is None
@@ -207,9 +226,9 @@ def cmd_run(args) -> int:
                 raise SystemExit(f"warpdem run: --scale = {args.scale} is out of range; allowed: (0, 1]")
             from warpdem.specimen.build import build_specimen
 
-            result = build_specimen(
-                args.preset, scale=args.scale, seed=args.seed, device=device, progress=True
-            )
+            _check_radius_multiplier(args)
+            result = build_specimen(args.preset, scale=args.scale, seed=args.seed, device=device,
+                                    progress=True, bond_radius_multiplier=args.bond_radius_multiplier)  # fmt: skip
             model, state = result.model, result.state
             meta.update(preset=args.preset, specimen_summary=result.summary)
         meta["group"] = meta.get("preset")
@@ -296,6 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--scale", type=float, default=1.0, help="shrink the container only, in (0, 1] (default 1)"
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--bond-radius-multiplier", type=float, default=None, help=RADIUS_MULTIPLIER_HELP)
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
     p.add_argument(
         "--out", required=True, help="output specimen file, e.g. out/ca.h5 (ca.json goes beside it)"
@@ -319,6 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"container scale in (0, 1] (default 1; {CPU_REDUCED_SCALE} on a CPU with --preset)",
     )
     p.add_argument("--seed", type=int, default=0, help="specimen seed (default 0)")
+    p.add_argument("--bond-radius-multiplier", type=float, default=None, help=RADIUS_MULTIPLIER_HELP)
     p.add_argument("--specimen", default=None, help="a specimen file from warpdem specimen instead")
     p.add_argument(
         "--rate-factor",

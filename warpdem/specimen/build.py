@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from ..bond_params import GROUP_PRESETS
+from ..bond_params import CALIBRATED_RADIUS_MULTIPLIER, GROUP_PRESETS
 from ..bonds import find_bond_pairs, install_bonds
 from ..builder import ModelBuilder
 from ..materials import Material
@@ -394,6 +394,7 @@ def build_specimen(
     press_speed: float = 0.1,
     press_margin: float = 0.03,
     bond_gap_tolerance: float | None = None,
+    bond_radius_multiplier: float | None = None,
     height_tolerance: float = 0.15e-3,
     max_press_rounds: int = 3,
 ) -> SpecimenResult:
@@ -418,6 +419,9 @@ def build_specimen(
             the lid presses again lower by the excess (``max_press_rounds`` presses at most).
         bond_gap_tolerance: gap [m] within which pairs are bonded (and counted in ``contacts_per_particle``);
             default 0.05 x mortar radius; never below the BondModel's own tolerance.
+        bond_radius_multiplier: λ̄ of the installed bonds (R̄ = λ̄ sqrt(R_A R_B)), > 0; default the group's
+            calibrated value :data:`~warpdem.bond_params.CALIBRATED_RADIUS_MULTIPLIER` (a deviation
+            from Eq. 1, see docs/validation.md); 1 gives the paper's bond radius.
 
     Returns:
         :class:`SpecimenResult`.
@@ -451,6 +455,10 @@ def build_specimen(
     container = _scaled(container0, float(scale))
     H = float(container.height)
     mortar_mat, agg_mat, bond_model = GROUP_PRESETS[group]
+    if bond_radius_multiplier is None:
+        bond_radius_multiplier = CALIBRATED_RADIUS_MULTIPLIER[group]
+    require_range("bond_radius_multiplier", bond_radius_multiplier, 0.0, low_inclusive=False)
+    bond_model = dataclasses.replace(bond_model, radius_multiplier=float(bond_radius_multiplier))
     rng = np.random.default_rng([int(seed), 7])
     wp.init()
     dev = wp.get_device(device)
@@ -740,6 +748,7 @@ def build_specimen(
         target_diameter_mm=1e3 * (container.diameter if isinstance(container, Cylinder) else container.width),
         contacts=int(len(pairs)),
         bond_gap_tolerance_mm=1e3 * bond_model.bond_gap_tolerance,
+        bond_radius_multiplier=bond_model.radius_multiplier,
         touching_contacts_per_particle=float(len(touching)) / particles,
         bonds_per_particle=float(n_bonds) / particles,
         specimen_contacts_per_particle=n_specimen_contacts / max(n_specimen, 1),
