@@ -1,0 +1,80 @@
+"""Benchmark the full model in a loading test: a CA specimen under tension (or compression) loading.
+
+Everything a real run does per step is timed: bonds, contacts, clumps, kinematic platens, the automatic
+timestep and a platen-gauge measurement every ``measure_every`` steps (crack events drained). The
+one-off writes of results.h5 are timed separately and left out of µs/step. One JSON line per case.
+
+    python bench/bench_loading.py --device cuda                       # full CA specimen, built first
+    python bench/bench_loading.py --device cuda --specimen ca.h5      # a specimen file
+    python bench/bench_loading.py --device cpu --scale 0.25 --steps 400   # smoke size
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import tempfile
+import time
+
+import warp as wp
+
+from benchlib import common_fields
+
+
+def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate_factor: float) -> dict:
+    from warpdem.loading import LoadingOptions, LoadingRun
+
+    options = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=warmup)
+    run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="bench_loading_"), checkpoint_seconds=1e9)
+    run.run(progress=False)  # warm-up: kernel compilation, graph capture, first rebuilds
+    run.options = dataclasses.replace(options, max_steps=warmup + steps)
+    wp.synchronize_device(device)
+    start = time.perf_counter()
+    run.run(progress=False)
+    wp.synchronize_device(device)
+    total = time.perf_counter() - start
+    t_write = time.perf_counter()
+    run.write()
+    write_seconds = time.perf_counter() - t_write
+    seconds = max(total - write_seconds, 1e-9)
+    line = {"bench": f"loading-{test}", **common_fields(model, run.solver, state, device, steps, seconds)}
+    line.update(
+        bonds=int(model.bonds.count),
+        bodies=model.body_count,
+        measure_every=options.measure_every,
+        results_write_seconds=write_seconds,
+        rate_factor=rate_factor,
+    )
+    return line
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--device", default=None)
+    parser.add_argument("--specimen", default=None, help="specimen .h5 (default: build the CA preset)")
+    parser.add_argument("--scale", type=float, default=1.0, help="preset scale when building (default 1)")
+    parser.add_argument("--test", choices=("tension", "compression"), action="append", default=None)
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--warmup", type=int, default=2_000)
+    parser.add_argument("--rate-factor", type=float, default=1.0)
+    args = parser.parse_args()
+    wp.config.quiet = True
+    wp.init()
+    device = args.device or ("cuda" if wp.is_cuda_available() else "cpu")
+    from warpdem.record import load_checkpoint
+    from warpdem.specimen.build import build_specimen
+
+    for test in args.test or ["tension"]:
+        if args.specimen:
+            model, state, _ = load_checkpoint(args.specimen, device)
+        else:
+            result = build_specimen("CA", scale=args.scale, device=device, progress=False)
+            model, state = result.model, result.state
+        line = run_case(model, state, device, test, args.steps, args.warmup, args.rate_factor)
+        line["specimen"] = args.specimen or f"CA scale {args.scale}"
+        print(json.dumps(line), flush=True)
+
+
+if __name__ == "__main__":
+    main()
