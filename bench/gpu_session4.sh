@@ -25,7 +25,10 @@ if [ "$part" = A ]; then
     tail -4 "$work/$p.txt"; cp "$work/$p.json" "$out/specimen_${p}.json"
   done
 elif [ "$part" = C ]; then
-  [ -f "$work/CA.h5" ] || timeout 150 python -m warpdem specimen --preset CA --device cuda --out "$work/CA.h5" > /dev/null 2>&1
+  for p in ${SPECIMENS:-CA}; do
+    [ -f "$work/$p.h5" ] || timeout 150 python -m warpdem specimen --preset $p --device cuda --out "$work/$p.h5" > "$work/$p.txt" 2>&1
+    tail -4 "$work/$p.txt"; cp "$work/$p.json" "$out/specimen_${p}.json"
+  done
   echo "== radius sweep, compression x ${CRATE:-10}"
   overrides=(); for lam in ${LAMBDAS:-1.5 1.65}; do overrides+=(--override "{\"radius_multiplier\": $lam}"); done
   timeout ${STIME:-420} python bench/bond_sensitivity.py --specimen "$work/CA.h5" --device cuda --rate-factor ${CRATE:-10} \

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,6 +90,58 @@ def morton_order(points: np.ndarray) -> np.ndarray:
 
     code = spread(cells[:, 0]) | (spread(cells[:, 1]) << np.uint64(1)) | (spread(cells[:, 2]) << np.uint64(2))
     return np.argsort(code, kind="stable")
+
+
+#: Smallest critical timestep sqrt(m / k) [s] a free body may have with its own nominal contact stiffness
+#: (one contact with a like particle). The paper's smallest pebbles (basalt, 0.45 mm) have ~1e-7 s; a micron
+#: grain of the stiffest, lightest solids ~1e-11 s. Below 1e-12 s the mass is "near zero" for this engine: the
+#: automatic step of the whole scene (the minimum over bodies) would need ~1e9 steps per simulated
+#: millisecond. It is almost always a mistake: a placeholder density, or a radius in the wrong unit.
+MIN_CRITICAL_TIMESTEP = 1.0e-12
+
+
+def _check_free_body_masses(mass, inertia, nominal_stiffness, kinematic, order) -> None:
+    """Reject free bodies with non-positive, non-finite or near-zero mass or inertia (named messages).
+
+    ``order`` maps stored to builder indices (messages name builder indices).
+    """
+    free = ~np.asarray(kinematic)
+    for label, values in (("mass [kg]", mass[:, None]), ("principal moment of inertia [kg m^2]", inertia)):
+        bad = free & ~np.all(np.isfinite(values) & (values > 0.0), axis=1)
+        if np.any(bad):
+            k = int(np.flatnonzero(bad)[0])
+            raise ValidationError(
+                f"body {int(order[k])}: {label} = {values[k].tolist() if values.shape[1] > 1 else float(values[k, 0])}"
+                " is out of range; allowed: (0, inf) "
+                "(check the material density and the radii)"
+            )
+    critical = np.sqrt(mass / nominal_stiffness)
+    light = free & (critical < MIN_CRITICAL_TIMESTEP)
+    if np.any(light):
+        k = int(np.flatnonzero(light)[0])
+        raise ValidationError(
+            f"body {int(order[k])}: mass [kg] = {mass[k]:.4g} is near zero: with its contact stiffness "
+            f"{nominal_stiffness[k]:.4g} N/m its critical timestep sqrt(m/k) = {critical[k]:.4g} s; allowed: "
+            f">= {MIN_CRITICAL_TIMESTEP:g} s (the automatic step of the whole scene follows its lightest body; "
+            "check the density [kg/m^3] and radius [m] units)"
+        )
+
+
+def _warn_if_low_precision(name: str, values) -> None:
+    """Warn when coordinates arrive in less than float64 (e.g. float32 points read from a USD file)."""
+    dtype = getattr(values, "dtype", None)
+    if dtype is None or dtype.kind != "f" or dtype.itemsize >= 8:
+        return
+    largest = float(np.max(np.abs(values))) if np.size(values) else 0.0
+    rounding = 0.5 * float(np.spacing(dtype.type(largest)))
+    warnings.warn(
+        f"{name} are {dtype.name}: each coordinate carries a rounding error of up to {rounding:.3g} m "
+        f"(half the {dtype.name} spacing at the largest coordinate, {largest:.4g} m). That is comparable to "
+        "the bond gap tolerance (1e-8 m), so touching pairs may be left unbonded; a loading step moves a "
+        "platen ~1e-11 m. The engine computes in float64: pass float64 positions where they exist.",
+        UserWarning,
+        stacklevel=3,
+    )
 
 
 class ModelBuilder:
@@ -213,6 +266,7 @@ class ModelBuilder:
         Validated as a whole (vectorised), for scenes of millions of spheres; returns builder indices.
         """
         first = len(self._bodies)
+        _warn_if_low_precision(f"spheres {first}..: positions", positions)
         positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
         n = len(positions)
         radii = np.broadcast_to(np.asarray(radii, dtype=np.float64), (n,))
@@ -395,13 +449,11 @@ class ModelBuilder:
         kinematic = np.array([b.kinematic for b in bodies])
         clump = np.array([b.clump for b in bodies])
         flags = (kinematic.astype(np.int32) * 1) | (clump.astype(np.int32) * 2)
-        if np.any(~kinematic & ((mass <= 0) | np.any(inertia <= 0, axis=1))):
-            bad = int(order[np.flatnonzero(~kinematic & ((mass <= 0) | np.any(inertia <= 0, axis=1)))[0]])
-            raise ValidationError(f"body {bad}: mass or inertia is not positive")
-        inv_mass = np.where(kinematic, 0.0, 1.0 / mass)
-        inv_inertia = np.where(kinematic[:, None], 0.0, 1.0 / inertia)
         # One contact with a like particle, k = (k_n + k_s) / 2 of the largest pebble: floor of the timestep.
         nominal = np.maximum.reduceat(0.5 * (p_kn + p_ks), starts)
+        _check_free_body_masses(mass, inertia, nominal, kinematic, order)
+        inv_mass = np.where(kinematic, 0.0, 1.0 / mass)
+        inv_inertia = np.where(kinematic[:, None], 0.0, 1.0 / inertia)
         min_radius = np.minimum.reduceat(p_radius, starts)
 
         rot = np.array([b.orientation for b in bodies])

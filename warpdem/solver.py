@@ -54,6 +54,13 @@ _CONDITIONAL_REBUILD_REFUSED: set[str] = set()
 #: deterministic modes step with the same dt.
 DT_ROUND_BITS = 20
 
+#: Largest relative error that rounding may cause in the travel of a prescribed-velocity body (a kinematic
+#: body or a moving wall). Its position advances by v dt each step, and each addition rounds to the float64
+#: spacing of the coordinate: an error of up to half a spacing per step, in the same direction every step
+#: for a constant v dt. 1e-3 asks for a step of at least 500 spacings (docs/stability.md); at the paper's
+#: platen speed (2.5e-4 m/s, dt ~ 4e-8 s, z ~ 0.16 m) the step is ~4e5 spacings.
+MOTION_ROUNDING_TOLERANCE = 1.0e-3
+
 
 def _struct(cls, **fields):
     """A Warp struct instance with its fields set from keyword arguments."""
@@ -189,6 +196,8 @@ class Solver:
         self._kinetic_previous = None
         self._smallest_body_radius = float(model.body_min_radius.numpy().min())
         self.total_mass = float(model.body_mass.numpy()[(model.body_flags.numpy() & 1) == 0].sum())
+        self._kinematic_bodies = np.flatnonzero(model.body_flags.numpy() & 1)
+        self._motion_checked_dt = None  # dt at the last prescribed-motion resolution check
 
     def _init_bond_buffers(self) -> None:
         """Bond kernels, the crack-event buffer and (deterministic mode) per-bond results."""
@@ -258,6 +267,7 @@ class Solver:
         """
         require_range("steps", steps, low=0)
         self.prepare(state)
+        self._check_motion_resolution(state, float(state.dt.numpy()[0]), force=True)
         step = state.step
         done = 0
         block = self.options.steps_per_block
@@ -922,6 +932,7 @@ class Solver:
             self._raise_unstable(
                 state, step, body, "is not finite or moved more than half its radius in one step"
             )
+        self._check_motion_resolution(state, float(state.dt.numpy()[0]))
         kinetic = self.kinetic_energy(state)
         if not math.isfinite(kinetic):
             self._raise_unstable(state, state.step, None, "kinetic energy is not finite")
@@ -940,6 +951,51 @@ class Solver:
                     state.step,
                     int(np.argmax(v)),
                     f"kinetic energy jumped from {previous:.4g} J to {kinetic:.4g} J within {n} steps",
+                )
+
+    def _check_motion_resolution(self, state: State, dt: float, force: bool = False) -> None:
+        """Stop if a prescribed motion is too small a step for float64 to resolve (docs/stability.md).
+
+        A kinematic body or moving wall advances by v dt per step; where that is not large against the
+        float64 spacing of its coordinates, rounding changes its travel systematically (below half a
+        spacing it does not move at all), and the loading is silently wrong. Checked at the start of
+        every :meth:`advance` (velocities may have been changed in between) and whenever the automatic
+        dt has fallen below half the dt of the last check.
+        """
+        if not force and self._motion_checked_dt is not None and dt >= 0.5 * self._motion_checked_dt:
+            return
+        self._motion_checked_dt = dt
+        movers = []  # (label, positions (k, 3) [m], velocities (k, 3) [m/s], builder indices or None)
+        if self._kinematic_bodies.size:
+            movers.append(
+                (
+                    "kinematic body",
+                    state.body_q.numpy()[self._kinematic_bodies],
+                    state.body_v.numpy()[self._kinematic_bodies],
+                    self.model.body_input_index[self._kinematic_bodies],
+                )
+            )
+        if self.features.moving_walls:
+            movers.append(("wall", state.wall_point.numpy(), self.model.wall_velocity.numpy(), None))
+        for label, x, v, ids in movers:
+            step = np.abs(v) * dt
+            spacing = np.spacing(np.abs(x))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                error = np.where(step > 0.0, 0.5 * spacing / np.where(step > 0.0, step, 1.0), 0.0)
+            k, axis = np.unravel_index(int(np.argmax(error)), error.shape)
+            if error[k, axis] > MOTION_ROUNDING_TOLERANCE:
+                who = f"{label} {int(ids[k]) if ids is not None else int(k)}"
+                name = "xyz"[axis]
+                raise SimulationError(
+                    f"prescribed motion below float64 resolution at step {state.step}: {who} moves "
+                    f"{step[k, axis]:.3g} m per step along {name} (v = {v[k, axis]:.4g} m/s, dt = {dt:.4g} s), "
+                    f"but its {name} coordinate {x[k, axis]:.6g} m is resolved only to {spacing[k, axis]:.3g} m, "
+                    f"so rounding would change its travel by up to {error[k, axis]:.3g} of it; allowed: "
+                    f"<= {MOTION_ROUNDING_TOLERANCE:g} (a step of at least "
+                    f"{0.5 * spacing[k, axis] / MOTION_ROUNDING_TOLERANCE:.3g} m). Increase the speed or dt, or "
+                    "put the origin nearer the moving body.",
+                    state.step,
+                    int(ids[k]) if ids is not None else None,
                 )
 
     def _raise_unstable(self, state: State, step: int, body: int | None, what: str) -> None:
