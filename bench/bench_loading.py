@@ -19,10 +19,11 @@ import time
 
 import warp as wp
 
-from benchlib import common_fields
+from benchlib import common_fields, kernel_profile
 
 
-def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate_factor: float) -> dict:
+def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate_factor: float,
+             profile: bool = False) -> dict:  # fmt: skip
     from warpdem.loading import LoadingOptions, LoadingRun
 
     options = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=warmup)
@@ -46,6 +47,8 @@ def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate
         results_write_seconds=write_seconds,
         rate_factor=rate_factor,
     )
+    if profile and wp.get_device(device).is_cuda:
+        line["kernel_us_per_step"] = kernel_profile(run.solver, state, 1000)
     return line
 
 
@@ -58,6 +61,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--warmup", type=int, default=2_000)
     parser.add_argument("--rate-factor", type=float, default=1.0)
+    parser.add_argument("--profile", action="store_true", help="GPU time per kernel over 1000 more steps")
     args = parser.parse_args()
     wp.config.quiet = True
     wp.init()
@@ -71,7 +75,7 @@ def main() -> None:
         else:
             result = build_specimen("CA", scale=args.scale, device=device, progress=False)
             model, state = result.model, result.state
-        line = run_case(model, state, device, test, args.steps, args.warmup, args.rate_factor)
+        line = run_case(model, state, device, test, args.steps, args.warmup, args.rate_factor, args.profile)
         line["specimen"] = args.specimen or f"CA scale {args.scale}"
         print(json.dumps(line), flush=True)
 

@@ -35,3 +35,15 @@ def common_fields(model, solver, state, device, steps: int, seconds: float) -> d
         "graph_error": solver.graph_error,
         "peak_memory_mb": wp.get_mempool_used_mem_high(dev) / 2**20 if dev.is_cuda else None,
     }
+
+
+def kernel_profile(solver, state, steps: int) -> dict:
+    """Per-kernel GPU time [us/step] over ``steps`` graph-launched steps (CUDA activity timing)."""
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+    solver.advance(state, steps)
+    results = wp.timing_end()
+    totals: dict = {}
+    for r in results:
+        name = r.name.split("_cuda_kernel")[0].replace("make_", "")
+        totals[name] = totals.get(name, 0.0) + r.elapsed * 1e3 / steps
+    return dict(sorted(((k, round(v, 2)) for k, v in totals.items()), key=lambda kv: -kv[1]))
