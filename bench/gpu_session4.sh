@@ -29,6 +29,9 @@ elif [ "$part" = C ]; then
     [ -f "$work/$p.h5" ] || timeout 150 python -m warpdem specimen --preset $p --device cuda --out "$work/$p.h5" > "$work/$p.txt" 2>&1
     tail -4 "$work/$p.txt"; cp "$work/$p.json" "$out/specimen_${p}.json"
   done
+  echo "== loading benchmark with kernel profile (CA, tension and compression)"
+  (cd bench && timeout 120 python bench_loading.py --device cuda --specimen "$work/CA.h5" --test tension \
+    --test compression --steps 10000 --profile 2>/dev/null | tee "$out/bench_loading_cuda.jsonl")
   echo "== radius sweep, compression x ${CRATE:-10}"
   overrides=(); for lam in ${LAMBDAS:-1.5 1.65}; do overrides+=(--override "{\"radius_multiplier\": $lam}"); done
   timeout ${STIME:-420} python bench/bond_sensitivity.py --specimen "$work/CA.h5" --device cuda --rate-factor ${CRATE:-10} \
