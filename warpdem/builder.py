@@ -110,9 +110,9 @@ def _check_free_body_masses(mass, inertia, nominal_stiffness, kinematic, order) 
         bad = free & ~np.all(np.isfinite(values) & (values > 0.0), axis=1)
         if np.any(bad):
             k = int(np.flatnonzero(bad)[0])
+            value = values[k].tolist() if values.shape[1] > 1 else float(values[k, 0])
             raise ValidationError(
-                f"body {int(order[k])}: {label} = {values[k].tolist() if values.shape[1] > 1 else float(values[k, 0])}"
-                " is out of range; allowed: (0, inf) "
+                f"body {int(order[k])}: {label} = {value} is out of range; allowed: (0, inf) "
                 "(check the material density and the radii)"
             )
     critical = np.sqrt(mass / nominal_stiffness)
@@ -121,9 +121,9 @@ def _check_free_body_masses(mass, inertia, nominal_stiffness, kinematic, order) 
         k = int(np.flatnonzero(light)[0])
         raise ValidationError(
             f"body {int(order[k])}: mass [kg] = {mass[k]:.4g} is near zero: with its contact stiffness "
-            f"{nominal_stiffness[k]:.4g} N/m its critical timestep sqrt(m/k) = {critical[k]:.4g} s; allowed: "
-            f">= {MIN_CRITICAL_TIMESTEP:g} s (the automatic step of the whole scene follows its lightest body; "
-            "check the density [kg/m^3] and radius [m] units)"
+            f"{nominal_stiffness[k]:.4g} N/m its critical timestep sqrt(m/k) = {critical[k]:.4g} s; "
+            f"allowed: >= {MIN_CRITICAL_TIMESTEP:g} s (the automatic step of the whole scene follows its "
+            "lightest body; check the density [kg/m^3] and radius [m] units)"
         )
 
 
