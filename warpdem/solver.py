@@ -986,14 +986,15 @@ class Solver:
             if error[k, axis] > MOTION_ROUNDING_TOLERANCE:
                 who = f"{label} {int(ids[k]) if ids is not None else int(k)}"
                 name = "xyz"[axis]
+                smallest_step = 0.5 * spacing[k, axis] / MOTION_ROUNDING_TOLERANCE
                 raise SimulationError(
                     f"prescribed motion below float64 resolution at step {state.step}: {who} moves "
-                    f"{step[k, axis]:.3g} m per step along {name} (v = {v[k, axis]:.4g} m/s, dt = {dt:.4g} s), "
-                    f"but its {name} coordinate {x[k, axis]:.6g} m is resolved only to {spacing[k, axis]:.3g} m, "
-                    f"so rounding would change its travel by up to {error[k, axis]:.3g} of it; allowed: "
-                    f"<= {MOTION_ROUNDING_TOLERANCE:g} (a step of at least "
-                    f"{0.5 * spacing[k, axis] / MOTION_ROUNDING_TOLERANCE:.3g} m). Increase the speed or dt, or "
-                    "put the origin nearer the moving body.",
+                    f"{step[k, axis]:.3g} m per step along {name} (v = {v[k, axis]:.4g} m/s, "
+                    f"dt = {dt:.4g} s), but its {name} coordinate {x[k, axis]:.6g} m is resolved only to "
+                    f"{spacing[k, axis]:.3g} m, so rounding would change its travel by up to "
+                    f"{error[k, axis]:.3g} of it; allowed: <= {MOTION_ROUNDING_TOLERANCE:g} (a step of at "
+                    f"least {smallest_step:.3g} m). Increase the speed or dt, or put the origin nearer the "
+                    "moving body.",
                     state.step,
                     int(ids[k]) if ids is not None else None,
                 )
