@@ -127,6 +127,28 @@ def test_compression_protocol_sets_platen_friction_and_no_platen_bonds(specimen_
     assert state.body_v.numpy()[facts["platen_top"]][2] == pytest.approx(-2.5e-3)
 
 
+def test_mass_scaling_multiplies_masses_and_the_automatic_step_by_its_square_root(specimen_file, device):
+    from warpdem.loading import LoadingOptions, prepare_specimen
+    from warpdem.solver import Solver
+
+    dts = []
+    for scale in (1.0, 100.0):
+        model, state = _load(specimen_file, device)
+        mass0 = model.body_mass.numpy().copy()
+        facts = prepare_specimen(model, state, LoadingOptions(test="compression", mass_scale=scale))
+        assert facts["mass_scale"] == scale
+        np.testing.assert_allclose(model.body_mass.numpy(), scale * mass0, rtol=1e-15)
+        inv = model.body_inv_mass.numpy()
+        kinematic = inv == 0.0
+        assert kinematic.sum() == 2  # the platens stay kinematic
+        np.testing.assert_allclose(inv[~kinematic] * model.body_mass.numpy()[~kinematic], 1.0, rtol=1e-14)
+        solver = Solver(model)
+        solver.prepare(state)
+        dts.append(float(state.dt.numpy()[0]))
+    # dt = f min sqrt(m / K): masses x 100 -> dt x 10, up to the solver's 20-bit rounding of dt
+    assert dts[1] / dts[0] == pytest.approx(10.0, rel=1e-5)
+
+
 def test_tension_run_is_quasi_static_before_the_peak_and_counts_every_failure(
     specimen_file, device, tmp_path
 ):  # noqa: E501
@@ -336,6 +358,8 @@ def test_a_killed_run_resumes_to_the_same_results(specimen_file, device, tmp_pat
         (["run", "compression", "--preset", "CA", "--rate-factor", "0", "--out", "X"], "--rate-factor = 0.0"),
         (["run", "compression", "--preset", "CA", "--scale", "2", "--out", "X"], "--scale = 2.0"),
         (["run", "tension", "--out", "nowhere", "--resume"], "no results.h5"),
+        (["run", "tension", "--preset", "CA", "--mass-scale", "0.5", "--out", "X"], "--mass-scale = 0.5"),
+        (["run", "tension", "--specimen", "a.h5", "--bond-radius-multiplier", "1", "--out", "X"], "--preset only"),
     ],
 )
 def test_cli_run_rejects_bad_input_with_a_named_message(args, words, tmp_path, monkeypatch):

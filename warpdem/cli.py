@@ -209,6 +209,8 @@ def cmd_run(args) -> int:
             raise SystemExit(f"warpdem run: --max-steps = {args.max_steps} is out of range; allowed: >= 1")
         if args.rate_factor <= 0:
             raise SystemExit(f"warpdem run: --rate-factor = {args.rate_factor} is out of range; allowed: > 0")
+        if not args.mass_scale >= 1.0:
+            raise SystemExit(f"warpdem run: --mass-scale = {args.mass_scale} is out of range; allowed: >= 1")
         if (out / "results.h5").exists() and not args.overwrite:
             raise SystemExit(
                 f"warpdem run: {out / 'results.h5'} exists; use --resume to continue it or --overwrite"
@@ -232,7 +234,8 @@ def cmd_run(args) -> int:
             model, state = result.model, result.state
             meta.update(preset=args.preset, specimen_summary=result.summary)
         meta["group"] = meta.get("preset")
-        options = LoadingOptions(test=args.test, rate_factor=args.rate_factor, max_steps=args.max_steps)
+        options = LoadingOptions(test=args.test, rate_factor=args.rate_factor, max_steps=args.max_steps,
+                                 mass_scale=args.mass_scale)  # fmt: skip
         meta["platen_speed"] = options.speed
         solver_options = SolverOptions(deterministic=args.deterministic)
         run = LoadingRun(
@@ -349,6 +352,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
     p.add_argument("--deterministic", action="store_true", help="fixed-order sums (bit-reproducible)")
+    p.add_argument(
+        "--mass-scale",
+        type=float,
+        default=1.0,
+        help="density scaling of all bodies, >= 1 (Δt grows with its square root; default 1)",
+    )
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")

@@ -65,6 +65,10 @@ class LoadingOptions:
         max_strain: stop at this strain whatever happens; ``None``: 5e-3 tension, 2e-2 compression.
         max_steps: stop after this many loading steps; ``None``: no limit.
         measure_every: steps between measurements, a multiple of the solver's ``steps_per_block``.
+        mass_scale: uniform density scaling of every body (mass and inertia x this), >= 1. The usual
+            quasi-static DEM device: the automatic Δt grows with sqrt(mass_scale), so a test takes
+            1/sqrt(mass_scale) of the steps, while inertia effects grow; the unbalanced-force ratio of the
+            series tells whether the run stayed quasi-static (docs/accuracy-vs-cost.md).
     """
 
     test: str = "compression"
@@ -80,6 +84,7 @@ class LoadingOptions:
     max_strain: float | None = None
     max_steps: int | None = None
     measure_every: int = 200
+    mass_scale: float = 1.0
 
     def __post_init__(self):
         if self.test not in TESTS:
@@ -100,6 +105,7 @@ class LoadingOptions:
         if self.max_steps is not None:
             require_range("max_steps", self.max_steps, 1)
         require_range("measure_every", self.measure_every, 1)
+        require_range("mass_scale", self.mass_scale, 1.0)
 
     @property
     def speed(self) -> float:
@@ -206,6 +212,8 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
             status[classes == int(ContactClass.WALL)] = int(BOND_BROKEN)
             state.bond_status.assign(status)
             platen_contacts = model.bonds.count - before
+    if options.mass_scale != 1.0:
+        scale_masses(model, state, options.mass_scale)
     sign = 1.0 if options.test == "tension" else -1.0
     v = state.body_v.numpy()
     v[bottom] = (0.0, 0.0, -sign * options.speed)
@@ -218,7 +226,18 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
         "platen_bonds": wall_bonds,
         "platen_bonds_added": added,
         "platen_contacts_preset": platen_contacts,
+        "mass_scale": options.mass_scale,
     }
+
+
+def scale_masses(model: Model, state: State, factor: float) -> None:
+    """Multiply every body's mass and inertia by ``factor`` (density scaling; kinematic bodies keep an
+    inverse mass of 0). Clump angular momenta scale with the inertia so that the angular velocities stay."""
+    require_range("mass scale factor", factor, 0.0, low_inclusive=False)
+    for name, power in (("body_mass", 1), ("body_inertia", 1), ("body_inv_mass", -1), ("body_inv_inertia", -1)):
+        array = getattr(model, name)
+        array.assign(array.numpy() * factor**power)
+    state.body_momentum.assign(state.body_momentum.numpy() * factor)
 
 
 class PlatenGauge:
