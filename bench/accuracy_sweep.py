@@ -1,0 +1,179 @@
+"""Error against run time (issue 6 §2): loading tests with cheaper settings against a reference run.
+
+For one specimen and each test (tension, compression), runs the reference (platen speed x
+``--reference-rate``, mass scale 1, safety 0.5, default skin, float64) and then one change at a time:
+
+* loading-rate factor: x 4, 16, 64 (relative to the reference rate);
+* uniform density (mass) scaling: 10, 100 (Δt grows with its square root);
+* timestep safety factor: 0.3, 0.7, 0.9;
+* neighbour skin: 0.1 and 0.4 x the smallest radius (default 0.2).
+
+One JSON line per run: the setting, steps, wall seconds, peak stress / strain, crack propagation ratio
+and their relative errors against the reference. ``--plot FILE.png`` draws the Pareto view (peak-stress
+error against wall time) from the lines of ``--jsonl``; a recommended fast setting is the cheapest run
+whose peak-stress error is within ``--tolerance`` (default 2 %).
+
+    python bench/accuracy_sweep.py --specimen ca.h5 --device cuda --jsonl out/sweep.jsonl
+    python bench/accuracy_sweep.py --specimen ca04.h5 --device cpu --reference-rate 40 --quick   # smoke
+    python bench/accuracy_sweep.py --plot docs/figures/accuracy_vs_cost.png --jsonl out/sweep.jsonl
+
+Precision (float32 forces / float32 throughout) and specimen resolution (other mortar diameters) are
+not swept: warpdem has no float32 force path yet, and a resolution sweep needs specimens built at each
+diameter (docs/accuracy-vs-cost.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+
+import numpy as np
+
+
+def variants(quick: bool) -> list[dict]:
+    """(name, changes) of every run after the reference; ``quick`` keeps one per kind."""
+    out = [{"rate": 4.0}, {"rate": 16.0}, {"rate": 64.0}, {"mass_scale": 10.0}, {"mass_scale": 100.0},
+           {"safety": 0.3}, {"safety": 0.7}, {"safety": 0.9}, {"skin_factor": 0.1}, {"skin_factor": 0.4}]  # fmt: skip
+    if quick:
+        out = [{"rate": 4.0}, {"mass_scale": 10.0}, {"safety": 0.7}, {"skin_factor": 0.4}]
+    return out
+
+
+def run_one(path: str, device: str, test: str, reference_rate: float, change: dict) -> dict:
+    import warp as wp
+
+    from warpdem.analysis import analyse
+    from warpdem.loading import LoadingOptions, LoadingRun
+    from warpdem.record import load_checkpoint
+    from warpdem.solver import SolverOptions
+
+    model, state, _ = load_checkpoint(path, device)
+    r_min = float(model.particle_radius.numpy().min())
+    options = LoadingOptions(
+        test=test, rate_factor=reference_rate * change.get("rate", 1.0), mass_scale=change.get("mass_scale", 1.0)
+    )
+    solver_options = SolverOptions(
+        safety=change.get("safety", 0.5), skin=change.get("skin_factor", 0.2) * r_min
+    )
+    run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="sweep_"), solver_options,
+                     checkpoint_seconds=1e9)  # fmt: skip
+    start = time.perf_counter()
+    progress = run.run(progress=False)
+    wall = time.perf_counter() - start
+    series, _ = run.arrays()
+    result = analyse(series, test)
+    return {
+        "bench": "accuracy-sweep",
+        "device": wp.get_device(device).name,
+        "test": test,
+        "change": change,
+        "rate_factor": options.rate_factor,
+        "particles": model.particle_count,
+        "steps": int(state.step),
+        "dt": float(state.dt.numpy()[0]),
+        "wall_seconds": wall,
+        "status": progress["status"],
+        "peak_stress_mpa": result["peak_stress_mpa"],
+        "peak_strain": result["peak_strain"],
+        "crack_propagation_ratio": result["crack_propagation_ratio"],
+        "max_unbalanced_ratio_to_peak": _max_before_peak(series, "unbalanced_force_ratio"),
+    }
+
+
+def _max_before_peak(series: dict, column: str):
+    if column not in series or len(series[column]) == 0:
+        return None
+    k = int(np.argmax(np.abs(series["stress"])))
+    return float(np.nanmax(series[column][: k + 1]))
+
+
+def with_errors(line: dict, reference: dict) -> dict:
+    for key in ("peak_stress_mpa", "peak_strain", "crack_propagation_ratio"):
+        ref, val = reference.get(key), line.get(key)
+        ok = ref not in (None, 0) and val is not None
+        line[f"{key}_rel_error"] = (val - ref) / ref if ok else None
+    line["speedup"] = reference["wall_seconds"] / line["wall_seconds"]
+    return line
+
+
+def recommend(lines: list[dict], tolerance: float) -> dict | None:
+    """The cheapest run whose peak-stress error is within ``tolerance`` in every test it was run for."""
+    by_change: dict[str, list[dict]] = {}
+    for line in lines:
+        by_change.setdefault(json.dumps(line["change"], sort_keys=True), []).append(line)
+    best = None
+    for key, runs in by_change.items():
+        if not json.loads(key):
+            continue
+        errors = [abs(r["peak_stress_mpa_rel_error"] or np.inf) for r in runs]
+        if max(errors) <= tolerance:
+            cost = sum(r["wall_seconds"] for r in runs)
+            if best is None or cost < best[0]:
+                best = (cost, json.loads(key), max(errors))
+    return None if best is None else {"change": best[1], "wall_seconds": best[0], "max_peak_error": best[2]}
+
+
+def plot(lines: list[dict], path: str, tolerance: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for test, marker in (("tension", "o"), ("compression", "s")):
+        rows = [r for r in lines if r["test"] == test]
+        for r in rows:
+            err = 100 * abs(r.get("peak_stress_mpa_rel_error") or 0.0)
+            label = ", ".join(f"{k} {v:g}" for k, v in r["change"].items()) or "reference"
+            ax.scatter(r["wall_seconds"], max(err, 1e-2), marker=marker, color="C0" if test == "tension" else "C3")
+            ax.annotate(label, (r["wall_seconds"], max(err, 1e-2)), fontsize=6, xytext=(3, 2),
+                        textcoords="offset points")  # fmt: skip
+    ax.axhline(100 * tolerance, color="grey", lw=0.8, ls="--")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("wall time [s]" + (f" ({lines[0]['device']})" if lines else ""))
+    ax.set_ylabel("|peak stress error| vs reference [%]")
+    ax.set_title("Error against run time (o tension, s compression; reference at 0.01 %)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--specimen", help="specimen .h5 (warpdem specimen)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--test", action="append", choices=("tension", "compression"), default=None)
+    parser.add_argument("--reference-rate", type=float, default=1.0, help="rate factor of the reference")
+    parser.add_argument("--quick", action="store_true", help="one variant per kind")
+    parser.add_argument("--jsonl", default=None, help="append lines here (and read them for --plot)")
+    parser.add_argument("--plot", default=None, help="write the Pareto PNG from --jsonl and stop")
+    parser.add_argument("--tolerance", type=float, default=0.02)
+    args = parser.parse_args()
+    if args.plot:
+        lines = [json.loads(x) for x in open(args.jsonl) if x.strip()]
+        plot(lines, args.plot, args.tolerance)
+        print(json.dumps({"recommended": recommend(lines, args.tolerance)}))
+        return
+    if not args.specimen:
+        parser.error("--specimen is required (or --plot)")
+    import warp as wp
+
+    wp.config.quiet = True
+    lines = []
+    for test in args.test or ["tension", "compression"]:
+        reference = run_one(args.specimen, args.device, test, args.reference_rate, {})
+        for change in [None, *variants(args.quick)]:
+            line = reference if change is None else run_one(args.specimen, args.device, test, args.reference_rate, change)
+            line = with_errors(line, reference)
+            lines.append(line)
+            print(json.dumps(line), flush=True)
+            if args.jsonl:
+                with open(args.jsonl, "a") as f:
+                    f.write(json.dumps(line) + "\n")
+    print(json.dumps({"recommended": recommend(lines, args.tolerance)}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
