@@ -399,7 +399,7 @@ BOND_CB = BondModel.from_material(MORTAR_CB, 4.17e6, 52.2e6, 16.7e6)
 #: the CA stiffness and peak strain, and all of Group CB stay predictions. ``BOND_CA``/``BOND_CB``
 #: keep λ̄ = 1 (the paper's law, MODEL.md §10 worked numbers); pass ``bond_radius_multiplier=1``
 #: to ``build_specimen`` (``--bond-radius-multiplier 1``) for the paper-literal specimen.
-CALIBRATED_RADIUS_MULTIPLIER: dict[str, float] = {"CA": 1.6, "CB": 1.6}
+CALIBRATED_RADIUS_MULTIPLIER: dict[str, float] = {"CA": 1.7, "CB": 1.7}
 #: Per group: (mortar Material, aggregate Material, BondModel).
 GROUP_PRESETS: dict[str, tuple[Material, Material, BondModel]] = {
     "CA": (MORTAR_CA, AGGREGATE_BASALT, BOND_CA),
