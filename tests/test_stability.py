@@ -2,8 +2,9 @@
 
 Each case either steps stably with the automatic timestep (checked against a closed form or an energy
 bound) or stops with an error that names the parameter, its value and the allowed range. The scenes are
-tiny and reuse three kernel variants (bonded spheres with kinematic bodies and damping; the same without
-damping; clumps on a plane), so the file runs in seconds once Warp's kernel cache is warm.
+tiny and reuse a few kernel variants that the rest of the suite compiles as well (bonded spheres or clumps
+with kinematic bodies, with and without damping; clumps on a plane), so the file runs in seconds once
+Warp's kernel cache is warm.
 docs/stability.md lists the cases, what happens and the messages.
 """
 
