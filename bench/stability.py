@@ -32,7 +32,14 @@ GAMMA = 0.08
 PAPER_SPEED = {"tension": 2.5e-4, "compression": 2.5e-3}  # m/s per platen (MODEL.md §7)
 #: Bonds that never fail and have no random variation: linear springs for the closed forms.
 ELASTIC_BOND = dataclasses.replace(
-    BOND_CA, tensile_strength=1e15, compressive_strength=1e15, cohesion=1e15, strength_cv=0.0, modulus_cv=0.0
+    BOND_CA,
+    tensile_strength=1e15,
+    compressive_strength=1e15,
+    cohesion=1e15,
+    strength_cv=0.0,
+    modulus_cv=0.0,
+    bond_radius="geometric",  # R̄ = R for equal spheres, whatever the preset's calibration
+    radius_multiplier=1.0,
 )
 
 

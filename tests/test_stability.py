@@ -38,6 +38,8 @@ ELASTIC_BOND = dataclasses.replace(
     cohesion=1e15,
     strength_cv=0.0,
     modulus_cv=0.0,
+    bond_radius="geometric",  # R̄ = R for equal spheres, whatever the preset's calibration
+    radius_multiplier=1.0,
 )
 
 
