@@ -18,7 +18,7 @@ from types import SimpleNamespace
 import warp as wp
 
 from .arrays import BodyArrays, PairArrays, ParticleArrays, WallArrays
-from .bonds import BOND_BROKEN
+from .bonds import BOND_BROKEN, BOND_INTACT
 from .features import Features
 from .geometry import apply_pair_action, failed_bond_overlap, pair_geometry, wall_geometry
 from .laws import (
@@ -262,15 +262,25 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         bodies: BodyArrays,
         body_translational_stiffness: wp.array(dtype=wp.float64),
         body_rotational_stiffness: wp.array(dtype=wp.float64),
+        bond_status: wp.array(dtype=wp.int32),
     ):
         """Sum each body's contact stiffness for the timestep estimate (MODEL.md §6).
 
         K_t gets k_n + k_s of every touching contact, K_r gets (k_n + k_s) |c - x|^2: an upper bound of
         the largest eigenvalue of each contact's stiffness, so the estimate errs on the safe side.
+        A pair with an intact bond is not a contact (the bond is its only interaction; its stiffness
+        comes from ``bond_stiffness``): counting it here too made every overlapping bonded pair of a
+        packed specimen count twice. Residual and broken bonds still count (their pair pushes as a
+        linear contact in compression).
         """
         t = wp.tid()
         if t >= pairs.offsets[pairs.particle_count]:
             return
+        if wp.static(bonds_on):
+            bond = pairs.bond[t]
+            if bond >= 0:
+                if bond_status[bond] == BOND_INTACT:
+                    return
         i = pairs.i[t]
         j = pairs.j[t]
         overlap, n, c = pair_geometry(particles, i, j)

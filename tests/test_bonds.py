@@ -162,3 +162,30 @@ def test_add_bonds_keeps_the_existing_ones_and_skips_duplicates(device):
         assert model.bonds.kn.numpy()[new] == before["kn"][k]
     assert (0, 26) in key and np.all(np.diff(i) >= 0)
     assert state.bond_status.shape[0] == n + 1
+
+
+def test_the_automatic_step_counts_an_overlapping_bonded_pair_once(device):
+    """A free mortar sphere bonded to a fixed one at the overlap of a packed specimen (U0 = 0.05 R):
+    its step is that of the bond alone (MODEL.md §6 with K_t = (k_n + k_s) A, K_r = k_n I + k_s J +
+    (k_n + k_s) A |c - x|^2), not the bond plus a linear contact that the intact bond precludes."""
+    u0 = 0.05 * R
+    builder = ModelBuilder()
+    mortar = builder.add_material(MORTAR_CA)
+    a = builder.add_sphere((0.0, 0.0, 0.0), R, mortar, kinematic=True)
+    b = builder.add_sphere((2 * R - u0, 0.0, 0.0), R, mortar)
+    model = builder.finalize(device)
+    state = model.state()
+    bond_model = dataclasses.replace(BOND_CA, bond_gap_tolerance=0.0)
+    bonds = install_bonds(model, state, bond_model, pairs=[(model.body_index(a), model.body_index(b))])
+    solver = Solver(model, damping=0.0, safety=0.5)
+    solver.prepare(state)
+    kn, ks = bonds.kn.numpy()[0], bonds.ks.numpy()[0]
+    area, inertia, polar = bonds.area.numpy()[0], bonds.inertia.numpy()[0], bonds.polar.numpy()[0]
+    mass = model.body_mass.numpy()[model.body_index(b)]
+    moment = model.body_inertia.numpy()[model.body_index(b)][0]
+    arm = R - u0 / 2  # the contact point is at the middle of the overlap
+    k_t = (kn + ks) * area
+    k_r = kn * inertia + ks * polar + k_t * arm**2
+    expected = 0.5 * min(np.sqrt(mass / k_t), np.sqrt(moment / k_r))
+    # the solver rounds dt down to 20 significant bits (reproducible whatever the summation order)
+    assert float(state.dt.numpy()[0]) == pytest.approx(expected, rel=2e-6)

@@ -879,7 +879,14 @@ class Solver:
         wp.launch(
             kc.pair_stiffness,
             state.pair_capacity,
-            [bound.pairs, bound.particles, bound.bodies, self.body_kt, self.body_kr],
+            [
+                bound.pairs,
+                bound.particles,
+                bound.bodies,
+                self.body_kt,
+                self.body_kr,
+                state.bond_status if self.features.bonds else self._bond_status_placeholder,
+            ],
             device=dev,
         )
         if self.features.bonds:
