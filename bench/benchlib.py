@@ -17,6 +17,29 @@ def time_steps(solver, state, device, warmup: int, steps: int) -> float:
     return time.perf_counter() - start
 
 
+def loaded_kernel_modules() -> list[str]:
+    """Names of the Warp modules that were compiled and loaded so far (on any device).
+
+    warpdem's kernel modules are named by the features they were specialised on
+    (``warpdem_contacts_c{clumps}b{bonds}...``, ``warpdem_bonds_...``), so the list shows which code a
+    scene actually compiled: a granular scene loads no ``warpdem_bonds_*`` module, and a sphere-only
+    scene only ``..._c0...`` variants (no clump code).
+    """
+    from warp._src.context import user_modules  # no public registry in warp-lang 1.19
+
+    return sorted(name for name, module in user_modules.items() if getattr(module, "execs", None))
+
+
+def specialisation_fields() -> dict:
+    """What the loaded modules say about the scene's compiled code (bench JSON fields)."""
+    names = [n for n in loaded_kernel_modules() if n.startswith("warpdem")]
+    return {
+        "kernel_modules": names,
+        "bond_code_loaded": any(n.startswith("warpdem_bonds") or "b1" in n.split("_")[-1] for n in names),
+        "clump_code_loaded": any(n.split("_")[-1].startswith("c1") for n in names),
+    }
+
+
 def common_fields(model, solver, state, device, steps: int, seconds: float) -> dict:
     """Device, sizes, µs/step, particle-steps/s, graph mode and peak memory of one timed run."""
     dev = wp.get_device(device)
@@ -34,6 +57,7 @@ def common_fields(model, solver, state, device, steps: int, seconds: float) -> d
         "rebuild_in_graph": solver.rebuild_in_graph,
         "graph_error": solver.graph_error,
         "peak_memory_mb": wp.get_mempool_used_mem_high(dev) / 2**20 if dev.is_cuda else None,
+        **specialisation_fields(),
     }
 
 
