@@ -34,8 +34,10 @@ import numpy as np
 
 def variants(quick: bool) -> list[dict]:
     """(name, changes) of every run after the reference; ``quick`` keeps one per kind."""
-    out = [{"rate": 4.0}, {"rate": 16.0}, {"rate": 64.0}, {"mass_scale": 10.0}, {"mass_scale": 100.0},
-           {"safety": 0.3}, {"safety": 0.7}, {"safety": 0.9}, {"skin_factor": 0.1}, {"skin_factor": 0.4}]  # fmt: skip
+    out = [{"rate": r} for r in (4.0, 16.0, 64.0)]
+    out += [{"mass_scale": m} for m in (10.0, 100.0)]
+    out += [{"safety": f} for f in (0.3, 0.7, 0.9)]
+    out += [{"skin_factor": s} for s in (0.1, 0.4)]
     if quick:
         out = [{"rate": 4.0}, {"mass_scale": 10.0}, {"safety": 0.7}, {"skin_factor": 0.4}]
     return out
@@ -52,7 +54,9 @@ def run_one(path: str, device: str, test: str, reference_rate: float, change: di
     model, state, _ = load_checkpoint(path, device)
     r_min = float(model.particle_radius.numpy().min())
     options = LoadingOptions(
-        test=test, rate_factor=reference_rate * change.get("rate", 1.0), mass_scale=change.get("mass_scale", 1.0)
+        test=test,
+        rate_factor=reference_rate * change.get("rate", 1.0),
+        mass_scale=change.get("mass_scale", 1.0),
     )
     solver_options = SolverOptions(
         safety=change.get("safety", 0.5), skin=change.get("skin_factor", 0.2) * r_min
@@ -127,7 +131,9 @@ def plot(lines: list[dict], path: str, tolerance: float) -> None:
         for r in rows:
             err = 100 * abs(r.get("peak_stress_mpa_rel_error") or 0.0)
             label = ", ".join(f"{k} {v:g}" for k, v in r["change"].items()) or "reference"
-            ax.scatter(r["wall_seconds"], max(err, 1e-2), marker=marker, color="C0" if test == "tension" else "C3")
+            ax.scatter(
+                r["wall_seconds"], max(err, 1e-2), marker=marker, color="C0" if test == "tension" else "C3"
+            )
             ax.annotate(label, (r["wall_seconds"], max(err, 1e-2)), fontsize=6, xytext=(3, 2),
                         textcoords="offset points")  # fmt: skip
     ax.axhline(100 * tolerance, color="grey", lw=0.8, ls="--")
@@ -165,7 +171,11 @@ def main() -> None:
     for test in args.test or ["tension", "compression"]:
         reference = run_one(args.specimen, args.device, test, args.reference_rate, {})
         for change in [None, *variants(args.quick)]:
-            line = reference if change is None else run_one(args.specimen, args.device, test, args.reference_rate, change)
+            line = (
+                reference
+                if change is None
+                else run_one(args.specimen, args.device, test, args.reference_rate, change)
+            )
             line = with_errors(line, reference)
             lines.append(line)
             print(json.dumps(line), flush=True)

@@ -18,7 +18,6 @@ import tempfile
 import time
 
 import warp as wp
-
 from benchlib import common_fields, kernel_profile
 
 

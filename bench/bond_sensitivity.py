@@ -1,7 +1,8 @@
 """Re-bond a specimen with a changed bond model and run loading tests: one JSON line per run.
 
     python bench/bond_sensitivity.py --specimen out/ca04.h5 --rate-factor 40 \
-        --test compression --test tension --override '{}' --override '{"radius_multiplier": 1.5}' --override '{"bond_gap_tolerance": 4e-4}'
+        --test compression --test tension --override '{}' --override '{"radius_multiplier": 1.5}' \
+        --override '{"bond_gap_tolerance": 4e-4}'
 
 Used for the sensitivity table of docs/validation.md. The packing stays as built; only the bonds change
 (the specimen's own pairs within the new gap tolerance; platen pairs are left to the protocol).
@@ -35,9 +36,7 @@ def run_case(path: str, device: str, rate_factor: float, override: dict, test: s
     install_bonds(model, state, bond_model, seed=seed, pairs=pairs[specimen])
     n_specimen = int(np.count_nonzero(phase != Phase.PLATEN))
     start = time.perf_counter()
-    run = LoadingRun(
-        model, state, LoadingOptions(test=test, rate_factor=rate_factor), tempfile.mkdtemp()
-    )
+    run = LoadingRun(model, state, LoadingOptions(test=test, rate_factor=rate_factor), tempfile.mkdtemp())
     run.run(progress=False)
     series, _ = run.arrays()
     result = analyse(series, test)

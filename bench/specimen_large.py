@@ -36,8 +36,12 @@ def main(argv=None) -> int:
     side = args.side_mm * 1e-3
     height = (args.height_mm or args.side_mm) * 1e-3
     t0 = time.perf_counter()
-    result = build_specimen((Prism(side, side, height), PRESET_MIXES["CA"]), seed=args.seed,
-                            device=args.device, progress=not args.no_progress)
+    result = build_specimen(
+        (Prism(side, side, height), PRESET_MIXES["CA"]),
+        seed=args.seed,
+        device=args.device,
+        progress=not args.no_progress,
+    )
     wall = time.perf_counter() - t0
     s = result.summary
     line = {

@@ -359,7 +359,10 @@ def test_a_killed_run_resumes_to_the_same_results(specimen_file, device, tmp_pat
         (["run", "compression", "--preset", "CA", "--scale", "2", "--out", "X"], "--scale = 2.0"),
         (["run", "tension", "--out", "nowhere", "--resume"], "no results.h5"),
         (["run", "tension", "--preset", "CA", "--mass-scale", "0.5", "--out", "X"], "--mass-scale = 0.5"),
-        (["run", "tension", "--specimen", "a.h5", "--bond-radius-multiplier", "1", "--out", "X"], "--preset only"),
+        (
+            ["run", "tension", "--specimen", "a.h5", "--bond-radius-multiplier", "1", "--out", "X"],
+            "--preset only",
+        ),
     ],
 )
 def test_cli_run_rejects_bad_input_with_a_named_message(args, words, tmp_path, monkeypatch):

@@ -229,8 +229,14 @@ def cmd_run(args) -> int:
             from warpdem.specimen.build import build_specimen
 
             _check_radius_multiplier(args)
-            result = build_specimen(args.preset, scale=args.scale, seed=args.seed, device=device,
-                                    progress=True, bond_radius_multiplier=args.bond_radius_multiplier)  # fmt: skip
+            result = build_specimen(
+                args.preset,
+                scale=args.scale,
+                seed=args.seed,
+                device=device,
+                progress=True,
+                bond_radius_multiplier=args.bond_radius_multiplier,
+            )
             model, state = result.model, result.state
             meta.update(preset=args.preset, specimen_summary=result.summary)
         meta["group"] = meta.get("preset")

@@ -234,7 +234,8 @@ def scale_masses(model: Model, state: State, factor: float) -> None:
     """Multiply every body's mass and inertia by ``factor`` (density scaling; kinematic bodies keep an
     inverse mass of 0). Clump angular momenta scale with the inertia so that the angular velocities stay."""
     require_range("mass scale factor", factor, 0.0, low_inclusive=False)
-    for name, power in (("body_mass", 1), ("body_inertia", 1), ("body_inv_mass", -1), ("body_inv_inertia", -1)):
+    powers = {"body_mass": 1, "body_inertia": 1, "body_inv_mass": -1, "body_inv_inertia": -1}
+    for name, power in powers.items():
         array = getattr(model, name)
         array.assign(array.numpy() * factor**power)
     state.body_momentum.assign(state.body_momentum.numpy() * factor)
