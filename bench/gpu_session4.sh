@@ -3,7 +3,8 @@
 #   part A: CUDA loading tests, the CA and CB specimens timed after the mass-property speed fix
 #   part B: a ~1M-particle specimen (250 mm cube of the CA mix)
 #   part C: bond-radius calibration at full scale: CA compression (and tension) for several radius multipliers
-# Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session4.sh A|B|C "$OUT"
+#   part D: C, then B with what is left of one 10-minute command (LTIME seconds)
+# Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session4.sh A|B|C|D "$OUT"
 set -u
 part=${1:-A}
 out=${2:-out/gpu4}
@@ -15,6 +16,13 @@ if [ -d .gpu_wheels ]; then
   export PYTHONPATH=$PYTHONPATH:/tmp/site/_wheels
 fi
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$out/gpu_$part.txt"
+if [ "$part" = D ]; then
+  bash "$0" C "$out"
+  start=$SECONDS
+  LTIME=${LTIME:-330} bash "$0" B "$out"
+  echo "part B took $((SECONDS - start)) s"
+  exit 0
+fi
 if [ "$part" = A ]; then
   echo "== pytest on cuda (loading)"
   WARPDEM_TEST_DEVICE=cuda timeout 200 python -m pytest -q tests/test_loading.py -p no:cacheprovider > "$work/pytest.txt" 2>&1

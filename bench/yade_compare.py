@@ -4,6 +4,8 @@
     python bench/yade_compare.py --cpm              # also YADE's CPM concrete model (no moments)
     python bench/yade_compare.py --smoke            # ~3k spheres, 100 steps (CI-size check)
     python bench/yade_compare.py --particles 20000 --out docs/results/yade_compare_cpu.jsonl
+    python bench/yade_compare.py --repeat 2         # two rounds of all cases, the fastest of each counts
+    python bench/yade_compare.py --verlet-dist 0.5 0.1  # YADE's default collider reach and warpdem's
 
 The scene, identical in both codes: mortar spheres (r = 1.33 mm, E = 20.4 GPa, nu = 0.2,
 2200 kg/m^3, friction 1.02) on a body-centred cubic lattice of touching spheres (cube edge 4r/sqrt 3:
@@ -27,7 +29,8 @@ nproc, particles, bonds, steps, dt, seconds_per_1000_steps, us_per_step, particl
 1-minute load average before and after the case, and ``other_processes_cores_busy``: the mean number
 of cores that other processes kept busy during the case (build included), from /proc/stat minus this
 run's own CPU time (the machine may be shared). A last line holds the
-ratios (YADE time / warpdem time) and whether the speed issue's targets are met.
+ratios (YADE time / warpdem time, each case's fastest repeat) and whether the speed issue's targets are
+met: YADE 1 thread >= 3 x warpdem (1 thread), and warpdem faster than every YADE case.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ sys.path.insert(0, HERE)
 RADIUS = 1.33e-3  # m
 SPEED = 2.5e-4  # m/s, the top layer (the paper's platen speed)
 DAMPING = 0.08
+YADE_DEFAULT_VERLET = 0.5  # InsertionSortCollider.verletDist = -0.5: half the smallest radius
 
 
 def emit(record: dict, out) -> None:
@@ -273,9 +277,12 @@ def main() -> None:
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="YADE thread counts")
     parser.add_argument("--cpm", action="store_true", help="also time YADE's CPM concrete model")
     parser.add_argument("--smoke", action="store_true", help="~3000 spheres, 100 steps")
-    parser.add_argument("--verlet-dist", type=float, default=None,
-                        help="YADE InsertionSortCollider verletDist as a multiple of the radius (default: "
-                        "YADE's own, 0.5; 0.1 gives YADE warpdem's candidate reach, 2r + 0.2r)")
+    parser.add_argument("--verlet-dist", type=float, nargs="+", default=None,
+                        help="YADE InsertionSortCollider verletDist as multiples of the radius, one YADE "
+                        "configuration each (default: YADE's own, 0.5; 0.1 gives YADE warpdem's candidate "
+                        "reach, 2r + 0.2r)")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="rounds of all cases; the summary takes each case's fastest round")
     parser.add_argument("--out", default=None, help="also append the JSON lines to this file")
     args = parser.parse_args()
     if args.smoke and args.particles == 40_000:
@@ -298,44 +305,61 @@ def main() -> None:
     np.savez(lattice_file, positions=positions, radius=RADIUS, group=group)
     scene = {"diameter": diameter, "height": height, "lattice": "bcc, touching", "radius": RADIUS}
 
-    results = {}
-    before, snap = load(), cpu_snapshot()
-    with contextlib.redirect_stdout(sys.stderr):  # Warp's banner and module messages stay off the JSON
-        wd = warpdem_case(positions, group, height, steps, warmup)
-    rec = record("warpdem", wd, common, before, load(), (snap, cpu_snapshot()))
-    rec["scene"] = scene
-    emit(rec, out)
-    results[("warpdem", "mpb", 1)] = rec
-    dt = rec["dt"]
-
+    results: dict = {}
     models = ["cohfrict"] + (["cpm"] if args.cpm else [])
-    for model in models:
-        for threads in args.threads:
-            before, snap = load(), cpu_snapshot()
-            res = yade_case(yade, threads, model, lattice_file, height, dt, steps, warmup, workdir,
-                            args.verlet_dist)
-            rec = record("yade", res, common, before, load(), (snap, cpu_snapshot()))
-            rec["yade_package"] = yade_version
-            emit(rec, out)
-            results[("yade", model, threads)] = rec
+    verlets = args.verlet_dist or [None]
+    configs = [(m, vd) for vd in verlets for m in models]
+    dt = None
+    for rep in range(args.repeat):  # rounds of all cases, so that contention spreads over them alike
+        before, snap = load(), cpu_snapshot()
+        with contextlib.redirect_stdout(sys.stderr):  # Warp's banner and module messages stay off the JSON
+            wd = warpdem_case(positions, group, height, steps, warmup)
+        rec = record("warpdem", wd, common, before, load(), (snap, cpu_snapshot()))
+        rec["repeat"] = rep
+        rec["scene"] = scene
+        emit(rec, out)
+        results.setdefault(("warpdem", "mpb", 1), []).append(rec)
+        dt = dt or rec["dt"]  # YADE gets warpdem's automatic step of the first round
+        for model, vd in configs:
+            for threads in args.threads:
+                before, snap = load(), cpu_snapshot()
+                res = yade_case(yade, threads, model, lattice_file, height, dt, steps, warmup, workdir, vd)
+                rec = record("yade", res, common, before, load(), (snap, cpu_snapshot()))
+                rec["repeat"] = rep
+                rec["verlet_dist_radii"] = vd if vd is not None else YADE_DEFAULT_VERLET
+                rec["yade_package"] = yade_version
+                emit(rec, out)
+                results.setdefault(("yade", model, threads, vd), []).append(rec)
 
-    w = results[("warpdem", "mpb", 1)]["seconds_per_1000_steps"]
-    summary = {"bench": "yade-compare", "summary": True, "warpdem_seconds_per_1000_steps": w,
-               "warpdem_threads": 1}
-    for model in models:
+    def best(key) -> float:  # the fastest repeat: the least disturbed by other processes
+        return min(r["seconds_per_1000_steps"] for r in results[key])
+
+    w = best(("warpdem", "mpb", 1))
+    summary = {"bench": "yade-compare", "summary": True, "repeats": args.repeat,
+               "statistic": "fastest of the repeats per case",
+               "warpdem_seconds_per_1000_steps": w, "warpdem_threads": 1}
+
+    def label(model, threads, vd) -> str:
+        return f"yade_{model}_{threads}t" + (f"_verlet{vd:g}" if vd is not None else "")
+
+    for model, vd in configs:
         for threads in args.threads:
-            y = results[("yade", model, threads)]["seconds_per_1000_steps"]
-            summary[f"yade_{model}_{threads}t_seconds_per_1000_steps"] = y
-            summary[f"ratio_yade_{model}_{threads}t_over_warpdem"] = y / w
-    coh = [results[("yade", "cohfrict", t)]["seconds_per_1000_steps"] for t in args.threads]
-    every = [results[("yade", m, t)]["seconds_per_1000_steps"] for m in models for t in args.threads]
+            y = best(("yade", model, threads, vd))
+            summary[label(model, threads, vd) + "_seconds_per_1000_steps"] = y
+            summary["ratio_" + label(model, threads, vd) + "_over_warpdem"] = y / w
+    coh = {label("cohfrict", t, vd): best(("yade", "cohfrict", t, vd)) for t in args.threads for vd in verlets}
+    every = {label(m, t, vd): best(("yade", m, t, vd)) for m, vd in configs for t in args.threads}
     if 1 in args.threads:
-        ratio1 = results[("yade", "cohfrict", 1)]["seconds_per_1000_steps"] / w
-        summary["target_3x_at_equal_threads_1"] = ratio1 >= 3.0
-    summary["ratio_best_yade_cohfrict_over_warpdem"] = min(coh) / w
-    summary["ratio_best_yade_any_model_over_warpdem"] = min(every) / w
-    summary["target_faster_than_best_yade"] = min(every) > w
-    summary["bonds_equal"] = len({r["bonds"] for r in results.values()}) == 1
+        one = min(best(("yade", "cohfrict", 1, vd)) for vd in verlets)  # YADE's best 1-thread setting
+        summary["ratio_best_yade_cohfrict_1t_over_warpdem"] = one / w
+        summary["target_3x_at_equal_threads_1"] = one / w >= 3.0
+    fastest = min(every, key=every.get)
+    summary["best_yade_cohfrict"] = min(coh, key=coh.get)
+    summary["ratio_best_yade_cohfrict_over_warpdem"] = min(coh.values()) / w
+    summary["best_yade_any_model"] = fastest
+    summary["ratio_best_yade_any_model_over_warpdem"] = every[fastest] / w
+    summary["target_faster_than_best_yade"] = every[fastest] > w
+    summary["bonds_equal"] = len({r["bonds"] for recs in results.values() for r in recs}) == 1
     summary["uptime_after"] = uptime()
     emit(summary, out)
     if out is not None:

@@ -71,6 +71,9 @@ else:
     raise SystemExit(f"model {model!r}; allowed: cohfrict, cpm")
 
 bo1 = Bo1_Sphere_Aabb(aabbEnlargeFactor=1.01)  # noqa: F821
+collider = InsertionSortCollider([bo1])  # noqa: F821
+if cfg.get("verlet_dist") is not None:  # a multiple of the radius (YADE's default: 0.5)
+    collider.verletDist = float(cfg["verlet_dist"]) * radius
 bodies = []
 for k in range(len(pos)):
     b = sphere(tuple(pos[k]), radius, material=mat)  # noqa: F821
@@ -84,7 +87,7 @@ for k in range(len(pos)):
 O.bodies.append(bodies)  # noqa: F821
 O.engines = [  # noqa: F821
     ForceResetter(),  # noqa: F821
-    InsertionSortCollider([bo1]),  # noqa: F821
+    collider,
     InteractionLoop([ig2], [ip2], [law]),  # noqa: F821
     NewtonIntegrator(damping=float(cfg["damping"]), gravity=(0, 0, 0)),  # noqa: F821
 ]
@@ -145,6 +148,7 @@ result = {
     "seconds": seconds,
     "build_seconds": build_seconds,
     "top_force_z": float(top_force),
+    "verlet_dist": float(collider.verletDist),
     "yade_version": version,  # noqa: F821
 }
 print("YADE_RESULT " + json.dumps(result), flush=True)
