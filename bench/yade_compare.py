@@ -119,14 +119,21 @@ def ensure_yade(out) -> str:
     elif shutil.which("sudo") and subprocess.run(["sudo", "-n", "true"], capture_output=True).returncode == 0:
         prefix = ["sudo", "-n"]
     else:
-        emit({"bench": "yade-compare", "error": "yade is not installed and apt-get needs root "
-              "(not root, no password-less sudo)"}, out)
+        emit(
+            {
+                "bench": "yade-compare",
+                "error": "yade is not installed and apt-get needs root (not root, no password-less sudo)",
+            },
+            out,
+        )
         sys.exit(2)
     if not shutil.which("apt-get"):
         emit({"bench": "yade-compare", "error": "yade is not installed and there is no apt-get"}, out)
         sys.exit(2)
     env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-    print("installing yade (apt-get install -y --no-install-recommends yade) ...", file=sys.stderr, flush=True)
+    print(
+        "installing yade (apt-get install -y --no-install-recommends yade) ...", file=sys.stderr, flush=True
+    )
     install = prefix + ["apt-get", "install", "-y", "--no-install-recommends", "yade"]
     r = subprocess.run(install, env=env, capture_output=True, text=True)
     if r.returncode != 0:  # maybe a stale package list
@@ -134,8 +141,14 @@ def ensure_yade(out) -> str:
         r = subprocess.run(install, env=env, capture_output=True, text=True)
     found = shutil.which("yade")
     if r.returncode != 0 or not found:
-        emit({"bench": "yade-compare", "error": "apt-get install yade failed",
-              "detail": (r.stderr or r.stdout)[-2000:]}, out)
+        emit(
+            {
+                "bench": "yade-compare",
+                "error": "apt-get install yade failed",
+                "detail": (r.stderr or r.stdout)[-2000:],
+            },
+            out,
+        )
         sys.exit(2)
     return found
 
@@ -162,8 +175,9 @@ def bcc_cylinder(particles: int, diameter: float, radius: float = RADIUS):
         xy = layers[k % 2]
         z = radius + k * 0.5 * a
         pos.append(np.column_stack([xy, np.full(len(xy), z)]))
-    group = np.concatenate([np.full(len(p), 1 if k == 0 else 2 if k == n_layers - 1 else 0)
-                            for k, p in enumerate(pos)])
+    group = np.concatenate(
+        [np.full(len(p), 1 if k == 0 else 2 if k == n_layers - 1 else 0) for k, p in enumerate(pos)]
+    )
     positions = np.concatenate(pos)
     height = positions[:, 2].max() + radius
     return positions, group.astype(np.int32), height
@@ -188,7 +202,9 @@ def warpdem_case(positions, group, height, steps: int, warmup: int) -> dict:
         sel = group == g
         v = np.zeros((int(sel.sum()), 3))
         v[:, 2] = SPEED * positions[sel, 2] / height if g == 0 else (SPEED if g == 2 else 0.0)
-        builder.add_spheres(positions[sel], RADIUS, mortar, velocities=v, phase=Phase.MORTAR, kinematic=g != 0)
+        builder.add_spheres(
+            positions[sel], RADIUS, mortar, velocities=v, phase=Phase.MORTAR, kinematic=g != 0
+        )
     model = builder.finalize("cpu")
     state = model.state()
     install_bonds(model, state, BOND_CA, seed=1)  # every touching pair (gap <= 1e-8 m)
@@ -215,8 +231,18 @@ def warpdem_case(positions, group, height, steps: int, warmup: int) -> dict:
     }
 
 
-def yade_case(yade: str, threads: int, model: str, lattice_file: str, height: float, dt: float,
-              steps: int, warmup: int, workdir: str, verlet_dist: float | None) -> dict:
+def yade_case(
+    yade: str,
+    threads: int,
+    model: str,
+    lattice_file: str,
+    height: float,
+    dt: float,
+    steps: int,
+    warmup: int,
+    workdir: str,
+    verlet_dist: float | None,
+) -> dict:
     from warpdem import MORTAR_CA
 
     cfg = {
@@ -244,9 +270,11 @@ def yade_case(yade: str, threads: int, model: str, lattice_file: str, height: fl
         f.write(r.stdout + "\n--- stderr ---\n" + r.stderr)
     for line in r.stdout.splitlines():
         if line.startswith("YADE_RESULT "):
-            return json.loads(line[len("YADE_RESULT "):])
-    raise RuntimeError(f"yade -j {threads} ({model}) gave no result (rc {r.returncode}):\n"
-                       + (r.stdout[-3000:] + "\n" + r.stderr[-3000:]))
+            return json.loads(line[len("YADE_RESULT ") :])
+    raise RuntimeError(
+        f"yade -j {threads} ({model}) gave no result (rc {r.returncode}):\n"
+        + (r.stdout[-3000:] + "\n" + r.stderr[-3000:])
+    )
 
 
 def record(code: str, res: dict, common: dict, before: list, after: list, snaps) -> dict:
@@ -269,20 +297,33 @@ def record(code: str, res: dict, common: dict, before: list, after: list, snaps)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--particles", type=int, default=40_000, help="about this many spheres")
-    parser.add_argument("--diameter", type=float, default=None, help="cylinder diameter [m] (0.072; smoke 0.03)")
+    parser.add_argument(
+        "--diameter", type=float, default=None, help="cylinder diameter [m] (0.072; smoke 0.03)"
+    )
     parser.add_argument("--steps", type=int, default=None, help="timed steps (1000; smoke 100)")
     parser.add_argument("--warmup", type=int, default=None, help="untimed steps first (100; smoke 20)")
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="YADE thread counts")
     parser.add_argument("--cpm", action="store_true", help="also time YADE's CPM concrete model")
     parser.add_argument("--smoke", action="store_true", help="~3000 spheres, 100 steps")
-    parser.add_argument("--verlet-dist", type=float, nargs="+", default=None,
-                        help="YADE InsertionSortCollider verletDist as multiples of the radius, one YADE "
-                        "configuration each (default: YADE's own, 0.5; 0.1 gives YADE warpdem's candidate "
-                        "reach, 2r + 0.2r)")
-    parser.add_argument("--repeat", type=int, default=1,
-                        help="rounds of all cases; the summary takes each case's fastest round")
+    parser.add_argument(
+        "--verlet-dist",
+        type=float,
+        nargs="+",
+        default=None,
+        help="YADE InsertionSortCollider verletDist as multiples of the radius, one YADE "
+        "configuration each (default: YADE's own, 0.5; 0.1 gives YADE warpdem's candidate "
+        "reach, 2r + 0.2r)",
+    )
+    parser.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="rounds of all cases; the summary takes each case's fastest round",
+    )
     parser.add_argument("--out", default=None, help="also append the JSON lines to this file")
     args = parser.parse_args()
     if args.smoke and args.particles == 40_000:
@@ -293,11 +334,22 @@ def main() -> None:
     out = open(args.out, "w") if args.out else None
 
     yade = ensure_yade(out)
-    yade_version = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "yade"], capture_output=True,
-                                  text=True).stdout.strip()
+    yade_version = subprocess.run(
+        ["dpkg-query", "-W", "-f=${Version}", "yade"], capture_output=True, text=True
+    ).stdout.strip()
     common = {"cpu_model": cpu_model(), "nproc": os.cpu_count()}
-    emit({"bench": "yade-compare", "environment": True, **common, "uptime_before": uptime(),
-          "yade": yade, "yade_package": yade_version, "python": platform.python_version()}, out)
+    emit(
+        {
+            "bench": "yade-compare",
+            "environment": True,
+            **common,
+            "uptime_before": uptime(),
+            "yade": yade,
+            "yade_package": yade_version,
+            "python": platform.python_version(),
+        },
+        out,
+    )
 
     positions, group, height = bcc_cylinder(args.particles, diameter)
     workdir = tempfile.mkdtemp(prefix="yade_compare_")
@@ -335,9 +387,14 @@ def main() -> None:
         return min(r["seconds_per_1000_steps"] for r in results[key])
 
     w = best(("warpdem", "mpb", 1))
-    summary = {"bench": "yade-compare", "summary": True, "repeats": args.repeat,
-               "statistic": "fastest of the repeats per case",
-               "warpdem_seconds_per_1000_steps": w, "warpdem_threads": 1}
+    summary = {
+        "bench": "yade-compare",
+        "summary": True,
+        "repeats": args.repeat,
+        "statistic": "fastest of the repeats per case",
+        "warpdem_seconds_per_1000_steps": w,
+        "warpdem_threads": 1,
+    }
 
     def label(model, threads, vd) -> str:
         return f"yade_{model}_{threads}t" + (f"_verlet{vd:g}" if vd is not None else "")
@@ -347,7 +404,9 @@ def main() -> None:
             y = best(("yade", model, threads, vd))
             summary[label(model, threads, vd) + "_seconds_per_1000_steps"] = y
             summary["ratio_" + label(model, threads, vd) + "_over_warpdem"] = y / w
-    coh = {label("cohfrict", t, vd): best(("yade", "cohfrict", t, vd)) for t in args.threads for vd in verlets}
+    coh = {
+        label("cohfrict", t, vd): best(("yade", "cohfrict", t, vd)) for t in args.threads for vd in verlets
+    }
     every = {label(m, t, vd): best(("yade", m, t, vd)) for m, vd in configs for t in args.threads}
     if 1 in args.threads:
         one = min(best(("yade", "cohfrict", 1, vd)) for vd in verlets)  # YADE's best 1-thread setting
