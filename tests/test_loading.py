@@ -114,6 +114,18 @@ def test_tension_protocol_bonds_the_platens_stronger_and_stiffer(specimen_file, 
     assert v[facts["platen_top"]][2] == pytest.approx(2.5e-4)
     assert v[facts["platen_bottom"]][2] == pytest.approx(-2.5e-4)
     assert facts["area_m2"] == pytest.approx(math.pi * 0.015**2, rel=0.03)
+    # Free bodies start on the velocity field of uniform straining between the platens (no start-up
+    # stress wave): linear in z, -v at the bottom platen, +v at the top one.
+    z = state.body_q.numpy()[:, 2]
+    free = model.body_inv_mass.numpy() > 0.0
+    zb, zt = z[facts["platen_bottom"]], z[facts["platen_top"]]
+    expected = 2.5e-4 * (2.0 * (z[free] - zb) / (zt - zb) - 1.0)
+    np.testing.assert_allclose(v[free, 2], expected, rtol=1e-12, atol=1e-18)
+    assert np.all(v[free, :2] == 0.0)
+    # and at rest with the option off
+    model, state = _load(specimen_file, device)
+    prepare_specimen(model, state, LoadingOptions(test="tension", initial_velocity_field=False))
+    assert np.all(state.body_v.numpy()[model.body_inv_mass.numpy() > 0.0] == 0.0)
 
 
 def test_compression_protocol_sets_platen_friction_and_no_platen_bonds(specimen_file, device):

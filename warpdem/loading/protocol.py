@@ -65,6 +65,12 @@ class LoadingOptions:
         max_strain: stop at this strain whatever happens; ``None``: 5e-3 tension, 2e-2 compression.
         max_steps: stop after this many loading steps; ``None``: no limit.
         measure_every: steps between measurements, a multiple of the solver's ``steps_per_block``.
+        initial_velocity_field: start every free body with the axial velocity of uniform straining
+            between the platens, v_z = v (2 (z - z_bottom) / (z_top - z_bottom) - 1) in the sense of the
+            test, instead of at rest **[choice]**. Platens that jump from rest to their speed send a
+            stress wave of about ρ c v through the specimen: at 40 x the paper's tension rate that wave
+            (0.3 MPa) passed the peak floor and a Φ43 mm specimen stopped at a "peak" strain of 1e-6.
+            Local damping does not remove the ringing (it acts on sign changes of velocity).
         mass_scale: uniform density scaling of every body (mass and inertia x this), >= 1. The usual
             quasi-static DEM device: the automatic Δt grows with sqrt(mass_scale), so a test takes
             1/sqrt(mass_scale) of the steps, while inertia effects grow; the unbalanced-force ratio of the
@@ -84,6 +90,7 @@ class LoadingOptions:
     max_strain: float | None = None
     max_steps: int | None = None
     measure_every: int = 200
+    initial_velocity_field: bool = True
     mass_scale: float = 1.0
 
     def __post_init__(self):
@@ -218,6 +225,11 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
     v = state.body_v.numpy()
     v[bottom] = (0.0, 0.0, -sign * options.speed)
     v[top] = (0.0, 0.0, sign * options.speed)
+    if options.initial_velocity_field:
+        z = state.body_q.numpy()[:, 2]
+        z_bottom, z_top = z[bottom], z[top]
+        free = (model.body_flags.numpy() & int(BODY_KINEMATIC)) == 0
+        v[free, 2] = sign * options.speed * (2.0 * (z[free] - z_bottom) / (z_top - z_bottom) - 1.0)
     state.body_v.assign(v)
     return {
         "platen_bottom": bottom,
