@@ -20,7 +20,14 @@ import warp as wp
 from .arrays import BodyArrays, ParticleArrays
 from .features import Features
 from .geometry import apply_pair_action, failed_bond_overlap, pair_geometry
-from .laws import ONE, ZERO, point_velocity, rotate_shear_onto_plane, series_stiffness
+from .laws import (
+    ONE,
+    ZERO,
+    lever_rotational_stiffness,
+    point_velocity,
+    rotate_shear_onto_plane,
+    series_stiffness,
+)
 
 BOND_INTACT = wp.constant(0)
 BOND_RESIDUAL = wp.constant(1)
@@ -271,14 +278,16 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
         body_rotational_stiffness: wp.array(dtype=wp.float64),
     ):
         """Intact bonds' share of the timestep estimate (MODEL.md §6): K_t += (k_n + k_s) A,
-        K_r += k_n I + k_s J + (k_n + k_s) A |c - x|^2."""
+        K_r += k_n I + k_s J + k_n A |a x n|^2 + k_s A |a|^2 with a = c - x (lever_rotational_stiffness)."""
         b = wp.tid()
         if bonds.status[b] != BOND_INTACT:
             return
         i = bonds.i[b]
         j = bonds.j[b]
         overlap, n, c = pair_geometry(particles, i, j)
-        k_t = (bonds.kn[b] + bonds.ks[b]) * bonds.area[b]
+        kn_area = bonds.kn[b] * bonds.area[b]
+        ks_area = bonds.ks[b] * bonds.area[b]
+        k_t = kn_area + ks_area
         k_r = bonds.kn[b] * bonds.inertia[b] + bonds.ks[b] * bonds.polar[b]
         bi = i
         bj = j
@@ -289,8 +298,10 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
         arm_j = c - bodies.q[bj]
         wp.atomic_add(body_translational_stiffness, bi, k_t)
         wp.atomic_add(body_translational_stiffness, bj, k_t)
-        wp.atomic_add(body_rotational_stiffness, bi, k_r + k_t * wp.dot(arm_i, arm_i))
-        wp.atomic_add(body_rotational_stiffness, bj, k_r + k_t * wp.dot(arm_j, arm_j))
+        lever_i = lever_rotational_stiffness(kn_area, ks_area, arm_i, n)
+        lever_j = lever_rotational_stiffness(kn_area, ks_area, arm_j, n)
+        wp.atomic_add(body_rotational_stiffness, bi, k_r + lever_i)
+        wp.atomic_add(body_rotational_stiffness, bj, k_r + lever_j)
 
     def count_bonds_by_status(bonds: BondArrays, counts: wp.array(dtype=wp.int32)):
         """counts[status] += 1 (intact, residual, broken)."""

@@ -27,6 +27,7 @@ from .laws import (
     ONE,
     TWO,
     ZERO,
+    lever_rotational_stiffness,
     linear_contact_shear,
     point_velocity,
     series_stiffness,
@@ -266,8 +267,9 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
     ):
         """Sum each body's contact stiffness for the timestep estimate (MODEL.md §6).
 
-        K_t gets k_n + k_s of every touching contact, K_r gets (k_n + k_s) |c - x|^2: an upper bound of
-        the largest eigenvalue of each contact's stiffness, so the estimate errs on the safe side.
+        K_t gets k_n + k_s of every touching contact, K_r gets k_n |a x n|^2 + k_s |a|^2 with a = c - x
+        (:func:`lever_rotational_stiffness`): upper bounds of the largest eigenvalue of each contact's
+        stiffness, so the estimate errs on the safe side.
         A pair with an intact bond is not a contact (the bond is its only interaction; its stiffness
         comes from ``bond_stiffness``): counting it here too made every overlapping bonded pair of a
         packed specimen count twice. Residual and broken bonds still count (their pair pushes as a
@@ -286,9 +288,8 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         overlap, n, c = pair_geometry(particles, i, j)
         if overlap <= ZERO:
             return
-        k = series_stiffness(particles.kn[i], particles.kn[j]) + series_stiffness(
-            particles.ks[i], particles.ks[j]
-        )
+        kn = series_stiffness(particles.kn[i], particles.kn[j])
+        ks = series_stiffness(particles.ks[i], particles.ks[j])
         bi = i  # without clumps a particle is its own body
         bj = j
         if wp.static(clumps):
@@ -296,10 +297,10 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
             bj = particles.body[j]
         arm_i = c - bodies.q[bi]
         arm_j = c - bodies.q[bj]
-        wp.atomic_add(body_translational_stiffness, bi, k)
-        wp.atomic_add(body_translational_stiffness, bj, k)
-        wp.atomic_add(body_rotational_stiffness, bi, k * wp.dot(arm_i, arm_i))
-        wp.atomic_add(body_rotational_stiffness, bj, k * wp.dot(arm_j, arm_j))
+        wp.atomic_add(body_translational_stiffness, bi, kn + ks)
+        wp.atomic_add(body_translational_stiffness, bj, kn + ks)
+        wp.atomic_add(body_rotational_stiffness, bi, lever_rotational_stiffness(kn, ks, arm_i, n))
+        wp.atomic_add(body_rotational_stiffness, bj, lever_rotational_stiffness(kn, ks, arm_j, n))
 
     def wall_stiffness(
         walls: WallArrays,
@@ -323,7 +324,7 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
                 kn, ks = wall_stiffnesses(walls, w, particles, p)
                 arm = c - bodies.q[b]
                 wp.atomic_add(body_translational_stiffness, b, kn + ks)
-                wp.atomic_add(body_rotational_stiffness, b, (kn + ks) * wp.dot(arm, arm))
+                wp.atomic_add(body_rotational_stiffness, b, lever_rotational_stiffness(kn, ks, arm, n))
 
     def mark_near_walls(walls: WallArrays, particles: ParticleArrays, skin: wp.float64):
         """At a rebuild: which particles are within the skin of some wall. The others skip the wall

@@ -54,6 +54,21 @@ def series_stiffness(k_a: wp.float64, k_b: wp.float64) -> wp.float64:
 
 
 @wp.func
+def lever_rotational_stiffness(kn: wp.float64, ks: wp.float64, arm: wp.vec3d, n: wp.vec3d) -> wp.float64:
+    """Upper bound [N m/rad] of the rotational stiffness that a normal spring kn and a shear spring ks
+    [N/m] at the contact point add to a body whose centre is ``-arm`` from it (n the contact normal).
+
+    A rotation θ moves the contact point by θ × a: its normal part n·(θ × a) = θ·(a × n) loads the
+    normal spring, with torque k_n (a × n)(a × n)ᵀ θ; the shear part is at most |θ||a| long, with torque
+    at most k_s |a|² |θ|. So k_n |a × n|² + k_s |a|² bounds the largest eigenvalue. For a sphere a ∥ n,
+    and the normal spring adds nothing: the earlier bound (k_n + k_s)|a|² overestimated a mortar
+    sphere's rotational stiffness about 2x and set the automatic Δt of bonded specimens (MODEL.md §6).
+    """
+    an = wp.cross(arm, n)
+    return kn * wp.dot(an, an) + ks * wp.dot(arm, arm)
+
+
+@wp.func
 def rotate_shear_onto_plane(shear: wp.vec3d, normal: wp.vec3d) -> wp.vec3d:
     """Carry a stored shear vector onto the current contact plane (MODEL.md §2).
 

@@ -185,7 +185,8 @@ def test_the_automatic_step_counts_an_overlapping_bonded_pair_once(device):
     moment = model.body_inertia.numpy()[model.body_index(b)][0]
     arm = R - u0 / 2  # the contact point is at the middle of the overlap
     k_t = (kn + ks) * area
-    k_r = kn * inertia + ks * polar + k_t * arm**2
+    # the arm lies along the normal: the normal spring adds no rotational stiffness, the shear one k_s A a²
+    k_r = kn * inertia + ks * polar + ks * area * arm**2
     expected = 0.5 * min(np.sqrt(mass / k_t), np.sqrt(moment / k_r))
     # the solver rounds dt down to 20 significant bits (reproducible whatever the summation order)
     assert float(state.dt.numpy()[0]) == pytest.approx(expected, rel=2e-6)

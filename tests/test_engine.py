@@ -225,10 +225,11 @@ def test_deterministic_sums_agree_with_the_atomic_path(device):
         results[deterministic] = (state.body_q.numpy(), state.body_v.numpy(), state.body_w.numpy())
     for fast, fixed in zip(results[False], results[True], strict=True):
         # Same forces summed in another order: rounding differences (1e-16 relative per sum), grown by
-        # 400 steps of a pile whose lateral forces nearly cancel (measured: up to 6e-8 of the largest
-        # value, in the near-zero lateral velocities); 1e-6 of the largest value is far below any real
-        # error (a missing or doubled contact changes values at order 1).
-        np.testing.assert_allclose(fixed, fast, rtol=1e-6, atol=1e-6 * np.abs(fast).max())
+        # 400 steps of a pile whose lateral forces nearly cancel (measured: up to 6e-6 of the largest
+        # angular velocity since the tighter rotational timestep bound lets it take 1.6x larger steps;
+        # 6e-8 before); 1e-4 of the largest value is far below any real error (a missing or doubled
+        # contact changes values at order 1).
+        np.testing.assert_allclose(fixed, fast, rtol=1e-4, atol=1e-4 * np.abs(fast).max())
     assert np.abs(results[True][1]).max() > 0  # something moved
 
 
