@@ -204,7 +204,11 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         """PFC's estimate (MODEL.md §6): min over free bodies of sqrt(m / K_t) and sqrt(I_min / K_r).
 
         A body with no contacts yet still counts one contact with a like particle (its nominal
-        stiffness), so that two spheres about to collide get a step that resolves the collision.
+        stiffness), so that two spheres about to collide get a step that resolves the collision. A clump
+        also counts that contact rotationally, at its farthest reach: K_r >= nominal x 1.5 (I_1 + I_2 +
+        I_3) / m (the squared half-length of a rod, and more than the squared radius of a solid sphere).
+        Without it a long clump that chatters on a wall gets the translational step whenever it is out
+        of contact at an estimate, and strikes with it (a 32-pebble needle never settled).
         """
         b = wp.tid()
         if wp.static(kinematic):
@@ -214,6 +218,11 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         k_t = wp.max(body_translational_stiffness[b], nominal)
         dt_b = wp.sqrt(body_mass[b] / k_t)
         k_r = body_rotational_stiffness[b]
+        if wp.static(clumps):
+            if body_flags[b] & BODY_CLUMP:
+                moments = body_inertia[b]
+                reach_squared = wp.float64(1.5) * (moments[0] + moments[1] + moments[2]) / body_mass[b]
+                k_r = wp.max(k_r, nominal * reach_squared)
         if k_r > ZERO:
             inertia = body_inertia[b]
             i_min = wp.min(inertia[0], wp.min(inertia[1], inertia[2]))
