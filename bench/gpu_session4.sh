@@ -4,6 +4,8 @@
 #   part B: a ~1M-particle specimen (250 mm cube of the CA mix)
 #   part C: bond-radius calibration at full scale: CA compression (and tension) for several radius multipliers
 #   part D: C, then B with what is left of one 10-minute command (LTIME seconds)
+#   part E / F: the CA compression / tension test at the paper's rate with the calibrated specimen
+#     (stopped gracefully at RTIME seconds; summary, figures and the series come back)
 # Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session4.sh A|B|C|D "$OUT"
 set -u
 part=${1:-A}
@@ -32,6 +34,17 @@ if [ "$part" = A ]; then
     timeout 150 python -m warpdem specimen --preset $p --device cuda --out "$work/$p.h5" > "$work/$p.txt" 2>&1
     tail -4 "$work/$p.txt"; cp "$work/$p.json" "$out/specimen_${p}.json"
   done
+elif [ "$part" = E ] || [ "$part" = F ]; then
+  test=compression; [ "$part" = F ] && test=tension
+  [ -f "$work/CA.h5" ] || timeout 150 python -m warpdem specimen --preset CA --device cuda --out "$work/CA.h5" > /dev/null 2>&1
+  timeout -s INT -k 30 ${RTIME:-540} python -m warpdem run $test --specimen "$work/CA.h5" --device cuda \
+    --out "$work/ca_$test" --checkpoint-minutes 2 2>/dev/null | tail -14
+  cp "$work/ca_$test/summary.json" "$out/ca_${test}_summary.json"
+  cp "$work/ca_$test/stress_strain.png" "$out/ca_${test}_stress_strain.png"
+  cp "$work/ca_$test/cracks_vs_strain.png" "$out/ca_${test}_cracks.png"
+  cp "$work/ca_$test/crack_maps.png" "$out/ca_${test}_crack_maps.png"
+  python -c "import h5py,sys,numpy as np; f=h5py.File(sys.argv[1]); g=f['series']; np.savez_compressed(sys.argv[2], **{k: g[k][...] for k in g})" \
+    "$work/ca_$test/results.h5" "$out/ca_${test}_series.npz"
 elif [ "$part" = C ]; then
   for p in ${SPECIMENS:-CA}; do
     [ -f "$work/$p.h5" ] || timeout 150 python -m warpdem specimen --preset $p --device cuda --out "$work/$p.h5" > "$work/$p.txt" 2>&1
