@@ -394,12 +394,14 @@ BOND_CB = BondModel.from_material(MORTAR_CB, 4.17e6, 52.2e6, 16.7e6)
 #: Bond radius multiplier λ̄ that the specimens of :func:`warpdem.specimen.build.build_specimen` use
 #: by default, per group. **Calibrated, a deviation from Eq. 1 (λ̄ = 1).** With the paper's R̄ the
 #: full-scale CA cylinder is about three times too weak and too compliant in compression (7.77 MPa
-#: against 24.54 MPa; docs/validation.md). λ̄ is fitted once, to the CA compression peak at the
-#: paper's rate on the GPU, and the same value serves both tests and both groups, so the tension test,
+#: against 24.54 MPa; docs/validation.md). λ̄ is fitted once, to the CA compression peak: the
+#: full-scale cylinder gives 26.7 MPa at 40 x and 25.8 MPa at 10 x the paper's rate with λ̄ = 1.6
+#: (2-core CPU), about 23.8 MPa (-3 %) projected to the paper's rate (to be confirmed by a paper-rate
+#: run on the GPU). The same value serves both tests and both groups, so the tension test,
 #: the CA stiffness and peak strain, and all of Group CB stay predictions. ``BOND_CA``/``BOND_CB``
 #: keep λ̄ = 1 (the paper's law, MODEL.md §10 worked numbers); pass ``bond_radius_multiplier=1``
 #: to ``build_specimen`` (``--bond-radius-multiplier 1``) for the paper-literal specimen.
-CALIBRATED_RADIUS_MULTIPLIER: dict[str, float] = {"CA": 1.7, "CB": 1.7}
+CALIBRATED_RADIUS_MULTIPLIER: dict[str, float] = {"CA": 1.6, "CB": 1.6}
 #: Per group: (mortar Material, aggregate Material, BondModel).
 GROUP_PRESETS: dict[str, tuple[Material, Material, BondModel]] = {
     "CA": (MORTAR_CA, AGGREGATE_BASALT, BOND_CA),
