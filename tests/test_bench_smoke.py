@@ -41,3 +41,31 @@ def test_bond_bench_line():
     )
     assert line["bonds"] > line["particles"] and line["us_per_step"] > 0
     assert line["bond_code_loaded"] is True
+
+
+def test_loading_bench_and_accuracy_sweep_smoke(tmp_path):
+    """bench_loading.py times the full model on a specimen file; accuracy_sweep.py runs a reference and a
+    cheaper setting and reports the error against the reference (small specimen, fast rate)."""
+    from test_specimen_build import SMALL
+
+    from warpdem.record import save_checkpoint
+    from warpdem.specimen.build import build_specimen
+
+    result = build_specimen(SMALL, seed=3, template_cache=str(tmp_path / "templates"), progress=False)
+    path = tmp_path / "small.h5"
+    save_checkpoint(path, result.model, result.state)
+    (line,) = _run("bench_loading.py", "--device", "cpu", "--specimen", str(path), "--steps", "400",
+                   "--warmup", "200")  # fmt: skip
+    assert line["bench"] == "loading-tension" and line["bonds"] > 0 and line["us_per_step"] > 0
+    assert line["steps"] == 400 and line["bond_code_loaded"] and line["clump_code_loaded"]
+    jsonl = tmp_path / "sweep.jsonl"
+    lines = _run("accuracy_sweep.py", "--specimen", str(path), "--device", "cpu", "--test", "tension",
+                 "--reference-rate", "40", "--quick", "--jsonl", str(jsonl))  # fmt: skip
+    runs = [x for x in lines if x.get("bench") == "accuracy-sweep"]
+    assert len(runs) == 5 and runs[0]["change"] == {} and runs[0]["peak_stress_mpa_rel_error"] == 0.0
+    # a 10x mass scale takes ~sqrt(10) fewer steps; the reference errs by nothing against itself
+    mass = next(r for r in runs if r["change"] == {"mass_scale": 10.0})
+    assert mass["steps"] < runs[0]["steps"] / 2.5
+    assert all(r["status"] == "finished" for r in runs)
+    _run("accuracy_sweep.py", "--plot", str(tmp_path / "pareto.png"), "--jsonl", str(jsonl))
+    assert (tmp_path / "pareto.png").stat().st_size > 10_000
