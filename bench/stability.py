@@ -199,6 +199,26 @@ def estimate_scale(model, state) -> float:
 
 
 # ------------------------------------------------------------------------------------------ cases
+def _measured_limits(make, scale: float, omega_max: float, steps: int) -> dict:
+    """For gamma = 0.08 and 0: the largest safety factor f (fixed dt = f x ``scale``) whose run of
+    ``steps`` stays bounded, against the prediction f = 2 / (sqrt(1 + gamma) omega_max scale)."""
+    out = {}
+    for gamma in (GAMMA, 0.0):
+        limit = 2.0 / math.sqrt(1.0 + gamma)
+        predicted = limit / (omega_max * scale)
+        found, resolution = bisect_limit(
+            lambda f, g=gamma: run_bounded(make, f * scale, g, steps), 0.5 * predicted, 1.5 * predicted
+        )
+        out[f"gamma_{gamma:g}"] = {
+            "f_measured": found,
+            "resolution": resolution,
+            "f_predicted": predicted,
+            "omega_dt_measured": None if found is None else found * scale * omega_max,
+            "omega_dt_predicted": limit,
+        }
+    return out
+
+
 def case_safety_sweep_chain(device):
     """Axial bonded chain (8 free spheres between fixed ones, motion along the chain only): the largest
     safety factor f (fixed dt = f x the solver's estimate) that stays bounded, with and without damping,
@@ -217,19 +237,7 @@ def case_safety_sweep_chain(device):
     k = _axial_bond_stiffness(R)
     omega_max = 2 * math.sqrt(k / _sphere_mass(MORTAR_CA, R)) * math.sin(n * math.pi / (2 * (n + 1)))
     out = {"omega_max": omega_max, "estimate_s": scale, "omega_max_x_estimate": omega_max * scale}
-    for gamma in (GAMMA, 0.0):
-        limit = 2.0 / math.sqrt(1.0 + gamma)
-        predicted = limit / (omega_max * scale)
-        found, resolution = bisect_limit(
-            lambda f, g=gamma: run_bounded(make, f * scale, g, 3000), 0.5 * predicted, 1.5 * predicted
-        )
-        out[f"gamma_{gamma:g}"] = {
-            "f_measured": found,
-            "resolution": resolution,
-            "f_predicted": predicted,
-            "omega_dt_measured": None if found is None else found * scale * omega_max,
-            "omega_dt_predicted": limit,
-        }
+    out.update(_measured_limits(make, scale, omega_max, 3000))
     return "measured", 3000, scale, out
 
 
@@ -245,19 +253,7 @@ def case_safety_sweep_lattice(device):
     scale = estimate_scale(model, state)
     omega_max = lattice_omega_max(model, state)
     out = {"omega_max": omega_max, "estimate_s": scale, "omega_max_x_estimate": omega_max * scale}
-    for gamma in (GAMMA, 0.0):
-        limit = 2.0 / math.sqrt(1.0 + gamma)
-        predicted = limit / (omega_max * scale)
-        found, resolution = bisect_limit(
-            lambda f, g=gamma: run_bounded(make, f * scale, g, 4000), 0.5 * predicted, 1.5 * predicted
-        )
-        out[f"gamma_{gamma:g}"] = {
-            "f_measured": found,
-            "resolution": resolution,
-            "f_predicted": predicted,
-            "omega_dt_measured": None if found is None else found * scale * omega_max,
-            "omega_dt_predicted": limit,
-        }
+    out.update(_measured_limits(make, scale, omega_max, 4000))
     # The default run for comparison: automatic dt (f = 0.5), gamma = 0.08.
     model, state = make()
     solver = Solver(model)

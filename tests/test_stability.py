@@ -210,8 +210,9 @@ def test_basalt_stiff_bonds_on_small_pebble_clumps_stay_bounded(device):
     """Two-pebble clumps of the paper's smallest pebbles (0.45 mm radius) on a lattice, every touching
     pebble pair bonded with basalt's modulus (73 GPa, 3.6x the mortar's), random velocities and spins.
     With the automatic step the kinetic energy never exceeds its start (nothing feeds energy in; damping
-    takes it out) and decays. The estimate is conservative for clumps (measured: stable up to 8x the
-    automatic dt, i.e. f = 4); stepped at 12x it the same scene is caught as unstable."""
+    takes it out) and decays. The estimate is conservative for clumps (measured with the earlier, looser
+    estimate: stable up to 8x the automatic dt; the tightened one leaves less margin, f = 3.45 on the
+    bench's larger scene); stepped at 12x it the same scene is caught as unstable."""
     r = 0.45e-3
     basalt_bond = dataclasses.replace(
         ELASTIC_BOND, youngs_modulus=AGGREGATE_BASALT.youngs_modulus, poisson_ratio=0.25
