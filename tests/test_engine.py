@@ -221,15 +221,16 @@ def test_deterministic_sums_agree_with_the_atomic_path(device):
     results = {}
     for deterministic in (False, True):
         state = model.state()
-        Solver(model, deterministic=deterministic).advance(state, 400)
+        # 250 steps: the same simulated time (3.5e-5 s) as the 400 steps this test took before the
+        # tighter rotational timestep bound made the automatic step 1.65x longer.
+        Solver(model, deterministic=deterministic).advance(state, 250)
         results[deterministic] = (state.body_q.numpy(), state.body_v.numpy(), state.body_w.numpy())
     for fast, fixed in zip(results[False], results[True], strict=True):
         # Same forces summed in another order: rounding differences (1e-16 relative per sum), grown by
-        # 400 steps of a pile whose lateral forces nearly cancel (measured: up to 6e-6 of the largest
-        # angular velocity since the tighter rotational timestep bound lets it take 1.6x larger steps;
-        # 6e-8 before); 1e-4 of the largest value is far below any real error (a missing or doubled
-        # contact changes values at order 1).
-        np.testing.assert_allclose(fixed, fast, rtol=1e-4, atol=1e-4 * np.abs(fast).max())
+        # the steps of a pile whose lateral forces nearly cancel (measured: up to 7e-10 of the largest
+        # value, in the near-zero angular velocities); 1e-6 of the largest value is far below any real
+        # error (a missing or doubled contact changes values at order 1).
+        np.testing.assert_allclose(fixed, fast, rtol=1e-6, atol=1e-6 * np.abs(fast).max())
     assert np.abs(results[True][1]).max() > 0  # something moved
 
 
