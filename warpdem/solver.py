@@ -197,6 +197,13 @@ class Solver:
         self._smallest_body_radius = float(model.body_min_radius.numpy().min())
         self.total_mass = float(model.body_mass.numpy()[(model.body_flags.numpy() & 1) == 0].sum())
         self._kinematic_bodies = np.flatnonzero(model.body_flags.numpy() & 1)
+        # Device indices of the kinematic bodies: the motion check gathers their poses on the device
+        # instead of copying every body's to the host at each advance().
+        self._kinematic_index = (
+            wp.array(self._kinematic_bodies.astype(np.int32), dtype=wp.int32, device=self.device)
+            if self._kinematic_bodies.size
+            else None
+        )
         self._motion_checked_dt = None  # dt at the last prescribed-motion resolution check
 
     def _init_bond_buffers(self) -> None:
@@ -977,8 +984,8 @@ class Solver:
             movers.append(
                 (
                     "kinematic body",
-                    state.body_q.numpy()[self._kinematic_bodies],
-                    state.body_v.numpy()[self._kinematic_bodies],
+                    wp.indexedarray(state.body_q, [self._kinematic_index]).numpy(),
+                    wp.indexedarray(state.body_v, [self._kinematic_index]).numpy(),
                     self.model.body_input_index[self._kinematic_bodies],
                 )
             )
