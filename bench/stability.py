@@ -24,6 +24,7 @@ from warpdem import MORTAR_CA, ModelBuilder, Phase, Solver
 from warpdem.bond_params import BOND_CA
 from warpdem.bonds import find_bond_pairs, install_bonds
 from warpdem.materials import AGGREGATE_BASALT, Material
+from warpdem.scenes import basalt_dimer_lattice, landing_needle
 from warpdem.solver import SimulationError, SolverOptions
 from warpdem.validation import ValidationError
 
@@ -371,26 +372,7 @@ def case_basalt_bonds_small_pebbles(device):
     )
 
     def make():
-        rng = np.random.default_rng(3)
-        builder = ModelBuilder()
-        basalt = builder.add_material(AGGREGATE_BASALT)
-        dimer = builder.add_clump_template([[-r, 0, 0], [r, 0, 0]], [r, r], "dimer")
-        for i in range(4):
-            for j in range(5):
-                for k in range(5):
-                    anchor = k == 0
-                    builder.add_clump(
-                        dimer,
-                        (4 * r * i, 2 * r * j, 2 * r * k),
-                        basalt,
-                        velocity=(0, 0, 0) if anchor else rng.normal(0, 0.02, 3),
-                        angular_velocity=(0, 0, 0) if anchor else rng.normal(0, 20.0, 3),
-                        kinematic=anchor,
-                    )
-        model = builder.finalize(device)
-        state = model.state()
-        install_bonds(model, state, bond)
-        return model, state
+        return basalt_dimer_lattice(device, (4, 5, 5), bond, anchor="bottom", radius=r)
 
     model, state = make()
     solver = Solver(model)
@@ -418,20 +400,8 @@ def case_needle_clump(device):
     out = {}
     for pebbles in (16, 32):
         r = 0.5e-3
-        centers = np.zeros((pebbles, 3))
-        centers[:, 0] = (np.arange(pebbles) - (pebbles - 1) / 2) * 1.9 * r
         g = 1.0e4
-        builder = ModelBuilder(gravity=(0, 0, -g))
-        basalt = builder.add_material(AGGREGATE_BASALT)
-        needle = builder.add_clump_template(centers, np.full(pebbles, r), "needle")
-        tilt = 1e-5
-        half = 0.5 * (pebbles - 1) * 1.9 * r
-        q = (0.0, math.sin(tilt / 2), 0.0, math.cos(tilt / 2))
-        body = builder.add_clump(
-            needle, (0, 0, r + half * math.sin(tilt)), basalt, orientation=q, angular_velocity=(200.0, 0, 0)
-        )
-        builder.add_plane((0, 0, 0), (0, 0, 1), basalt)
-        model = builder.finalize(device)
+        model, body = landing_needle(device, pebbles, radius=r, gravity=g)
         i = model.body_index(body)
         moments = model.body_inertia.numpy()[i]
         state = model.state()

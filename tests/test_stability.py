@@ -19,6 +19,7 @@ from warpdem.bond_params import BOND_CA, BondModel
 from warpdem.bonds import install_bonds
 from warpdem.builder import MIN_CRITICAL_TIMESTEP
 from warpdem.materials import AGGREGATE_BASALT, Material
+from warpdem.scenes import basalt_dimer_lattice, landing_needle
 from warpdem.solver import MOTION_ROUNDING_TOLERANCE, SimulationError
 from warpdem.validation import ValidationError
 
@@ -219,27 +220,7 @@ def test_basalt_stiff_bonds_on_small_pebble_clumps_stay_bounded(device):
     )
 
     def scene():
-        rng = np.random.default_rng(3)
-        builder = ModelBuilder()
-        basalt = builder.add_material(AGGREGATE_BASALT)
-        dimer = builder.add_clump_template([[-r, 0, 0], [r, 0, 0]], [r, r], "dimer")
-        for i in range(2):
-            for j in range(3):
-                for k in range(3):
-                    centre = (4 * r * i, 2 * r * j, 2 * r * k)
-                    anchor = (i, j, k) == (0, 0, 0)  # one fixed clump: a kinematic anchor
-                    builder.add_clump(
-                        dimer,
-                        centre,
-                        basalt,
-                        velocity=(0, 0, 0) if anchor else rng.normal(0, 0.02, 3),
-                        angular_velocity=(0, 0, 0) if anchor else rng.normal(0, 20.0, 3),
-                        kinematic=anchor,
-                    )
-        model = builder.finalize(device)
-        state = model.state()
-        install_bonds(model, state, basalt_bond)
-        return model, state
+        return basalt_dimer_lattice(device, (2, 3, 3), basalt_bond, anchor="corner", radius=r)
 
     model, state = scene()
     solver = Solver(model, steps_per_block=100)
@@ -267,24 +248,8 @@ def test_needle_clump_with_inertia_ratio_above_100_settles_at_the_closed_form_ov
     settle within 4000 steps (measured: rel. error 2e-8 at 4000 steps)."""
     r = 0.5e-3
     pebbles = 16
-    centers = np.zeros((pebbles, 3))
-    centers[:, 0] = (np.arange(pebbles) - (pebbles - 1) / 2) * 1.9 * r
     g = 1.0e4
-    builder = ModelBuilder(gravity=(0, 0, -g))
-    basalt = builder.add_material(AGGREGATE_BASALT)
-    needle = builder.add_clump_template(centers, np.full(pebbles, r), "needle")
-    tilt = 1e-5  # rad about y: the +x end touches first, the other is 0.14 um up (700 static overlaps)
-    q = (0.0, math.sin(tilt / 2), 0.0, math.cos(tilt / 2))
-    half_length = 7.5 * 1.9 * r
-    body = builder.add_clump(
-        needle,
-        (0, 0, r + half_length * math.sin(tilt)),
-        basalt,
-        orientation=q,
-        angular_velocity=(200.0, 0, 0),
-    )
-    builder.add_plane((0, 0, 0), (0, 0, 1), basalt)
-    model = builder.finalize(device)
+    model, body = landing_needle(device, pebbles, radius=r, gravity=g)
     i = model.body_index(body)
     moments = model.body_inertia.numpy()[i]
     assert moments.max() / moments.min() > 100

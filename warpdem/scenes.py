@@ -1,4 +1,4 @@
-"""Ready-made scenes for the demo and the benchmarks (granular: spheres and clumps, no bonds)."""
+"""Ready-made scenes for the demo, the benchmarks and the stability cases."""
 
 from __future__ import annotations
 
@@ -101,3 +101,60 @@ def granular_column(
                 inward[axis] = sign
                 builder.add_plane(-0.5 * width * inward, inward, mortar)
     return builder
+
+
+def basalt_dimer_lattice(
+    device, shape, bond_model, anchor: str = "bottom", radius: float = 0.45e-3, seed: int = 3
+):
+    """Two-pebble basalt clumps (pebble radius ``radius`` [m], the paper's smallest) on a touching
+    lattice of ``shape`` = (nx, ny, nz) clumps, every touching pebble pair bonded with ``bond_model``,
+    random velocities (s.d. 0.02 m/s) and spins (s.d. 20 rad/s) from ``seed``; a stiff-bond stability
+    scene (docs/stability.md). ``anchor``: ``"bottom"`` makes the k = 0 layer kinematic, ``"corner"``
+    only the clump at (0, 0, 0). Returns (model, state) with the bonds installed."""
+    from .bonds import install_bonds
+
+    if anchor not in ("bottom", "corner"):
+        raise ValueError(f"anchor = {anchor!r}; allowed: 'bottom', 'corner'")
+    r = radius
+    rng = np.random.default_rng(seed)
+    builder = ModelBuilder()
+    basalt = builder.add_material(AGGREGATE_BASALT)
+    dimer = builder.add_clump_template([[-r, 0, 0], [r, 0, 0]], [r, r], "dimer")
+    nx, ny, nz = shape
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                fixed = k == 0 if anchor == "bottom" else (i, j, k) == (0, 0, 0)
+                builder.add_clump(
+                    dimer,
+                    (4 * r * i, 2 * r * j, 2 * r * k),
+                    basalt,
+                    velocity=(0, 0, 0) if fixed else rng.normal(0, 0.02, 3),
+                    angular_velocity=(0, 0, 0) if fixed else rng.normal(0, 20.0, 3),
+                    kinematic=fixed,
+                )
+    model = builder.finalize(device)
+    state = model.state()
+    install_bonds(model, state, bond_model)
+    return model, state
+
+
+def landing_needle(device, pebbles: int, radius: float = 0.5e-3, gravity: float = 1.0e4, tilt: float = 1e-5,
+                   spin: float = 200.0):  # fmt: skip
+    """A straight basalt needle of ``pebbles`` pebbles (radius [m], spacing 1.9 r) touching a basalt
+    plane at one end, tilted ``tilt`` [rad] about y and spinning about its axis at ``spin`` [rad/s],
+    under ``gravity`` [m/s²] (a large-inertia-ratio stability scene, docs/stability.md).
+    Returns (model, builder index of the needle)."""
+    r = radius
+    centers = np.zeros((pebbles, 3))
+    centers[:, 0] = (np.arange(pebbles) - (pebbles - 1) / 2) * 1.9 * r
+    builder = ModelBuilder(gravity=(0, 0, -gravity))
+    basalt = builder.add_material(AGGREGATE_BASALT)
+    needle = builder.add_clump_template(centers, np.full(pebbles, r), "needle")
+    half_length = 0.5 * (pebbles - 1) * 1.9 * r
+    q = (0.0, math.sin(tilt / 2), 0.0, math.cos(tilt / 2))
+    body = builder.add_clump(
+        needle, (0, 0, r + half_length * math.sin(tilt)), basalt, orientation=q, angular_velocity=(spin, 0, 0)
+    )
+    builder.add_plane((0, 0, 0), (0, 0, 1), basalt)
+    return builder.finalize(device), body
