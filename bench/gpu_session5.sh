@@ -1,0 +1,83 @@
+#!/usr/bin/env bash
+# GPU session 5: what issues 4, 5 and 6 still need from the H100, as a queue of steps that several
+# 10-minute device commands work through while the machine stays warm (they share /tmp/gpu5).
+# Each call runs the next unfinished steps until DEADLINE seconds (default 560) have passed; a loading
+# test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it.
+# Everything that comes back is packed into one tarball, $OUT/gpu5_<n>.tar.gz (the upload returns at most 8 files).
+#   steps: CA specimen (timed) -> kernel profile of both loading tests -> CA compression at the paper's
+#          rate -> CA tension at the paper's rate -> CB specimen -> CUDA loading tests -> 1M-particle cube
+# Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session5.sh "$OUT"
+set -u
+out=${1:-out/gpu5}
+deadline=${DEADLINE:-560}
+work=/tmp/gpu5
+ret=$work/ret
+mkdir -p "$out" "$work" "$ret"
+export WARP_CACHE_PATH=/tmp/warpcache PYTHONUNBUFFERED=1
+if [ -d .gpu_wheels ] && [ ! -d /tmp/site/_wheels/pytest ]; then
+  python -m pip install -q --no-index --find-links .gpu_wheels --target /tmp/site/_wheels pytest tqdm >/dev/null 2>&1
+fi
+export PYTHONPATH=${PYTHONPATH:-}:/tmp/site/_wheels
+call=$(( $(cat "$work/calls" 2>/dev/null || echo 0) + 1 )); echo $call > "$work/calls"
+nvidia-smi --query-gpu=name --format=csv,noheader
+left() { echo $((deadline - SECONDS)); }
+done_step() { [ -f "$work/done_$1" ]; }
+mark() { touch "$work/done_$1"; echo "== step $1 done at ${SECONDS} s"; }
+
+pack() {
+  tar -czf "$out/gpu5_$call.tar.gz" -C "$ret" . 2>/dev/null
+  echo "== packed $(ls "$ret" | wc -l) files into gpu5_$call.tar.gz; steps done: $(ls "$work" | grep ^done_ | tr '\n' ' ')"
+}
+
+specimen() {  # $1 = preset
+  timeout 200 python -m warpdem specimen --preset "$1" --device cuda --out "$work/$1.h5" > "$work/$1.txt" 2>&1
+  tail -3 "$work/$1.txt"; cp "$work/$1.json" "$ret/specimen_$1_cuda.json" && mark "specimen_$1"
+}
+
+loading() {  # $1 = test; stops gracefully before the deadline, resumes on the next call
+  local test=$1 dir=$work/ca_$1 budget rc
+  budget=$(( $(left) - 40 ))
+  [ "$budget" -lt 60 ] && return 1
+  echo "== $test at the paper's rate, up to $budget s"
+  if [ -f "$dir/results.h5" ]; then
+    timeout -s INT -k 30 $budget python -m warpdem run $test --out "$dir" --resume --device cuda \
+      --checkpoint-minutes 2 2>/dev/null | tail -16
+  else
+    timeout -s INT -k 30 $budget python -m warpdem run $test --specimen "$work/CA.h5" --device cuda \
+      --out "$dir" --checkpoint-minutes 2 2>/dev/null | tail -16
+  fi
+  rc=${PIPESTATUS[0]}
+  echo "rc=$rc"
+  for f in summary.json stress_strain.png cracks_vs_strain.png crack_maps.png displacement_slices.png; do
+    [ -f "$dir/$f" ] && cp "$dir/$f" "$ret/ca_${test}_$f"
+  done
+  python -c "import h5py,sys,numpy as np; f=h5py.File(sys.argv[1]); g=f['series']; np.savez_compressed(sys.argv[2], **{k: g[k][...] for k in g})" \
+    "$dir/results.h5" "$ret/ca_${test}_series.npz" 2>/dev/null
+  [ "$rc" = 0 ] && mark "$test"
+}
+
+done_step specimen_CA || specimen CA
+if ! done_step profile && [ "$(left)" -gt 150 ]; then
+  echo "== loading benchmark with kernel profile"
+  (cd bench && timeout 150 python bench_loading.py --device cuda --specimen "$work/CA.h5" --test compression \
+    --test tension --steps 5000 --profile 2>/dev/null > "$ret/bench_loading_profile_cuda.jsonl") && mark profile
+  head -c 1500 "$ret/bench_loading_profile_cuda.jsonl"; echo
+fi
+for test in compression tension; do
+  done_step $test || loading $test || { pack; exit 0; }
+done
+if ! done_step specimen_CB && [ "$(left)" -gt 120 ]; then specimen CB; fi
+if ! done_step pytest && [ "$(left)" -gt 220 ]; then
+  echo "== pytest on cuda (loading, checkpoints)"
+  WARPDEM_TEST_DEVICE=cuda timeout 200 python -m pytest -q tests/test_loading.py tests/test_checkpoint.py \
+    -p no:cacheprovider > "$ret/pytest_cuda.txt" 2>&1 && mark pytest
+  tail -5 "$ret/pytest_cuda.txt"
+fi
+if ! done_step large && [ "$(left)" -gt 330 ]; then
+  echo "== specimen cube ${SIDE:-252} mm"
+  timeout $(( $(left) - 20 )) python bench/specimen_large.py --side-mm ${SIDE:-252} --device cuda \
+    > "$ret/specimen_large_cuda.jsonl" 2> "$work/large_err.txt" && mark large
+  tail -c 2000 "$work/large_err.txt" | tr '\r' '\n' | tail -6
+  cat "$ret/specimen_large_cuda.jsonl"
+fi
+pack
