@@ -62,6 +62,8 @@ if ! done_step profile && [ "$(left)" -gt 150 ]; then
   (cd bench && timeout 150 python bench_loading.py --device cuda --specimen "$work/CA.h5" --test compression \
     --test tension --steps 5000 --profile 2>/dev/null > "$ret/bench_loading_profile_cuda.jsonl") && mark profile
   head -c 1500 "$ret/bench_loading_profile_cuda.jsonl"; echo
+  (cd bench && timeout 60 python bench_engine.py --device cuda --bodies 40000 --steps 1000 --profile \
+    2>/dev/null > "$ret/bench_engine_profile_cuda.jsonl")
 fi
 for test in compression tension; do
   done_step $test || loading $test || { pack; exit 0; }
