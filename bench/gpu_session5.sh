@@ -41,13 +41,13 @@ loading() {  # $1 = test; stops gracefully before the deadline, resumes on the n
   echo "== $test at the paper's rate, up to $budget s"
   if [ -f "$dir/results.h5" ]; then
     timeout -s INT -k 30 $budget python -m warpdem run $test --out "$dir" --resume --device cuda \
-      --checkpoint-minutes 2 2>/dev/null | tail -16
+      --checkpoint-minutes 2 2>>"$work/$test.err" | tail -16
   else
     timeout -s INT -k 30 $budget python -m warpdem run $test --specimen "$work/CA.h5" --device cuda \
-      --out "$dir" --checkpoint-minutes 2 2>/dev/null | tail -16
+      --out "$dir" --checkpoint-minutes 2 2>>"$work/$test.err" | tail -16
   fi
   rc=${PIPESTATUS[0]}
-  echo "rc=$rc"
+  echo "rc=$rc"; [ "$rc" = 0 ] || [ "$rc" = 130 ] || tail -c 1500 "$work/$test.err"
   for f in summary.json stress_strain.png cracks_vs_strain.png crack_maps.png displacement_slices.png; do
     [ -f "$dir/$f" ] && cp "$dir/$f" "$ret/ca_${test}_$f"
   done
@@ -60,7 +60,8 @@ done_step specimen_CA || specimen CA
 if ! done_step profile && [ "$(left)" -gt 150 ]; then
   echo "== loading benchmark with kernel profile"
   (cd bench && timeout 150 python bench_loading.py --device cuda --specimen "$work/CA.h5" --test compression \
-    --test tension --steps 5000 --profile 2>/dev/null > "$ret/bench_loading_profile_cuda.jsonl") && mark profile
+    --test tension --steps 5000 --profile 2>"$work/profile.err" > "$ret/bench_loading_profile_cuda.jsonl") && mark profile
+  tail -c 1000 "$work/profile.err" | grep -v "^Module"
   head -c 1500 "$ret/bench_loading_profile_cuda.jsonl"; echo
   (cd bench && timeout 60 python bench_engine.py --device cuda --bodies 40000 --steps 1000 --profile \
     2>/dev/null > "$ret/bench_engine_profile_cuda.jsonl")

@@ -274,6 +274,25 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
                 rotational = HALF * wp.dot(body_momentum[b], w)
         wp.atomic_add(out, 0, e + rotational)
 
+    def gather_body_motion(
+        index: wp.array(dtype=wp.int32),
+        body_q: wp.array(dtype=wp.vec3d),
+        body_v: wp.array(dtype=wp.vec3d),
+        out_q: wp.array(dtype=wp.vec3d),
+        out_v: wp.array(dtype=wp.vec3d),
+    ):
+        """Copy the positions [m] and velocities [m/s] of the bodies in ``index`` (the kinematic ones) into
+        small arrays, so the host check of prescribed motion reads a few rows instead of every body's.
+
+        A kernel rather than ``wp.indexedarray(...).numpy()``: on CUDA that copy checks the runtime's last
+        error, and after the H100 refuses a conditional graph node (solver) that stale "invalid argument"
+        made it fail.
+        """
+        k = wp.tid()
+        b = index[k]
+        out_q[k] = body_q[b]
+        out_v[k] = body_v[b]
+
     kernels = {}
     for fn in (
         clear_forces,
@@ -284,6 +303,8 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         kinetic_energy,
     ):
         kernels[fn.__name__] = wp.kernel(fn, enable_backward=False, module=module)
+    if kinematic:
+        kernels["gather_body_motion"] = wp.kernel(gather_body_motion, enable_backward=False, module=module)
     if clumps:
         kernels["update_particle_positions"] = wp.kernel(
             update_particle_positions, enable_backward=False, module=module

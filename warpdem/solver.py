@@ -199,11 +199,12 @@ class Solver:
         self._kinematic_bodies = np.flatnonzero(model.body_flags.numpy() & 1)
         # Device indices of the kinematic bodies: the motion check gathers their poses on the device
         # instead of copying every body's to the host at each advance().
-        self._kinematic_index = (
-            wp.array(self._kinematic_bodies.astype(np.int32), dtype=wp.int32, device=self.device)
-            if self._kinematic_bodies.size
-            else None
-        )
+        self._kinematic_index = None
+        if self._kinematic_bodies.size:
+            count = self._kinematic_bodies.size
+            self._kinematic_index = wp.array(self._kinematic_bodies.astype(np.int32), dtype=wp.int32, device=self.device)
+            self._kinematic_q = wp.empty(count, dtype=wp.vec3d, device=self.device)
+            self._kinematic_v = wp.empty(count, dtype=wp.vec3d, device=self.device)
         self._motion_checked_dt = None  # dt at the last prescribed-motion resolution check
 
     def _init_bond_buffers(self) -> None:
@@ -981,11 +982,17 @@ class Solver:
         self._motion_checked_dt = dt
         movers = []  # (label, positions (k, 3) [m], velocities (k, 3) [m/s], builder indices or None)
         if self._kinematic_bodies.size:
+            wp.launch(
+                self.body_kernels.gather_body_motion,
+                self._kinematic_bodies.size,
+                [self._kinematic_index, state.body_q, state.body_v, self._kinematic_q, self._kinematic_v],
+                device=self.device,
+            )
             movers.append(
                 (
                     "kinematic body",
-                    wp.indexedarray(state.body_q, [self._kinematic_index]).numpy(),
-                    wp.indexedarray(state.body_v, [self._kinematic_index]).numpy(),
+                    self._kinematic_q.numpy(),
+                    self._kinematic_v.numpy(),
                     self.model.body_input_index[self._kinematic_bodies],
                 )
             )
