@@ -62,10 +62,20 @@ def common_fields(model, solver, state, device, steps: int, seconds: float) -> d
 
 
 def kernel_profile(solver, state, steps: int) -> dict:
-    """Per-kernel GPU time [us/step] over ``steps`` graph-launched steps (CUDA activity timing)."""
-    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
-    solver.advance(state, steps)
-    results = wp.timing_end()
+    """Per-kernel GPU time [us/step] over ``steps`` steps (CUDA activity timing).
+
+    The steps are launched directly, not as graphs: measured on an H100 (warp 1.19), the activity
+    timing records no kernel inside a replayed graph, so a graph-launched profile lists only the
+    between-block kernels. A kernel's own time does not depend on how it was launched.
+    """
+    graphs = solver.use_graph
+    solver.use_graph = False
+    try:
+        wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+        solver.advance(state, steps)
+        results = wp.timing_end()
+    finally:
+        solver.use_graph = graphs
     totals: dict = {}
     for r in results:
         name = r.name.split("_cuda_kernel")[0].replace("make_", "")

@@ -274,15 +274,16 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
                 rotational = HALF * wp.dot(body_momentum[b], w)
         wp.atomic_add(out, 0, e + rotational)
 
-    def gather_body_motion(
+    def gather_body_rows(
         index: wp.array(dtype=wp.int32),
-        body_q: wp.array(dtype=wp.vec3d),
-        body_v: wp.array(dtype=wp.vec3d),
-        out_q: wp.array(dtype=wp.vec3d),
-        out_v: wp.array(dtype=wp.vec3d),
+        first: wp.array(dtype=wp.vec3d),
+        second: wp.array(dtype=wp.vec3d),
+        out_first: wp.array(dtype=wp.vec3d),
+        out_second: wp.array(dtype=wp.vec3d),
     ):
-        """Copy the positions [m] and velocities [m/s] of the bodies in ``index`` (the kinematic ones) into
-        small arrays, so the host check of prescribed motion reads a few rows instead of every body's.
+        """Copy rows ``index`` of two per-body arrays (e.g. positions [m] and velocities [m/s] of the
+        kinematic bodies, or the platens' positions and forces [N]) into small arrays, so that host
+        checks and measurements read a few rows instead of every body's.
 
         A kernel rather than ``wp.indexedarray(...).numpy()``: on CUDA that copy checks the runtime's last
         error, and after the H100 refuses a conditional graph node (solver) that stale "invalid argument"
@@ -290,8 +291,8 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         """
         k = wp.tid()
         b = index[k]
-        out_q[k] = body_q[b]
-        out_v[k] = body_v[b]
+        out_first[k] = first[b]
+        out_second[k] = second[b]
 
     kernels = {}
     for fn in (
@@ -304,7 +305,7 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
     ):
         kernels[fn.__name__] = wp.kernel(fn, enable_backward=False, module=module)
     if kinematic:
-        kernels["gather_body_motion"] = wp.kernel(gather_body_motion, enable_backward=False, module=module)
+        kernels["gather_body_rows"] = wp.kernel(gather_body_rows, enable_backward=False, module=module)
     if clumps:
         kernels["update_particle_positions"] = wp.kernel(
             update_particle_positions, enable_backward=False, module=module

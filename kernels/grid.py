@@ -33,16 +33,17 @@ def make_grid_kernels(features: Features) -> SimpleNamespace:
     def skin_exceeded(
         particle_x: wp.array(dtype=wp.vec3d),
         particle_x_at_build: wp.array(dtype=wp.vec3d),
-        half_skin: wp.float64,
+        threshold: wp.float64,
         rebuild: wp.array(dtype=wp.int32),
     ):
-        """Ask for a rebuild once any particle has moved more than half the skin since the last one.
+        """Ask for a rebuild once any particle has moved more than ``threshold`` [m] since the last one.
 
-        Two particles approaching each other by at most skin/2 each cannot close a gap larger than the
-        skin, so no contact is missed until this flag fires.
+        With threshold = skin/2, two particles approaching each other by at most skin/2 each cannot
+        close a gap larger than the skin, so no contact is missed until this flag fires; the solver
+        also uses a smaller threshold to rebuild early at block boundaries (Solver._boundary_skin).
         """
         p = wp.tid()
-        if wp.length(particle_x[p] - particle_x_at_build[p]) > half_skin:
+        if wp.length(particle_x[p] - particle_x_at_build[p]) > threshold:
             rebuild[0] = 1
 
     @wp.func(module=module)

@@ -2,9 +2,11 @@
 far the free bodies are from equilibrium. They run once per measurement (every M steps), not per step.
 
 ``platen_slot[body]`` is 0 for the bottom platen, 1 for the top one, -1 for every other body. Each
-platen–specimen contact writes its row: ``key`` (i * particle_count + j, or -1 for no contact), ``z``
-of its contact point [m] and ``end`` (0 bottom, 1 top); pair slots first, then bonds (offset by the pair
-capacity). The host follows contacts by key from one measurement to the next.
+platen–specimen contact appends its row (``count[0]`` is the next free one): ``key``
+(i * particle_count + j), ``z`` of its contact point [m] and ``end`` (0 bottom, 1 top). Appending
+keeps the copy to the host to the few thousand platen contacts instead of one row per candidate pair
+and bond; the row order varies from run to run, and the host sorts by key. The host follows contacts
+by key from one measurement to the next.
 """
 
 import warp as wp
@@ -18,15 +20,16 @@ from .geometry import failed_bond_overlap, pair_geometry
 def _platen_contact_row(
     i: int,
     j: int,
-    row: int,
     particles: ParticleArrays,
     platen_slot: wp.array(dtype=wp.int32),
+    count: wp.array(dtype=wp.int32),
     key: wp.array(dtype=wp.int64),
     z: wp.array(dtype=wp.float64),
     end: wp.array(dtype=wp.int32),
 ):
-    """Write the row of pair (i, j) if exactly one side is a platen pebble, with the contact point of
-    :func:`pair_geometry` (as for crack events, MODEL.md §3)."""
+    """Append the row of pair (i, j) if exactly one side is a platen pebble, with the contact point of
+    :func:`pair_geometry` (as for crack events, MODEL.md §3). The buffers hold one row per candidate pair
+    and bond, so they cannot overflow."""
     si = platen_slot[particles.body[i]]
     sj = platen_slot[particles.body[j]]
     if (si >= 0) == (sj >= 0):
@@ -35,9 +38,11 @@ def _platen_contact_row(
     slot = si
     if slot < 0:
         slot = sj
-    key[row] = wp.int64(i) * wp.int64(particles.x.shape[0]) + wp.int64(j)
-    z[row] = point[2]
-    end[row] = slot
+    row = wp.atomic_add(count, 0, 1)
+    if row < key.shape[0]:
+        key[row] = wp.int64(i) * wp.int64(particles.x.shape[0]) + wp.int64(j)
+        z[row] = point[2]
+        end[row] = slot
 
 
 @wp.kernel
@@ -45,13 +50,13 @@ def platen_pair_contacts(
     pairs: PairArrays,
     particles: ParticleArrays,
     platen_slot: wp.array(dtype=wp.int32),
+    count: wp.array(dtype=wp.int32),
     key: wp.array(dtype=wp.int64),
     z: wp.array(dtype=wp.float64),
     end: wp.array(dtype=wp.int32),
 ):
-    """Touching (overlapping) unbonded candidate pairs between a platen and the specimen (row = slot)."""
+    """Touching (overlapping) unbonded candidate pairs between a platen and the specimen."""
     t = wp.tid()
-    key[t] = wp.int64(-1)
     if t >= pairs.offsets[pairs.particle_count]:
         return
     if pairs.bond.shape[0] > 1:
@@ -61,7 +66,7 @@ def platen_pair_contacts(
     j = pairs.j[t]
     overlap, n, point = pair_geometry(particles, i, j)
     if overlap > wp.float64(0.0):
-        _platen_contact_row(i, j, t, particles, platen_slot, key, z, end)
+        _platen_contact_row(i, j, particles, platen_slot, count, key, z, end)
 
 
 @wp.kernel
@@ -69,7 +74,7 @@ def platen_bond_contacts(
     bonds: BondArrays,
     particles: ParticleArrays,
     platen_slot: wp.array(dtype=wp.int32),
-    row_offset: int,
+    count: wp.array(dtype=wp.int32),
     key: wp.array(dtype=wp.int64),
     z: wp.array(dtype=wp.float64),
     end: wp.array(dtype=wp.int32),
@@ -78,7 +83,6 @@ def platen_bond_contacts(
     failed ones while their contact pushes (compression tests install the platen contacts as failed
     bonds, which push beyond their installed overlap; see BondModel.broken_contact_reference)."""
     b = wp.tid()
-    key[row_offset + b] = wp.int64(-1)
     i = bonds.i[b]
     j = bonds.j[b]
     if bonds.status[b] != BOND_INTACT:
@@ -87,7 +91,7 @@ def platen_bond_contacts(
         overlap, n, point = pair_geometry(particles, i, j)
         if failed_bond_overlap(overlap, bonds.overlap0[b], bonds.contact_offset_weight) < wp.float64(-1.0e-9):
             return
-    _platen_contact_row(i, j, row_offset + b, particles, platen_slot, key, z, end)
+    _platen_contact_row(i, j, particles, platen_slot, count, key, z, end)
 
 
 @wp.kernel

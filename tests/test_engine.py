@@ -263,6 +263,31 @@ def test_host_decided_rebuilds_match_the_conditional_graph(device):
         np.testing.assert_array_equal(a, b)
 
 
+def test_host_decided_rebuilds_happen_at_block_boundaries_instead_of_replaying_blocks(device):
+    """In host-decided mode a particle passing half the skin inside a graph block makes the block run
+    again with direct launches. Rebuilding at a block boundary once a particle has moved a quarter of
+    the skin avoids that whenever a block moves particles by less than a quarter skin. Here spheres
+    drift at up to 0.81 m/s: 2e-5 m per 25-step block against a 1e-4 m skin, so with the boundary rule
+    no block is replayed; with the exact rule alone (half the skin) one block in two or three is."""
+    replays = {}
+    for rule in ("boundary", "exact only"):
+        builder = ModelBuilder()
+        m = builder.add_material(MAT)
+        for k in range(8):
+            builder.add_sphere((4 * R * k, 0, 0), R, m, velocity=(0.4, 0.1 * k, 0))
+        model = builder.finalize(device)
+        state = model.state()
+        solver = Solver(model, skin=1e-4, dt=1e-6, steps_per_block=25)
+        solver.rebuild_in_graph = False
+        if rule == "exact only":
+            solver._boundary_skin = lambda s=solver: 0.5 * s.skin
+        solver.advance(state, 500)
+        assert solver.stats["blocks"] == 20 and solver.rebuild_count >= 8  # 2e-4 m of travel
+        replays[rule] = solver.stats["replayed_blocks"]
+        np.testing.assert_allclose(np.sort(state.body_q.numpy()[:, 0]), 4 * R * np.arange(8) + 0.4 * 5e-4, atol=1e-12)
+    assert replays["boundary"] == 0 and replays["exact only"] >= 5
+
+
 def test_a_graph_refused_at_launch_falls_back_to_host_decided_rebuilds(device, monkeypatch):
     """On an H100 the conditional-rebuild graph captured but failed to instantiate ("invalid argument").
     The block must be redone with host-decided rebuilds, nothing lost, and later solvers on the device

@@ -223,6 +223,9 @@ def test_an_interrupted_run_resumes_to_the_same_results(specimen_file, device, t
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
     np.testing.assert_array_equal(ca["bond"], cb["bond"])
     np.testing.assert_array_equal(whole.state.body_q.numpy(), resumed.state.body_q.numpy())
+    # The solver counters carry over the resume: the same blocks and rebuilds as the uninterrupted run.
+    for counter in ("blocks", "rebuilds"):
+        assert resumed.progress["timing"][counter] == whole.progress["timing"][counter], counter
 
 
 def test_cli_run_and_report_write_every_output(specimen_file, device, tmp_path):
@@ -240,6 +243,9 @@ def test_cli_run_and_report_write_every_output(specimen_file, device, tmp_path):
     assert summary["test"] == "compression" and summary["steps"] == 3000
     assert summary["stop_reason"] == "max_steps 3000"
     assert summary["peak_stress_mpa"] > 0
+    timing = summary["timing"]  # where the wall time went: phases add up to at most the wall time
+    assert timing["blocks"] == 3000 // 100 and timing["advance_seconds"] > 0 and timing["measure_seconds"] > 0
+    assert timing["advance_seconds"] + timing["measure_seconds"] <= summary["wall_seconds"]
     for name in ("stress_strain.png", "cracks_vs_strain.png", "crack_maps.png", "displacement_slices.png"):
         assert (out / name).stat().st_size > 10_000
     with pytest.raises(SystemExit, match="exists"):

@@ -206,6 +206,10 @@ class Solver:
             self._kinematic_q = wp.empty(count, dtype=wp.vec3d, device=self.device)
             self._kinematic_v = wp.empty(count, dtype=wp.vec3d, device=self.device)
         self._motion_checked_dt = None  # dt at the last prescribed-motion resolution check
+        #: Where the time goes (reported by the loading runs): blocks advanced, blocks run a second time
+        #: with direct launches because a particle left its skin inside a graph block (host-decided
+        #: rebuild mode), and graph captures (a new buffer layout or block length).
+        self.stats = {"blocks": 0, "replayed_blocks": 0, "graph_captures": 0}
 
     def _init_bond_buffers(self) -> None:
         """Bond kernels, the crack-event buffer and (deterministic mode) per-bond results."""
@@ -253,12 +257,7 @@ class Solver:
         # Whether the next step must rebuild: normally raised by the last integration, recomputed here so
         # that a state loaded from a checkpoint continues exactly as the uninterrupted run would.
         self.rebuild_flag.zero_()
-        wp.launch(
-            self.grid_kernels.skin_exceeded,
-            self.model.particle_count,
-            [state.particle_x, state.particle_x_at_build, 0.5 * self.skin, self.rebuild_flag],
-            device=self.device,
-        )
+        self._flag_boundary_rebuild(state)
         if self.options.dt is not None:
             state.dt.fill_(self.options.dt)
         elif float(state.dt.numpy()[0]) <= 0.0:
@@ -352,10 +351,8 @@ class Solver:
 
     # -- blocks ---------------------------------------------------------------------------------------
     def _run_block(self, state: State, n: int, estimate: bool) -> None:
-        if self._snapshot is None or self._snapshot.pair_capacity != state.pair_capacity:
-            self._snapshot = state.clone()
-        else:
-            self._snapshot.assign(state)
+        self.stats["blocks"] += 1
+        self._take_snapshot(state)
         while True:
             self.overflow_flag.zero_()
             if self.features.bonds:
@@ -364,6 +361,7 @@ class Solver:
                 key = (self._bind(state).key, n, estimate)
                 graph = self._graphs.get(key)
                 if graph is None:
+                    self.stats["graph_captures"] += 1
                     graph = self._capture_block(state, n, estimate)
                     if graph is not None:
                         self._graphs = {k: g for k, g in self._graphs.items() if k[0] == key[0]}
@@ -420,17 +418,47 @@ class Solver:
                 if not self._grow_if_overflowed(state):
                     break
                 grew = True
-            self._snapshot = state.clone()
+            self._take_snapshot(state)
             if grew:  # the captured graph points at the old buffers: run this block directly
                 self._block(state, n, estimate)
                 return
         wp.capture_launch(graph)
         if int(self.rebuild_flag.numpy()[0]):
+            self.stats["replayed_blocks"] += 1
             self._restore(state)
             self.overflow_flag.zero_()
             if self.features.bonds:
                 self._crack_events.reset()
             self._block(state, n, estimate)
+        else:
+            self._flag_boundary_rebuild(state)
+
+    def _boundary_skin(self) -> float:
+        """Displacement [m] since the last rebuild above which the rebuild is done at the next block
+        boundary: a quarter of the skin when blocks run as graphs, half of it otherwise.
+
+        Why a quarter: where the device refuses the rebuild as a conditional graph node (the H100), the
+        host decides between blocks, and a particle that passes half the skin inside a block makes the
+        whole block run again with direct launches (several times the cost of the graph launch).
+        Rebuilding at a block boundary once a particle has used half its margin leaves the other half
+        for the next block. Measured on the CPU after the peak of a CA compression test (× 10): 3 of 30
+        blocks were run twice without it. The rule depends only on whether graphs are used (not on
+        whether the device has refused the conditional node yet), so a run resumed in a new process
+        rebuilds at the same steps as the uninterrupted one. Moving walls are not included: they only
+        take the exact path.
+        """
+        return 0.25 * self.skin if self.use_graph else 0.5 * self.skin
+
+    def _flag_boundary_rebuild(self, state: State) -> None:
+        """Raise the rebuild flag if a particle moved more than :meth:`_boundary_skin` since the last
+        rebuild (the same rule after every block and in :meth:`prepare`, so a resumed run rebuilds at
+        the same steps as an uninterrupted one)."""
+        wp.launch(
+            self.grid_kernels.skin_exceeded,
+            self.model.particle_count,
+            [state.particle_x, state.particle_x_at_build, self._boundary_skin(), self.rebuild_flag],
+            device=self.device,
+        )
 
     def _capture_block(self, state: State, n: int, estimate: bool):
         """Capture a block as a graph, with the neighbour rebuild as a conditional node; if the device
@@ -528,6 +556,13 @@ class Solver:
         c = counts.numpy()
         return {"intact": int(c[0]), "residual": int(c[1]), "broken": int(c[2])}
 
+    def _take_snapshot(self, state: State) -> None:
+        """Keep a copy of ``state`` at the start of a block (to redo the block), reusing the buffers."""
+        if self._snapshot is None or self._snapshot.pair_capacity != state.pair_capacity:
+            self._snapshot = state.clone()
+        else:
+            self._snapshot.assign(state)
+
     def _restore(self, state: State) -> None:
         """Put back the block's starting state into the (regrown) buffers and rebuild its pair list."""
         snap = self._snapshot
@@ -544,7 +579,7 @@ class Solver:
             else ("pair_i", "pair_j", "pair_shear")
         ):
             wp.copy(getattr(state, name), getattr(snap, name), count=count)
-        self._snapshot = state.clone()
+        self._take_snapshot(state)
 
     def _block(self, state: State, n: int, estimate: bool) -> None:
         if estimate:
@@ -983,7 +1018,7 @@ class Solver:
         movers = []  # (label, positions (k, 3) [m], velocities (k, 3) [m/s], builder indices or None)
         if self._kinematic_bodies.size:
             wp.launch(
-                self.body_kernels.gather_body_motion,
+                self.body_kernels.gather_body_rows,
                 self._kinematic_bodies.size,
                 [self._kinematic_index, state.body_q, state.body_v, self._kinematic_q, self._kinematic_v],
                 device=self.device,

@@ -276,6 +276,10 @@ class PlatenGauge:
         self.platen_slot = wp.array(slot, dtype=wp.int32, device=dev)
         self.unbalanced = wp.zeros(2, dtype=wp.float64, device=dev)
         self._rows = None
+        self._row_count = wp.zeros(1, dtype=wp.int32, device=dev)
+        self._platen_index = wp.array([bottom, top], dtype=wp.int32, device=dev)
+        self._platen_q = wp.zeros(2, dtype=wp.vec3d, device=dev)
+        self._platen_force = wp.zeros(2, dtype=wp.vec3d, device=dev)
         offsets = model.particle_offset.numpy()
         radius = model.particle_radius.numpy()
         body = model.particle_body.numpy()
@@ -316,11 +320,12 @@ class PlatenGauge:
                 wp.zeros(count, dtype=wp.int32, device=dev),
             )
         key, z, end = self._rows
+        self._row_count.zero_()
         bound = solver._bind(state)
         wp.launch(
             platen_pair_contacts,
             capacity,
-            [bound.pairs, bound.particles, self.platen_slot, key, z, end],
+            [bound.pairs, bound.particles, self.platen_slot, self._row_count, key, z, end],
             device=dev,
         )
         if self.model.bonds is not None:
@@ -328,13 +333,14 @@ class PlatenGauge:
             wp.launch(
                 platen_bond_contacts,
                 self.model.bonds.count,
-                [bonds, bound.particles, self.platen_slot, capacity, key, z, end],
+                [bonds, bound.particles, self.platen_slot, self._row_count, key, z, end],
                 device=dev,
             )
-        key_h, z_h, end_h = key.numpy(), z.numpy(), end.numpy()
+        rows = int(self._row_count.numpy()[0])
+        key_h, z_h, end_h = key[:rows].numpy(), z[:rows].numpy(), end[:rows].numpy()
         out = []
         for k in (0, 1):
-            sel = (key_h >= 0) & (end_h == k)
+            sel = end_h == k
             # A pair is reported once (bonded pairs by the bond kernel); unique keys guard the matching.
             keys, first = np.unique(key_h[sel], return_index=True)
             out.append((keys, z_h[sel][first]))
@@ -343,8 +349,15 @@ class PlatenGauge:
     def measure(self, solver, state: State) -> dict:
         """One row of the measurement series (floats; see the module docstring)."""
         contacts = self._contacts(solver, state)
-        q = state.body_q.numpy()
-        faces = (q[self.bottom][2] + self.face_offset[0], q[self.top][2] + self.face_offset[1])
+        # The two platens' rows only (positions and force sums), not every body's.
+        wp.launch(
+            solver.body_kernels.gather_body_rows,
+            2,
+            [self._platen_index, state.body_q, state.body_force, self._platen_q, self._platen_force],
+            device=self.model.device,
+        )
+        q, force = self._platen_q.numpy(), self._platen_force.numpy()
+        faces = (q[0][2] + self.face_offset[0], q[1][2] + self.face_offset[1])
         height_platen = float(faces[1] - faces[0])
         if self.h0 is None:
             self.h0, self.h0_platen = height_platen, height_platen
@@ -357,8 +370,7 @@ class PlatenGauge:
             self.previous[k] = contacts[k]
         height = self.h0 + self.end_shift[1] - self.end_shift[0]
         sign = 1.0 if self.test == "tension" else -1.0
-        force = state.body_force.numpy()
-        f_bottom, f_top = float(force[self.bottom][2]), float(force[self.top][2])
+        f_bottom, f_top = float(force[0][2]), float(force[1][2])
         # Tension: the specimen pulls the top platen down (F_top < 0) and the bottom one up.
         stress_top, stress_bottom = -sign * f_top / self.area, sign * f_bottom / self.area
         self.unbalanced.zero_()

@@ -82,6 +82,8 @@ def summarise(results: dict) -> dict:
         "scale": results["meta"].get("scale"),
         "seed": results["meta"].get("seed"),
         "warpdem_version": results["warpdem_version"],
+        # where the wall time went (LoadingRun._add_time): seconds by phase, solver counters
+        "timing": progress.get("timing", {}),
     }
     return summary
 
@@ -128,6 +130,13 @@ def text_summary(summary: dict) -> str:
         f"  cracks            {summary['cracks_total']} (tensile {summary['cracks_tensile']}, shear "
         f"{summary['cracks_shear']}, compressive {summary['cracks_compressive']})",
     ]
+    t = summary.get("timing") or {}
+    if "advance_seconds" in t:
+        lines.append(
+            f"  wall time         steps {t['advance_seconds']:.1f} s, measurements {t['measure_seconds']:.1f} s, "
+            f"checkpoints {t.get('checkpoint_seconds', 0.0):.1f} s; {t.get('rebuilds', 0)} rebuilds, "
+            f"{t.get('replayed_blocks', 0)} of {t.get('blocks', 0)} blocks run twice"
+        )
     e = summary.get("experiment")
     if e:
         lines.append(

@@ -128,6 +128,10 @@ class LoadingRun:
         bar.update(int(self.state.step) - self.progress["start_step"])
         previous_handler = signal.signal(signal.SIGINT, self._on_interrupt)
         t_wall, t_saved = time.perf_counter(), time.perf_counter()
+        # Solver counters of the processes before a resume (this process's solver starts from zero).
+        self._counter_base = {
+            k: v for k, v in self.progress.get("timing", {}).items() if not k.endswith("_seconds")
+        }
         wall_before = self.progress["wall_seconds"]
         try:
             while True:
@@ -138,19 +142,26 @@ class LoadingRun:
                 if self._interrupted:
                     self.progress.update(status="interrupted", stop_reason="interrupted (Ctrl-C)")
                     break
+                t0 = time.perf_counter()
                 try:
                     self.solver.advance(self.state, opts.measure_every)
                 except SimulationError as exc:
                     self.progress.update(status="unstable", stop_reason=str(exc))
                     break
+                t1 = time.perf_counter()
                 row = self._measure()
+                self._add_time("advance", t1 - t0)
+                self._add_time("measure", time.perf_counter() - t1)
+                self._update_counters()
                 bar.total = max(bar.n + opts.measure_every, self._estimated_steps())
                 bar.update(opts.measure_every)
                 stress_mpa, cracks = row["stress"] / 1e6, int(row["cracks_total"])
                 bar.set_postfix_str(f"ε {row['strain']:.3e}  σ {stress_mpa:.2f} MPa  cracks {cracks}")
                 self.progress["wall_seconds"] = wall_before + time.perf_counter() - t_wall
                 if time.perf_counter() - t_saved > self.checkpoint_seconds:
+                    t_write = time.perf_counter()
                     self.write()
+                    self._add_time("checkpoint", time.perf_counter() - t_write)
                     t_saved = time.perf_counter()
         except BaseException:
             # An exception in the middle of a block (a second Ctrl-C, an error): the state is not at a
@@ -165,6 +176,21 @@ class LoadingRun:
             self._append_frame(self.series["strain"][-1])  # the state the run stopped at
         self.write()
         return self.progress
+
+    def _add_time(self, phase: str, seconds: float) -> None:
+        """Accumulate wall time [s] by phase in ``progress["timing"]``, which summary.json reports:
+        advance = the solver's steps, measure = gauge, crack drain and frames, checkpoint = the periodic
+        results.h5 writes."""
+        timing = self.progress.setdefault("timing", {})
+        timing[f"{phase}_seconds"] = timing.get(f"{phase}_seconds", 0.0) + seconds
+
+    def _update_counters(self) -> None:
+        """The solver's counters (blocks, replayed blocks, graph captures, rebuilds) into
+        ``progress["timing"]``, on top of what the processes before a resume counted."""
+        timing = self.progress.setdefault("timing", {})
+        counters = dict(self.solver.stats, rebuilds=self.solver.rebuild_count)
+        for name, value in counters.items():
+            timing[name] = self._counter_base.get(name, 0) + int(value)
 
     def _on_interrupt(self, signum, frame):
         if self._interrupted:
