@@ -4,8 +4,9 @@
 # Each call runs the next unfinished steps until DEADLINE seconds (default 560) have passed; a loading
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it.
 # Everything that comes back is packed into one tarball, $OUT/gpu5_<n>.tar.gz (the upload returns at most 8 files).
-#   steps: CA specimen (timed) -> kernel profile of both loading tests -> CA compression at the paper's
-#          rate -> CA tension at the paper's rate -> CB specimen -> CUDA loading tests -> 1M-particle cube
+#   steps (STEPS, in order): CA specimen (timed) -> kernel profile of both loading tests -> CA tension at
+#          the paper's rate -> CB specimen -> CUDA loading tests -> 1M-particle cube -> CA compression
+#          (made in the fifth session: 24.29 MPa, 438.8 s; rerun it to see the timing breakdown)
 # Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session5.sh "$OUT"
 set -u
 out=${1:-out/gpu5}
@@ -56,31 +57,37 @@ loading() {  # $1 = test; stops gracefully before the deadline, resumes on the n
   [ "$rc" = 0 ] && mark "$test"
 }
 
-done_step specimen_CA || specimen CA
-if ! done_step profile && [ "$(left)" -gt 150 ]; then
-  echo "== loading benchmark with kernel profile"
-  (cd bench && timeout 150 python bench_loading.py --device cuda --specimen "$work/CA.h5" --test compression \
-    --test tension --steps 5000 --profile 2>"$work/profile.err" > "$ret/bench_loading_profile_cuda.jsonl") && mark profile
-  tail -c 1000 "$work/profile.err" | grep -v "^Module"
-  head -c 1500 "$ret/bench_loading_profile_cuda.jsonl"; echo
-  (cd bench && timeout 60 python bench_engine.py --device cuda --bodies 40000 --steps 1000 --profile \
-    2>/dev/null > "$ret/bench_engine_profile_cuda.jsonl")
-fi
-for test in compression tension; do
-  done_step $test || loading $test || { pack; exit 0; }
+# STEPS: the queue in order (default: what the fifth session left; compression ran there).
+for step in ${STEPS:-specimen_CA profile tension specimen_CB pytest large compression}; do
+  done_step $step && continue
+  case $step in
+    specimen_CA|specimen_CB) [ "$(left)" -gt 120 ] && specimen ${step#specimen_} ;;
+    profile)
+      [ "$(left)" -gt 150 ] || continue
+      echo "== loading benchmark with kernel profile (direct launches for the profile)"
+      (cd bench && timeout 150 python bench_loading.py --device cuda --specimen "$work/CA.h5" --test compression \
+        --test tension --steps 5000 --profile 2>"$work/profile.err" > "$ret/bench_loading_profile_cuda.jsonl") && mark profile
+      tail -c 1000 "$work/profile.err" | grep -v "^Module"
+      grep '^{' "$ret/bench_loading_profile_cuda.jsonl" | head -c 3000; echo
+      (cd bench && timeout 60 python bench_engine.py --device cuda --bodies 40000 --steps 1000 --profile \
+        2>"$work/engine.err" > "$ret/bench_engine_profile_cuda.jsonl") || tail -c 1500 "$work/engine.err"
+      ;;
+    compression|tension) loading $step || { pack; exit 0; } ;;
+    pytest)
+      [ "$(left)" -gt 220 ] || continue
+      echo "== pytest on cuda (loading, checkpoints)"
+      WARPDEM_TEST_DEVICE=cuda timeout 200 python -m pytest -q tests/test_loading.py tests/test_checkpoint.py \
+        -p no:cacheprovider > "$ret/pytest_cuda.txt" 2>&1 && mark pytest
+      tail -5 "$ret/pytest_cuda.txt"
+      ;;
+    large)
+      [ "$(left)" -gt 330 ] || continue
+      echo "== specimen cube ${SIDE:-252} mm"
+      timeout $(( $(left) - 20 )) python bench/specimen_large.py --side-mm ${SIDE:-252} --device cuda \
+        > "$ret/specimen_large_cuda.jsonl" 2> "$work/large_err.txt" && mark large
+      tail -c 2000 "$work/large_err.txt" | tr '\r' '\n' | tail -6
+      cat "$ret/specimen_large_cuda.jsonl"
+      ;;
+  esac
 done
-if ! done_step specimen_CB && [ "$(left)" -gt 120 ]; then specimen CB; fi
-if ! done_step pytest && [ "$(left)" -gt 220 ]; then
-  echo "== pytest on cuda (loading, checkpoints)"
-  WARPDEM_TEST_DEVICE=cuda timeout 200 python -m pytest -q tests/test_loading.py tests/test_checkpoint.py \
-    -p no:cacheprovider > "$ret/pytest_cuda.txt" 2>&1 && mark pytest
-  tail -5 "$ret/pytest_cuda.txt"
-fi
-if ! done_step large && [ "$(left)" -gt 330 ]; then
-  echo "== specimen cube ${SIDE:-252} mm"
-  timeout $(( $(left) - 20 )) python bench/specimen_large.py --side-mm ${SIDE:-252} --device cuda \
-    > "$ret/specimen_large_cuda.jsonl" 2> "$work/large_err.txt" && mark large
-  tail -c 2000 "$work/large_err.txt" | tr '\r' '\n' | tail -6
-  cat "$ret/specimen_large_cuda.jsonl"
-fi
 pack
