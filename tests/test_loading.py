@@ -381,6 +381,8 @@ def test_a_killed_run_resumes_to_the_same_results(specimen_file, device, tmp_pat
             ["run", "tension", "--specimen", "a.h5", "--bond-radius-multiplier", "1", "--out", "X"],
             "--preset only",
         ),
+        (["run", "tension", "--preset", "CA", "--fast", "--rate-factor", "4", "--out", "X"], "either --fast"),
+        (["run", "tension", "--out", "X", "--resume", "--fast"], "--fast applies to a new run"),
     ],
 )
 def test_cli_run_rejects_bad_input_with_a_named_message(args, words, tmp_path, monkeypatch):
@@ -389,6 +391,23 @@ def test_cli_run_rejects_bad_input_with_a_named_message(args, words, tmp_path, m
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit, match=words):
         main([*args, "--device", "cpu"])
+
+
+def test_cli_fast_runs_at_the_fast_setting(specimen_file, device, tmp_path):
+    """`--fast` is the recommended fast setting (FAST_SETTING): the platen speed it sets is the one the
+    run used and the summary says so."""
+    from warpdem.cli import main
+    from warpdem.loading import FAST_SETTING
+    from warpdem.loading.protocol import DEFAULT_PLATEN_SPEED
+
+    out = tmp_path / "fast"
+    args = ["run", "compression", "--specimen", str(specimen_file), "--fast", "--device", device,
+            "--out", str(out), "--max-steps", "200"]  # fmt: skip
+    assert main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fast"] is True and summary["rate_factor"] == FAST_SETTING["rate_factor"] > 1.0
+    expected_speed = FAST_SETTING["rate_factor"] * DEFAULT_PLATEN_SPEED["compression"]
+    assert summary["platen_speed_m_per_s"] == pytest.approx(expected_speed, rel=1e-12)
 
 
 def _check_results_schema(out):

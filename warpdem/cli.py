@@ -170,10 +170,12 @@ def cmd_run(args) -> int:
     wp = _init_warp()
     device = _check_device(wp, args.device)
     out = Path(args.out)
-    from warpdem.loading import LoadingOptions, LoadingRun
+    from warpdem.loading import FAST_SETTING, LoadingOptions, LoadingRun
     from warpdem.loading.report import text_summary, write_report
     from warpdem.solver import SolverOptions
 
+    if args.resume and args.fast:
+        raise SystemExit("warpdem run: --fast applies to a new run; --resume continues with the run's own settings")
     if args.resume:
         try:
             run = LoadingRun.resume(out, device=device, checkpoint_seconds=60.0 * args.checkpoint_minutes)
@@ -194,6 +196,13 @@ def cmd_run(args) -> int:
             )
         if args.specimen is not None and not Path(args.specimen).exists():
             raise SystemExit(f"warpdem run: --specimen {args.specimen!r} does not exist")
+        if args.fast:
+            if args.rate_factor is not None or args.mass_scale != 1.0:
+                raise SystemExit(
+                    "warpdem run: --fast sets the platen speed itself (x "
+                    f"{FAST_SETTING['rate_factor']:g}); give either --fast or --rate-factor / --mass-scale"
+                )
+            args.rate_factor = FAST_SETTING["rate_factor"]
         reduced = not device.startswith("cuda") and args.scale is None and args.rate_factor is None
         if reduced and args.preset is not None:
             args.scale, args.rate_factor = CPU_REDUCED_SCALE, CPU_REDUCED_RATE
@@ -215,7 +224,8 @@ def cmd_run(args) -> int:
             raise SystemExit(
                 f"warpdem run: {out / 'results.h5'} exists; use --resume to continue it or --overwrite"
             )
-        meta = {"device_name": _device_name(wp, device), "scale": args.scale, "seed": args.seed}
+        meta = {"device_name": _device_name(wp, device), "scale": args.scale, "seed": args.seed,
+                "fast": bool(args.fast)}  # fmt: skip
         if args.specimen is not None:
             from warpdem.record import checkpoint_info, load_checkpoint
 
@@ -355,6 +365,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         help=f"platen speed factor (default 1; {CPU_REDUCED_RATE:g} on a CPU with --preset)",
+    )
+    p.add_argument(
+        "--fast",
+        action="store_true",
+        help="the recommended fast setting: platen speed x 2 (peak stress within about 2 %% of the paper "
+        "rate's; docs/accuracy-vs-cost.md)",
     )
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
     p.add_argument("--deterministic", action="store_true", help="fixed-order sums (bit-reproducible)")

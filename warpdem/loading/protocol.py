@@ -42,6 +42,16 @@ DEFAULT_PLATEN_SPEED = {"tension": 2.5e-4, "compression": 2.5e-3}
 #: Strain caps that stop a run whose peak never shows (well beyond the paper's 3 x peak strain).
 DEFAULT_MAX_STRAIN = {"tension": 5.0e-3, "compression": 2.0e-2}
 
+#: The fast setting (``warpdem run --fast``, ``LoadingOptions(**FAST_SETTING)``): platen speed x 2.
+#: Provisional, chosen from the measured rate dependence of the full CA compression test with the
+#: calibrated bonds (docs/accuracy-vs-cost.md): peak 24.29 MPa at x 1 (H100), 25.78 at x 10 and 26.66
+#: at x 40 (CPU). The error grows like 6.1 % per decade of rate (it fits all three points); at x 2 that
+#: is +1.8 %, and +0.7 % if it grows linearly between x 1 and x 10 instead: within the 2 % of the speed
+#: issue either way. Density scaling by M costs the same as a rate factor sqrt(M) (both set how fast
+#: the load comes against the specimen's wave transit time) and is not used on top. The H100 sweep of
+#: bench/accuracy_sweep.py is to confirm or replace this value, and to check tension.
+FAST_SETTING = {"rate_factor": 2.0}
+
 
 @dataclasses.dataclass(frozen=True)
 class LoadingOptions:

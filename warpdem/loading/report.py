@@ -76,6 +76,7 @@ def summarise(results: dict) -> dict:
             "wall": int(last.get("cracks_wall", 0)),
         },
         "rate_factor": results["options"]["rate_factor"],
+        "fast": bool(results["meta"].get("fast", False)),
         "platen_speed_m_per_s": results["meta"].get("platen_speed"),
         "area_m2": results["specimen"]["area_m2"],
         "strain_at_states": {name: s for name, (s, _) in states.items()},
