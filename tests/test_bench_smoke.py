@@ -69,3 +69,29 @@ def test_loading_bench_and_accuracy_sweep_smoke(tmp_path):
     assert all(r["status"] == "finished" for r in runs)
     _run("accuracy_sweep.py", "--plot", str(tmp_path / "pareto.png"), "--jsonl", str(jsonl))
     assert (tmp_path / "pareto.png").stat().st_size > 10_000
+
+
+def test_scaling_plot_reads_bench_lines_and_draws(tmp_path):
+    """bench/plot_scaling.py groups cases by scene and device, sorted by size, skips the banner and the
+    deterministic cases, and writes the log-log figure."""
+    sys.path.insert(0, str(BENCH))
+    try:
+        import plot_scaling
+    finally:
+        sys.path.remove(str(BENCH))
+    lines = tmp_path / "cases.jsonl"
+    cases = [
+        {"bench": "engine-granular", "device": "cpu", "particles": 4000, "us_per_step": 400.0},
+        {"bench": "engine-granular", "device": "cpu", "particles": 1000, "us_per_step": 100.0},
+        {"bench": "engine-granular", "device": "cpu", "particles": 2000, "us_per_step": 9.0, "deterministic": True},
+        {"bench": "bonds-block-tension", "device": "GPU X", "particles": 1000, "us_per_step": 50.0},
+    ]
+    lines.write_text("Warp 1.19.0 initialized:\n" + "".join(json.dumps(c) + "\n" for c in cases))
+    series = plot_scaling.read_cases([str(lines)])
+    assert series == {
+        ("engine-granular", "cpu"): [(1000, 100.0), (4000, 400.0)],
+        ("bonds-block-tension", "GPU X"): [(1000, 50.0)],
+    }
+    out = tmp_path / "scaling.png"
+    plot_scaling.plot(series, str(out))
+    assert out.stat().st_size > 10_000
