@@ -1,8 +1,8 @@
 """How the cost per step grows with particle count: a log-log plot of µs/step against particles, one
 line per scene and device, from the benchmarks' JSON lines (issue 6: docs/performance.md).
 
-    python bench/plot_scaling.py docs/results/bench_cpu_scaling.jsonl docs/results/bench_engine_cuda.jsonl \
-        docs/results/bench_bonds_cuda.jsonl docs/results/bench_loading_cuda.jsonl --out docs/figures/scaling.png
+    cd docs/results && python ../../bench/plot_scaling.py bench_cpu_scaling.jsonl bench_engine_cuda.jsonl \
+        bench_bonds_cuda.jsonl bench_loading_cuda.jsonl --out ../figures/scaling.png
 
 Lines that are not JSON (Warp's start-up banner) are skipped; deterministic-mode cases are left out so
 that each line compares like with like. A dotted line of slope 1 (cost proportional to particles)

@@ -83,7 +83,13 @@ def test_scaling_plot_reads_bench_lines_and_draws(tmp_path):
     cases = [
         {"bench": "engine-granular", "device": "cpu", "particles": 4000, "us_per_step": 400.0},
         {"bench": "engine-granular", "device": "cpu", "particles": 1000, "us_per_step": 100.0},
-        {"bench": "engine-granular", "device": "cpu", "particles": 2000, "us_per_step": 9.0, "deterministic": True},
+        {
+            "bench": "engine-granular",
+            "device": "cpu",
+            "particles": 2000,
+            "us_per_step": 9.0,
+            "deterministic": True,
+        },
         {"bench": "bonds-block-tension", "device": "GPU X", "particles": 1000, "us_per_step": 50.0},
     ]
     lines.write_text("Warp 1.19.0 initialized:\n" + "".join(json.dumps(c) + "\n" for c in cases))

@@ -284,7 +284,9 @@ def test_host_decided_rebuilds_happen_at_block_boundaries_instead_of_replaying_b
         solver.advance(state, 500)
         assert solver.stats["blocks"] == 20 and solver.rebuild_count >= 8  # 2e-4 m of travel
         replays[rule] = solver.stats["replayed_blocks"]
-        np.testing.assert_allclose(np.sort(state.body_q.numpy()[:, 0]), 4 * R * np.arange(8) + 0.4 * 5e-4, atol=1e-12)
+        np.testing.assert_allclose(
+            np.sort(state.body_q.numpy()[:, 0]), 4 * R * np.arange(8) + 0.4 * 5e-4, atol=1e-12
+        )
     assert replays["boundary"] == 0 and replays["exact only"] >= 5
 
 

@@ -97,6 +97,36 @@ def _load(path, device):
     return model, state
 
 
+def test_radial_displacement_ignores_a_sideways_drift_of_the_specimen():
+    """Compression maps show u_r: a uniform lateral expansion u = e (x, y) gives u_r = e r, also when the
+    whole specimen drifts sideways as well (the drift is removed, not shown as one-sided bulging)."""
+    from warpdem.loading.report import displacement_component
+
+    rng = np.random.default_rng(3)
+    angle, radius = rng.uniform(0, 2 * np.pi, 400), np.sqrt(rng.uniform(0, 1, 400)) * 0.036
+    x0 = np.column_stack([radius * np.cos(angle), radius * np.sin(angle), rng.uniform(0, 0.15, 400)])
+    x0 = np.vstack([x0, [[0.05, 0.05, 0.0]]])  # a platen pebble far off: not part of the specimen's mean
+    phase = np.full(len(x0), int(Phase.MORTAR))
+    phase[-1] = int(Phase.PLATEN)
+    x0[:400, :2] -= x0[:400, :2].mean(axis=0)  # the specimen's centroid on the axis
+    expansion, drift = 1e-3, np.array([2e-5, -1e-5])
+    u = np.zeros_like(x0)
+    u[:400, :2] = expansion * x0[:400, :2] + drift
+    u[-1, :2] = [1e-3, 1e-3]
+    results = {"options": {"test": "compression"}, "x_start": x0, "particle_phase": phase}
+    value, label = displacement_component(results, u)
+    centre = 0.5 * (x0[:400].min(axis=0) + x0[:400].max(axis=0))
+    r = np.linalg.norm(x0[:400, :2] - centre[:2], axis=1)
+    # The bounding-box centre is within a few mm of the centroid, so u_r = e (r + small offset term).
+    np.testing.assert_allclose(
+        value[:400],
+        expansion * np.einsum("ij,ij->i", x0[:400, :2], (x0[:400, :2] - centre[:2])) / r,
+        rtol=1e-9,
+        atol=1e-12,
+    )
+    assert "radial" in label
+
+
 def test_tension_protocol_bonds_the_platens_stronger_and_stiffer(specimen_file, device):
     from warpdem.loading import LoadingOptions, prepare_specimen
 

@@ -175,7 +175,9 @@ def cmd_run(args) -> int:
     from warpdem.solver import SolverOptions
 
     if args.resume and args.fast:
-        raise SystemExit("warpdem run: --fast applies to a new run; --resume continues with the run's own settings")
+        raise SystemExit(
+            "warpdem run: --fast applies to a new run; --resume continues with the run's own settings"
+        )
     if args.resume:
         try:
             run = LoadingRun.resume(out, device=device, checkpoint_seconds=60.0 * args.checkpoint_minutes)

@@ -202,7 +202,9 @@ class Solver:
         self._kinematic_index = None
         if self._kinematic_bodies.size:
             count = self._kinematic_bodies.size
-            self._kinematic_index = wp.array(self._kinematic_bodies.astype(np.int32), dtype=wp.int32, device=self.device)
+            self._kinematic_index = wp.array(
+                self._kinematic_bodies.astype(np.int32), dtype=wp.int32, device=self.device
+            )
             self._kinematic_q = wp.empty(count, dtype=wp.vec3d, device=self.device)
             self._kinematic_v = wp.empty(count, dtype=wp.vec3d, device=self.device)
         self._motion_checked_dt = None  # dt at the last prescribed-motion resolution check

@@ -2,10 +2,18 @@
 measurement (:mod:`.protocol`), the checkpointed run (:mod:`.run`), figures and the USD stage
 (:mod:`.report`)."""
 
-from .protocol import FAST_SETTING, LoadingOptions, PlatenGauge, cross_section, platen_bodies, prepare_specimen
+from .protocol import (
+    FAST_SETTING,
+    LoadingOptions,
+    PlatenGauge,
+    cross_section,
+    platen_bodies,
+    prepare_specimen,
+)
 from .run import LoadingRun, read_frame, read_results
 
 __all__ = [
+    "FAST_SETTING",
     "LoadingOptions",
     "LoadingRun",
     "PlatenGauge",

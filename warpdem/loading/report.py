@@ -134,7 +134,8 @@ def text_summary(summary: dict) -> str:
     t = summary.get("timing") or {}
     if "advance_seconds" in t:
         lines.append(
-            f"  wall time         steps {t['advance_seconds']:.1f} s, measurements {t['measure_seconds']:.1f} s, "
+            f"  wall time         steps {t['advance_seconds']:.1f} s, "
+            f"measurements {t['measure_seconds']:.1f} s, "
             f"checkpoints {t.get('checkpoint_seconds', 0.0):.1f} s; {t.get('rebuilds', 0)} rebuilds, "
             f"{t.get('replayed_blocks', 0)} of {t.get('blocks', 0)} blocks run twice"
         )
@@ -221,8 +222,16 @@ def plot_cracks(results: dict, summary: dict, path: Path) -> None:
     plt.close(fig)
 
 
+#: Half-width of the mid-plane slab of the crack maps' second row, as a fraction of the specimen width.
+CRACK_SLAB_HALF_WIDTH = 0.1
+
+
 def plot_crack_maps(results: dict, states: dict, path: Path) -> None:
-    """Crack events up to each state, projected on the x–z and y–z planes, coloured by mode."""
+    """Crack events up to each state, coloured by mode: top row projected on the x–z plane (all cracks),
+    bottom row only those within ±CRACK_SLAB_HALF_WIDTH × width of the mid-plane y = centre.
+
+    Why the slab: tens of thousands of cracks cover the whole projection by the peak of a compression
+    test, which hides the fault zones; a thin slab shows them as a section does."""
     plt = _pyplot()
     cracks = results["cracks"]
     steps = results["frames"]["step"]
@@ -231,24 +240,26 @@ def plot_crack_maps(results: dict, states: dict, path: Path) -> None:
     x0 = results["x_start"]
     spec = results["particle_phase"] != Phase.PLATEN
     lo, hi = x0[spec].min(axis=0), x0[spec].max(axis=0)
+    half_width = CRACK_SLAB_HALF_WIDTH * (hi[1] - lo[1])
+    in_slab = np.abs(cracks["position"][:, 1] - 0.5 * (lo[1] + hi[1])) <= half_width
     for col, name in enumerate(names):
         strain, frame = states[name]
         upto = cracks["step"] <= steps[frame]
-        for row, (axis, label) in enumerate(((0, "x"), (1, "y"))):
+        for row, (where, what) in enumerate(((np.ones_like(upto), "all, projected"),
+                                             (in_slab, f"|y| ≤ {1e3 * half_width:.0f} mm"))):  # fmt: skip
             ax = axes[row][col]
+            shown = upto & where
             for mode, color in MODE_COLORS.items():
-                sel = upto & (cracks["mode"] == mode)
-                ax.scatter(1e3 * cracks["position"][sel, axis], 1e3 * cracks["position"][sel, 2], s=2,
-                           color=color, label=MODE_NAMES[mode])  # fmt: skip
-            ax.set_xlim(1e3 * lo[axis], 1e3 * hi[axis])
+                sel = shown & (cracks["mode"] == mode)
+                ax.scatter(1e3 * cracks["position"][sel, 0], 1e3 * cracks["position"][sel, 2],
+                           s=2 if row else 1, color=color, label=MODE_NAMES[mode], linewidths=0)  # fmt: skip
+            ax.set_xlim(1e3 * lo[0], 1e3 * hi[0])
             ax.set_ylim(1e3 * lo[2], 1e3 * hi[2])
             ax.set_aspect("equal")
-            ax.set_xlabel(f"{label} (mm)")
+            ax.set_xlabel("x (mm)")
             ax.set_ylabel("z (mm)")
-            if row == 0:
-                ax.set_title(
-                    f"{name.replace('_', ' ')}\nε = {strain:.2e}, {int(upto.sum())} cracks", fontsize=9
-                )
+            heading = f"{name.replace('_', ' ')}, ε = {strain:.2e}\n" if row == 0 else ""
+            ax.set_title(f"{heading}{what}: {int(shown.sum())} cracks", fontsize=8)
     if len(cracks["mode"]) and names:
         axes[0][0].legend(fontsize=7, markerscale=4, loc="upper right")
     fig.tight_layout()
@@ -257,7 +268,11 @@ def plot_crack_maps(results: dict, states: dict, path: Path) -> None:
 
 
 def displacement_component(results: dict, displacement: np.ndarray) -> tuple[np.ndarray, str]:
-    """Axial (tension) or radial (compression) displacement [m] per particle, and its label."""
+    """Axial (tension) or radial (compression) displacement [m] per particle, and its label.
+
+    The radial displacement is taken after removing the specimen's mean lateral displacement: a
+    sideways drift of the whole specimen would otherwise show as expansion on one side and contraction
+    on the other."""
     if results["options"]["test"] == "tension":
         return displacement[:, 2], "axial displacement u_z (µm)"
     x0 = results["x_start"]
@@ -265,7 +280,8 @@ def displacement_component(results: dict, displacement: np.ndarray) -> tuple[np.
     centre = 0.5 * (x0[spec].min(axis=0) + x0[spec].max(axis=0))
     radial = x0[:, :2] - centre[:2]
     norm = np.maximum(np.linalg.norm(radial, axis=1), 1e-12)
-    return np.sum(displacement[:, :2] * radial, axis=1) / norm, "radial displacement u_r (µm)"
+    lateral = displacement[:, :2] - displacement[spec, :2].mean(axis=0)
+    return np.sum(lateral * radial, axis=1) / norm, "radial displacement u_r (µm)"
 
 
 def plot_displacement_slices(out_dir: Path, results: dict, states: dict, path: Path) -> None:
@@ -283,14 +299,17 @@ def plot_displacement_slices(out_dir: Path, results: dict, states: dict, path: P
         value, label = displacement_component(results, u)
         ax = axes[0][col]
         sel = slab & spec
-        limit = float(np.max(np.abs(value[sel]))) if sel.any() else 1.0
+        # Colour scale: the 99th percentile of |u|, so that a few ejected pebbles do not wash out the
+        # pattern (larger values show in the end colours).
+        limit = float(np.percentile(np.abs(value[sel]), 99.0)) if sel.any() else 1.0
+        limit = limit if limit > 0.0 else 1.0
         sc = ax.scatter(1e3 * x0[sel, 0], 1e3 * x0[sel, 2], c=1e6 * value[sel], s=6, cmap="coolwarm",
                         vmin=-1e6 * limit, vmax=1e6 * limit)  # fmt: skip
         ax.set_aspect("equal")
         ax.set_title(f"{name.replace('_', ' ')}, ε = {strain:.2e}", fontsize=9)
         ax.set_xlabel("x (mm)")
         ax.set_ylabel("z (mm)")
-        fig.colorbar(sc, ax=ax, label=label, shrink=0.8)
+        fig.colorbar(sc, ax=ax, label=f"{label}, clipped at 99 %", shrink=0.8, extend="both")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
