@@ -75,8 +75,8 @@ for step in ${STEPS:-specimen_CA profile tension specimen_CB pytest large compre
     compression|tension) loading $step || { pack; exit 0; } ;;
     pytest)
       [ "$(left)" -gt 220 ] || continue
-      echo "== pytest on cuda (loading, checkpoints)"
-      WARPDEM_TEST_DEVICE=cuda timeout 200 python -m pytest -q tests/test_loading.py tests/test_checkpoint.py \
+      echo "== pytest on cuda (loading, checkpoints, engine)"
+      WARPDEM_TEST_DEVICE=cuda timeout 200 python -m pytest -q tests/test_loading.py tests/test_checkpoint.py tests/test_engine.py \
         -p no:cacheprovider > "$ret/pytest_cuda.txt" 2>&1 && mark pytest
       tail -5 "$ret/pytest_cuda.txt"
       ;;

@@ -212,7 +212,7 @@ def cmd_run(args) -> int:
                 f"No CUDA device: running a reduced {args.test} test (specimen scale {args.scale}, "
                 f"platen speed x {args.rate_factor:g}) that finishes in minutes on a CPU. The full test is\n"
                 f"  warpdem run {args.test} --preset {args.preset} --scale 1 --rate-factor 1 --out {out}\n"
-                "(1.7 million steps of a 45,000-particle specimen: 3 minutes on an H200)."
+                "(2.6 million steps of a 45,000-particle specimen: 7.3 minutes on an H100)."
             )
         args.scale = 1.0 if args.scale is None else args.scale
         args.rate_factor = 1.0 if args.rate_factor is None else args.rate_factor

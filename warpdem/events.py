@@ -65,11 +65,13 @@ class CrackEventBuffer:
         return True
 
     def drain(self) -> None:
-        """Move the block's events to the host list."""
+        """Move the block's events to the host list (only the ``count`` rows written: the buffer is
+        sized for the worst block, thousands of rows, and is copied field by field)."""
         count = int(self.struct.count.numpy()[0])
         if count:
+            count = min(count, self.capacity)
             self._chunks.append(
-                {name: getattr(self.struct, name).numpy()[:count].copy() for name in EVENT_FIELDS}
+                {name: getattr(self.struct, name)[:count].numpy().copy() for name in EVENT_FIELDS}
             )
 
     def events(self, clear: bool = False) -> dict:

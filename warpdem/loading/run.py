@@ -130,7 +130,9 @@ class LoadingRun:
         t_wall, t_saved = time.perf_counter(), time.perf_counter()
         # Solver counters of the processes before a resume (this process's solver starts from zero).
         self._counter_base = {
-            k: v for k, v in self.progress.get("timing", {}).items() if not k.endswith("_seconds")
+            k: v
+            for k, v in self.progress.get("timing", {}).items()
+            if not k.endswith("_seconds") and k != "pair_capacity"
         }
         wall_before = self.progress["wall_seconds"]
         try:
@@ -191,6 +193,8 @@ class LoadingRun:
         counters = dict(self.solver.stats, rebuilds=self.solver.rebuild_count)
         for name, value in counters.items():
             timing[name] = self._counter_base.get(name, 0) + int(value)
+        # The pair buffer's size (one pair-kernel thread per slot): it grows as broken bonds become contacts.
+        timing["pair_capacity"] = int(self.state.pair_capacity)
 
     def _on_interrupt(self, signum, frame):
         if self._interrupted:
