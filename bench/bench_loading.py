@@ -22,11 +22,13 @@ from benchlib import common_fields, kernel_profile
 
 
 def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate_factor: float,
-             profile: bool = False) -> dict:  # fmt: skip
+             profile: bool = False, deterministic: bool = False) -> dict:  # fmt: skip
     from warpdem.loading import LoadingOptions, LoadingRun
+    from warpdem.solver import SolverOptions
 
     options = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=warmup)
-    run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="bench_loading_"), checkpoint_seconds=1e9)
+    run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="bench_loading_"),
+                     SolverOptions(deterministic=deterministic), checkpoint_seconds=1e9)  # fmt: skip
     run.run(progress=False)  # warm-up: kernel compilation, graph capture, first rebuilds
     run.options = dataclasses.replace(options, max_steps=warmup + steps)
     wp.synchronize_device(device)
@@ -61,6 +63,7 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=2_000)
     parser.add_argument("--rate-factor", type=float, default=1.0)
     parser.add_argument("--profile", action="store_true", help="GPU time per kernel over 1000 more steps")
+    parser.add_argument("--deterministic", action="store_true", help="fixed-order sums (its cost)")
     args = parser.parse_args()
     wp.config.quiet = True
     wp.init()
@@ -74,7 +77,8 @@ def main() -> None:
         else:
             result = build_specimen("CA", scale=args.scale, device=device, progress=False)
             model, state = result.model, result.state
-        line = run_case(model, state, device, test, args.steps, args.warmup, args.rate_factor, args.profile)
+        line = run_case(model, state, device, test, args.steps, args.warmup, args.rate_factor, args.profile,
+                        args.deterministic)  # fmt: skip
         line["specimen"] = args.specimen or f"CA scale {args.scale}"
         print(json.dumps(line), flush=True)
 

@@ -69,6 +69,9 @@ for step in ${STEPS:-specimen_CA profile tension specimen_CB pytest large compre
         --test tension --steps 5000 --profile 2>"$work/profile.err" > "$ret/bench_loading_profile_cuda.jsonl") && mark profile
       tail -c 1000 "$work/profile.err" | grep -v "^Module"
       grep '^{' "$ret/bench_loading_profile_cuda.jsonl" | head -c 3000; echo
+      echo "== the cost of deterministic mode (CA compression)"
+      (cd bench && timeout 90 python bench_loading.py --device cuda --specimen "$work/CA.h5" --test compression \
+        --steps 5000 --deterministic 2>>"$work/profile.err" | grep '^{' | tee -a "$ret/bench_loading_profile_cuda.jsonl" | head -c 400)
       (cd bench && timeout 60 python bench_engine.py --device cuda --bodies 40000 --steps 1000 --profile \
         2>"$work/engine.err" > "$ret/bench_engine_profile_cuda.jsonl") || tail -c 1500 "$work/engine.err"
       ;;
