@@ -41,10 +41,10 @@ loading() {  # $1 = test; stops gracefully before the deadline, resumes on the n
   [ "$budget" -lt 60 ] && return 1
   echo "== $test at the paper's rate, up to $budget s"
   if [ -f "$dir/results.h5" ]; then
-    timeout -s INT -k 30 $budget python -m warpdem run $test --out "$dir" --resume --device cuda \
+    timeout --preserve-status -s INT -k 30 $budget python -m warpdem run $test --out "$dir" --resume --device cuda \
       --checkpoint-minutes 2 2>>"$work/$test.err" | tail -16
   else
-    timeout -s INT -k 30 $budget python -m warpdem run $test --specimen "$work/CA.h5" --device cuda \
+    timeout --preserve-status -s INT -k 30 $budget python -m warpdem run $test --specimen "$work/CA.h5" --device cuda \
       --out "$dir" --checkpoint-minutes 2 2>>"$work/$test.err" | tail -16
   fi
   rc=${PIPESTATUS[0]}
@@ -55,15 +55,20 @@ loading() {  # $1 = test; stops gracefully before the deadline, resumes on the n
   python -c "import h5py,sys,numpy as np; f=h5py.File(sys.argv[1]); g=f['series']; np.savez_compressed(sys.argv[2], **{k: g[k][...] for k in g})" \
     "$dir/results.h5" "$ret/ca_${test}_series.npz" 2>/dev/null
   [ "$rc" = 0 ] && mark "$test"
+  # Anything but a finished run (0) or a graceful stop at the deadline (130, resumed next call) is a
+  # failure: skip this test from now on instead of stalling the queue on it.
+  [ "$rc" = 0 ] || [ "$rc" = 130 ] || { mark "$test"; echo "== $test FAILED (rc=$rc): skipped from now on"; }
+  [ "$rc" = 130 ] && return 1
+  return 0
 }
 
 # STEPS: the queue in order (default: what the fifth session left; compression ran there).
 for step in ${STEPS:-specimen_CA profile tension specimen_CB pytest large compression}; do
   done_step $step && continue
   case $step in
-    specimen_CA|specimen_CB) [ "$(left)" -gt 120 ] && specimen ${step#specimen_} ;;
+    specimen_CA|specimen_CB) [ "$(left)" -gt 210 ] && specimen ${step#specimen_} ;;
     profile)
-      [ "$(left)" -gt 150 ] || continue
+      [ "$(left)" -gt 330 ] || continue
       echo "== loading benchmark with kernel profile (direct launches for the profile)"
       (cd bench && timeout 150 python bench_loading.py --device cuda --specimen "$work/CA.h5" --test compression \
         --test tension --steps 5000 --profile 2>"$work/profile.err" > "$ret/bench_loading_profile_cuda.jsonl") && mark profile
@@ -80,7 +85,8 @@ for step in ${STEPS:-specimen_CA profile tension specimen_CB pytest large compre
       [ "$(left)" -gt 220 ] || continue
       echo "== pytest on cuda (loading, checkpoints, engine)"
       WARPDEM_TEST_DEVICE=cuda timeout 200 python -m pytest -q tests/test_loading.py tests/test_checkpoint.py tests/test_engine.py \
-        -p no:cacheprovider > "$ret/pytest_cuda.txt" 2>&1 && mark pytest
+        -p no:cacheprovider > "$ret/pytest_cuda.txt" 2>&1
+      mark pytest  # once, pass or fail: the result comes back in pytest_cuda.txt
       tail -5 "$ret/pytest_cuda.txt"
       ;;
     large)

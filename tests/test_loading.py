@@ -413,6 +413,7 @@ def test_a_killed_run_resumes_to_the_same_results(specimen_file, device, tmp_pat
         ),
         (["run", "tension", "--preset", "CA", "--fast", "--rate-factor", "4", "--out", "X"], "either --fast"),
         (["run", "tension", "--out", "X", "--resume", "--fast"], "--fast applies to a new run"),
+        (["run", "compression", "--preset", "CA", "--fast", "--out", "X"], "without CUDA give --scale"),
     ],
 )
 def test_cli_run_rejects_bad_input_with_a_named_message(args, words, tmp_path, monkeypatch):
@@ -421,6 +422,23 @@ def test_cli_run_rejects_bad_input_with_a_named_message(args, words, tmp_path, m
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit, match=words):
         main([*args, "--device", "cpu"])
+
+
+def test_timing_counts_each_block_once_over_several_run_calls(specimen_file, device, tmp_path):
+    """A LoadingRun continued with a larger max_steps (as bench_loading.py does after its warm-up)
+    reports the solver's own block count, not the first call's counted twice."""
+    import dataclasses
+
+    from warpdem.loading import LoadingOptions, LoadingRun
+
+    model, state = _load(specimen_file, device)
+    options = LoadingOptions(test="compression", rate_factor=40.0, max_steps=400)
+    run = LoadingRun(model, state, options, tmp_path / "twice", checkpoint_seconds=1e9)
+    run.run(progress=False)
+    run.options = dataclasses.replace(options, max_steps=1000)
+    run.run(progress=False)
+    assert run.progress["timing"]["blocks"] == run.solver.stats["blocks"] == 10
+    assert run.progress["timing"]["rebuilds"] == run.solver.rebuild_count
 
 
 def test_cli_fast_runs_at_the_fast_setting(specimen_file, device, tmp_path):

@@ -198,14 +198,19 @@ def cmd_run(args) -> int:
             )
         if args.specimen is not None and not Path(args.specimen).exists():
             raise SystemExit(f"warpdem run: --specimen {args.specimen!r} does not exist")
+        reduced = not device.startswith("cuda") and args.scale is None and args.rate_factor is None
         if args.fast:
             if args.rate_factor is not None or args.mass_scale != 1.0:
                 raise SystemExit(
                     "warpdem run: --fast sets the platen speed itself (x "
                     f"{FAST_SETTING['rate_factor']:g}); give either --fast or --rate-factor / --mass-scale"
                 )
+            if reduced and args.preset is not None:
+                raise SystemExit(
+                    "warpdem run: --fast is the fast setting of the full test (hours on a CPU); without "
+                    "CUDA give --scale too (e.g. --scale 0.4), or leave --fast out for the reduced test"
+                )
             args.rate_factor = FAST_SETTING["rate_factor"]
-        reduced = not device.startswith("cuda") and args.scale is None and args.rate_factor is None
         if reduced and args.preset is not None:
             args.scale, args.rate_factor = CPU_REDUCED_SCALE, CPU_REDUCED_RATE
             print(

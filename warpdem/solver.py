@@ -158,6 +158,7 @@ class Solver:
         n = model.particle_count
         self.candidate_counts = wp.zeros(n + 1, dtype=wp.int32, device=dev)
         self.rebuild_flag = wp.zeros(1, dtype=wp.int32, device=dev)
+        self._snapshot_rebuild_flag = wp.zeros(1, dtype=wp.int32, device=dev)
         self.overflow_flag = wp.zeros(1, dtype=wp.int32, device=dev)
         self.rebuild_counter = wp.zeros(1, dtype=wp.int32, device=dev)
         self.first_bad = wp.full(1, NO_BAD_BODY, dtype=wp.int64, device=dev)
@@ -391,6 +392,7 @@ class Solver:
                 break
             # A buffer was too small somewhere in the block: redo the block from its start.
             self._restore(state)
+        self._flag_boundary_rebuild(state)
         if self.features.bonds:
             self._crack_events.drain()
             counts = self.bond_counts(state)
@@ -432,8 +434,6 @@ class Solver:
             if self.features.bonds:
                 self._crack_events.reset()
             self._block(state, n, estimate)
-        else:
-            self._flag_boundary_rebuild(state)
 
     def _boundary_skin(self) -> float:
         """Displacement [m] since the last rebuild above which the rebuild is done at the next block
@@ -453,14 +453,23 @@ class Solver:
 
     def _flag_boundary_rebuild(self, state: State) -> None:
         """Raise the rebuild flag if a particle moved more than :meth:`_boundary_skin` since the last
-        rebuild (the same rule after every block and in :meth:`prepare`, so a resumed run rebuilds at
-        the same steps as an uninterrupted one)."""
+        rebuild: after every block (all modes) and in :meth:`prepare`, so the schedule does not depend
+        on how the steps were split into advance() calls, and a resumed run rebuilds at the same steps
+        as an uninterrupted one. A moving wall past half the skin raises it too (the clock kernel's rule,
+        which prepare() would otherwise forget when it recomputes the flag)."""
         wp.launch(
             self.grid_kernels.skin_exceeded,
             self.model.particle_count,
             [state.particle_x, state.particle_x_at_build, self._boundary_skin(), self.rebuild_flag],
             device=self.device,
         )
+        if self.features.moving_walls:
+            wp.launch(
+                self.grid_kernels.skin_exceeded,
+                self.model.wall_count,
+                [state.wall_point, state.wall_point_at_build, 0.5 * self.skin, self.rebuild_flag],
+                device=self.device,
+            )
 
     def _capture_block(self, state: State, n: int, estimate: bool):
         """Capture a block as a graph, with the neighbour rebuild as a conditional node; if the device
@@ -564,6 +573,8 @@ class Solver:
             self._snapshot = state.clone()
         else:
             self._snapshot.assign(state)
+        # The flag belongs to the state: a redone block must rebuild exactly where the first try did.
+        wp.copy(self._snapshot_rebuild_flag, self.rebuild_flag)
 
     def _restore(self, state: State) -> None:
         """Put back the block's starting state into the (regrown) buffers and rebuild its pair list."""
@@ -581,6 +592,7 @@ class Solver:
             else ("pair_i", "pair_j", "pair_shear")
         ):
             wp.copy(getattr(state, name), getattr(snap, name), count=count)
+        wp.copy(self.rebuild_flag, self._snapshot_rebuild_flag)
         self._take_snapshot(state)
 
     def _block(self, state: State, n: int, estimate: bool) -> None:

@@ -245,8 +245,8 @@ def plot_crack_maps(results: dict, states: dict, path: Path) -> None:
     for col, name in enumerate(names):
         strain, frame = states[name]
         upto = cracks["step"] <= steps[frame]
-        for row, (where, what) in enumerate(((np.ones_like(upto), "all, projected"),
-                                             (in_slab, f"|y| ≤ {1e3 * half_width:.0f} mm"))):  # fmt: skip
+        rows = ((np.ones_like(upto), "all, projected"), (in_slab, f"|y − y_c| ≤ {1e3 * half_width:.0f} mm"))
+        for row, (where, what) in enumerate(rows):
             ax = axes[row][col]
             shown = upto & where
             for mode, color in MODE_COLORS.items():

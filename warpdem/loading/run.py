@@ -107,6 +107,9 @@ class LoadingRun:
             "last_frame_strain": -math.inf,
         }  # fmt: skip
         self._interrupted = False
+        #: Solver counters of the processes before a resume (set by resume(); this process's solver
+        #: counts from zero, also across several run() calls).
+        self._counter_base: dict = {}
         #: A maximum counts as the peak only above this stress [Pa]: options.peak_floor_fraction of the mortar
         #: bond tensile strength (seating at the start of a compression test wobbles around 0.01 MPa).
         self.peak_floor = options.peak_floor_fraction * float(model.bonds.bond_model.tensile_strength)
@@ -128,12 +131,7 @@ class LoadingRun:
         bar.update(int(self.state.step) - self.progress["start_step"])
         previous_handler = signal.signal(signal.SIGINT, self._on_interrupt)
         t_wall, t_saved = time.perf_counter(), time.perf_counter()
-        # Solver counters of the processes before a resume (this process's solver starts from zero).
-        self._counter_base = {
-            k: v
-            for k, v in self.progress.get("timing", {}).items()
-            if not k.endswith("_seconds") and k != "pair_capacity"
-        }
+
         wall_before = self.progress["wall_seconds"]
         try:
             while True:
@@ -350,6 +348,11 @@ class LoadingRun:
         run.series, run.cracks, run.frames, run.x_start = series, cracks, frames, x_start
         run.progress = progress
         run.progress["status"] = "running"
+        run._counter_base = {
+            k: v
+            for k, v in progress.get("timing", {}).items()
+            if not k.endswith("_seconds") and k != "pair_capacity"
+        }
         run.gauge.load_state_dict(gauge)
         return run
 
