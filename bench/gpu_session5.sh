@@ -4,9 +4,11 @@
 # Each call runs the next unfinished steps until DEADLINE seconds (default 560) have passed; a loading
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it.
 # Everything that comes back is packed into one tarball, $OUT/gpu5_<n>.tar.gz (the upload returns at most 8 files).
-#   steps (STEPS, in order): CA specimen (timed) -> kernel profile of both loading tests -> CA tension at
-#          the paper's rate -> CB specimen -> CUDA loading tests -> 1M-particle cube -> CA compression
-#          (made in the fifth session: 24.29 MPa, 438.8 s; rerun it to see the timing breakdown)
+#   steps (STEPS, in order): CA specimen (timed) -> CA tension at the paper's rate -> 1M-particle cube
+#          -> kernel profile of both loading tests (+ deterministic cost, engine scene) -> CA compression
+#          with --fast (checks the fast setting against the paper-rate 24.29 MPa) -> CUDA tests -> CB
+#          specimen -> CA compression at the paper's rate again (made in the fifth session: 24.29 MPa,
+#          438.8 s; rerun for the timing breakdown)
 # Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session5.sh "$OUT"
 set -u
 out=${1:-out/gpu5}
@@ -35,35 +37,39 @@ specimen() {  # $1 = preset
   tail -3 "$work/$1.txt"; cp "$work/$1.json" "$ret/specimen_$1_cuda.json" && mark "specimen_$1"
 }
 
-loading() {  # $1 = test; stops gracefully before the deadline, resumes on the next call
-  local test=$1 dir=$work/ca_$1 budget rc
+loading() {  # $1 = step name, $2 = test, then extra run options; stops gracefully before the deadline and
+             # resumes on the next call
+  local name=$1 test=$2 dir=$work/ca_$1 budget rc
+  shift 2
   budget=$(( $(left) - 40 ))
   [ "$budget" -lt 60 ] && return 1
-  echo "== $test at the paper's rate, up to $budget s"
+  echo "== $name ($test $*), up to $budget s"
   if [ -f "$dir/results.h5" ]; then
     timeout --preserve-status -s INT -k 30 $budget python -m warpdem run $test --out "$dir" --resume --device cuda \
-      --checkpoint-minutes 2 2>>"$work/$test.err" | tail -16
+      --checkpoint-minutes 2 2>>"$work/$name.err" | tail -16
   else
     timeout --preserve-status -s INT -k 30 $budget python -m warpdem run $test --specimen "$work/CA.h5" --device cuda \
-      --out "$dir" --checkpoint-minutes 2 2>>"$work/$test.err" | tail -16
+      --out "$dir" --checkpoint-minutes 2 "$@" 2>>"$work/$name.err" | tail -16
   fi
   rc=${PIPESTATUS[0]}
-  echo "rc=$rc"; [ "$rc" = 0 ] || [ "$rc" = 130 ] || tail -c 1500 "$work/$test.err"
+  echo "rc=$rc"; [ "$rc" = 0 ] || [ "$rc" = 130 ] || tail -c 1500 "$work/$name.err"
   for f in summary.json stress_strain.png cracks_vs_strain.png crack_maps.png displacement_slices.png; do
-    [ -f "$dir/$f" ] && cp "$dir/$f" "$ret/ca_${test}_$f"
+    [ -f "$dir/$f" ] && cp "$dir/$f" "$ret/ca_${name}_$f"
   done
-  python -c "import h5py,sys,numpy as np; f=h5py.File(sys.argv[1]); g=f['series']; np.savez_compressed(sys.argv[2], **{k: g[k][...] for k in g})" \
-    "$dir/results.h5" "$ret/ca_${test}_series.npz" 2>/dev/null
-  [ "$rc" = 0 ] && mark "$test"
+  # The series and the crack events (position, normal, mode, class, step) for figures made here later.
+  python -c "import h5py,sys,numpy as np; f=h5py.File(sys.argv[1]); d={k: f['series'][k][...] for k in f['series']}; \
+d.update({'crack_'+k: f['cracks'][k][...] for k in ('position','normal','mode','contact_class','step')}); \
+np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series.npz" 2>/dev/null
+  [ "$rc" = 0 ] && mark "$name"
   # Anything but a finished run (0) or a graceful stop at the deadline (130, resumed next call) is a
-  # failure: skip this test from now on instead of stalling the queue on it.
-  [ "$rc" = 0 ] || [ "$rc" = 130 ] || { mark "$test"; echo "== $test FAILED (rc=$rc): skipped from now on"; }
+  # failure: skip this step from now on instead of stalling the queue on it.
+  [ "$rc" = 0 ] || [ "$rc" = 130 ] || { mark "$name"; echo "== $name FAILED (rc=$rc): skipped from now on"; }
   [ "$rc" = 130 ] && return 1
   return 0
 }
 
 # STEPS: the queue in order (default: what the fifth session left; compression ran there).
-for step in ${STEPS:-specimen_CA profile tension specimen_CB pytest large compression}; do
+for step in ${STEPS:-specimen_CA tension large profile fast_compression pytest specimen_CB compression}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt 210 ] && specimen ${step#specimen_} ;;
@@ -80,7 +86,8 @@ for step in ${STEPS:-specimen_CA profile tension specimen_CB pytest large compre
       (cd bench && timeout 60 python bench_engine.py --device cuda --bodies 40000 --steps 1000 --profile \
         2>"$work/engine.err" > "$ret/bench_engine_profile_cuda.jsonl") || tail -c 1500 "$work/engine.err"
       ;;
-    compression|tension) loading $step || { pack; exit 0; } ;;
+    compression|tension) loading $step $step || { pack; exit 0; } ;;
+    fast_compression) loading $step compression --fast || { pack; exit 0; } ;;
     pytest)
       [ "$(left)" -gt 220 ] || continue
       echo "== pytest on cuda (loading, checkpoints, engine)"
