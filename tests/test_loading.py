@@ -16,6 +16,7 @@ from warpdem.analysis import (
 )
 from warpdem.bond_params import EXPERIMENT_CA, ContactClass, empirical_compression_curve
 from warpdem.model import Phase
+from warpdem.validation import ValidationError
 
 # -- analysis on synthetic curves ------------------------------------------------------------------
 
@@ -414,6 +415,8 @@ def test_a_killed_run_resumes_to_the_same_results(specimen_file, device, tmp_pat
         (["run", "tension", "--preset", "CA", "--fast", "--rate-factor", "4", "--out", "X"], "either --fast"),
         (["run", "tension", "--out", "X", "--resume", "--fast"], "--fast applies to a new run"),
         (["run", "compression", "--preset", "CA", "--fast", "--out", "X"], "without CUDA give --scale"),
+        (["run", "compression", "--preset", "CA", "--platen-layer-mass-scale", "5", "--out", "X"], "tension"),
+        (["run", "tension", "--preset", "CA", "--platen-layer-mass-scale", "0.5", "--out", "X"], "= 0.5"),
     ],
 )
 def test_cli_run_rejects_bad_input_with_a_named_message(args, words, tmp_path, monkeypatch):
@@ -441,21 +444,51 @@ def test_timing_counts_each_block_once_over_several_run_calls(specimen_file, dev
     assert run.progress["timing"]["rebuilds"] == run.solver.rebuild_count
 
 
-def test_cli_fast_runs_at_the_fast_setting(specimen_file, device, tmp_path):
-    """`--fast` is the recommended fast setting (FAST_SETTING): the platen speed it sets is the one the
-    run used and the summary says so."""
+@pytest.mark.parametrize("test", ["compression", "tension"])
+def test_cli_fast_runs_at_the_fast_setting(specimen_file, device, tmp_path, test):
+    """`--fast` is the recommended fast setting of each test (FAST_SETTING): compression at a higher
+    platen speed, tension with heavier platen-bonded bodies; the run uses it and the summary says so."""
     from warpdem.cli import main
     from warpdem.loading import FAST_SETTING
     from warpdem.loading.protocol import DEFAULT_PLATEN_SPEED
 
     out = tmp_path / "fast"
-    args = ["run", "compression", "--specimen", str(specimen_file), "--fast", "--device", device,
+    args = ["run", test, "--specimen", str(specimen_file), "--fast", "--device", device,
             "--out", str(out), "--max-steps", "200"]  # fmt: skip
     assert main(args) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["fast"] is True and summary["rate_factor"] == FAST_SETTING["rate_factor"] > 1.0
-    expected_speed = FAST_SETTING["rate_factor"] * DEFAULT_PLATEN_SPEED["compression"]
+    setting = FAST_SETTING[test]
+    assert summary["fast"] is True
+    assert summary["rate_factor"] == setting.get("rate_factor", 1.0)
+    assert summary["platen_layer_mass_scale"] == setting.get("platen_layer_mass_scale", 1.0)
+    expected_speed = setting.get("rate_factor", 1.0) * DEFAULT_PLATEN_SPEED[test]
     assert summary["platen_speed_m_per_s"] == pytest.approx(expected_speed, rel=1e-12)
+
+
+def test_platen_layer_mass_scale_makes_the_platen_bonded_bodies_heavier(specimen_file, device):
+    """Tension: the free bodies bonded to a platen (and only they) get mass and inertia x the factor,
+    and the automatic Δt, which their stiff platen bonds set, grows."""
+    from warpdem.loading import LoadingOptions, prepare_specimen
+    from warpdem.loading.protocol import platen_layer
+    from warpdem.solver import Solver
+
+    dts, masses = [], []
+    for factor in (1.0, 10.0):
+        model, state = _load(specimen_file, device)
+        mass_before = model.body_mass.numpy().copy()
+        facts = prepare_specimen(model, state, LoadingOptions(test="tension", platen_layer_mass_scale=factor))
+        layer = platen_layer(model, facts["platen_bottom"], facts["platen_top"])
+        ratio = model.body_mass.numpy() / mass_before
+        assert len(layer) > 0
+        np.testing.assert_allclose(ratio[layer], factor, rtol=1e-12)
+        np.testing.assert_array_equal(np.delete(ratio, layer), 1.0)
+        solver = Solver(model)
+        solver.prepare(state)
+        dts.append(float(state.dt.numpy()[0]))
+        masses.append(ratio)
+    assert dts[1] > 1.5 * dts[0]
+    with pytest.raises(ValidationError, match="applies to tension"):
+        LoadingOptions(test="compression", platen_layer_mass_scale=2.0)
 
 
 def _check_results_schema(out):

@@ -199,18 +199,24 @@ def cmd_run(args) -> int:
         if args.specimen is not None and not Path(args.specimen).exists():
             raise SystemExit(f"warpdem run: --specimen {args.specimen!r} does not exist")
         reduced = not device.startswith("cuda") and args.scale is None and args.rate_factor is None
+        fast = FAST_SETTING[args.test] if args.fast else {}
         if args.fast:
-            if args.rate_factor is not None or args.mass_scale != 1.0:
+            if (
+                args.rate_factor is not None
+                or args.mass_scale != 1.0
+                or args.platen_layer_mass_scale is not None
+            ):
                 raise SystemExit(
-                    "warpdem run: --fast sets the platen speed itself (x "
-                    f"{FAST_SETTING['rate_factor']:g}); give either --fast or --rate-factor / --mass-scale"
+                    f"warpdem run: --fast sets {', '.join(fast)} itself; give either --fast or "
+                    "--rate-factor / --mass-scale / --platen-layer-mass-scale"
                 )
             if reduced and args.preset is not None:
                 raise SystemExit(
                     "warpdem run: --fast is the fast setting of the full test (hours on a CPU); without "
                     "CUDA give --scale too (e.g. --scale 0.4), or leave --fast out for the reduced test"
                 )
-            args.rate_factor = FAST_SETTING["rate_factor"]
+            args.rate_factor = fast.get("rate_factor")
+            args.platen_layer_mass_scale = fast.get("platen_layer_mass_scale")
         if reduced and args.preset is not None:
             args.scale, args.rate_factor = CPU_REDUCED_SCALE, CPU_REDUCED_RATE
             print(
@@ -227,6 +233,15 @@ def cmd_run(args) -> int:
             raise SystemExit(f"warpdem run: --rate-factor = {args.rate_factor} is out of range; allowed: > 0")
         if not args.mass_scale >= 1.0:
             raise SystemExit(f"warpdem run: --mass-scale = {args.mass_scale} is out of range; allowed: >= 1")
+        layer_scale = 1.0 if args.platen_layer_mass_scale is None else args.platen_layer_mass_scale
+        if not layer_scale >= 1.0:
+            raise SystemExit(
+                f"warpdem run: --platen-layer-mass-scale = {layer_scale} is out of range; allowed: >= 1"
+            )
+        if args.test != "tension" and args.platen_layer_mass_scale is not None:
+            raise SystemExit(
+                "warpdem run: --platen-layer-mass-scale applies to tension (bonded platens) only"
+            )
         if (out / "results.h5").exists() and not args.overwrite:
             raise SystemExit(
                 f"warpdem run: {out / 'results.h5'} exists; use --resume to continue it or --overwrite"
@@ -258,7 +273,7 @@ def cmd_run(args) -> int:
             meta.update(preset=args.preset, specimen_summary=result.summary)
         meta["group"] = meta.get("preset")
         options = LoadingOptions(test=args.test, rate_factor=args.rate_factor, max_steps=args.max_steps,
-                                 mass_scale=args.mass_scale)  # fmt: skip
+                                 mass_scale=args.mass_scale, platen_layer_mass_scale=layer_scale)  # fmt: skip
         meta["platen_speed"] = options.speed
         solver_options = SolverOptions(deterministic=args.deterministic)
         run = LoadingRun(
@@ -376,8 +391,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--fast",
         action="store_true",
-        help="the recommended fast setting: platen speed x 2 (peak stress within about 2 %% of the paper "
-        "rate's; docs/accuracy-vs-cost.md)",
+        help="the recommended fast setting (peak stress within about 2 %% of the paper rate's): "
+        "compression at platen speed x 2, tension with --platen-layer-mass-scale 10 "
+        "(docs/accuracy-vs-cost.md)",
+    )
+    p.add_argument(
+        "--platen-layer-mass-scale",
+        type=float,
+        default=None,
+        help="tension: mass x this for the bodies bonded to the platens, >= 1 (their stiff bonds set Δt; "
+        "default 1)",
     )
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
     p.add_argument("--deterministic", action="store_true", help="fixed-order sums (bit-reproducible)")

@@ -42,15 +42,23 @@ DEFAULT_PLATEN_SPEED = {"tension": 2.5e-4, "compression": 2.5e-3}
 #: Strain caps that stop a run whose peak never shows (well beyond the paper's 3 x peak strain).
 DEFAULT_MAX_STRAIN = {"tension": 5.0e-3, "compression": 2.0e-2}
 
-#: The fast setting (``warpdem run --fast``, ``LoadingOptions(**FAST_SETTING)``): platen speed x 2.
-#: Provisional, chosen from the measured rate dependence of the full CA compression test with the
-#: calibrated bonds (docs/accuracy-vs-cost.md): peak 24.29 MPa at x 1 (H100), 25.78 at x 10 and 26.66
-#: at x 40 (CPU). The error grows like 6.1 % per decade of rate (it fits all three points); at x 2 that
-#: is +1.8 %, and +0.7 % if it grows linearly between x 1 and x 10 instead: within the 2 % of the speed
-#: issue either way. Density scaling by M costs the same as a rate factor sqrt(M) (both set how fast
-#: the load comes against the specimen's wave transit time) and is not used on top. The H100 sweep of
-#: bench/accuracy_sweep.py is to confirm or replace this value, and to check tension.
-FAST_SETTING = {"rate_factor": 2.0}
+#: The fast settings (``warpdem run --fast``; ``LoadingOptions(test=t, **FAST_SETTING[t])``), one per test,
+#: each chosen to keep the peak stress within the speed issue's 2 % (docs/accuracy-vs-cost.md):
+#:
+#: * compression: platen speed x 2. From the full CA test with the calibrated bonds: 24.29 MPa at x 1
+#:   (H100), 25.78 at x 10 and 26.66 at x 40 (CPU). The error fits 6.1 % per decade of rate: +1.8 % at
+#:   x 2 (+0.7 % if it grows linearly between x 1 and x 10 instead).
+#: * tension: the free bodies bonded to the platens 10x heavier (``platen_layer_mass_scale``). Their
+#:   10x stiffer bonds set the automatic Δt; with the scale it is 2.73x larger. Measured at scale 0.4:
+#:   peak -0.8 % at x 40 and +1.0 % at x 10, the same crack count. The rate is not raised: the reduced
+#:   tension test gains 3.2 % from x 10 to x 40, so x 2 would add about 1.6 % on top.
+#:
+#: Density scaling by M costs like a rate factor sqrt(M) and is not used on top. Provisional: the H100
+#: sweep of bench/accuracy_sweep.py is to confirm or replace these values.
+FAST_SETTING = {
+    "compression": {"rate_factor": 2.0},
+    "tension": {"platen_layer_mass_scale": 10.0},
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +93,13 @@ class LoadingOptions:
             quasi-static DEM device: the automatic Δt grows with sqrt(mass_scale), so a test takes
             1/sqrt(mass_scale) of the steps, while inertia effects grow; the unbalanced-force ratio of the
             series tells whether the run stayed quasi-static (docs/accuracy-vs-cost.md).
+        platen_layer_mass_scale: tension only: mass and inertia x this (>= 1) for the free bodies bonded
+            to a platen, on top of ``mass_scale`` **[choice, off by default]**. Their bonds are
+            ``platen_stiffness_factor`` times stiffer than the specimen's, so these few thousand bodies
+            set the automatic Δt: measured 2.96x below the rest of the specimen (CA, scale 0.4). A scale
+            equal to the stiffness factor (10) restores their frequency; they move with the platen
+            anyway, so their inertia hardly matters at quasi-static rates (docs/accuracy-vs-cost.md
+            gives the measured effect).
     """
 
     test: str = "compression"
@@ -102,6 +117,7 @@ class LoadingOptions:
     measure_every: int = 200
     initial_velocity_field: bool = True
     mass_scale: float = 1.0
+    platen_layer_mass_scale: float = 1.0
 
     def __post_init__(self):
         if self.test not in TESTS:
@@ -123,6 +139,12 @@ class LoadingOptions:
             require_range("max_steps", self.max_steps, 1)
         require_range("measure_every", self.measure_every, 1)
         require_range("mass_scale", self.mass_scale, 1.0)
+        require_range("platen_layer_mass_scale", self.platen_layer_mass_scale, 1.0)
+        if self.test != "tension" and self.platen_layer_mass_scale != 1.0:
+            raise ValidationError(
+                f"platen_layer_mass_scale = {self.platen_layer_mass_scale:g} applies to tension (bonded "
+                "platens) only; allowed for compression: 1"
+            )
 
     @property
     def speed(self) -> float:
@@ -231,6 +253,10 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
             platen_contacts = model.bonds.count - before
     if options.mass_scale != 1.0:
         scale_masses(model, state, options.mass_scale)
+    layer = np.zeros(0, dtype=np.int64)
+    if options.test == "tension" and options.platen_layer_mass_scale != 1.0:
+        layer = platen_layer(model, bottom, top)
+        scale_masses(model, state, options.platen_layer_mass_scale, bodies=layer)
     sign = 1.0 if options.test == "tension" else -1.0
     v = state.body_v.numpy()
     v[bottom] = (0.0, 0.0, -sign * options.speed)
@@ -249,18 +275,35 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
         "platen_bonds_added": added,
         "platen_contacts_preset": platen_contacts,
         "mass_scale": options.mass_scale,
+        "platen_layer_mass_scale": options.platen_layer_mass_scale,
+        "platen_layer_bodies": int(len(layer)),
     }
 
 
-def scale_masses(model: Model, state: State, factor: float) -> None:
-    """Multiply every body's mass and inertia by ``factor`` (density scaling; kinematic bodies keep an
-    inverse mass of 0). Clump angular momenta scale with the inertia so that the angular velocities stay."""
+def platen_layer(model: Model, bottom: int, top: int) -> np.ndarray:
+    """The free bodies joined to either platen by a bond (sorted body indices)."""
+    body = model.particle_body.numpy()
+    bi, bj = body[model.bonds.i.numpy()], body[model.bonds.j.numpy()]
+    platen = np.isin(bi, (bottom, top)) | np.isin(bj, (bottom, top))
+    layer = np.union1d(bi[platen], bj[platen])
+    return layer[~np.isin(layer, (bottom, top))]
+
+
+def scale_masses(model: Model, state: State, factor: float, bodies: np.ndarray | None = None) -> None:
+    """Multiply the mass and inertia of ``bodies`` (default: every body) by ``factor`` (density scaling;
+    kinematic bodies keep an inverse mass of 0). Clump angular momenta scale with the inertia so that the
+    angular velocities stay."""
     require_range("mass scale factor", factor, 0.0, low_inclusive=False)
+    rows = slice(None) if bodies is None else np.asarray(bodies, dtype=np.int64)
     powers = {"body_mass": 1, "body_inertia": 1, "body_inv_mass": -1, "body_inv_inertia": -1}
     for name, power in powers.items():
         array = getattr(model, name)
-        array.assign(array.numpy() * factor**power)
-    state.body_momentum.assign(state.body_momentum.numpy() * factor)
+        values = array.numpy().copy()
+        values[rows] *= factor**power
+        array.assign(values)
+    momentum = state.body_momentum.numpy().copy()
+    momentum[rows] *= factor
+    state.body_momentum.assign(momentum)
 
 
 class PlatenGauge:

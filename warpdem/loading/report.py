@@ -77,6 +77,8 @@ def summarise(results: dict) -> dict:
         },
         "rate_factor": results["options"]["rate_factor"],
         "fast": bool(results["meta"].get("fast", False)),
+        "mass_scale": results["specimen"].get("mass_scale", 1.0),
+        "platen_layer_mass_scale": results["specimen"].get("platen_layer_mass_scale", 1.0),
         "platen_speed_m_per_s": results["meta"].get("platen_speed"),
         "area_m2": results["specimen"]["area_m2"],
         "strain_at_states": {name: s for name, (s, _) in states.items()},
