@@ -6,7 +6,8 @@
 # Everything that comes back is packed into one tarball, $OUT/gpu5_<n>.tar.gz (the upload returns at most 8 files).
 #   steps (STEPS, in order): CA specimen (timed) -> CA tension at the paper's rate -> 1M-particle cube
 #          -> kernel profile of both loading tests (+ deterministic cost, engine scene) -> CA compression
-#          with --fast (checks the fast setting against the paper-rate 24.29 MPa) -> CUDA tests -> CB
+#          with --fast (checks the fast setting against the paper-rate 24.29 MPa) -> CA tension with --fast
+#          (against the tension run before) -> CUDA tests -> CB
 #          specimen -> CA compression at the paper's rate again (made in the fifth session: 24.29 MPa,
 #          438.8 s; rerun for the timing breakdown)
 # Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session5.sh "$OUT"
@@ -69,7 +70,7 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 }
 
 # STEPS: the queue in order (default: what the fifth session left; compression ran there).
-for step in ${STEPS:-specimen_CA tension large profile fast_compression pytest specimen_CB compression}; do
+for step in ${STEPS:-specimen_CA tension large profile fast_compression fast_tension pytest specimen_CB compression}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt 210 ] && specimen ${step#specimen_} ;;
@@ -88,6 +89,7 @@ for step in ${STEPS:-specimen_CA tension large profile fast_compression pytest s
       ;;
     compression|tension) loading $step $step || { pack; exit 0; } ;;
     fast_compression) loading $step compression --fast || { pack; exit 0; } ;;
+    fast_tension) loading $step tension --fast || { pack; exit 0; } ;;
     pytest)
       [ "$(left)" -gt 220 ] || continue
       echo "== pytest on cuda (loading, checkpoints, engine)"
