@@ -6,7 +6,9 @@ For one specimen and each test (tension, compression), runs the reference (plate
 * loading-rate factor: x 4, 16, 64 (relative to the reference rate);
 * uniform density (mass) scaling: 10, 100 (Δt grows with its square root);
 * timestep safety factor: 0.3, 0.7, 0.9;
-* neighbour skin: 0.1 and 0.4 x the smallest radius (default 0.2).
+* neighbour skin: 0.1 and 0.4 x the smallest radius (default 0.2);
+* the fast setting of ``warpdem run --fast`` (``FAST_SETTING[test]``: compression x 2 the rate, tension
+  10x heavier platen-bonded bodies), and rate x 2 alone.
 
 One JSON line per run: the setting, steps, wall seconds, peak stress / strain, crack propagation ratio
 and their relative errors against the reference. ``--plot FILE.png`` draws the Pareto view (peak-stress
@@ -34,12 +36,12 @@ import numpy as np
 
 def variants(quick: bool) -> list[dict]:
     """(name, changes) of every run after the reference; ``quick`` keeps one per kind."""
-    out = [{"rate": r} for r in (4.0, 16.0, 64.0)]
+    out = [{"fast": True}] + [{"rate": r} for r in (2.0, 4.0, 16.0, 64.0)]
     out += [{"mass_scale": m} for m in (10.0, 100.0)]
     out += [{"safety": f} for f in (0.3, 0.7, 0.9)]
     out += [{"skin_factor": s} for s in (0.1, 0.4)]
     if quick:
-        out = [{"rate": 4.0}, {"mass_scale": 10.0}, {"safety": 0.7}, {"skin_factor": 0.4}]
+        out = [{"fast": True}, {"rate": 4.0}, {"mass_scale": 10.0}, {"safety": 0.7}, {"skin_factor": 0.4}]
     return out
 
 
@@ -47,16 +49,18 @@ def run_one(path: str, device: str, test: str, reference_rate: float, change: di
     import warp as wp
 
     from warpdem.analysis import analyse
-    from warpdem.loading import LoadingOptions, LoadingRun
+    from warpdem.loading import FAST_SETTING, LoadingOptions, LoadingRun
     from warpdem.record import load_checkpoint
     from warpdem.solver import SolverOptions
 
     model, state, _ = load_checkpoint(path, device)
     r_min = float(model.particle_radius.numpy().min())
+    fast = FAST_SETTING[test] if change.get("fast") else {}
     options = LoadingOptions(
         test=test,
-        rate_factor=reference_rate * change.get("rate", 1.0),
+        rate_factor=reference_rate * change.get("rate", 1.0) * fast.get("rate_factor", 1.0),
         mass_scale=change.get("mass_scale", 1.0),
+        platen_layer_mass_scale=fast.get("platen_layer_mass_scale", 1.0),
     )
     solver_options = SolverOptions(
         safety=change.get("safety", 0.5), skin=change.get("skin_factor", 0.2) * r_min

@@ -39,7 +39,7 @@ def run_case(
     solver.advance(state, warmup)
     rebuilds0 = solver.rebuild_count  # count the rebuilds of the timed steps only
     seconds = time_steps(solver, state, device, 0, steps)
-    profile_result = kernel_profile(solver, state, 200) if profile and wp.get_device(device).is_cuda else None
+    profile_result = kernel_profile(solver, state, 200) if profile else None
     return {
         "bench": "engine-granular",
         **common_fields(model, solver, state, device, steps, seconds),

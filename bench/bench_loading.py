@@ -48,8 +48,10 @@ def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate
         results_write_seconds=write_seconds,
         rate_factor=rate_factor,
     )
-    if profile and wp.get_device(device).is_cuda:
-        line["kernel_us_per_step"] = kernel_profile(run.solver, state, 1000)
+    if profile:
+        line["kernel_us_per_step"] = kernel_profile(
+            run.solver, state, 1000 if wp.get_device(device).is_cuda else 100
+        )
     return line
 
 
@@ -62,7 +64,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--warmup", type=int, default=2_000)
     parser.add_argument("--rate-factor", type=float, default=1.0)
-    parser.add_argument("--profile", action="store_true", help="GPU time per kernel over 1000 more steps")
+    parser.add_argument(
+        "--profile", action="store_true", help="time per kernel over 1000 more steps (CPU: 100)"
+    )
     parser.add_argument("--deterministic", action="store_true", help="fixed-order sums (its cost)")
     args = parser.parse_args()
     wp.config.quiet = True

@@ -62,7 +62,8 @@ def common_fields(model, solver, state, device, steps: int, seconds: float) -> d
 
 
 def kernel_profile(solver, state, steps: int) -> dict:
-    """Per-kernel GPU time [us/step] over ``steps`` steps (CUDA activity timing).
+    """Time per kernel [us/step] over ``steps`` steps: GPU time from CUDA activity timing on CUDA; on the
+    CPU, the wall time of each launch (CPU launches run to completion before they return).
 
     The steps are launched directly, not as graphs: measured on an H100 (warp 1.19), the activity
     timing records no kernel inside a replayed graph, so a graph-launched profile lists only the
@@ -70,14 +71,29 @@ def kernel_profile(solver, state, steps: int) -> dict:
     """
     graphs = solver.use_graph
     solver.use_graph = False
+    totals: dict = {}
     try:
-        wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
-        solver.advance(state, steps)
-        results = wp.timing_end()
+        if solver.device.is_cuda:
+            wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+            solver.advance(state, steps)
+            for r in wp.timing_end():
+                name = r.name.split("_cuda_kernel")[0].replace("make_", "")
+                totals[name] = totals.get(name, 0.0) + r.elapsed * 1e3 / steps
+        else:
+            launch = wp.launch
+
+            def timed_launch(kernel, *args, **kwargs):
+                start = time.perf_counter()
+                result = launch(kernel, *args, **kwargs)
+                name = kernel.key.replace("make_", "")
+                totals[name] = totals.get(name, 0.0) + (time.perf_counter() - start) * 1e6 / steps
+                return result
+
+            wp.launch = timed_launch
+            try:
+                solver.advance(state, steps)
+            finally:
+                wp.launch = launch
     finally:
         solver.use_graph = graphs
-    totals: dict = {}
-    for r in results:
-        name = r.name.split("_cuda_kernel")[0].replace("make_", "")
-        totals[name] = totals.get(name, 0.0) + r.elapsed * 1e3 / steps
     return dict(sorted(((k, round(v, 2)) for k, v in totals.items()), key=lambda kv: -kv[1]))

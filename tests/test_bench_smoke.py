@@ -55,17 +55,24 @@ def test_loading_bench_and_accuracy_sweep_smoke(tmp_path):
     path = tmp_path / "small.h5"
     save_checkpoint(path, result.model, result.state)
     (line,) = _run("bench_loading.py", "--device", "cpu", "--specimen", str(path), "--steps", "400",
-                   "--warmup", "200")  # fmt: skip
+                   "--warmup", "200", "--profile")  # fmt: skip
     assert line["bench"] == "loading-tension" and line["bonds"] > 0 and line["us_per_step"] > 0
     assert line["steps"] == 400 and line["bond_code_loaded"] and line["clump_code_loaded"]
+    # the per-kernel profile names the step's kernels, and no kernel takes more than a whole step
+    profile = line["kernel_us_per_step"]
+    assert any("update_bonds" in k for k in profile) and any("pair_contact_forces" in k for k in profile)
+    assert 0 < max(profile.values()) < 3 * line["us_per_step"]
     jsonl = tmp_path / "sweep.jsonl"
     lines = _run("accuracy_sweep.py", "--specimen", str(path), "--device", "cpu", "--test", "tension",
                  "--reference-rate", "40", "--quick", "--jsonl", str(jsonl))  # fmt: skip
     runs = [x for x in lines if x.get("bench") == "accuracy-sweep"]
-    assert len(runs) == 5 and runs[0]["change"] == {} and runs[0]["peak_stress_mpa_rel_error"] == 0.0
+    assert len(runs) == 6 and runs[0]["change"] == {} and runs[0]["peak_stress_mpa_rel_error"] == 0.0
     # a 10x mass scale takes ~sqrt(10) fewer steps; the reference errs by nothing against itself
     mass = next(r for r in runs if r["change"] == {"mass_scale": 10.0})
     assert mass["steps"] < runs[0]["steps"] / 2.5
+    # the tension fast setting (heavier platen-bonded bodies) takes fewer steps at the same rate
+    fast = next(r for r in runs if r["change"] == {"fast": True})
+    assert fast["rate_factor"] == runs[0]["rate_factor"] and fast["steps"] < runs[0]["steps"] / 1.5
     assert all(r["status"] == "finished" for r in runs)
     _run("accuracy_sweep.py", "--plot", str(tmp_path / "pareto.png"), "--jsonl", str(jsonl))
     assert (tmp_path / "pareto.png").stat().st_size > 10_000
