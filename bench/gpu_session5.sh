@@ -102,7 +102,8 @@ for step in ${STEPS:-specimen_CA tension large profile fast_compression fast_ten
       [ "$(left)" -gt 330 ] || continue
       echo "== specimen cube ${SIDE:-252} mm"
       timeout $(( $(left) - 20 )) python bench/specimen_large.py --side-mm ${SIDE:-252} --device cuda \
-        > "$ret/specimen_large_cuda.jsonl" 2> "$work/large_err.txt" && mark large
+        > "$ret/specimen_large_cuda.jsonl" 2> "$work/large_err.txt"
+      mark large  # once: a build that overruns the time left has missed the 5-minute target anyway
       tail -c 2000 "$work/large_err.txt" | tr '\r' '\n' | tail -6
       cat "$ret/specimen_large_cuda.jsonl"
       ;;
