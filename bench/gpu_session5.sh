@@ -7,8 +7,8 @@
 #   steps (STEPS, in order): CA specimen (timed) -> CA tension at the paper's rate -> 1M-particle cube
 #          -> kernel profile of both loading tests (+ deterministic cost, engine scene) -> CA compression
 #          with --fast (checks the fast setting against the paper-rate 24.29 MPa) -> CA tension with --fast
-#          (against the tension run before) -> CUDA tests -> CB
-#          specimen -> CA compression at the paper's rate again (made in the fifth session: 24.29 MPa,
+#          (against the tension run before) -> CUDA tests -> CB specimen -> bonded blocks of 0.3M-10M
+#          particles -> CA compression at the paper's rate again (made in the fifth session: 24.29 MPa,
 #          438.8 s; rerun for the timing breakdown)
 # Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session5.sh "$OUT"
 set -u
@@ -70,7 +70,7 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 }
 
 # STEPS: the queue in order (default: what the fifth session left; compression ran there).
-for step in ${STEPS:-specimen_CA tension large profile fast_compression fast_tension pytest specimen_CB compression}; do
+for step in ${STEPS:-specimen_CA tension large profile fast_compression fast_tension pytest specimen_CB scaling compression}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt 210 ] && specimen ${step#specimen_} ;;
@@ -97,6 +97,14 @@ for step in ${STEPS:-specimen_CA tension large profile fast_compression fast_ten
         -p no:cacheprovider > "$ret/pytest_cuda.txt" 2>&1
       mark pytest  # once, pass or fail: the result comes back in pytest_cuda.txt
       tail -5 "$ret/pytest_cuda.txt"
+      ;;
+    scaling)
+      [ "$(left)" -gt 300 ] || continue
+      echo "== bonded blocks of 0.3M, 4M and 10M particles (the 1M and 42k ones are in docs/results)"
+      (cd bench && timeout $(( $(left) - 30 )) python bench_bonds.py --device cuda --particles 300000 4000000 10000000 \
+        --steps 200 --warmup 50 2>"$work/scaling.err" | grep '^{' | tee "$ret/bench_bonds_scaling_cuda.jsonl" | cut -c1-300)
+      mark scaling
+      tail -c 800 "$work/scaling.err"
       ;;
     large)
       [ "$(left)" -gt 330 ] || continue
