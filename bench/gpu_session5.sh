@@ -4,8 +4,8 @@
 # Each call runs the next unfinished steps until DEADLINE seconds (default 560) have passed; a loading
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it.
 # Everything that comes back is packed into one tarball, $OUT/gpu5_<n>.tar.gz (the upload returns at most 8 files).
-#   steps (STEPS, in order): CA specimen (timed) -> CA tension at the paper's rate -> 1M-particle cube
-#          -> kernel profile of both loading tests (+ deterministic cost, engine scene) -> CA compression
+#   steps (STEPS, in order): CA specimen (timed) -> 1M-particle cube (one call closes issue 4) -> CA
+#          tension at the paper's rate (two calls) -> kernel profile of both loading tests (+ deterministic cost, engine scene) -> CA compression
 #          with --fast (checks the fast setting against the paper-rate 24.29 MPa) -> CA tension with --fast
 #          (against the tension run before) -> CUDA tests -> CB specimen -> bonded blocks of 0.3M-10M
 #          particles -> CA compression at the paper's rate again (made in the fifth session: 24.29 MPa,
@@ -70,7 +70,7 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 }
 
 # STEPS: the queue in order (default: what the fifth session left; compression ran there).
-for step in ${STEPS:-specimen_CA tension large profile fast_compression fast_tension pytest specimen_CB scaling compression}; do
+for step in ${STEPS:-specimen_CA large tension profile fast_compression fast_tension pytest specimen_CB scaling compression}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt 210 ] && specimen ${step#specimen_} ;;
