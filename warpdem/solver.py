@@ -446,8 +446,8 @@ class Solver:
         for the next block. Measured on the CPU after the peak of a CA compression test (× 10): 3 of 30
         blocks were run twice without it. The rule depends only on whether graphs are used (not on
         whether the device has refused the conditional node yet), so a run resumed in a new process
-        rebuilds at the same steps as the uninterrupted one. Moving walls are not included: they only
-        take the exact path.
+        rebuilds at the same steps as the uninterrupted one. Moving walls keep the exact half-skin rule
+        (:meth:`_flag_boundary_rebuild`).
         """
         return 0.25 * self.skin if self.use_graph else 0.5 * self.skin
 

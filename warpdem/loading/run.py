@@ -131,7 +131,6 @@ class LoadingRun:
         bar.update(int(self.state.step) - self.progress["start_step"])
         previous_handler = signal.signal(signal.SIGINT, self._on_interrupt)
         t_wall, t_saved = time.perf_counter(), time.perf_counter()
-
         wall_before = self.progress["wall_seconds"]
         try:
             while True:
