@@ -51,8 +51,8 @@ DEFAULT_MAX_STRAIN = {"tension": 5.0e-3, "compression": 2.0e-2}
 #: * tension: the free bodies bonded to the platens 10x heavier (``platen_layer_mass_scale``). Their
 #:   10x stiffer bonds set the automatic Δt; with the scale it is 2.6-2.7x larger. Measured: peak -0.7 %
 #:   on the full cylinder at x 40; at scale 0.4, -0.8 % at x 40 and +1.0 % at x 10, the same crack
-#:   count. The rate is not raised: the reduced
-#:   tension test gains 3.2 % from x 10 to x 40, so x 2 would add about 1.6 % on top.
+#:   count. The rate is not raised: the full cylinder gains 1.8 % from x 10 to x 40 (about 3 % per
+#:   decade), so x 2 would add about 1 % on top.
 #:
 #: Density scaling by M costs like a rate factor sqrt(M) and is not used on top. Provisional: the H100
 #: sweep of bench/accuracy_sweep.py is to confirm or replace these values.

@@ -244,10 +244,10 @@ def plot_crack_maps(results: dict, states: dict, path: Path) -> None:
     lo, hi = x0[spec].min(axis=0), x0[spec].max(axis=0)
     half_width = CRACK_SLAB_HALF_WIDTH * (hi[1] - lo[1])
     in_slab = np.abs(cracks["position"][:, 1] - 0.5 * (lo[1] + hi[1])) <= half_width
+    rows = ((np.ones_like(in_slab), "all, projected"), (in_slab, f"|y − y_c| ≤ {1e3 * half_width:.0f} mm"))
     for col, name in enumerate(names):
         strain, frame = states[name]
         upto = cracks["step"] <= steps[frame]
-        rows = ((np.ones_like(upto), "all, projected"), (in_slab, f"|y − y_c| ≤ {1e3 * half_width:.0f} mm"))
         for row, (where, what) in enumerate(rows):
             ax = axes[row][col]
             shown = upto & where

@@ -151,7 +151,6 @@ class LoadingRun:
                 row = self._measure()
                 self._add_time("advance", t1 - t0)
                 self._add_time("measure", time.perf_counter() - t1)
-                self._update_counters()
                 bar.total = max(bar.n + opts.measure_every, self._estimated_steps())
                 bar.update(opts.measure_every)
                 stress_mpa, cracks = row["stress"] / 1e6, int(row["cracks_total"])
@@ -185,7 +184,9 @@ class LoadingRun:
 
     def _update_counters(self) -> None:
         """The solver's counters (blocks, replayed blocks, graph captures, rebuilds) into
-        ``progress["timing"]``, on top of what the processes before a resume counted."""
+        ``progress["timing"]``, on top of what the processes before a resume counted. Called when
+        results.h5 is written (the only place they are read from), not at every measurement: the
+        rebuild count is a device read."""
         timing = self.progress.setdefault("timing", {})
         counters = dict(self.solver.stats, rebuilds=self.solver.rebuild_count)
         for name, value in counters.items():
@@ -281,6 +282,7 @@ class LoadingRun:
 
     def write(self) -> Path:
         """Rewrite ``results.h5`` atomically with everything so far."""
+        self._update_counters()
         series, cracks = self.arrays()
         frames = self.frames
 
