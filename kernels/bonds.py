@@ -50,10 +50,9 @@ class BondArrays:
     contact_class: wp.array(dtype=wp.int32)  # 0 mortar, 1 ITZ, 2 wall (warpdem.bond_params.ContactClass)
     kn: wp.array(dtype=wp.float64)  # normal stiffness k_n [Pa/m] (Eq. 20)
     ks: wp.array(dtype=wp.float64)  # shear stiffness k_s [Pa/m] (Eq. 21)
-    radius: wp.array(dtype=wp.float64)  # R [m] (Eq. 1)
-    area: wp.array(dtype=wp.float64)  # A = pi R^2 [m^2]
-    inertia: wp.array(dtype=wp.float64)  # I = pi R^4 / 4 [m^4]
-    polar: wp.array(dtype=wp.float64)  # J = 2 I [m^4]
+    # R [m] (Eq. 1); the section's A, I and J follow from it (bond_section): derived in the kernel, not
+    # stored, because the bond kernel is bound by memory traffic (docs/performance.md)
+    radius: wp.array(dtype=wp.float64)
     tensile: wp.array(dtype=wp.float64)  # sigma_t [Pa]
     compressive: wp.array(dtype=wp.float64)  # sigma_c [Pa]
     cohesion: wp.array(dtype=wp.float64)  # c [Pa]
@@ -94,6 +93,15 @@ class CrackEvents:
     tensile: wp.array(dtype=wp.float64)  # strengths at failure [Pa]
     compressive: wp.array(dtype=wp.float64)
     shear_strength: wp.array(dtype=wp.float64)  # Mohr-Coulomb tau at the bond's mean stress [Pa]
+
+
+@wp.func
+def bond_section(radius: wp.float64):
+    """The bond's circular cross-section (Eq. 2-4): area A = pi R^2 [m^2], second moment I = pi R^4 / 4
+    and polar moment J = 2 I [m^4]."""
+    area = wp.float64(wp.pi) * radius * radius
+    inertia = wp.float64(0.25) * area * radius * radius
+    return area, inertia, wp.float64(2.0) * inertia
 
 
 @wp.func
@@ -159,10 +167,8 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
         twist_rate = wp.dot(w_rel, n)
         bend_rate = w_rel - twist_rate * n
 
-        area = bonds.area[b]
-        inertia = bonds.inertia[b]
-        polar = bonds.polar[b]
         radius = bonds.radius[b]
+        area, inertia, polar = bond_section(radius)
         kn = bonds.kn[b]
         ks = bonds.ks[b]
         opening = bonds.overlap0[b] - overlap  # delta > 0 in tension
@@ -285,10 +291,11 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
         i = bonds.i[b]
         j = bonds.j[b]
         overlap, n, c = pair_geometry(particles, i, j)
-        kn_area = bonds.kn[b] * bonds.area[b]
-        ks_area = bonds.ks[b] * bonds.area[b]
+        area, inertia, polar = bond_section(bonds.radius[b])
+        kn_area = bonds.kn[b] * area
+        ks_area = bonds.ks[b] * area
         k_t = kn_area + ks_area
-        k_r = bonds.kn[b] * bonds.inertia[b] + bonds.ks[b] * bonds.polar[b]
+        k_r = bonds.kn[b] * inertia + bonds.ks[b] * polar
         bi = i
         bj = j
         if wp.static(clumps):

@@ -180,7 +180,7 @@ def test_the_automatic_step_counts_an_overlapping_bonded_pair_once(device):
     solver = Solver(model, damping=0.0, safety=0.5)
     solver.prepare(state)
     kn, ks = bonds.kn.numpy()[0], bonds.ks.numpy()[0]
-    area, inertia, polar = bonds.area.numpy()[0], bonds.inertia.numpy()[0], bonds.polar.numpy()[0]
+    area, inertia, polar = (q[0] for q in bonds.section())
     mass = model.body_mass.numpy()[model.body_index(b)]
     moment = model.body_inertia.numpy()[model.body_index(b)][0]
     arm = R - u0 / 2  # the contact point is at the middle of the overlap

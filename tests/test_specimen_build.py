@@ -122,9 +122,8 @@ def test_small_specimen_bonds_use_the_calibrated_radius_multiplier(small):
     b = res.model.bonds
     i, j = b.i.numpy(), b.j.numpy()
     r = res.model.particle_radius.numpy()
-    # R̄ = λ̄ sqrt(R_A R_B) (Eq. 1 times λ̄), A = π R̄²: per bond, to rounding
+    # R̄ = λ̄ sqrt(R_A R_B) (Eq. 1 times λ̄) per bond, to rounding (A, I, J follow from R̄ in the kernels)
     np.testing.assert_allclose(b.radius.numpy(), lam * np.sqrt(r[i] * r[j]), rtol=1e-12)
-    np.testing.assert_allclose(b.area.numpy(), np.pi * b.radius.numpy() ** 2, rtol=1e-12)
 
 
 def test_small_specimen_reproducible(small):

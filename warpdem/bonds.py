@@ -37,7 +37,7 @@ class Bonds:
     """The bond list of a model (device arrays, bond-sized unless noted; SI units).
 
     i, j (int32, i < j: particle indices), contact_class (int32, :class:`ContactClass`), kn, ks
-    (float64, Pa/m), radius (m), area (m^2), inertia, polar (m^4), tensile, compressive, cohesion (Pa),
+    (float64, Pa/m), radius (m; A, I and J from :meth:`section`), tensile, compressive, cohesion (Pa),
     overlap0 (m, U_n at installation), residual_allowed (int32), row_offsets (int32, particle_count + 1:
     bonds of particle p as first member), column_offsets (particle_count + 1) and column (int32, bond
     indices with particle p as second member, ascending), and the scalars tan_phi, residual_exponent,
@@ -54,9 +54,6 @@ class Bonds:
     kn: wp.array
     ks: wp.array
     radius: wp.array
-    area: wp.array
-    inertia: wp.array
-    polar: wp.array
     tensile: wp.array
     compressive: wp.array
     cohesion: wp.array
@@ -65,6 +62,15 @@ class Bonds:
     row_offsets: wp.array
     column_offsets: wp.array
     column: wp.array
+
+    def section(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per-bond area A = pi R^2 [m^2], second moment I = pi R^4 / 4 and polar moment J = 2 I [m^4]
+        (numpy). The kernels derive them from ``radius`` (kernels.bonds.bond_section) rather than
+        storing them: the bond kernel is bound by memory traffic."""
+        r = self.radius.numpy()
+        area = np.pi * r * r
+        inertia = 0.25 * area * r * r
+        return area, inertia, 2.0 * inertia
 
     def class_counts(self) -> dict:
         """Number of bonds per contact class, e.g. {"MORTAR": 120, "ITZ": 30, "WALL": 0}."""
@@ -172,7 +178,7 @@ def add_bonds(model: Model, state: State, pairs, seed: int = 1, classes=None) ->
 
 
 _PER_BOND_FIELDS = (
-    "i", "j", "contact_class", "kn", "ks", "radius", "area", "inertia", "polar",
+    "i", "j", "contact_class", "kn", "ks", "radius",
     "tensile", "compressive", "cohesion", "overlap0", "residual_allowed",
 )  # fmt: skip
 
@@ -216,9 +222,6 @@ def _bond_fields(model: Model, state: State, bond_model: BondModel, pairs, class
         kn=kn * modulus_factor,
         ks=ks * modulus_factor,
         radius=np.broadcast_to(geometry.radius, n).astype(np.float64),
-        area=np.broadcast_to(geometry.area, n).astype(np.float64),
-        inertia=np.broadcast_to(geometry.inertia, n).astype(np.float64),
-        polar=np.broadcast_to(geometry.polar, n).astype(np.float64),
         tensile=np.broadcast_to(tensile, n) * strength_factor,
         compressive=np.broadcast_to(compressive, n) * strength_factor,
         cohesion=np.broadcast_to(cohesion, n) * strength_factor,
@@ -273,9 +276,6 @@ def bond_struct(bonds: Bonds, state: State) -> BondArrays:
         "kn",
         "ks",
         "radius",
-        "area",
-        "inertia",
-        "polar",
         "tensile",
         "compressive",
         "cohesion",

@@ -95,7 +95,8 @@ def force_chain_segments(model_group: h5py.Group, x: np.ndarray, broken: np.ndar
         g = model_group["bonds"]
         bi, bj = g["i"][...], g["j"][...]
         overlap = r[bi] + r[bj] - np.linalg.norm(x[bj] - x[bi], axis=1)
-        force = g["kn"][...] * g["area"][...] * (g["overlap0"][...] - overlap)
+        area = np.pi * g["radius"][...] ** 2  # A = pi R^2 (kernels.bonds.bond_section)
+        force = g["kn"][...] * area * (g["overlap0"][...] - overlap)
         intact = ~broken
         segments_i.append(bi[intact])
         segments_j.append(bj[intact])
