@@ -95,15 +95,16 @@ def platen_bond_contacts(
 
 
 @wp.kernel
-def unbalanced_force_sum(
+def free_body_force_magnitude(
     body_force: wp.array(dtype=wp.vec3d),
     body_flags: wp.array(dtype=wp.int32),
     kinematic_flag: int,
-    sums: wp.array(dtype=wp.float64),
+    magnitude: wp.array(dtype=wp.float64),
 ):
-    """sums[0] += |net force| over free bodies, sums[1] += 1 per free body."""
+    """|net force| [N] of each free body, 0 for kinematic ones. The host sums it in a fixed order
+    (wp.utils.array_sum), so the unbalanced-force ratio is the same from run to run on a GPU too."""
     b = wp.tid()
     if body_flags[b] & kinematic_flag:
+        magnitude[b] = wp.float64(0.0)
         return
-    wp.atomic_add(sums, 0, wp.length(body_force[b]))
-    wp.atomic_add(sums, 1, wp.float64(1.0))
+    magnitude[b] = wp.length(body_force[b])

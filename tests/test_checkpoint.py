@@ -21,6 +21,10 @@ from warpdem.solver import Solver, SolverOptions
 
 wp.config.quiet = True
 
+# The scene runs on the CPU (bit-identical resume needs a fixed summation order; the GPU's is tested in
+# deterministic mode by test_loading.py). The trimmed Warp of the GPU machine has no CPU compiler.
+pytestmark = pytest.mark.skipif(not wp.is_cpu_available(), reason="this Warp cannot compile CPU kernels")
+
 # steps_per_block = 10 puts a timestep re-estimation every 10 steps; the small skin (2 um) makes the
 # neighbour list rebuild every ~20 steps, so the resumed stretch crosses both.
 OPTIONS = SolverOptions(steps_per_block=10, skin=2.0e-6)

@@ -66,17 +66,20 @@ class CrackEventBuffer:
 
     def drain(self) -> None:
         """Move the block's events to the host list (only the ``count`` rows written: the buffer is
-        sized for the worst block, thousands of rows, and is copied field by field)."""
+        sized for the worst block, thousands of rows, and is copied field by field), sorted by step and
+        then bond index. The kernels append in whatever order the threads reach the atomic counter, which
+        on a GPU varies from run to run; sorted, the list is the same on every run (deterministic mode,
+        resume)."""
         count = int(self.struct.count.numpy()[0])
         if count:
             count = min(count, self.capacity)
-            self._chunks.append(
-                {name: getattr(self.struct, name)[:count].numpy().copy() for name in EVENT_FIELDS}
-            )
+            chunk = {name: getattr(self.struct, name)[:count].numpy() for name in EVENT_FIELDS}
+            order = np.lexsort((chunk["bond"], chunk["step"]))
+            self._chunks.append({name: values[order] for name, values in chunk.items()})
 
     def events(self, clear: bool = False) -> dict:
-        """All drained events as numpy arrays by field (one row per failure, in order of occurrence by
-        block); ``clear`` empties the host list afterwards."""
+        """All drained events as numpy arrays by field (one row per failure, by step, then bond index);
+        ``clear`` empties the host list afterwards."""
         out = {}
         for name, dtype in EVENT_FIELDS.items():
             parts = [c[name] for c in self._chunks]

@@ -29,7 +29,7 @@ import warp as wp
 
 from warpdem.kernels.bonds import BOND_BROKEN
 from warpdem.kernels.laws import BODY_KINEMATIC
-from warpdem.kernels.measure import platen_bond_contacts, platen_pair_contacts, unbalanced_force_sum
+from warpdem.kernels.measure import free_body_force_magnitude, platen_bond_contacts, platen_pair_contacts
 
 from ..bond_params import ContactClass
 from ..bonds import add_bonds, bond_struct, find_bond_pairs
@@ -328,7 +328,9 @@ class PlatenGauge:
         slot[bottom], slot[top] = 0, 1
         dev = model.device
         self.platen_slot = wp.array(slot, dtype=wp.int32, device=dev)
-        self.unbalanced = wp.zeros(2, dtype=wp.float64, device=dev)
+        self._force_magnitude = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
+        self._force_magnitude_sum = wp.zeros(1, dtype=wp.float64, device=dev)
+        self._free_bodies = int(np.count_nonzero((model.body_flags.numpy() & int(BODY_KINEMATIC)) == 0))
         self._rows = None
         self._row_count = wp.zeros(1, dtype=wp.int32, device=dev)
         self._platen_index = wp.array([bottom, top], dtype=wp.int32, device=dev)
@@ -427,14 +429,14 @@ class PlatenGauge:
         f_bottom, f_top = float(force[0][2]), float(force[1][2])
         # Tension: the specimen pulls the top platen down (F_top < 0) and the bottom one up.
         stress_top, stress_bottom = -sign * f_top / self.area, sign * f_bottom / self.area
-        self.unbalanced.zero_()
         wp.launch(
-            unbalanced_force_sum,
+            free_body_force_magnitude,
             self.model.body_count,
-            [state.body_force, self.model.body_flags, int(BODY_KINEMATIC), self.unbalanced],
+            [state.body_force, self.model.body_flags, int(BODY_KINEMATIC), self._force_magnitude],
             device=self.model.device,
         )
-        ub = self.unbalanced.numpy()
+        wp.utils.array_sum(self._force_magnitude, out=self._force_magnitude_sum)
+        mean_unbalanced = float(self._force_magnitude_sum.numpy()[0]) / max(self._free_bodies, 1)
         mean_reaction = 0.5 * (abs(f_top) + abs(f_bottom))
         n_contacts = len(contacts[0][0]) + len(contacts[1][0])
         per_contact = mean_reaction / max(0.5 * n_contacts, 1.0)
@@ -447,7 +449,7 @@ class PlatenGauge:
             "stress_top": stress_top,
             "stress_bottom": stress_bottom,
             "kinetic_energy": solver.kinetic_energy(state),
-            "unbalanced_force_ratio": (ub[0] / max(ub[1], 1.0)) / per_contact
+            "unbalanced_force_ratio": mean_unbalanced / per_contact
             if per_contact > 0
             else math.nan,
             "platen_imbalance": abs(f_top + f_bottom) / mean_reaction if mean_reaction > 0 else math.nan,
