@@ -1,20 +1,19 @@
 #!/usr/bin/env bash
-# GPU session 5: what issues 4, 5 and 6 still need from the H100, as a queue of steps that several
-# 10-minute device commands work through while the machine stays warm (they share /tmp/gpu5).
+# GPU session 6: what issues 4, 5 and 6 still need from the H100, as a queue of steps that several
+# 10-minute device commands work through while the machine stays warm (they share /tmp/gpu6).
 # Each call runs the next unfinished steps until DEADLINE seconds (default 560) have passed; a loading
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it.
-# Everything that comes back is packed into one tarball, $OUT/gpu5_<n>.tar.gz (the upload returns at most 8 files).
-#   steps (STEPS, in order): CA specimen (timed) -> 1M-particle cube (one call closes issue 4) -> CA
-#          tension at the paper's rate (two calls) -> kernel profile of both loading tests (+ deterministic cost, engine scene) -> CA compression
-#          with --fast (checks the fast setting against the paper-rate 24.29 MPa) -> CA tension with --fast
-#          (against the tension run before) -> CUDA tests -> CB specimen -> bonded blocks of 0.3M-10M
-#          particles -> CA compression at the paper's rate again (made in the fifth session: 24.29 MPa,
-#          438.8 s; rerun for the timing breakdown)
-# Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session5.sh "$OUT"
+# Everything that comes back is packed into one tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files).
+#   steps (STEPS, in order): CA specimen (timed) -> kernel profile of both loading tests, deterministic
+#          cost, engine scene (the sixth session's kernel changes against its profile) -> CA compression at
+#          the paper's rate and with --fast on that one specimen (the fast setting's check: GPU builds of
+#          one seed differ) -> 1M-particle cube (host-side assembly fixed in the sixth session; target
+#          <= 300 s) -> CUDA tests -> bonded blocks of 0.3M-10M particles -> CB specimen
+# Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session6.sh "$OUT"
 set -u
-out=${1:-out/gpu5}
+out=${1:-out/gpu6}
 deadline=${DEADLINE:-560}
-work=/tmp/gpu5
+work=/tmp/gpu6
 ret=$work/ret
 mkdir -p "$out" "$work" "$ret"
 export WARP_CACHE_PATH=/tmp/warpcache PYTHONUNBUFFERED=1
@@ -29,8 +28,8 @@ done_step() { [ -f "$work/done_$1" ]; }
 mark() { touch "$work/done_$1"; echo "== step $1 done at ${SECONDS} s"; }
 
 pack() {
-  tar -czf "$out/gpu5_$call.tar.gz" -C "$ret" . 2>/dev/null
-  echo "== packed $(ls "$ret" | wc -l) files into gpu5_$call.tar.gz; steps done: $(ls "$work" | grep ^done_ | tr '\n' ' ')"
+  tar -czf "$out/gpu6_$call.tar.gz" -C "$ret" . 2>/dev/null
+  echo "== packed $(ls "$ret" | wc -l) files into gpu6_$call.tar.gz; steps done: $(ls "$work" | grep ^done_ | tr '\n' ' ')"
 }
 
 specimen() {  # $1 = preset
@@ -69,8 +68,8 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
   return 0
 }
 
-# STEPS: the queue in order (default: what the fifth session left; compression ran there).
-for step in ${STEPS:-specimen_CA large tension profile fast_compression fast_tension pytest specimen_CB scaling compression}; do
+# STEPS: the queue in order (default: what the sixth session left).
+for step in ${STEPS:-specimen_CA profile compression fast_compression large pytest scaling specimen_CB}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt 210 ] && specimen ${step#specimen_} ;;
@@ -83,7 +82,7 @@ for step in ${STEPS:-specimen_CA large tension profile fast_compression fast_ten
       grep '^{' "$ret/bench_loading_profile_cuda.jsonl" | head -c 3000; echo
       echo "== the cost of deterministic mode (CA compression)"
       (cd bench && timeout 90 python bench_loading.py --device cuda --specimen "$work/CA.h5" --test compression \
-        --steps 5000 --deterministic 2>>"$work/profile.err" | grep '^{' | tee -a "$ret/bench_loading_profile_cuda.jsonl" | head -c 400)
+        --steps 5000 --deterministic --profile 2>>"$work/profile.err" | grep '^{' | tee -a "$ret/bench_loading_profile_cuda.jsonl" | head -c 400)
       (cd bench && timeout 60 python bench_engine.py --device cuda --bodies 40000 --steps 1000 --profile \
         2>"$work/engine.err" > "$ret/bench_engine_profile_cuda.jsonl") || tail -c 1500 "$work/engine.err"
       ;;
