@@ -259,11 +259,14 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         body_momentum: wp.array(dtype=wp.vec3d),
         out: wp.array(dtype=wp.float64),
     ):
-        """Total kinetic energy [J] of the free bodies at the current half step."""
+        """Each body's kinetic energy [J] at the current half step (0 for kinematic bodies). The total is a
+        fixed-order sum of this array (Solver.kinetic_energy), not an atomic one, so it is the same from run
+        to run on a GPU too (deterministic mode, resume)."""
         b = wp.tid()
         flags = body_flags[b]
         if wp.static(kinematic):
             if flags & BODY_KINEMATIC:
+                out[b] = ZERO
                 return
         v = body_v[b]
         w = body_w[b]
@@ -272,7 +275,7 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         if wp.static(clumps):
             if flags & BODY_CLUMP:
                 rotational = HALF * wp.dot(body_momentum[b], w)
-        wp.atomic_add(out, 0, e + rotational)
+        out[b] = e + rotational
 
     def gather_body_rows(
         index: wp.array(dtype=wp.int32),

@@ -9,9 +9,9 @@ run that is stopped and resumed at a block boundary re-estimates at the same ste
 
 Per step: (rebuild, if the previous step left the skin) -> clear forces (+ gravity) -> pair contacts
 (bonded pairs skipped) -> bonds -> [deterministic: gather per particle] -> wall contacts (near-wall
-particles only) -> [deterministic with clumps: gather per body] -> integrate bodies (+ skin check) ->
-pebble positions (clumps, + skin check) -> clock (+ walls). Crack events are drained to the host after
-every block.
+particles only) -> [deterministic with clumps: gather per chunk of a body's pebbles, then per body of
+several chunks] -> integrate bodies (+ skin check) -> pebble positions (clumps, + skin check) -> clock
+(+ walls). Crack events are drained to the host after every block.
 
 Where a device refuses the rebuild inside a conditional graph node, blocks are captured without it
 and the host decides rebuilds between blocks (see ``Solver._launch_without_conditional``).
@@ -31,7 +31,7 @@ import warp as wp
 from warpdem.kernels.arrays import BodyArrays, PairArrays, ParticleArrays, WallArrays
 from warpdem.kernels.bodies import NO_BAD_BODY, make_body_kernels
 from warpdem.kernels.bonds import make_bond_kernels
-from warpdem.kernels.contacts import make_contact_kernels
+from warpdem.kernels.contacts import body_gather_chunks, make_contact_kernels
 from warpdem.kernels.grid import (
     SCAN_CHUNK,
     make_grid_kernels,
@@ -164,6 +164,7 @@ class Solver:
         self.first_bad = wp.full(1, NO_BAD_BODY, dtype=wp.int64, device=dev)
         self.energy = wp.zeros(4, dtype=wp.float64, device=dev)
         self.kinetic = wp.zeros(1, dtype=wp.float64, device=dev)
+        self.kinetic_per_body = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
         self.body_kt = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
         self.body_kr = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
         self.dt_min = wp.zeros(1, dtype=wp.float64, device=dev)
@@ -191,6 +192,8 @@ class Solver:
         self.particle_torque = wp.zeros(size, dtype=wp.vec3d, device=dev)
         self.particle_wall_force = wp.zeros(size, dtype=wp.vec3d, device=dev)
         self.particle_wall_torque = wp.zeros(size, dtype=wp.vec3d, device=dev)
+        if det_clumps:
+            self._init_body_gather_chunks()
         self.use_graph = True if options.use_graph is None else bool(options.use_graph)
         self._graphs: dict = {}
         self._snapshot: State | None = None
@@ -213,6 +216,28 @@ class Solver:
         #: with direct launches because a particle left its skin inside a graph block (host-decided
         #: rebuild mode), and graph captures (a new buffer layout or block length).
         self.stats = {"blocks": 0, "replayed_blocks": 0, "graph_captures": 0}
+
+    def _init_body_gather_chunks(self) -> None:
+        """Deterministic mode with clumps: the fixed chunks of the pebble -> body reduction
+        (kernels/contacts.py, body_gather_chunks) and their partial sums."""
+        m = self.model
+        dev = self.device
+        chunks = body_gather_chunks(m.body_particle_start.numpy(), m.body_particle_count.numpy())
+
+        def upload(values):
+            # The split-body arrays are empty when no body exceeds one chunk: one unused entry then.
+            return wp.array(values if values.size else [0], dtype=wp.int32, device=dev)
+
+        self.gather_chunk_count = int(chunks.chunk_body.size)
+        self.chunk_particle_start = upload(chunks.chunk_particle_start)
+        self.chunk_particle_count = upload(chunks.chunk_particle_count)
+        self.chunk_body = upload(chunks.chunk_body)
+        self.chunk_force = wp.zeros(self.gather_chunk_count, dtype=wp.vec3d, device=dev)
+        self.chunk_torque = wp.zeros(self.gather_chunk_count, dtype=wp.vec3d, device=dev)
+        self.split_body_count = int(chunks.split_body.size)
+        self.split_body = upload(chunks.split_body)
+        self.split_chunk_start = upload(chunks.split_chunk_start)
+        self.split_chunk_count = upload(chunks.split_chunk_count)
 
     def _init_bond_buffers(self) -> None:
         """Bond kernels, the crack-event buffer and (deterministic mode) per-bond results."""
@@ -310,8 +335,8 @@ class Solver:
         }
 
     def kinetic_energy(self, state: State) -> float:
-        """Kinetic energy [J] of the free bodies at the current half step."""
-        self.kinetic.zero_()
+        """Kinetic energy [J] of the free bodies at the current half step: a fixed-order sum (the same on
+        every run, also on a GPU), not an atomic one."""
         k = self.body_kernels
         m = self.model
         wp.launch(
@@ -324,10 +349,11 @@ class Solver:
                 state.body_v,
                 state.body_w,
                 state.body_momentum,
-                self.kinetic,
+                self.kinetic_per_body,
             ],
             device=self.device,
         )
+        wp.utils.array_sum(self.kinetic_per_body, out=self.kinetic)
         return float(self.kinetic.numpy()[0])
 
     def contact_count(self, state: State) -> int:
@@ -689,20 +715,38 @@ class Solver:
                 device=dev,
             )
         if self.features.deterministic and self.features.clumps:
+            # Pebble -> body in fixed chunks, then the chunk sums of bodies above one chunk in order.
             wp.launch(
-                kc.gather_body_forces,
-                m.body_count,
+                kc.gather_chunk_forces,
+                self.gather_chunk_count,
                 [
-                    m.body_particle_start,
-                    m.body_particle_count,
+                    self.chunk_particle_start,
+                    self.chunk_particle_count,
+                    self.chunk_body,
                     self.particle_force,
                     self.particle_torque,
                     self.particle_wall_force,
                     self.particle_wall_torque,
+                    self.chunk_force,
+                    self.chunk_torque,
                     bound.bodies,
                 ],
                 device=dev,
             )
+            if self.split_body_count:
+                wp.launch(
+                    kc.gather_split_body_forces,
+                    self.split_body_count,
+                    [
+                        self.split_body,
+                        self.split_chunk_start,
+                        self.split_chunk_count,
+                        self.chunk_force,
+                        self.chunk_torque,
+                        bound.bodies,
+                    ],
+                    device=dev,
+                )
         wp.launch(
             kb.integrate_bodies,
             m.body_count,
