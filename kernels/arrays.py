@@ -28,6 +28,11 @@ class BodyArrays:
     w: wp.array(dtype=wp.vec3d)  # angular velocity [rad/s], world frame (half step)
     force: wp.array(dtype=wp.vec3d)  # [N]
     torque: wp.array(dtype=wp.vec3d)  # [N m]
+    # Crowded bodies (Features.spread_sums): spread_slot[body] is the body's block of SPREAD_WAYS partial
+    # sums in spread_force / spread_torque [N, N m], or -1. One-entry placeholders when not used.
+    spread_slot: wp.array(dtype=wp.int32)
+    spread_force: wp.array(dtype=wp.vec3d)
+    spread_torque: wp.array(dtype=wp.vec3d)
 
 
 @wp.struct

@@ -19,6 +19,7 @@ from types import SimpleNamespace
 import warp as wp
 
 from .features import Features
+from .geometry import SPREAD_WAYS
 from .laws import BODY_CLUMP, BODY_KINEMATIC, HALF, ZERO, free_rotor_step, local_damping
 
 # Key of the first failing body: step * 2^32 + body, reduced by atomic_min; NO_BAD_BODY when none.
@@ -34,6 +35,7 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
     damping = features.damping
     track_energy = features.track_energy
     moving_walls = features.moving_walls
+    spread = features.spread_sums
     module = f"warpdem_bodies_{features.key}"
 
     def clear_forces(
@@ -42,8 +44,12 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         gravity: wp.vec3d,
         body_force: wp.array(dtype=wp.vec3d),
         body_torque: wp.array(dtype=wp.vec3d),
+        spread_slot: wp.array(dtype=wp.int32),
+        spread_force: wp.array(dtype=wp.vec3d),
+        spread_torque: wp.array(dtype=wp.vec3d),
     ):
-        """Start each step's force sums with gravity (none on kinematic bodies: they only record)."""
+        """Start each step's force sums with gravity (none on kinematic bodies: they only record), and
+        zero a crowded body's partial sums (Features.spread_sums)."""
         b = wp.tid()
         f = body_mass[b] * gravity
         if wp.static(kinematic):
@@ -51,6 +57,12 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
                 f = wp.vec3d(ZERO, ZERO, ZERO)
         body_force[b] = f
         body_torque[b] = wp.vec3d(ZERO, ZERO, ZERO)
+        if wp.static(spread):
+            slot = spread_slot[b]
+            if slot >= 0:
+                for k in range(SPREAD_WAYS):
+                    spread_force[slot * SPREAD_WAYS + k] = wp.vec3d(ZERO, ZERO, ZERO)
+                    spread_torque[slot * SPREAD_WAYS + k] = wp.vec3d(ZERO, ZERO, ZERO)
 
     def integrate_bodies(
         body_mass: wp.array(dtype=wp.float64),
@@ -61,6 +73,9 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         body_min_radius: wp.array(dtype=wp.float64),
         body_force: wp.array(dtype=wp.vec3d),
         body_torque: wp.array(dtype=wp.vec3d),
+        spread_slot: wp.array(dtype=wp.int32),
+        spread_force: wp.array(dtype=wp.vec3d),
+        spread_torque: wp.array(dtype=wp.vec3d),
         gravity: wp.vec3d,
         damping_gamma: wp.float64,
         dt_array: wp.array(dtype=wp.float64),
@@ -92,9 +107,19 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         if wp.static(kinematic):
             if flags & BODY_KINEMATIC:
                 is_free = False
+        force = body_force[b]
+        torque = body_torque[b]
+        if wp.static(spread):
+            # A crowded body's partial sums fold into its sums, which then hold the whole step's force
+            # and torque (what a kinematic body records as its reaction).
+            slot = spread_slot[b]
+            if slot >= 0:
+                for k in range(SPREAD_WAYS):
+                    force = force + spread_force[slot * SPREAD_WAYS + k]
+                    torque = torque + spread_torque[slot * SPREAD_WAYS + k]
+                body_force[b] = force
+                body_torque[b] = torque
         if is_free:
-            force = body_force[b]
-            torque = body_torque[b]
             if wp.static(damping):
                 force = force + local_damping(force, v_old, damping_gamma)
                 torque = torque + local_damping(torque, w_old, damping_gamma)

@@ -19,7 +19,7 @@ import warp as wp
 
 from .arrays import BodyArrays, ParticleArrays
 from .features import Features
-from .geometry import apply_pair_action, failed_bond_overlap, pair_geometry
+from .geometry import apply_pair_action, apply_pair_action_spread, failed_bond_overlap, pair_geometry
 from .laws import (
     ONE,
     ZERO,
@@ -125,6 +125,7 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
     """Build the bond kernels specialised on ``features``."""
     clumps = features.clumps
     deterministic = features.deterministic
+    spread = features.spread_sums
     module = f"warpdem_bonds_c{int(clumps)}x{int(deterministic)}"
 
     def update_bonds(
@@ -273,6 +274,8 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
             bond_force[b] = force_on_j
             bond_torque_i[b] = torque_i
             bond_torque_j[b] = torque_j
+        elif wp.static(spread):
+            apply_pair_action_spread(bodies, bi, bj, force_on_j, torque_i, torque_j, b)
         else:
             apply_pair_action(bodies, bi, bj, force_on_j, torque_i, torque_j)
 

@@ -23,7 +23,14 @@ import warp as wp
 from .arrays import BodyArrays, PairArrays, ParticleArrays, WallArrays
 from .bonds import BOND_BROKEN, BOND_INTACT
 from .features import Features
-from .geometry import apply_pair_action, failed_bond_overlap, pair_geometry, wall_geometry
+from .geometry import (
+    add_body_action_spread,
+    apply_pair_action,
+    apply_pair_action_spread,
+    failed_bond_overlap,
+    pair_geometry,
+    wall_geometry,
+)
 from .laws import (
     FOUR,
     HALF,
@@ -104,6 +111,7 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
     walls_on = features.walls
     track_energy = features.track_energy
     deterministic = features.deterministic
+    spread = features.spread_sums
     flags = f"c{int(clumps)}b{int(bonds_on)}w{int(walls_on)}e{int(track_energy)}x{int(deterministic)}"
     module = f"warpdem_contacts_{flags}"
 
@@ -171,6 +179,10 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
             pair_force[t] = force_on_j
             pair_torque_i[t] = -wp.cross(c - xbi, force_on_j)
             pair_torque_j[t] = wp.cross(c - xbj, force_on_j)
+        elif wp.static(spread):
+            apply_pair_action_spread(
+                bodies, bi, bj, force_on_j, -wp.cross(c - xbi, force_on_j), wp.cross(c - xbj, force_on_j), t
+            )
         else:
             apply_pair_action(
                 bodies, bi, bj, force_on_j, -wp.cross(c - xbi, force_on_j), wp.cross(c - xbj, force_on_j)
@@ -228,6 +240,8 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         elif wp.static(deterministic):
             bodies.force[b] = bodies.force[b] + total_force
             bodies.torque[b] = bodies.torque[b] + total_torque
+        elif wp.static(spread):
+            add_body_action_spread(bodies, b, total_force, total_torque, p)
         else:
             wp.atomic_add(bodies.force, b, total_force)
             wp.atomic_add(bodies.torque, b, total_torque)

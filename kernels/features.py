@@ -32,6 +32,13 @@ class Features:
     deterministic: bool = False
 
     @property
+    def spread_sums(self) -> bool:
+        """Atomic sums onto crowded bodies (clumps of many pebbles, platens) go to SPREAD_WAYS partial
+        sums per body, folded in at integration (kernels/geometry.py). Not in deterministic mode, which
+        gathers in a fixed order instead; derived, so it adds no kernel variant."""
+        return self.clumps and not self.deterministic
+
+    @property
     def key(self) -> str:
         """A short, stable name for the Warp module of this feature set (e.g. ``"c1w0m0k1d1e0x0"``)."""
         letters = {

@@ -51,6 +51,13 @@ def wall_geometry(walls: WallArrays, w: int, x: wp.vec3d, r: wp.float64):
     return overlap, n, x + n * (r - HALF * overlap)
 
 
+#: Partial sums per crowded body. Thousands of bonds and contacts of one platen (or hundreds of one
+#: large clump) adding into the same six float64 addresses serialise at the GPU's L2; spread over 32
+#: sums by thread index, threads of a warp never hit the same address. Measured on the H100 before
+#: this: the tension test's 5,100 platen bonds (6 % more bonds) made the bond kernel 33 % slower.
+SPREAD_WAYS = wp.constant(32)
+
+
 @wp.func
 def apply_pair_action(
     bodies: BodyArrays, bi: int, bj: int, force_on_j: wp.vec3d, torque_i: wp.vec3d, torque_j: wp.vec3d
@@ -60,3 +67,32 @@ def apply_pair_action(
     wp.atomic_sub(bodies.force, bi, force_on_j)
     wp.atomic_add(bodies.torque, bj, torque_j)
     wp.atomic_add(bodies.torque, bi, torque_i)
+
+
+@wp.func
+def add_body_action_spread(bodies: BodyArrays, b: int, force: wp.vec3d, torque: wp.vec3d, thread: int):
+    """Add a force [N] and torque [N m] to body b: into one of its SPREAD_WAYS partial sums (picked by
+    ``thread``) if it is crowded, else straight into its sums. integrate_bodies folds the partial sums in."""
+    slot = bodies.spread_slot[b]
+    if slot >= 0:
+        k = slot * SPREAD_WAYS + thread % SPREAD_WAYS
+        wp.atomic_add(bodies.spread_force, k, force)
+        wp.atomic_add(bodies.spread_torque, k, torque)
+    else:
+        wp.atomic_add(bodies.force, b, force)
+        wp.atomic_add(bodies.torque, b, torque)
+
+
+@wp.func
+def apply_pair_action_spread(
+    bodies: BodyArrays,
+    bi: int,
+    bj: int,
+    force_on_j: wp.vec3d,
+    torque_i: wp.vec3d,
+    torque_j: wp.vec3d,
+    thread: int,
+):
+    """:func:`apply_pair_action` with crowded bodies' sums spread (Features.spread_sums)."""
+    add_body_action_spread(bodies, bj, force_on_j, torque_j, thread)
+    add_body_action_spread(bodies, bi, -force_on_j, torque_i, thread)

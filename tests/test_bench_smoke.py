@@ -67,9 +67,12 @@ def test_loading_bench_and_accuracy_sweep_smoke(tmp_path):
                  "--reference-rate", "40", "--quick", "--jsonl", str(jsonl))  # fmt: skip
     runs = [x for x in lines if x.get("bench") == "accuracy-sweep"]
     assert len(runs) == 6 and runs[0]["change"] == {} and runs[0]["peak_stress_mpa_rel_error"] == 0.0
-    # a 10x mass scale takes ~sqrt(10) fewer steps; the reference errs by nothing against itself
+    # a 10x mass scale steps sqrt(10) x longer, so it takes fewer steps; how many fewer also depends on
+    # where its peak falls (the run stops at 3 x the peak strain). dt is the one at the end of the run,
+    # re-estimated as bonds failed (differently in the two runs): 2 %.
     mass = next(r for r in runs if r["change"] == {"mass_scale": 10.0})
-    assert mass["steps"] < runs[0]["steps"] / 2.5
+    assert mass["dt"] == pytest.approx(10**0.5 * runs[0]["dt"], rel=0.02)
+    assert mass["steps"] < runs[0]["steps"] / 2
     # the tension fast setting (heavier platen-bonded bodies) takes fewer steps at the same rate
     fast = next(r for r in runs if r["change"] == {"fast": True})
     assert fast["rate_factor"] == runs[0]["rate_factor"] and fast["steps"] < runs[0]["steps"] / 1.5

@@ -32,6 +32,7 @@ from warpdem.kernels.arrays import BodyArrays, PairArrays, ParticleArrays, WallA
 from warpdem.kernels.bodies import NO_BAD_BODY, make_body_kernels
 from warpdem.kernels.bonds import make_bond_kernels
 from warpdem.kernels.contacts import body_gather_chunks, make_contact_kernels
+from warpdem.kernels.geometry import SPREAD_WAYS
 from warpdem.kernels.grid import (
     SCAN_CHUNK,
     make_grid_kernels,
@@ -60,6 +61,11 @@ DT_ROUND_BITS = 20
 #: for a constant v dt. 1e-3 asks for a step of at least 500 spacings (docs/stability.md); at the paper's
 #: platen speed (2.5e-4 m/s, dt ~ 4e-8 s, z ~ 0.16 m) the step is ~4e5 spacings.
 MOTION_ROUNDING_TOLERANCE = 1.0e-3
+
+#: Bodies of at least this many pebbles get SPREAD_WAYS partial force sums (Features.spread_sums): those
+#: are the ones that many bonds and contacts add into at once (the CA specimen: 241 aggregates above 32
+#: pebbles, the two platens of 2,713).
+SPREAD_MIN_PARTICLES = 16
 
 
 def _struct(cls, **fields):
@@ -194,6 +200,7 @@ class Solver:
         self.particle_wall_torque = wp.zeros(size, dtype=wp.vec3d, device=dev)
         if det_clumps:
             self._init_body_gather_chunks()
+        self._init_spread_sums()
         self.use_graph = True if options.use_graph is None else bool(options.use_graph)
         self._graphs: dict = {}
         self._snapshot: State | None = None
@@ -216,6 +223,23 @@ class Solver:
         #: with direct launches because a particle left its skin inside a graph block (host-decided
         #: rebuild mode), and graph captures (a new buffer layout or block length).
         self.stats = {"blocks": 0, "replayed_blocks": 0, "graph_captures": 0}
+
+    def _init_spread_sums(self) -> None:
+        """Crowded bodies' partial sums (Features.spread_sums, kernels/geometry.py SPREAD_WAYS): a slot for
+        every body of at least SPREAD_MIN_PARTICLES pebbles (large aggregates, platens)."""
+        m = self.model
+        dev = self.device
+        slot = np.full(max(m.body_count, 1), -1, dtype=np.int32)
+        if self.features.spread_sums:
+            crowded = np.flatnonzero(m.body_particle_count.numpy() >= SPREAD_MIN_PARTICLES)
+            slot[crowded] = np.arange(crowded.size, dtype=np.int32)
+        count = int(slot.max()) + 1
+        self.spread_slot = wp.array(slot, dtype=wp.int32, device=dev)
+        self.spread_force = wp.zeros(max(count, 1) * int(SPREAD_WAYS), dtype=wp.vec3d, device=dev)
+        self.spread_torque = wp.zeros(max(count, 1) * int(SPREAD_WAYS), dtype=wp.vec3d, device=dev)
+
+    def _spread_arrays(self) -> list:
+        return [self.spread_slot, self.spread_force, self.spread_torque]
 
     def _init_body_gather_chunks(self) -> None:
         """Deterministic mode with clumps: the fixed chunks of the pebble -> body reduction
@@ -640,7 +664,7 @@ class Solver:
         wp.launch(
             kb.clear_forces,
             m.body_count,
-            [m.body_mass, m.body_flags, gravity, state.body_force, state.body_torque],
+            [m.body_mass, m.body_flags, gravity, state.body_force, state.body_torque, *self._spread_arrays()],
             device=dev,
         )
         if self.features.track_energy:
@@ -759,6 +783,7 @@ class Solver:
                 m.body_min_radius,
                 state.body_force,
                 state.body_torque,
+                *self._spread_arrays(),
                 gravity,
                 self.options.damping,
                 state.dt,
@@ -842,6 +867,9 @@ class Solver:
             w=state.body_w,
             force=state.body_force,
             torque=state.body_torque,
+            spread_slot=self.spread_slot,
+            spread_force=self.spread_force,
+            spread_torque=self.spread_torque,
         )
         pairs = _struct(
             PairArrays,
