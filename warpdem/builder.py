@@ -53,20 +53,82 @@ class ClumpTemplate:
         )
 
 
+def _touches_another(centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """For each sphere (centres (n, 3) [m], radii (n,) [m]), whether another one touches or overlaps it
+    (centre distance <= r_i + r_j).
+
+    A dense n x n distance matrix is O(n^2) in time and memory: the ~41k pebbles of a platen under a
+    252 mm cube made it 40 GB and most of a minute. Instead candidate pairs come from a uniform grid of
+    cells of side >= 2 max(r) (a touching pair lies in the same or adjacent cells) and get the same
+    distance test, ``np.linalg.norm(c_i - c_j) <= r_i + r_j``, so the answer is that of the dense test.
+    """
+    n = len(centers)
+    # 1 % above 2 max(r): a touching pair's cell indices then differ by at most 1 despite rounding.
+    cell_size = 2.02 * float(radii.max())
+    cell = np.floor((centers - centers.min(axis=0)) / cell_size).astype(np.int64) + 1  # >= 1: room for -1
+    dims = cell.max(axis=0) + 2
+    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+    by_key = np.argsort(key, kind="stable")
+    sorted_key = key[by_key]
+    touched = np.zeros(n, dtype=bool)
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                neighbour_key = key + (dx * dims[1] + dy) * dims[2] + dz
+                first = np.searchsorted(sorted_key, neighbour_key, side="left")
+                count = np.searchsorted(sorted_key, neighbour_key, side="right") - first
+                # Sphere i pairs with the count[i] spheres of the neighbour cell, sorted_key[first[i]:...].
+                i = np.repeat(np.arange(n), count)
+                rank_in_cell = np.arange(len(i)) - np.repeat(np.cumsum(count) - count, count)
+                j = by_key[np.repeat(first, count) + rank_in_cell]
+                hit = (i != j) & (np.linalg.norm(centers[i] - centers[j], axis=-1) <= radii[i] + radii[j])
+                touched[i[hit]] = True
+    return touched
+
+
 @dataclass
-class _Body:
-    position: np.ndarray  # centre of mass, world
-    orientation: np.ndarray  # quaternion (x, y, z, w): principal frame -> world
-    velocity: np.ndarray
-    angular_velocity: np.ndarray
-    mass: float
-    inertia: np.ndarray  # principal moments
-    offsets: np.ndarray  # (k, 3) particle centres in the principal frame
-    radii: np.ndarray  # (k,)
-    material: int
-    phase: int
-    kinematic: bool
-    clump: bool
+class _BodyBlock:
+    """The n consecutive bodies of one ``add_*`` call, as arrays (SI units).
+
+    Bodies are kept in blocks, not one object each: :meth:`ModelBuilder.add_spheres` of a million mortar
+    spheres then costs a few array copies, and :meth:`ModelBuilder.finalize` concatenates a few blocks
+    instead of walking a million Python objects (which made every model of a 1M-particle specimen cost
+    seconds of host time per build).
+    """
+
+    position: np.ndarray  # (n, 3) centre of mass, world [m]
+    orientation: np.ndarray  # (n, 4) quaternion (x, y, z, w): principal frame -> world
+    velocity: np.ndarray  # (n, 3) [m/s]
+    angular_velocity: np.ndarray  # (n, 3) [rad/s], world
+    mass: np.ndarray  # (n,) [kg]
+    inertia: np.ndarray  # (n, 3) principal moments [kg m^2]
+    particle_count: np.ndarray  # (n,) particles per body
+    offsets: np.ndarray  # (sum particle_count, 3) particle centres in the principal frame [m], body by body
+    radii: np.ndarray  # (sum particle_count,) [m]
+    material: np.ndarray  # (n,) material index
+    phase: np.ndarray  # (n,) Phase
+    kinematic: np.ndarray  # (n,) bool
+    clump: np.ndarray  # (n,) bool
+
+    @classmethod
+    def one(cls, position, orientation, velocity, angular_velocity, mass, inertia, offsets, radii, material,
+            phase, kinematic, clump) -> _BodyBlock:  # fmt: skip
+        """A block of a single body (vectors as (3,)/(4,), offsets (k, 3), radii (k,), scalars)."""
+        return cls(
+            position[None],
+            orientation[None],
+            velocity[None],
+            angular_velocity[None],
+            np.array([mass], dtype=np.float64),
+            inertia[None],
+            np.array([len(radii)]),
+            offsets,
+            radii,
+            np.array([material]),
+            np.array([phase]),
+            np.array([kinematic]),
+            np.array([clump]),
+        )
 
 
 def morton_order(points: np.ndarray) -> np.ndarray:
@@ -163,7 +225,8 @@ class ModelBuilder:
         self.gravity = require_vector("gravity [m/s^2]", gravity)
         self.materials: list[Material] = []
         self.templates: list[ClumpTemplate] = []
-        self._bodies: list[_Body] = []
+        self._blocks: list[_BodyBlock] = []
+        self._n_bodies = 0
         self._walls: list[dict] = []
 
     # -- materials and templates ----------------------------------------------------------------------
@@ -192,10 +255,7 @@ class ModelBuilder:
             raise ValidationError(f"{label}: pebble {bad[0]} radius = {radii[bad[0]]!r} m; allowed: (0, inf)")
         if len(centers) > 1:
             # A pebble must touch the rest of the clump: a clump of disjoint parts is almost surely a mistake.
-            d = np.linalg.norm(centers[:, None] - centers[None], axis=-1)
-            reach = radii[:, None] + radii[None]
-            np.fill_diagonal(d, np.inf)
-            lonely = np.flatnonzero(~np.any(d <= reach, axis=1))
+            lonely = np.flatnonzero(~_touches_another(centers, radii))
             if len(lonely):
                 raise ValidationError(f"{label}: pebble {lonely[0]} touches no other pebble of the clump")
         self.templates.append(ClumpTemplate(name or f"template{len(self.templates)}", centers, radii))
@@ -227,15 +287,15 @@ class ModelBuilder:
             velocity: [m/s]; angular_velocity: [rad/s] (world frame).
             phase: :class:`~warpdem.model.Phase`. kinematic: move at ``velocity`` regardless of forces.
         """
-        i = len(self._bodies)
+        i = self._n_bodies
         what = f"sphere {i}"
         pos = require_vector(f"{what}: position [m]", position)
         require_range(f"{what}: radius [m]", radius, low=0.0, low_inclusive=False)
         mat = self.materials[self._check_material(what, material)]
         mass = mat.density * 4.0 / 3.0 * np.pi * radius**3
         inertia = np.full(3, 0.4 * mass * radius**2)
-        self._bodies.append(
-            _Body(
+        self._add_block(
+            _BodyBlock.one(
                 pos,
                 np.array([0.0, 0.0, 0.0, 1.0]),
                 require_vector(f"{what}: velocity [m/s]", velocity),
@@ -265,7 +325,7 @@ class ModelBuilder:
 
         Validated as a whole (vectorised), for scenes of millions of spheres; returns builder indices.
         """
-        first = len(self._bodies)
+        first = self._n_bodies
         _warn_if_low_precision(f"spheres {first}..: positions", positions)
         positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
         n = len(positions)
@@ -286,25 +346,26 @@ class ModelBuilder:
                 f"sphere {first + bad[0]}: radius [m] = {radii[bad[0]]!r} is out of range; allowed: (0, inf)"
             )
         mass = self.materials[mat_index].density * 4.0 / 3.0 * np.pi * radii**3
-        identity = np.array([0.0, 0.0, 0.0, 1.0])
-        zero = np.zeros((1, 3))
-        for k in range(n):
-            self._bodies.append(
-                _Body(
-                    positions[k],
-                    identity,
-                    velocities[k],
-                    np.zeros(3),
-                    float(mass[k]),
-                    np.full(3, 0.4 * mass[k] * radii[k] ** 2),
-                    zero,
-                    radii[k : k + 1].copy(),
-                    mat_index,
-                    int(phase),
-                    bool(kinematic),
-                    False,
-                )
+        # r^2 by np.float_power (libm pow per element), as the former per-sphere scalar ``r ** 2`` did: the
+        # array ``radii**2`` is an exact square and differs in the last bit for ~0.1 % of the radii.
+        inertia = 0.4 * mass * np.float_power(radii, 2.0)
+        self._add_block(
+            _BodyBlock(
+                positions.copy(),
+                np.broadcast_to(np.array([0.0, 0.0, 0.0, 1.0]), (n, 4)),
+                velocities.copy(),
+                np.zeros((n, 3)),
+                mass,
+                np.repeat(inertia[:, None], 3, axis=1),
+                np.ones(n, dtype=np.int64),
+                np.zeros((n, 3)),
+                radii.copy(),
+                np.full(n, mat_index),
+                np.full(n, int(phase)),
+                np.full(n, bool(kinematic)),
+                np.zeros(n, dtype=bool),
             )
+        )
         return np.arange(first, first + n, dtype=np.int64)
 
     def add_clump(
@@ -329,7 +390,7 @@ class ModelBuilder:
             scale: length factor applied to the template (pebble centres and radii), > 0.
             velocity [m/s], angular_velocity [rad/s] (world); phase; kinematic: as :meth:`add_sphere`.
         """
-        i = len(self._bodies)
+        i = self._n_bodies
         what = f"clump {i}"
         if not (0 <= int(template) < len(self.templates)):
             raise ValidationError(
@@ -349,8 +410,8 @@ class ModelBuilder:
         axes = props.principal_axes  # columns: principal axes in the template frame
         offsets = (tpl.centers * scale - props.center_of_mass) @ axes  # principal-frame coordinates
         q_body = quat_multiply(q_user / norm, matrix_to_quat(axes))
-        self._bodies.append(
-            _Body(
+        self._add_block(
+            _BodyBlock.one(
                 require_vector(f"{what}: position [m]", position),
                 q_body / np.linalg.norm(q_body),
                 require_vector(f"{what}: velocity [m/s]", velocity),
@@ -407,9 +468,13 @@ class ModelBuilder:
         )
         return i
 
+    def _add_block(self, block: _BodyBlock) -> None:
+        self._blocks.append(block)
+        self._n_bodies += len(block.mass)
+
     @property
     def body_count(self) -> int:
-        return len(self._bodies)
+        return self._n_bodies
 
     # -- finalize -------------------------------------------------------------------------------------
     def finalize(self, device=None, spatial_sort: bool = True) -> Model:
@@ -418,36 +483,40 @@ class ModelBuilder:
         Args:
             spatial_sort: store bodies in Morton order of their initial positions (faster kernels).
         """
-        if not self._bodies:
+        if not self._n_bodies:
             raise ValidationError("the scene has no bodies: add spheres or clumps before finalize()")
         device = wp.get_device(device)
-        order = (
-            morton_order(np.array([b.position for b in self._bodies]))
-            if spatial_sort
-            else (np.arange(len(self._bodies)))
-        )
-        bodies = [self._bodies[k] for k in order]
-        n_bodies = len(bodies)
-        counts = np.array([len(b.radii) for b in bodies], dtype=np.int32)
+
+        def column(name: str) -> np.ndarray:  # one body or particle attribute, in builder order
+            return np.concatenate([getattr(block, name) for block in self._blocks])
+
+        n_bodies = self._n_bodies
+        order = morton_order(column("position")) if spatial_sort else np.arange(n_bodies)
+        counts_in = column("particle_count")
+        counts = counts_in[order].astype(np.int32)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int32)
         n_particles = int(counts.sum())
+        # Particle k of stored body b is particle k of builder body order[b]: gather the builder-order
+        # particle table body by body, in stored order.
+        starts_in = np.concatenate([[0], np.cumsum(counts_in)[:-1]])
+        gather = np.repeat(starts_in[order], counts) + (np.arange(n_particles) - np.repeat(starts, counts))
 
         mats = self.materials
         p_body = np.repeat(np.arange(n_bodies, dtype=np.int32), counts)
-        p_offset = np.concatenate([b.offsets for b in bodies])
-        p_radius = np.concatenate([b.radii for b in bodies])
-        p_material = np.repeat(np.array([b.material for b in bodies], dtype=np.int32), counts)
-        p_phase = np.repeat(np.array([b.phase for b in bodies], dtype=np.int32), counts)
+        p_offset = column("offsets")[gather]
+        p_radius = column("radii")[gather]
+        p_material = np.repeat(column("material")[order].astype(np.int32), counts)
+        p_phase = np.repeat(column("phase")[order].astype(np.int32), counts)
         e = np.array([m.youngs_modulus for m in mats])[p_material]
         nu = np.array([m.poisson_ratio for m in mats])[p_material]
         p_kn = 4.0 * e * p_radius
         p_ks = 2.0 * e * p_radius / (1.0 + nu)
         p_mu = np.array([m.friction for m in mats])[p_material]
 
-        mass = np.array([b.mass for b in bodies])
-        inertia = np.array([b.inertia for b in bodies])
-        kinematic = np.array([b.kinematic for b in bodies])
-        clump = np.array([b.clump for b in bodies])
+        mass = column("mass")[order]
+        inertia = column("inertia")[order]
+        kinematic = column("kinematic")[order]
+        clump = column("clump")[order]
         flags = (kinematic.astype(np.int32) * 1) | (clump.astype(np.int32) * 2)
         # One contact with a like particle, k = (k_n + k_s) / 2 of the largest pebble: floor of the timestep.
         nominal = np.maximum.reduceat(0.5 * (p_kn + p_ks), starts)
@@ -456,10 +525,10 @@ class ModelBuilder:
         inv_inertia = np.where(kinematic[:, None], 0.0, 1.0 / inertia)
         min_radius = np.minimum.reduceat(p_radius, starts)
 
-        rot = np.array([b.orientation for b in bodies])
-        pos = np.array([b.position for b in bodies])
-        vel = np.array([b.velocity for b in bodies])
-        omega = np.array([b.angular_velocity for b in bodies])
+        rot = column("orientation")[order]
+        pos = column("position")[order]
+        vel = column("velocity")[order]
+        omega = column("angular_velocity")[order]
         # World angular momentum L = R I R^T omega (the integrator's variable for clumps).
         momentum = quat_rotate(rot, inertia * quat_rotate_inverse(rot, omega))
         particle_x = pos[p_body] + quat_rotate(rot[p_body], p_offset)

@@ -98,24 +98,37 @@ def _validate(centers, radii, density, resolution) -> tuple[np.ndarray, np.ndarr
 
 
 def _overlapping_pairs(c: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Ordered pairs ``(i, j)``, ``i != j``, of spheres that overlap (centre distance < r_i + r_j).
+    """Ordered pairs ``(i, j)``, ``i != j``, of spheres that overlap (centre distance < r_i + r_j), sorted
+    by i, then j. Only such pairs can hide part of each other's surface.
 
-    Only such pairs can hide part of each other's surface. O(n^2) time, but done in row blocks so that
-    the temporary distance arrays stay below ~2**22 entries (tens of MB) whatever n is.
+    Candidates come from a uniform grid of cells of side 2.02 max(r): overlapping spheres lie in the same
+    or adjacent cells. O(n) for a platen lattice (41k pebbles on a 252 mm face), where the all-pairs scan
+    it replaces was O(n^2) and most of a 1M-particle specimen's assembly time.
     """
     n = c.shape[0]
-    block = max(1, (1 << 22) // (3 * n))
+    cell_size = 2.02 * float(r.max())
+    cell = np.floor((c - c.min(axis=0)) / cell_size).astype(np.int64) + 1  # a margin of one cell
+    dims = cell.max(axis=0) + 2
+    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+    by_key = np.argsort(key, kind="stable")
+    sorted_key = key[by_key]
     ii, jj = [], []
-    for start in range(0, n, block):
-        stop = min(start + block, n)
-        d2 = np.sum((c[start:stop, None, :] - c[None, :, :]) ** 2, axis=-1)
-        reach = (r[start:stop, None] + r[None, :]) ** 2
-        hit = d2 < reach
-        hit[np.arange(stop - start), np.arange(start, stop)] = False  # a sphere does not hide itself
-        a, b = np.nonzero(hit)
-        ii.append(a + start)
-        jj.append(b)
-    return np.concatenate(ii), np.concatenate(jj)
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                neighbour = key + (dx * dims[1] + dy) * dims[2] + dz
+                first = np.searchsorted(sorted_key, neighbour, side="left")
+                count = np.searchsorted(sorted_key, neighbour, side="right") - first
+                i = np.repeat(np.arange(n), count)
+                within = np.arange(len(i)) - np.repeat(np.cumsum(count) - count, count)  # rank in the cell
+                j = by_key[np.repeat(first, count) + within]
+                d2 = np.sum((c[i] - c[j]) ** 2, axis=-1)
+                hit = (i != j) & (d2 < (r[i] + r[j]) ** 2)
+                ii.append(i[hit])
+                jj.append(j[hit])
+    i, j = np.concatenate(ii), np.concatenate(jj)
+    order = np.lexsort((j, i))
+    return i[order], j[order]
 
 
 def _arc_antiderivatives(t: np.ndarray, a: np.ndarray, b: np.ndarray, R: np.ndarray) -> np.ndarray:

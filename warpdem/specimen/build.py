@@ -192,27 +192,40 @@ def _make_builder(bodies: _Bodies, templates: _Templates, mortar: Material, aggr
     return b, m_id, a_id, np.asarray(clump_ids, dtype=np.int64), sphere_ids, tids
 
 
+def _clumps_by_template(bodies: _Bodies) -> dict:
+    """Indices (into the clump lists of ``bodies``) of the clumps of each template key, ascending."""
+    keys = np.asarray(bodies.clump_template)
+    return {key: np.flatnonzero(keys == key) for key in dict.fromkeys(bodies.clump_template)}
+
+
 def _read_back(bodies: _Bodies, model: Model, state: State, builder, clump_ids, sphere_ids, tids, density):
     """Copy positions (and clump orientations) of the simulated state into ``bodies``."""
     q = state.body_q.numpy()
     rot = state.body_rot.numpy()
-    for k, bid in enumerate(clump_ids):
-        s = model.body_index(int(bid))
-        key = bodies.clump_template[k]
-        q_axes, _ = _Templates.axes_quat(builder, tids[key], bodies.clump_scale[k], density)
+    stored = model.body_of_input[clump_ids]
+    scale = np.asarray(bodies.clump_scale)
+    for key, sel in _clumps_by_template(bodies).items():
+        # Template frame -> world is body frame -> world times template frame -> body frame (the
+        # principal axes are the same at every scale: one conjugate per template).
+        q_axes, _ = _Templates.axes_quat(builder, tids[key], float(scale[sel[0]]), density)
         conj = q_axes * np.array([-1.0, -1.0, -1.0, 1.0])
-        qu = quat_multiply(rot[s], conj)
-        bodies.clump_pos[k] = q[s].copy()
-        bodies.clump_quat[k] = qu / np.linalg.norm(qu)
+        qu = quat_multiply(rot[stored[sel]], conj)
+        for k, quat in zip(sel, qu, strict=True):
+            bodies.clump_pos[k] = q[stored[k]].copy()
+            bodies.clump_quat[k] = quat / np.linalg.norm(quat)  # per row: the 1-D norm's own rounding
     if len(sphere_ids):
         stored = model.body_of_input[sphere_ids]
         bodies.sphere_pos = list(q[stored].copy())
 
 
 def _clump_pebbles(template, scale, pos, quat, com):
-    """World pebble centres and radii of a clump placed with its COM at ``pos``."""
-    local = template.centers * scale - com
-    return pos + quat_rotate(np.broadcast_to(quat, (len(local), 4)), local), template.radii * scale
+    """World pebble centres (..., n, 3) [m] and radii (..., n) [m] of clumps of one template placed with
+    their COM at ``pos`` (..., 3) [m]: ``scale`` (...), ``quat`` (..., 4), ``com`` (..., 3) [m] (the
+    template-frame COM at that scale); ``...`` is () for one clump or (m,) for m clumps at once."""
+    s = np.asarray(scale, dtype=np.float64)[..., None]
+    local = template.centers * s[..., None] - np.asarray(com)[..., None, :]
+    centres = np.asarray(pos)[..., None, :] + quat_rotate(np.asarray(quat)[..., None, :], local)
+    return centres, template.radii * s
 
 
 # --------------------------------------------------------------------------------------------- mortar sites
@@ -237,26 +250,60 @@ def _mortar_sites(container, z0, z1, spacing, radius, obstacles, obstacle_radii,
         inside2 = np.ones((len(xs), len(ys)), dtype=bool)
     blocked = np.zeros((len(xs), len(ys), len(zs)), dtype=bool)
     blocked |= ~inside2[:, :, None]
-    axes = (xs, ys, zs)
-    starts = np.array([xs[0], ys[0], zs[0]])
-    for c, r in zip(obstacles, obstacle_radii, strict=True):
-        reach = r + radius + 0.5 * jitter
-        sl = []
-        for a in range(3):
-            i0 = int(max(0, math.floor((c[a] - reach - starts[a]) / spacing)))
-            i1 = int(min(len(axes[a]), math.ceil((c[a] + reach - starts[a]) / spacing) + 1))
-            sl.append(slice(i0, i1))
-        if any(s.start >= s.stop for s in sl):
-            continue
-        gx, gy, gz = np.meshgrid(xs[sl[0]], ys[sl[1]], zs[sl[2]], indexing="ij")
-        d2 = (gx - c[0]) ** 2 + (gy - c[1]) ** 2 + (gz - c[2]) ** 2
-        blocked[sl[0], sl[1], sl[2]] |= d2 < reach * reach
+    _block_obstacles(blocked, (xs, ys, zs), spacing, radius, 0.5 * jitter, obstacles, obstacle_radii)
     ii, jj, kk = np.nonzero(~blocked)
     order = np.lexsort((jj, ii, kk))
     pts = np.column_stack([xs[ii], ys[jj], zs[kk]])[order]
     if jitter > 0:
         pts = pts + rng.uniform(-0.5, 0.5, pts.shape) * jitter
     return pts
+
+
+def _block_obstacles(
+    blocked, axes, spacing, radius, half_jitter, obstacles, obstacle_radii, chunk_cells=1 << 22
+):
+    """Mark in ``blocked`` (len(xs), len(ys), len(zs)) the lattice sites (axes = (xs, ys, zs) [m], step
+    ``spacing`` [m]) closer than ``r + radius + half_jitter`` [m] to an obstacle sphere (centres (n, 3),
+    radii r (n,) [m]).
+
+    Each obstacle tests the sites of its bounding box. The boxes are expanded into (obstacle, site) entries
+    in chunks of about ``chunk_cells`` (bounded memory), instead of one numpy call per obstacle: the
+    ~10^5-10^6 clump pebbles of a large specimen made that loop most of the "aggregates" stage. The box
+    bounds and the distance test are the per-obstacle loop's expressions, so the same sites are blocked.
+    """
+    centres = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
+    if len(centres) == 0:
+        return
+    reach = np.asarray(obstacle_radii, dtype=np.float64) + radius + half_jitter
+    starts = np.array([a[0] for a in axes])
+    sizes = np.array([len(a) for a in axes])
+    first = np.maximum(0, np.floor((centres - reach[:, None] - starts) / spacing)).astype(np.int64)
+    stop = np.minimum(sizes, np.ceil((centres + reach[:, None] - starts) / spacing) + 1).astype(np.int64)
+    extent = np.maximum(stop - first, 0)  # sites per axis of each obstacle's box (0: box off the lattice)
+    cells = np.prod(extent, axis=1)
+    hit_any = np.flatnonzero(cells > 0)
+    if len(hit_any) == 0:
+        return
+    ends = np.cumsum(cells[hit_any])
+    edges = np.r_[
+        0, np.searchsorted(ends, np.arange(chunk_cells, ends[-1], chunk_cells), "right"), len(hit_any)
+    ]
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if b <= a:
+            continue
+        k = hit_any[a:b]
+        n = cells[k]
+        which = np.repeat(np.arange(len(k)), n)
+        local = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)  # site rank in its box, C order
+        ny, nz = extent[k, 1][which], extent[k, 2][which]
+        ix = first[k, 0][which] + local // (ny * nz)
+        iy = first[k, 1][which] + (local // nz) % ny
+        iz = first[k, 2][which] + local % nz
+        c = centres[k][which]
+        d2 = (axes[0][ix] - c[:, 0]) ** 2 + (axes[1][iy] - c[:, 1]) ** 2 + (axes[2][iz] - c[:, 2]) ** 2
+        r = reach[k][which]
+        inside = d2 < r * r
+        blocked[ix[inside], iy[inside], iz[inside]] = True
 
 
 # --------------------------------------------------------------------------------------------- compaction
@@ -349,13 +396,15 @@ def _tops(bodies: _Bodies, templates: _Templates, builder, tids, density):
     sp = np.asarray(bodies.sphere_pos).reshape(-1, 3)
     sr = np.asarray(bodies.sphere_radius)
     sphere_top = sp[:, 2] + sr if len(sr) else np.zeros(0)
-    clump_top = []
-    for k, key in enumerate(bodies.clump_template):
-        s = bodies.clump_scale[k]
-        _, com = templates.axes_quat(builder, tids[key], s, density)
-        c, r = _clump_pebbles(templates.tpl[key], s, bodies.clump_pos[k], bodies.clump_quat[k], com)
-        clump_top.append(float(np.max(c[:, 2] + r)))
-    return sphere_top, np.asarray(clump_top)
+    clump_top = np.zeros(len(bodies.clump_template))
+    scale = np.asarray(bodies.clump_scale)
+    pos = np.asarray(bodies.clump_pos).reshape(-1, 3)
+    quat = np.asarray(bodies.clump_quat).reshape(-1, 4)
+    for key, sel in _clumps_by_template(bodies).items():
+        com = np.array([templates.axes_quat(builder, tids[key], s, density)[1] for s in scale[sel]])
+        c, r = _clump_pebbles(templates.tpl[key], scale[sel], pos[sel], quat[sel], com)
+        clump_top[sel] = np.max(c[..., 2] + r, axis=-1)
+    return sphere_top, clump_top
 
 
 # --------------------------------------------------------------------------------------------- main
