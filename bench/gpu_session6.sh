@@ -4,11 +4,11 @@
 # Each call runs the next unfinished steps until DEADLINE seconds (default 560) have passed; a loading
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it.
 # Everything that comes back is packed into one tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files).
-#   steps (STEPS, in order): CA specimen (timed) -> kernel profile of both loading tests, deterministic
-#          cost, engine scene (the sixth session's kernel changes against its profile) -> CA compression at
-#          the paper's rate and with --fast on that one specimen (the fast setting's check: GPU builds of
-#          one seed differ) -> 1M-particle cube (host-side assembly fixed in the sixth session; target
-#          <= 300 s) -> CUDA tests -> bonded blocks of 0.3M-10M particles -> CB specimen
+#   steps (STEPS, in order): CA specimen (timed) -> 1M-particle cube (host-side assembly fixed in the
+#          sixth session; target <= 300 s) -> kernel profile of both loading tests, deterministic cost,
+#          engine scene (the sixth session's kernel changes against its profile) -> CA compression at the
+#          paper's rate and with --fast on that one specimen (the fast setting's check: GPU builds of one
+#          seed differ) -> CUDA tests -> bonded blocks of 0.3M-10M particles -> CB specimen
 # Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session6.sh "$OUT"
 set -u
 out=${1:-out/gpu6}
@@ -69,7 +69,7 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 }
 
 # STEPS: the queue in order (default: what the sixth session left).
-for step in ${STEPS:-specimen_CA profile compression fast_compression large pytest scaling specimen_CB}; do
+for step in ${STEPS:-specimen_CA large profile compression fast_compression pytest scaling specimen_CB}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt 210 ] && specimen ${step#specimen_} ;;
