@@ -34,9 +34,10 @@ class CrackEventBuffer:
     """Device buffer of one block's crack events plus the host list of all drained events."""
 
     def __init__(self, device, capacity: int):
-        self.device = device
+        self.device = wp.get_device(device)
         self.struct = self._allocate(capacity)
         self._chunks: list[dict] = []
+        self._host: dict | None = None  # pinned host mirrors of the fields (CUDA), capacity-sized
 
     def _allocate(self, capacity: int) -> CrackEvents:
         e = CrackEvents()
@@ -73,9 +74,25 @@ class CrackEventBuffer:
         count = int(self.struct.count.numpy()[0])
         if count:
             count = min(count, self.capacity)
-            chunk = {name: getattr(self.struct, name)[:count].numpy() for name in EVENT_FIELDS}
+            chunk = self._copy_to_host(count)
             order = np.lexsort((chunk["bond"], chunk["step"]))
             self._chunks.append({name: values[order] for name, values in chunk.items()})
+
+    def _copy_to_host(self, count: int) -> dict:
+        """The first ``count`` rows of every field as numpy arrays. On a GPU the 13 copies are queued
+        into pinned host buffers and waited for once: a block after the peak has failures in nearly
+        every block, and 13 synchronous copies cost more than the block's own host checks."""
+        if not self.device.is_cuda:
+            return {name: getattr(self.struct, name)[:count].numpy() for name in EVENT_FIELDS}
+        if self._host is None or self._host["bond"].shape[0] != self.capacity:
+            self._host = {
+                name: wp.empty(self.capacity, dtype=dtype, device="cpu", pinned=True)
+                for name, dtype in EVENT_FIELDS.items()
+            }
+        for name in EVENT_FIELDS:
+            wp.copy(self._host[name], getattr(self.struct, name), count=count)
+        wp.synchronize_device(self.device)
+        return {name: self._host[name].numpy()[:count].copy() for name in EVENT_FIELDS}
 
     def events(self, clear: bool = False) -> dict:
         """All drained events as numpy arrays by field (one row per failure, by step, then bond index);
