@@ -8,7 +8,7 @@
 #          sixth session; target <= 300 s) -> kernel profile of both loading tests, deterministic cost,
 #          engine scene (the sixth session's kernel changes against its profile) -> CA compression at the
 #          paper's rate and with --fast on that one specimen (the fast setting's check: GPU builds of one
-#          seed differ) -> CUDA tests -> bonded blocks of 0.3M-10M particles -> CB specimen
+#          seed differ) -> CUDA tests -> bonded blocks of 0.3M and 4M, then 10M particles -> CB specimen
 # Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session6.sh "$OUT"
 set -u
 out=${1:-out/gpu6}
@@ -69,7 +69,7 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 }
 
 # STEPS: the queue in order (default: what the sixth session left).
-for step in ${STEPS:-specimen_CA large profile compression fast_compression pytest scaling specimen_CB}; do
+for step in ${STEPS:-specimen_CA large profile compression fast_compression pytest scaling scaling10m specimen_CB}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt 210 ] && specimen ${step#specimen_} ;;
@@ -97,13 +97,16 @@ for step in ${STEPS:-specimen_CA large profile compression fast_compression pyte
       mark pytest  # once, pass or fail: the result comes back in pytest_cuda.txt
       tail -5 "$ret/pytest_cuda.txt"
       ;;
-    scaling)
+    scaling|scaling10m)
+      # The 10M block has its own step: building it takes minutes on the host (2M: 49 s and 7 GB on the
+      # 2-core CPU), so it gets a call of its own.
       [ "$(left)" -gt 300 ] || continue
-      echo "== bonded blocks of 0.3M, 4M and 10M particles (the 1M and 42k ones are in docs/results)"
-      (cd bench && timeout $(( $(left) - 30 )) python bench_bonds.py --device cuda --particles 300000 4000000 10000000 \
-        --steps 200 --warmup 50 2>"$work/scaling.err" | grep '^{' | tee "$ret/bench_bonds_scaling_cuda.jsonl" | cut -c1-300)
-      mark scaling
-      tail -c 800 "$work/scaling.err"
+      sizes="300000 4000000"; [ $step = scaling10m ] && sizes=10000000
+      echo "== bonded blocks of $sizes particles (the 1M and 42k ones are in docs/results)"
+      (cd bench && timeout $(( $(left) - 30 )) python bench_bonds.py --device cuda --particles $sizes \
+        --steps 200 --warmup 50 2>"$work/$step.err" | grep '^{' | tee -a "$ret/bench_bonds_scaling_cuda.jsonl" | cut -c1-300)
+      mark $step
+      tail -c 800 "$work/$step.err"
       ;;
     large)
       [ "$(left)" -gt 330 ] || continue
