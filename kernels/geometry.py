@@ -52,10 +52,12 @@ def wall_geometry(walls: WallArrays, w: int, x: wp.vec3d, r: wp.float64):
 
 
 #: Partial sums per crowded body. Thousands of bonds and contacts of one platen (or hundreds of one
-#: large clump) adding into the same six float64 addresses serialise at the GPU's L2; spread over 32
-#: sums by thread index, threads of a warp never hit the same address. Measured on the H100 before
-#: this: the tension test's 5,100 platen bonds (6 % more bonds) made the bond kernel 33 % slower.
-SPREAD_WAYS = wp.constant(32)
+#: large clump) adding into the same six float64 addresses serialise at the GPU's L2; spread over 16
+#: sums by thread index, at most two threads of a warp hit the same address. Measured on the H100
+#: before this: the tension test's 5,100 platen bonds (6 % more bonds) made the bond kernel 33 % slower.
+#: 16, not 32: Warp unrolls loops of up to 16 (wp.config.max_unroll), so integrate_bodies folds the
+#: sums in with independent loads instead of a serial loop of 32.
+SPREAD_WAYS = wp.constant(16)
 
 
 @wp.func
