@@ -105,7 +105,11 @@ def test_crack_event_buffer_grows_and_the_block_is_redone(device):
         counts = solver.bond_counts(state)
         assert len(events["bond"]) == counts["broken"] + counts["residual"] > 4
         assert len(np.unique(events["bond"])) == len(events["bond"])
-        results.append((state.body_q.numpy(), np.sort(events["bond"])))
+        # drained in (step, bond) order, whatever order the threads appended them in (GPU)
+        assert np.all(np.diff(events["step"]) >= 0)
+        same_step = np.diff(events["step"]) == 0
+        assert np.all(np.diff(events["bond"])[same_step] > 0)
+        results.append((state.body_q.numpy(), events["bond"]))
     np.testing.assert_array_equal(results[0][0], results[1][0])  # the redone block changed nothing
     np.testing.assert_array_equal(results[0][1], results[1][1])
 
