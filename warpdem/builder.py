@@ -10,7 +10,7 @@ import warp as wp
 
 from warpdem.kernels.features import Features
 
-from .massprops import MassProperties, union_mass_properties
+from .massprops import MassProperties, grid_neighbour_pairs, union_mass_properties
 from .materials import Material
 from .model import Model, Phase, WallKind
 from .rotations import matrix_to_quat, quat_multiply, quat_rotate, quat_rotate_inverse
@@ -55,34 +55,13 @@ class ClumpTemplate:
 
 def _touches_another(centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """For each sphere (centres (n, 3) [m], radii (n,) [m]), whether another one touches or overlaps it
-    (centre distance <= r_i + r_j).
-
-    A dense n x n distance matrix is O(n^2) in time and memory: the ~41k pebbles of a platen under a
-    252 mm cube made it 40 GB and most of a minute. Instead candidate pairs come from a uniform grid of
-    cells of side >= 2 max(r) (a touching pair lies in the same or adjacent cells) and get the same
-    distance test, ``np.linalg.norm(c_i - c_j) <= r_i + r_j``, so the answer is that of the dense test.
-    """
-    n = len(centers)
-    # 1 % above 2 max(r): a touching pair's cell indices then differ by at most 1 despite rounding.
-    cell_size = 2.02 * float(radii.max())
-    cell = np.floor((centers - centers.min(axis=0)) / cell_size).astype(np.int64) + 1  # >= 1: room for -1
-    dims = cell.max(axis=0) + 2
-    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
-    by_key = np.argsort(key, kind="stable")
-    sorted_key = key[by_key]
-    touched = np.zeros(n, dtype=bool)
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            for dz in (-1, 0, 1):
-                neighbour_key = key + (dx * dims[1] + dy) * dims[2] + dz
-                first = np.searchsorted(sorted_key, neighbour_key, side="left")
-                count = np.searchsorted(sorted_key, neighbour_key, side="right") - first
-                # Sphere i pairs with the count[i] spheres of the neighbour cell, sorted_key[first[i]:...].
-                i = np.repeat(np.arange(n), count)
-                rank_in_cell = np.arange(len(i)) - np.repeat(np.cumsum(count) - count, count)
-                j = by_key[np.repeat(first, count) + rank_in_cell]
-                hit = (i != j) & (np.linalg.norm(centers[i] - centers[j], axis=-1) <= radii[i] + radii[j])
-                touched[i[hit]] = True
+    (centre distance <= r_i + r_j). Candidates from a grid (massprops.grid_neighbour_pairs, cells 1 %
+    above 2 max(r)), not a dense n x n matrix: the ~41k pebbles of a platen under a 252 mm cube made
+    that 40 GB and most of a minute."""
+    i, j = grid_neighbour_pairs(centers, 2.02 * float(radii.max()))
+    hit = (i != j) & (np.linalg.norm(centers[i] - centers[j], axis=-1) <= radii[i] + radii[j])
+    touched = np.zeros(len(centers), dtype=bool)
+    touched[i[hit]] = True
     return touched
 
 

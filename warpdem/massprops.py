@@ -97,17 +97,13 @@ def _validate(centers, radii, density, resolution) -> tuple[np.ndarray, np.ndarr
     return c, r, rho, res
 
 
-def _overlapping_pairs(c: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Ordered pairs ``(i, j)``, ``i != j``, of spheres that overlap (centre distance < r_i + r_j), sorted
-    by i, then j. Only such pairs can hide part of each other's surface.
-
-    Candidates come from a uniform grid of cells of side 2.02 max(r): overlapping spheres lie in the same
-    or adjacent cells. O(n) for a platen lattice (41k pebbles on a 252 mm face), where the all-pairs scan
-    it replaces was O(n^2) and most of a 1M-particle specimen's assembly time.
-    """
-    n = c.shape[0]
-    cell_size = 2.02 * float(r.max())
-    cell = np.floor((c - c.min(axis=0)) / cell_size).astype(np.int64) + 1  # a margin of one cell
+def grid_neighbour_pairs(centers: np.ndarray, cell_size: float) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate pairs ``(i, j)`` (both orders, and i == j) of points (n, 3) [m] that lie in the same or
+    adjacent cells of a uniform grid of cells of side ``cell_size`` [m]: every pair closer than
+    ``cell_size`` is among them. O(n) for roughly uniform points, where an all-pairs test is O(n^2)
+    (41k pebbles on the platen of a 252 mm cube)."""
+    n = len(centers)
+    cell = np.floor((centers - centers.min(axis=0)) / cell_size).astype(np.int64) + 1  # >= 1: room for -1
     dims = cell.max(axis=0) + 2
     key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
     by_key = np.argsort(key, kind="stable")
@@ -116,17 +112,26 @@ def _overlapping_pairs(c: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.nda
     for dx in (-1, 0, 1):
         for dy in (-1, 0, 1):
             for dz in (-1, 0, 1):
-                neighbour = key + (dx * dims[1] + dy) * dims[2] + dz
-                first = np.searchsorted(sorted_key, neighbour, side="left")
-                count = np.searchsorted(sorted_key, neighbour, side="right") - first
+                neighbour_key = key + (dx * dims[1] + dy) * dims[2] + dz
+                first = np.searchsorted(sorted_key, neighbour_key, side="left")
+                count = np.searchsorted(sorted_key, neighbour_key, side="right") - first
+                # Point i pairs with the count[i] points of the neighbour cell, sorted_key[first[i]:...].
                 i = np.repeat(np.arange(n), count)
-                within = np.arange(len(i)) - np.repeat(np.cumsum(count) - count, count)  # rank in the cell
-                j = by_key[np.repeat(first, count) + within]
-                d2 = np.sum((c[i] - c[j]) ** 2, axis=-1)
-                hit = (i != j) & (d2 < (r[i] + r[j]) ** 2)
-                ii.append(i[hit])
-                jj.append(j[hit])
-    i, j = np.concatenate(ii), np.concatenate(jj)
+                rank_in_cell = np.arange(len(i)) - np.repeat(np.cumsum(count) - count, count)
+                ii.append(i)
+                jj.append(by_key[np.repeat(first, count) + rank_in_cell])
+    return np.concatenate(ii), np.concatenate(jj)
+
+
+def _overlapping_pairs(c: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ordered pairs ``(i, j)``, ``i != j``, of spheres that overlap (centre distance < r_i + r_j), sorted
+    by i, then j. Only such pairs can hide part of each other's surface. Candidates from
+    :func:`grid_neighbour_pairs` with cells 1 % above 2 max(r), so that an overlapping pair's cells
+    differ by at most one whatever the rounding."""
+    i, j = grid_neighbour_pairs(c, 2.02 * float(r.max()))
+    d2 = np.sum((c[i] - c[j]) ** 2, axis=-1)
+    hit = (i != j) & (d2 < (r[i] + r[j]) ** 2)
+    i, j = i[hit], j[hit]
     order = np.lexsort((j, i))
     return i[order], j[order]
 
