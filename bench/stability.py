@@ -118,7 +118,8 @@ def lattice_omega_max(model, state) -> float:
     """
     b = model.bonds
     i, j = b.i.numpy(), b.j.numpy()
-    kn, ks, area, inertia, polar = (getattr(b, f).numpy() for f in ("kn", "ks", "area", "inertia", "polar"))
+    kn, ks = b.kn.numpy(), b.ks.numpy()
+    area, inertia, polar = b.section()
     x = state.particle_x.numpy()
     r = model.particle_radius.numpy()
     n_body = model.body_count

@@ -207,6 +207,11 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         """
         p = wp.tid()
         if walls.near[p] == 0:
+            if wp.static(deterministic and clumps):
+                # The gather reads every particle's slot: clear it, or a block redone after a buffer
+                # overflow would keep the wall force of its failed attempt (bit-identical resume).
+                particle_wall_force[p] = wp.vec3d(ZERO, ZERO, ZERO)
+                particle_wall_torque[p] = wp.vec3d(ZERO, ZERO, ZERO)
             return  # farther than the skin from every wall at the last rebuild: cannot touch one yet
         x = particles.x[p]
         r = particles.radius[p]

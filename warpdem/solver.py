@@ -377,7 +377,8 @@ class Solver:
             ],
             device=self.device,
         )
-        wp.utils.array_sum(self.kinetic_per_body, out=self.kinetic)
+        with wp.ScopedDevice(self.device):  # Warp's reduction runs on the current device, not the array's
+            wp.utils.array_sum(self.kinetic_per_body, out=self.kinetic)
         return float(self.kinetic.numpy()[0])
 
     def contact_count(self, state: State) -> int:

@@ -435,7 +435,8 @@ class PlatenGauge:
             [state.body_force, self.model.body_flags, int(BODY_KINEMATIC), self._force_magnitude],
             device=self.model.device,
         )
-        wp.utils.array_sum(self._force_magnitude, out=self._force_magnitude_sum)
+        with wp.ScopedDevice(self.model.device):  # the reduction runs on the current device
+            wp.utils.array_sum(self._force_magnitude, out=self._force_magnitude_sum)
         mean_unbalanced = float(self._force_magnitude_sum.numpy()[0]) / max(self._free_bodies, 1)
         mean_reaction = 0.5 * (abs(f_top) + abs(f_bottom))
         n_contacts = len(contacts[0][0]) + len(contacts[1][0])
