@@ -42,21 +42,22 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         body_mass: wp.array(dtype=wp.float64),
         body_flags: wp.array(dtype=wp.int32),
         gravity: wp.vec3d,
-        body_force: wp.array(dtype=wp.vec3d),
-        body_torque: wp.array(dtype=wp.vec3d),
+        force_sum: wp.array(dtype=wp.vec3d),
+        torque_sum: wp.array(dtype=wp.vec3d),
         spread_slot: wp.array(dtype=wp.int32),
         spread_force: wp.array(dtype=wp.vec3d),
         spread_torque: wp.array(dtype=wp.vec3d),
     ):
-        """Start each step's force sums with gravity (none on kinematic bodies: they only record), and
-        zero a crowded body's partial sums (Features.spread_sums)."""
+        """Set the force accumulators to their start-of-step value: gravity (none on kinematic bodies:
+        they only record), zero torque, a crowded body's partial sums zero (Features.spread_sums).
+        Launched once before each block: within a block, integrate_bodies resets them for the next step."""
         b = wp.tid()
         f = body_mass[b] * gravity
         if wp.static(kinematic):
             if body_flags[b] & BODY_KINEMATIC:
                 f = wp.vec3d(ZERO, ZERO, ZERO)
-        body_force[b] = f
-        body_torque[b] = wp.vec3d(ZERO, ZERO, ZERO)
+        force_sum[b] = f
+        torque_sum[b] = wp.vec3d(ZERO, ZERO, ZERO)
         if wp.static(spread):
             slot = spread_slot[b]
             if slot >= 0:
@@ -71,11 +72,13 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         body_inv_inertia: wp.array(dtype=wp.vec3d),
         body_flags: wp.array(dtype=wp.int32),
         body_min_radius: wp.array(dtype=wp.float64),
-        body_force: wp.array(dtype=wp.vec3d),
-        body_torque: wp.array(dtype=wp.vec3d),
+        force_sum: wp.array(dtype=wp.vec3d),
+        torque_sum: wp.array(dtype=wp.vec3d),
         spread_slot: wp.array(dtype=wp.int32),
         spread_force: wp.array(dtype=wp.vec3d),
         spread_torque: wp.array(dtype=wp.vec3d),
+        body_force: wp.array(dtype=wp.vec3d),
+        body_torque: wp.array(dtype=wp.vec3d),
         gravity: wp.vec3d,
         damping_gamma: wp.float64,
         dt_array: wp.array(dtype=wp.float64),
@@ -93,6 +96,11 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
     ):
         """Leap-frog step of one body; flags the first non-finite or runaway body of the run.
 
+        Forces: ``force_sum`` / ``torque_sum`` (+ the partial sums of a crowded body) are what the force
+        kernels accumulated this step. Their totals go to ``body_force`` / ``body_torque`` (the State's
+        record: reactions, equilibrium checks), and the accumulators are reset for the next step here,
+        which saves a clear-forces launch per step (this thread is the last to touch them this step).
+
         Without clumps a body is its particle, so this kernel also asks for the next step's neighbour
         rebuild when the body has left its skin (with clumps, :func:`update_particle_positions` does).
         """
@@ -107,18 +115,25 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         if wp.static(kinematic):
             if flags & BODY_KINEMATIC:
                 is_free = False
-        force = body_force[b]
-        torque = body_torque[b]
+        force = force_sum[b]
+        torque = torque_sum[b]
         if wp.static(spread):
-            # A crowded body's partial sums fold into its sums, which then hold the whole step's force
-            # and torque (what a kinematic body records as its reaction).
+            # A crowded body's partial sums fold into its sums (a kinematic body's reaction included).
             slot = spread_slot[b]
             if slot >= 0:
                 for k in range(SPREAD_WAYS):
                     force = force + spread_force[slot * SPREAD_WAYS + k]
                     torque = torque + spread_torque[slot * SPREAD_WAYS + k]
-                body_force[b] = force
-                body_torque[b] = torque
+                    spread_force[slot * SPREAD_WAYS + k] = wp.vec3d(ZERO, ZERO, ZERO)
+                    spread_torque[slot * SPREAD_WAYS + k] = wp.vec3d(ZERO, ZERO, ZERO)
+        body_force[b] = force
+        body_torque[b] = torque
+        # The next step starts from gravity, as clear_forces sets it.
+        start_force = body_mass[b] * gravity
+        if not is_free:
+            start_force = wp.vec3d(ZERO, ZERO, ZERO)
+        force_sum[b] = start_force
+        torque_sum[b] = wp.vec3d(ZERO, ZERO, ZERO)
         if is_free:
             if wp.static(damping):
                 force = force + local_damping(force, v_old, damping_gamma)

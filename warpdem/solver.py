@@ -7,11 +7,12 @@ do (grow buffers, check for blow-up, write output) happens between blocks. The a
 re-estimated at the start of every block whose first step is a multiple of ``steps_per_block``, so a
 run that is stopped and resumed at a block boundary re-estimates at the same steps as one that was not.
 
-Per step: (rebuild, if the previous step left the skin) -> clear forces (+ gravity) -> pair contacts
-(bonded pairs skipped) -> bonds -> [deterministic: gather per particle] -> wall contacts (near-wall
-particles only) -> [deterministic with clumps: gather per chunk of a body's pebbles, then per body of
-several chunks] -> integrate bodies (+ skin check) -> pebble positions (clumps, + skin check) -> clock
-(+ walls). Crack events are drained to the host after every block.
+Per step: (rebuild, if the previous step left the skin) -> pair contacts (bonded pairs skipped) -> bonds
+-> [deterministic: gather per particle] -> wall contacts (near-wall particles only) -> [deterministic
+with clumps: gather per chunk of a body's pebbles, then per body of several chunks] -> integrate bodies
+(+ skin check; writes the step's force sums to the State and resets the accumulators to gravity for the
+next step, so no clear-forces launch per step: it runs once per block) -> pebble positions (clumps,
++ skin check) -> clock (+ walls). Crack events are drained to the host after every block.
 
 Where a device refuses the rebuild inside a conditional graph node, blocks are captured without it
 and the host decides rebuilds between blocks (see ``Solver._launch_without_conditional``).
@@ -201,6 +202,10 @@ class Solver:
         if det_clumps:
             self._init_body_gather_chunks()
         self._init_spread_sums()
+        # The force kernels' accumulators (BodyArrays.force / torque); integrate_bodies writes their totals
+        # to state.body_force / body_torque and resets them for the next step.
+        self.force_sum = wp.zeros(model.body_count, dtype=wp.vec3d, device=dev)
+        self.torque_sum = wp.zeros(model.body_count, dtype=wp.vec3d, device=dev)
         self.use_graph = True if options.use_graph is None else bool(options.use_graph)
         self._graphs: dict = {}
         self._snapshot: State | None = None
@@ -408,6 +413,7 @@ class Solver:
         self.stats["blocks"] += 1
         self._take_snapshot(state)
         while True:
+            self._clear_force_sums()
             self.overflow_flag.zero_()
             if self.features.bonds:
                 self._crack_events.reset()
@@ -449,6 +455,18 @@ class Solver:
             counts = self.bond_counts(state)
             self.bond_history.append((state.step, counts["intact"], counts["residual"], counts["broken"]))
         self._check_block(state, n)
+
+    def _clear_force_sums(self) -> None:
+        """Start-of-step accumulators (gravity; kernels/bodies.py clear_forces), once per block: every
+        step's integration resets them for the next, so the steps themselves launch no clear."""
+        m = self.model
+        wp.launch(
+            self.body_kernels.clear_forces,
+            m.body_count,
+            [m.body_mass, m.body_flags, wp.vec3d(*m.gravity), self.force_sum, self.torque_sum,
+             *self._spread_arrays()],  # fmt: skip
+            device=self.device,
+        )
 
     def _capturing(self) -> bool:
         """Whether a graph capture is being recorded on this solver's device now."""
@@ -662,12 +680,6 @@ class Solver:
         if self.rebuild_in_graph or not self._capturing():
             wp.capture_if(self.rebuild_flag, on_true=lambda: self._rebuild(state))
         gravity = wp.vec3d(*m.gravity)
-        wp.launch(
-            kb.clear_forces,
-            m.body_count,
-            [m.body_mass, m.body_flags, gravity, state.body_force, state.body_torque, *self._spread_arrays()],
-            device=dev,
-        )
         if self.features.track_energy:
             self.energy.zero_()
         wp.launch(
@@ -782,9 +794,11 @@ class Solver:
                 m.body_inv_inertia,
                 m.body_flags,
                 m.body_min_radius,
+                self.force_sum,
+                self.torque_sum,
+                *self._spread_arrays(),
                 state.body_force,
                 state.body_torque,
-                *self._spread_arrays(),
                 gravity,
                 self.options.damping,
                 state.dt,
@@ -866,8 +880,8 @@ class Solver:
             q=state.body_q,
             v=state.body_v,
             w=state.body_w,
-            force=state.body_force,
-            torque=state.body_torque,
+            force=self.force_sum,
+            torque=self.torque_sum,
             spread_slot=self.spread_slot,
             spread_force=self.spread_force,
             spread_torque=self.spread_torque,
