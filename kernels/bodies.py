@@ -190,6 +190,32 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         if bad:
             wp.atomic_min(first_bad, 0, clock_step[0] * STEP_SHIFT + wp.int64(b))
 
+    @wp.func
+    def clock_thread(
+        t: int,
+        dt_array: wp.array(dtype=wp.float64),
+        wall_velocity: wp.array(dtype=wp.vec3d),
+        clock_time: wp.array(dtype=wp.float64),
+        clock_step: wp.array(dtype=wp.int64),
+        wall_point: wp.array(dtype=wp.vec3d),
+        wall_point_at_build: wp.array(dtype=wp.vec3d),
+        half_skin: wp.float64,
+        rebuild: wp.array(dtype=wp.int32),
+    ):
+        """Thread t's share of the end of a step: thread 0 advances time and step count, thread w moves
+        prescribed wall w; a wall that has moved half the skin since the last rebuild asks for the next
+        one (near-wall lists)."""
+        dt = dt_array[0]
+        if t == 0:
+            clock_time[0] = clock_time[0] + dt
+            clock_step[0] = clock_step[0] + wp.int64(1)
+        if wp.static(moving_walls):
+            if t < wall_point.shape[0]:
+                point = wall_point[t] + wall_velocity[t] * dt
+                wall_point[t] = point
+                if wp.length(point - wall_point_at_build[t]) > half_skin:
+                    rebuild[0] = 1
+
     def advance_clock(
         dt_array: wp.array(dtype=wp.float64),
         wall_velocity: wp.array(dtype=wp.vec3d),
@@ -200,18 +226,11 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         half_skin: wp.float64,
         rebuild: wp.array(dtype=wp.int32),
     ):
-        """End of step: advance time, step count and the prescribed walls (one thread per wall); a wall
-        that has moved half the skin since the last rebuild asks for the next one (near-wall lists)."""
-        w = wp.tid()
-        dt = dt_array[0]
-        if w == 0:
-            clock_time[0] = clock_time[0] + dt
-            clock_step[0] = clock_step[0] + wp.int64(1)
-        if wp.static(moving_walls):
-            point = wall_point[w] + wall_velocity[w] * dt
-            wall_point[w] = point
-            if wp.length(point - wall_point_at_build[w]) > half_skin:
-                rebuild[0] = 1
+        """End of step in scenes without clumps (one thread per wall, at least one): :func:`clock_thread`."""
+        clock_thread(
+            wp.tid(), dt_array, wall_velocity, clock_time, clock_step, wall_point, wall_point_at_build,
+            half_skin, rebuild,
+        )  # fmt: skip
 
     def update_particle_positions(
         particle_body: wp.array(dtype=wp.int32),
@@ -222,15 +241,28 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         half_skin: wp.float64,
         particle_x: wp.array(dtype=wp.vec3d),
         rebuild: wp.array(dtype=wp.int32),
+        dt_array: wp.array(dtype=wp.float64),
+        wall_velocity: wp.array(dtype=wp.vec3d),
+        clock_time: wp.array(dtype=wp.float64),
+        clock_step: wp.array(dtype=wp.int64),
+        wall_point: wp.array(dtype=wp.vec3d),
+        wall_point_at_build: wp.array(dtype=wp.vec3d),
     ):
         """World position of each pebble from its body's pose (clump scenes only); asks for the next
-        step's neighbour rebuild when a pebble has left its skin (see grid.skin_exceeded)."""
-        p = wp.tid()
-        b = particle_body[p]
-        x = body_q[b] + wp.quat_rotate(body_rot[b], particle_offset[p])
-        particle_x[p] = x
-        if wp.length(x - particle_x_at_build[p]) > half_skin:
-            rebuild[0] = 1
+        step's neighbour rebuild when a pebble has left its skin (see grid.skin_exceeded). Also the end
+        of the step (:func:`clock_thread`: nothing here reads the clock or the walls), so that clump
+        scenes launch one kernel fewer per step. Launched with max(particles, walls) threads."""
+        t = wp.tid()
+        if t < particle_x.shape[0]:
+            b = particle_body[t]
+            x = body_q[b] + wp.quat_rotate(body_rot[b], particle_offset[t])
+            particle_x[t] = x
+            if wp.length(x - particle_x_at_build[t]) > half_skin:
+                rebuild[0] = 1
+        clock_thread(
+            t, dt_array, wall_velocity, clock_time, clock_step, wall_point, wall_point_at_build, half_skin,
+            rebuild,
+        )  # fmt: skip
 
     def critical_timestep(
         body_mass: wp.array(dtype=wp.float64),

@@ -816,10 +816,18 @@ class Solver:
             ],
             device=dev,
         )
-        if self.features.clumps:
+        clock = [
+            state.dt,
+            m.wall_velocity,
+            state.clock_time,
+            state.clock_step,
+            state.wall_point,
+            state.wall_point_at_build,
+        ]
+        if self.features.clumps:  # pebble positions and the clock in one launch
             wp.launch(
                 kb.update_particle_positions,
-                m.particle_count,
+                max(m.particle_count, m.wall_count),
                 [
                     m.particle_body,
                     m.particle_offset,
@@ -829,24 +837,13 @@ class Solver:
                     0.5 * self.skin,
                     state.particle_x,
                     self.rebuild_flag,
+                    *clock,
                 ],
                 device=dev,
             )
-        wp.launch(
-            kb.advance_clock,
-            max(1, m.wall_count),
-            [
-                state.dt,
-                m.wall_velocity,
-                state.clock_time,
-                state.clock_step,
-                state.wall_point,
-                state.wall_point_at_build,
-                0.5 * self.skin,
-                self.rebuild_flag,
-            ],
-            device=dev,
-        )
+        else:
+            clock_args = [*clock, 0.5 * self.skin, self.rebuild_flag]
+            wp.launch(kb.advance_clock, max(1, m.wall_count), clock_args, device=dev)
 
     def _bind(self, state: State) -> SimpleNamespace:
         """The Warp structs that group this state's and the model's arrays for the contact kernels.
