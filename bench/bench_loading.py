@@ -44,7 +44,7 @@ def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate
     line.update(
         bonds=int(model.bonds.count),
         bodies=model.body_count,
-        measure_every=options.measure_every,
+        measure_every=run.measure_every(),
         results_write_seconds=write_seconds,
         rate_factor=rate_factor,
     )

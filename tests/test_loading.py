@@ -221,6 +221,24 @@ def test_tension_run_is_quasi_static_before_the_peak_and_counts_every_failure(
     assert series["cracks_tensile"][-1] > series["cracks_shear"][-1]  # tension breaks bonds in tension
 
 
+def test_the_automatic_measurement_interval_follows_the_strain_per_measurement(specimen_file, device, tmp_path):
+    """measure_every=None: the interval is the steps that strain the specimen by measure_strain at the
+    first timestep (2 v / H0 per second), in whole blocks, and the series is sampled at exactly it."""
+    from warpdem.loading import LoadingOptions, LoadingRun
+
+    model, state = _load(specimen_file, device)
+    options = LoadingOptions(test="compression", measure_strain=4.0e-6, max_steps=1)
+    run = LoadingRun(model, state, options, tmp_path)
+    run.run(progress=False)
+    dt = float(run.state.dt.numpy()[0])
+    expected = 4.0e-6 / (2.0 * options.speed / run.gauge.h0 * dt)
+    every = run.measure_every()
+    assert every % 100 == 0 and expected <= every < expected + 100
+    assert every > 200  # the test means something: not the floor
+    np.testing.assert_array_equal(np.diff(run.arrays()[0]["step"]), [every])
+    assert run.progress["measure_every"] == every  # kept for a resume
+
+
 def test_an_interrupted_run_resumes_to_the_same_results(specimen_file, device, tmp_path):
     """Deterministic mode: a run stopped by Ctrl-C (simulated after 6 measurements) and resumed from its
     results.h5 ends bit-identical to a run that was never interrupted."""
@@ -246,7 +264,7 @@ def test_an_interrupted_run_resumes_to_the_same_results(specimen_file, device, t
     part._measure = measure_then_interrupt
     assert part.run(progress=False)["status"] == "interrupted"
     resumed = LoadingRun.resume(tmp_path / "part", device=device)
-    assert resumed.state.step == 5 * options.measure_every
+    assert resumed.state.step == 5 * whole.measure_every()
     assert resumed.run(progress=False)["status"] == "finished"
     a, ca = whole.arrays()
     b, cb = resumed.arrays()

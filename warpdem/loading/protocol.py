@@ -41,6 +41,10 @@ TESTS = ("tension", "compression")
 DEFAULT_PLATEN_SPEED = {"tension": 2.5e-4, "compression": 2.5e-3}
 #: Strain caps that stop a run whose peak never shows (well beyond the paper's 3 x peak strain).
 DEFAULT_MAX_STRAIN = {"tension": 5.0e-3, "compression": 2.0e-2}
+#: Strain between measurements when LoadingOptions.measure_every is automatic (see there).
+DEFAULT_MEASURE_STRAIN = {"tension": 5.0e-8, "compression": 5.0e-7}
+#: The automatic interval never measures more often than this (steps): what the fixed default was.
+MIN_MEASURE_EVERY = 200
 
 #: The fast settings (``warpdem run --fast``; ``LoadingOptions(test=t, **FAST_SETTING[t])``), one per test,
 #: each chosen to keep the peak stress within the speed issue's 2 % (docs/accuracy-vs-cost.md):
@@ -83,7 +87,14 @@ class LoadingOptions:
             the mortar bond tensile strength counts: seating noise at the start is not a peak).
         max_strain: stop at this strain whatever happens; ``None``: 5e-3 tension, 2e-2 compression.
         max_steps: stop after this many loading steps; ``None``: no limit.
-        measure_every: steps between measurements, a multiple of the solver's ``steps_per_block``.
+        measure_every: steps between measurements, a multiple of the solver's ``steps_per_block``;
+            ``None``: from ``measure_strain`` (below) at the first timestep, rounded up to whole blocks
+            and at least ``MIN_MEASURE_EVERY`` steps, then kept for the whole run (resumes included).
+        measure_strain: strain between measurements when ``measure_every`` is ``None``; ``None``: 5e-8
+            tension, 5e-7 compression, about 1/1250 and 1/2000 of the CA peak strains. A measurement
+            costs 1.4-2 ms on an H100 (platen contacts, crack drain, sums): at the paper's rate every 200
+            steps made it 12 % of a tension run, and sampling 9,000 points before the peak adds nothing to
+            it. Measuring never changes the trajectory (blocks end at the same steps), only the sampling.
         initial_velocity_field: start every free body with the axial velocity of uniform straining
             between the platens, v_z = v (2 (z - z_bottom) / (z_top - z_bottom) - 1) in the sense of the
             test, instead of at rest **[choice]**. Platens that jump from rest to their speed send a
@@ -115,7 +126,8 @@ class LoadingOptions:
     peak_floor_fraction: float = 0.1
     max_strain: float | None = None
     max_steps: int | None = None
-    measure_every: int = 200
+    measure_every: int | None = None
+    measure_strain: float | None = None
     initial_velocity_field: bool = True
     mass_scale: float = 1.0
     platen_layer_mass_scale: float = 1.0
@@ -138,7 +150,10 @@ class LoadingOptions:
             require_range("max_strain", self.max_strain, 0.0, low_inclusive=False)
         if self.max_steps is not None:
             require_range("max_steps", self.max_steps, 1)
-        require_range("measure_every", self.measure_every, 1)
+        if self.measure_every is not None:
+            require_range("measure_every", self.measure_every, 1)
+        if self.measure_strain is not None:
+            require_range("measure_strain", self.measure_strain, 0.0, low_inclusive=False)
         require_range("mass_scale", self.mass_scale, 1.0)
         require_range("platen_layer_mass_scale", self.platen_layer_mass_scale, 1.0)
         if self.test != "tension" and self.platen_layer_mass_scale != 1.0:
@@ -152,6 +167,11 @@ class LoadingOptions:
         """Speed of each platen [m/s], rate factor included."""
         base = DEFAULT_PLATEN_SPEED[self.test] if self.platen_speed is None else self.platen_speed
         return base * self.rate_factor
+
+    @property
+    def strain_per_measurement(self) -> float:
+        """Strain between measurements when ``measure_every`` is automatic."""
+        return DEFAULT_MEASURE_STRAIN[self.test] if self.measure_strain is None else self.measure_strain
 
     @property
     def strain_cap(self) -> float:

@@ -32,7 +32,7 @@ import numpy as np
 from ..events import EVENT_FIELDS
 from ..record import load_checkpoint, save_checkpoint
 from ..solver import SimulationError, Solver, SolverOptions
-from .protocol import LoadingOptions, PlatenGauge, prepare_specimen
+from .protocol import MIN_MEASURE_EVERY, LoadingOptions, PlatenGauge, prepare_specimen
 
 SERIES_COLUMNS = (
     "step", "time", "strain", "strain_platen", "stress", "stress_top", "stress_bottom",
@@ -87,7 +87,7 @@ class LoadingRun:
         self.frame_strain = frame_strain or (1e-5 if options.test == "tension" else 1e-4)
         self.specimen = prepared if prepared is not None else prepare_specimen(model, state, options)
         self.solver_options = solver_options or SolverOptions()
-        if options.measure_every % self.solver_options.steps_per_block:
+        if options.measure_every is not None and options.measure_every % self.solver_options.steps_per_block:
             raise ValueError(
                 f"measure_every = {options.measure_every} must be a multiple of steps_per_block = "
                 f"{self.solver_options.steps_per_block}"
@@ -125,6 +125,7 @@ class LoadingRun:
         if not self.series["step"]:
             self._measure()  # the unloaded state: H0, zero strain
         opts = self.options
+        measure_every = self.measure_every()
         bar = tqdm(
             total=self._estimated_steps(), desc=opts.test, unit="step", disable=not progress, mininterval=0.5
         )
@@ -143,7 +144,7 @@ class LoadingRun:
                     break
                 t0 = time.perf_counter()
                 try:
-                    self.solver.advance(self.state, opts.measure_every)
+                    self.solver.advance(self.state, measure_every)
                 except SimulationError as exc:
                     self.progress.update(status="unstable", stop_reason=str(exc))
                     break
@@ -151,8 +152,8 @@ class LoadingRun:
                 row = self._measure()
                 self._add_time("advance", t1 - t0)
                 self._add_time("measure", time.perf_counter() - t1)
-                bar.total = max(bar.n + opts.measure_every, self._estimated_steps())
-                bar.update(opts.measure_every)
+                bar.total = max(bar.n + measure_every, self._estimated_steps())
+                bar.update(measure_every)
                 stress_mpa, cracks = row["stress"] / 1e6, int(row["cracks_total"])
                 bar.set_postfix_str(f"ε {row['strain']:.3e}  σ {stress_mpa:.2f} MPa  cracks {cracks}")
                 self.progress["wall_seconds"] = wall_before + time.perf_counter() - t_wall
@@ -174,6 +175,22 @@ class LoadingRun:
             self._append_frame(self.series["strain"][-1])  # the state the run stopped at
         self.write()
         return self.progress
+
+    def measure_every(self) -> int:
+        """Steps between measurements: ``options.measure_every``, or (automatic) the steps that strain the
+        specimen by ``options.strain_per_measurement`` at the first timestep, in whole solver blocks and
+        at least MIN_MEASURE_EVERY. Fixed at the first call and kept in ``progress`` so a resumed run
+        measures at the same steps. Needs the timestep (after ``solver.prepare``)."""
+        if "measure_every" not in self.progress:
+            block = self.solver_options.steps_per_block
+            every = self.options.measure_every
+            if every is None:
+                # The gauge's H0 is set by the first measurement (the unloaded state), before this.
+                strain_per_step = 2.0 * self.options.speed / self.gauge.h0 * float(self.state.dt.numpy()[0])
+                every = max(self.options.strain_per_measurement / strain_per_step, MIN_MEASURE_EVERY)
+                every = block * math.ceil(every / block)
+            self.progress["measure_every"] = int(every)
+        return int(self.progress["measure_every"])
 
     def _add_time(self, phase: str, seconds: float) -> None:
         """Accumulate wall time [s] by phase in ``progress["timing"]``, which summary.json reports:
