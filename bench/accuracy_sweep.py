@@ -45,7 +45,23 @@ def variants(quick: bool) -> list[dict]:
     return out
 
 
-def run_one(path: str, device: str, test: str, reference_rate: float, change: dict) -> dict:
+def step_ratio(test: str, change: dict) -> float:
+    """Steps of a run with ``change`` over the reference's (Δt ∝ safety × sqrt(mass), steps ∝ 1/rate):
+    what a run costs before it is made, for ``--time-left``."""
+    from warpdem.loading import FAST_SETTING
+
+    ratio = 1.0 / change.get("rate", 1.0) / np.sqrt(change.get("mass_scale", 1.0))
+    ratio *= 0.5 / change.get("safety", 0.5)
+    if change.get("fast"):
+        fast = FAST_SETTING[test]
+        # The tension setting's Δt gain was measured (2.6-2.7x, accuracy-vs-cost.md).
+        ratio /= fast.get("rate_factor", 1.0) * (2.6 if "platen_layer_mass_scale" in fast else 1.0)
+    return float(ratio)
+
+
+def run_one(
+    path: str, device: str, test: str, reference_rate: float, change: dict, stop_strain_factor: float = 3.0
+) -> dict:
     import warp as wp
 
     from warpdem.analysis import analyse
@@ -61,6 +77,7 @@ def run_one(path: str, device: str, test: str, reference_rate: float, change: di
         rate_factor=reference_rate * change.get("rate", 1.0) * fast.get("rate_factor", 1.0),
         mass_scale=change.get("mass_scale", 1.0),
         platen_layer_mass_scale=fast.get("platen_layer_mass_scale", 1.0),
+        stop_strain_factor=stop_strain_factor,
     )
     solver_options = SolverOptions(
         safety=change.get("safety", 0.5), skin=change.get("skin_factor", 0.2) * r_min
@@ -78,6 +95,7 @@ def run_one(path: str, device: str, test: str, reference_rate: float, change: di
         "test": test,
         "change": change,
         "rate_factor": options.rate_factor,
+        "stop_strain_factor": stop_strain_factor,
         "particles": model.particle_count,
         "steps": int(state.step),
         "dt": float(state.dt.numpy()[0]),
@@ -160,6 +178,18 @@ def main() -> None:
     parser.add_argument("--jsonl", default=None, help="append lines here (and read them for --plot)")
     parser.add_argument("--plot", default=None, help="write the Pareto PNG from --jsonl and stop")
     parser.add_argument("--tolerance", type=float, default=0.02)
+    parser.add_argument(
+        "--stop-strain-factor", type=float, default=3.0,
+        help="stop each run at this multiple of its peak strain (default 3, the test's; the sweep's "
+        "measures are all at or before the peak, so 1.3 gives the same errors for less than half the steps)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--time-left", type=float, default=None,
+        help="seconds this call may take: runs whose predicted wall time (reference wall x step ratio x 1.2) "
+        "no longer fits are left for the next call; runs already in --jsonl are skipped (resumable sweep)",
+    )  # fmt: skip
+    parser.add_argument("--reference-estimate", type=float, default=None,
+                        help="predicted wall seconds of a reference run, for --time-left")  # fmt: skip
     args = parser.parse_args()
     if args.plot:
         lines = [json.loads(x) for x in open(args.jsonl) if x.strip()]
@@ -171,15 +201,48 @@ def main() -> None:
     import warp as wp
 
     wp.config.quiet = True
+    start = time.perf_counter()
+    done = []
+    if args.jsonl and args.time_left is not None:
+        try:
+            done = [json.loads(x) for x in open(args.jsonl) if x.strip().startswith("{")]
+        except FileNotFoundError:
+            pass
+    done = [d for d in done if d.get("bench") == "accuracy-sweep"]
     lines = []
     for test in args.test or ["tension", "compression"]:
-        reference = run_one(args.specimen, args.device, test, args.reference_rate, {})
-        for change in [None, *variants(args.quick)]:
-            line = (
-                reference
-                if change is None
-                else run_one(args.specimen, args.device, test, args.reference_rate, change)
+        reference = next((d for d in done if d["test"] == test and not d["change"]), None)
+        for change in [{}, *variants(args.quick)]:
+            key = json.dumps(change, sort_keys=True)
+            same = (d for d in done if d["test"] == test)
+            earlier = [d for d in same if json.dumps(d["change"], sort_keys=True) == key]
+            if earlier:
+                lines.append(earlier[0])
+                continue
+            if args.time_left is not None:
+                ref_wall = reference["wall_seconds"] if reference else args.reference_estimate
+                predicted = 1.2 * ref_wall * step_ratio(test, change) if ref_wall else 0.0
+                if predicted > args.time_left - (time.perf_counter() - start):
+                    print(
+                        json.dumps(
+                            {
+                                "left_for_next_call": {
+                                    "test": test,
+                                    "change": change,
+                                    "predicted_seconds": predicted,
+                                }
+                            }
+                        ),
+                        flush=True,
+                    )
+                    continue
+            if change and reference is None:
+                continue  # its errors need the reference, which has not run yet
+            line = run_one(
+                args.specimen, args.device, test, args.reference_rate, change, args.stop_strain_factor
             )
+            if not change:
+                reference = line
             line = with_errors(line, reference)
             lines.append(line)
             print(json.dumps(line), flush=True)

@@ -69,7 +69,7 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 }
 
 # STEPS: the queue in order (default: what the sixth session left).
-for step in ${STEPS:-specimen_CA large profile compression fast_compression pytest scaling scaling10m specimen_CB}; do
+for step in ${STEPS:-specimen_CA large profile pytest sweep scaling scaling10m specimen_CB}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt 210 ] && specimen ${step#specimen_} ;;
@@ -96,6 +96,19 @@ for step in ${STEPS:-specimen_CA large profile compression fast_compression pyte
         -p no:cacheprovider > "$ret/pytest_cuda.txt" 2>&1
       mark pytest  # once, pass or fail: the result comes back in pytest_cuda.txt
       tail -5 "$ret/pytest_cuda.txt"
+      ;;
+    sweep)
+      # Error against run time on the H100 (issue 6 §2), resumable: each call runs the variants that still
+      # fit its time; the lines collect in ret/sweep_h100.jsonl. Runs stop at 1.3 x the peak strain (every
+      # swept measure is at or before the peak). Compression first: its reference is the shorter one.
+      [ "$(left)" -gt 150 ] || continue
+      echo "== accuracy sweep (compression, tension), $(left) s left"
+      timeout $(( $(left) - 20 )) python bench/accuracy_sweep.py --specimen "$work/CA.h5" --device cuda \
+        --test compression --test tension --stop-strain-factor 1.3 --time-left $(( $(left) - 40 )) \
+        --reference-estimate 150 --jsonl "$ret/sweep_h100.jsonl" 2>"$work/sweep.err" | cut -c1-400 \
+        | tee "$work/sweep_last.txt"
+      grep -q left_for_next_call "$work/sweep_last.txt" || { grep -q recommended "$work/sweep_last.txt" && mark sweep; }
+      tail -c 600 "$work/sweep.err"
       ;;
     scaling|scaling10m)
       # The 10M block has its own step: building it takes minutes on the host (2M: 49 s and 7 GB on the
