@@ -22,13 +22,15 @@ from benchlib import common_fields, kernel_profile
 
 
 def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate_factor: float,
-             profile: bool = False, deterministic: bool = False) -> dict:  # fmt: skip
+             profile: bool = False, deterministic: bool = False,
+             steps_per_block: int = 100) -> dict:  # fmt: skip
     from warpdem.loading import LoadingOptions, LoadingRun
     from warpdem.solver import SolverOptions
 
     options = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=warmup)
-    run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="bench_loading_"),
-                     SolverOptions(deterministic=deterministic), checkpoint_seconds=1e9)  # fmt: skip
+    solver_options = SolverOptions(deterministic=deterministic, steps_per_block=steps_per_block)
+    run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="bench_loading_"), solver_options,
+                     checkpoint_seconds=1e9)  # fmt: skip
     run.run(progress=False)  # warm-up: kernel compilation, graph capture, first rebuilds
     run.options = dataclasses.replace(options, max_steps=warmup + steps)
     wp.synchronize_device(device)
@@ -45,6 +47,7 @@ def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate
         bonds=int(model.bonds.count),
         bodies=model.body_count,
         measure_every=run.measure_every(),
+        steps_per_block=steps_per_block,
         results_write_seconds=write_seconds,
         rate_factor=rate_factor,
     )
@@ -68,6 +71,8 @@ def main() -> None:
         "--profile", action="store_true", help="time per kernel over 1000 more steps (CPU: 100)"
     )
     parser.add_argument("--deterministic", action="store_true", help="fixed-order sums (its cost)")
+    parser.add_argument("--steps-per-block", type=int, default=100,
+                        help="steps per graph launch / host check (the solver's default 100)")  # fmt: skip
     args = parser.parse_args()
     wp.config.quiet = True
     wp.init()
@@ -82,7 +87,7 @@ def main() -> None:
             result = build_specimen("CA", scale=args.scale, device=device, progress=False)
             model, state = result.model, result.state
         line = run_case(model, state, device, test, args.steps, args.warmup, args.rate_factor, args.profile,
-                        args.deterministic)  # fmt: skip
+                        args.deterministic, args.steps_per_block)  # fmt: skip
         line["specimen"] = args.specimen or f"CA scale {args.scale}"
         print(json.dumps(line), flush=True)
 
