@@ -25,6 +25,11 @@ def main(argv=None) -> int:
     p.add_argument("--device", default="cuda")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--warm-up-mm", type=float, default=0.0,
+        help="first build a cube of this side [mm] on the same device (kernel compilation, template cache) "
+        "and report its time apart; 0: none (a cold process then times compilation too)",
+    )  # fmt: skip
     args = p.parse_args(argv)
 
     import warp as wp
@@ -35,6 +40,13 @@ def main(argv=None) -> int:
     wp.config.quiet = True
     side = args.side_mm * 1e-3
     height = (args.height_mm or args.side_mm) * 1e-3
+    warm_up_seconds = None
+    if args.warm_up_mm > 0:
+        t0 = time.perf_counter()
+        small = args.warm_up_mm * 1e-3
+        build_specimen((Prism(small, small, small), PRESET_MIXES["CA"]), seed=args.seed, device=args.device,
+                       progress=False)  # fmt: skip
+        warm_up_seconds = time.perf_counter() - t0
     t0 = time.perf_counter()
     result = build_specimen(
         (Prism(side, side, height), PRESET_MIXES["CA"]),
@@ -60,6 +72,7 @@ def main(argv=None) -> int:
         "stage_seconds": s.get("stage_seconds"),
         "generation_seconds": s["generation_seconds"],
         "wall_seconds": wall,
+        "warm_up": {"side_mm": args.warm_up_mm, "seconds": warm_up_seconds} if warm_up_seconds else None,
     }
     print(json.dumps(line, default=float), flush=True)
     return 0
