@@ -56,22 +56,17 @@ class CrackEventBuffer:
         self.struct.count.zero_()
         self.struct.overflow.zero_()
 
-    def grow_if_overflowed(self) -> bool:
-        """Reallocate a larger buffer if the block overflowed it; True if so (the block must be redone,
-        and graphs that captured the old buffer re-captured)."""
-        if not int(self.struct.overflow.numpy()[0]):
-            return False
-        needed = int(self.struct.count.numpy()[0])
+    def grow(self, needed: int) -> None:
+        """Reallocate a buffer for at least ``needed`` events: the block overflowed it (it must be redone,
+        and graphs that captured the old buffer re-captured). ``needed``: the block's event count."""
         self.struct = self._allocate(max(2 * self.capacity, int(1.5 * needed) + 256))
-        return True
 
-    def drain(self) -> None:
-        """Move the block's events to the host list (only the ``count`` rows written: the buffer is
-        sized for the worst block, thousands of rows, and is copied field by field), sorted by step and
-        then bond index. The kernels append in whatever order the threads reach the atomic counter, which
-        on a GPU varies from run to run; sorted, the list is the same on every run (deterministic mode,
-        resume)."""
-        count = int(self.struct.count.numpy()[0])
+    def drain(self, count: int) -> None:
+        """Move the block's ``count`` events (the device counter, from the block report) to the host list
+        (only the rows written: the buffer is sized for the worst block, thousands of rows, and is copied
+        field by field), sorted by step and then bond index. The kernels append in whatever order the
+        threads reach the atomic counter, which on a GPU varies from run to run; sorted, the list is the
+        same on every run (deterministic mode, resume)."""
         if count:
             count = min(count, self.capacity)
             chunk = self._copy_to_host(count)

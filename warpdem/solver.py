@@ -29,6 +29,7 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
+from warpdem.kernels import report as block_report
 from warpdem.kernels.arrays import BodyArrays, PairArrays, ParticleArrays, WallArrays
 from warpdem.kernels.bodies import NO_BAD_BODY, make_body_kernels
 from warpdem.kernels.bonds import make_bond_kernels
@@ -210,6 +211,11 @@ class Solver:
         self._graphs: dict = {}
         self._snapshot: State | None = None
         self._kinetic_previous = None
+        #: The block report (kernels/report.py): the one device read per block.
+        self._report = wp.zeros(block_report.REPORT_SIZE, dtype=wp.float64, device=dev)
+        #: Host copy of the rebuild flag as the last block report left it; None: unknown, read the device
+        #: (after prepare(), a restored snapshot).
+        self._rebuild_pending: bool | None = None
         self._smallest_body_radius = float(model.body_min_radius.numpy().min())
         self.total_mass = float(model.body_mass.numpy()[(model.body_flags.numpy() & 1) == 0].sum())
         self._kinematic_bodies = np.flatnonzero(model.body_flags.numpy() & 1)
@@ -286,6 +292,7 @@ class Solver:
         #: (step, intact, residual, broken) after every block; the failures of every single step
         #: follow from crack_events()["step"].
         self.bond_history: list[tuple[int, int, int, int]] = []
+        self._bond_count_sums = wp.zeros(3, dtype=wp.int32, device=dev)
 
     # -- public ---------------------------------------------------------------------------------------
     def prepare(self, state: State) -> None:
@@ -315,6 +322,7 @@ class Solver:
         # that a state loaded from a checkpoint continues exactly as the uninterrupted run would.
         self.rebuild_flag.zero_()
         self._flag_boundary_rebuild(state)
+        self._rebuild_pending = None
         if self.options.dt is not None:
             state.dt.fill_(self.options.dt)
         elif float(state.dt.numpy()[0]) <= 0.0:
@@ -366,6 +374,11 @@ class Solver:
     def kinetic_energy(self, state: State) -> float:
         """Kinetic energy [J] of the free bodies at the current half step: a fixed-order sum (the same on
         every run, also on a GPU), not an atomic one."""
+        self._sum_kinetic_energy(state)
+        return float(self.kinetic.numpy()[0])
+
+    def _sum_kinetic_energy(self, state: State) -> None:
+        """Launch the kinetic-energy sum into ``self.kinetic`` (no read)."""
         k = self.body_kernels
         m = self.model
         wp.launch(
@@ -384,7 +397,6 @@ class Solver:
         )
         with wp.ScopedDevice(self.device):  # Warp's reduction runs on the current device, not the array's
             wp.utils.array_sum(self.kinetic_per_body, out=self.kinetic)
-        return float(self.kinetic.numpy()[0])
 
     def contact_count(self, state: State) -> int:
         """Particle-particle pairs that overlap now (wall contacts not included)."""
@@ -435,26 +447,70 @@ class Solver:
                         # "invalid argument". Nothing ran; retry this block with host-decided rebuilds.
                         self._refuse_conditional_rebuild(exc)
                         continue
+                    report = self._read_block_report(state)
                 elif graph is not None:
-                    self._launch_without_conditional(state, graph, n, estimate)
+                    report = self._launch_without_conditional(state, graph, n, estimate)
                 else:
                     self._block(state, n, estimate)
+                    report = self._read_block_report(state)
             else:
                 self._block(state, n, estimate)
-            grew_pairs = self._grow_if_overflowed(state)
-            grew_events = self.features.bonds and self._crack_events.grow_if_overflowed()
+                report = self._read_block_report(state)
+            grew_pairs = report.pair_overflow and self._grow_pairs(state)
+            grew_events = self.features.bonds and report.event_overflow
             if grew_events:
+                self._crack_events.grow(report.event_count)
                 self._graphs.clear()
             if not (grew_pairs or grew_events):
                 break
             # A buffer was too small somewhere in the block: redo the block from its start.
             self._restore(state)
+        self._rebuild_pending = report.rebuild_next
+        if self.features.bonds:
+            self._crack_events.drain(report.event_count)
+            self.bond_history.append((report.step, *report.bond_counts))
+        self._check_block(state, n, report)
+
+    def _read_block_report(self, state: State) -> SimpleNamespace:
+        """What the host checks after a block, in one device read (kernels/report.py): stage 0 records
+        what the steps left, then the boundary rebuild check, the bond counts and the kinetic-energy sum
+        run, stage 1 records them, and the report comes back."""
+        events = self._crack_events.struct if self.features.bonds else None
+        args = [
+            self.overflow_flag,
+            events.count if events is not None else self._placeholder_int,
+            events.overflow if events is not None else self._placeholder_int,
+            self.first_bad,
+            state.clock_step,
+            self.rebuild_flag,
+            self._bond_count_sums,
+            state.dt,
+            self.kinetic,
+            self._report,
+        ]
+        wp.launch(block_report.fill_block_report, 1, [0, *args], device=self.device)
         self._flag_boundary_rebuild(state)
         if self.features.bonds:
-            self._crack_events.drain()
-            counts = self.bond_counts(state)
-            self.bond_history.append((state.step, counts["intact"], counts["residual"], counts["broken"]))
-        self._check_block(state, n)
+            self._count_bonds(state)
+        self._sum_kinetic_energy(state)
+        wp.launch(block_report.fill_block_report, 1, [1, *args], device=self.device)
+        r = self._report.numpy()
+        return SimpleNamespace(
+            pair_overflow=bool(r[block_report.PAIR_OVERFLOW]),
+            event_count=int(r[block_report.EVENT_COUNT]),
+            event_overflow=bool(r[block_report.EVENT_OVERFLOW]),
+            bad_step=int(r[block_report.BAD_STEP]),
+            bad_body=int(r[block_report.BAD_BODY]),
+            step=int(r[block_report.STEP]),
+            rebuild_in_block=bool(r[block_report.REBUILD_IN_BLOCK]),
+            rebuild_next=bool(r[block_report.REBUILD_NEXT]),
+            bond_counts=tuple(
+                int(r[k])
+                for k in (block_report.BONDS_INTACT, block_report.BONDS_RESIDUAL, block_report.BONDS_BROKEN)
+            ),  # fmt: skip
+            dt=float(r[block_report.DT]),
+            kinetic=float(r[block_report.KINETIC]),
+        )
 
     def _clear_force_sums(self) -> None:
         """Start-of-step accumulators (gravity; kernels/bodies.py clear_forces), once per block: every
@@ -463,8 +519,14 @@ class Solver:
         wp.launch(
             self.body_kernels.clear_forces,
             m.body_count,
-            [m.body_mass, m.body_flags, wp.vec3d(*m.gravity), self.force_sum, self.torque_sum,
-             *self._spread_arrays()],  # fmt: skip
+            [
+                m.body_mass,
+                m.body_flags,
+                wp.vec3d(*m.gravity),
+                self.force_sum,
+                self.torque_sum,
+                *self._spread_arrays(),
+            ],  # fmt: skip
             device=self.device,
         )
 
@@ -474,16 +536,19 @@ class Solver:
             return self.device.captures.get(self.device.stream) is not None
         return wp._src.context._get_apic_capture_for_device(self.device) is not None
 
-    def _launch_without_conditional(self, state: State, graph, n: int, estimate: bool) -> None:
+    def _launch_without_conditional(self, state: State, graph, n: int, estimate: bool) -> SimpleNamespace:
         """Graph mode for devices that refuse the rebuild inside a conditional node: the host rebuilds
         between blocks, and a block whose particles left their skin is redone without the graph.
 
         A rebuild requested by the previous block's last step is done first. If the flag rises inside
         the block, the steps after it may have missed contacts, so the block is run again from its
         snapshot with direct launches (which rebuild where needed). Quasi-static runs rebuild rarely, so
-        almost every block runs as one graph launch.
+        almost every block runs as one graph launch. Returns the block report.
         """
-        if int(self.rebuild_flag.numpy()[0]):
+        pending = self._rebuild_pending
+        if pending is None:
+            pending = bool(int(self.rebuild_flag.numpy()[0]))
+        if pending:
             grew = False
             while True:
                 self.overflow_flag.zero_()
@@ -491,18 +556,22 @@ class Solver:
                 if not self._grow_if_overflowed(state):
                     break
                 grew = True
+            self._rebuild_pending = False
             self._take_snapshot(state)
             if grew:  # the captured graph points at the old buffers: run this block directly
                 self._block(state, n, estimate)
-                return
+                return self._read_block_report(state)
         wp.capture_launch(graph)
-        if int(self.rebuild_flag.numpy()[0]):
+        report = self._read_block_report(state)
+        if report.rebuild_in_block:
             self.stats["replayed_blocks"] += 1
             self._restore(state)
             self.overflow_flag.zero_()
             if self.features.bonds:
                 self._crack_events.reset()
             self._block(state, n, estimate)
+            report = self._read_block_report(state)
+        return report
 
     def _boundary_skin(self) -> float:
         """Displacement [m] since the last rebuild above which the rebuild is done at the next block
@@ -626,15 +695,19 @@ class Solver:
         """Bonds by state now: {"intact": n, "residual": n, "broken": n}."""
         if not self.features.bonds:
             return {"intact": 0, "residual": 0, "broken": 0}
-        counts = wp.zeros(3, dtype=wp.int32, device=self.device)
+        self._count_bonds(state)
+        c = self._bond_count_sums.numpy()
+        return {"intact": int(c[0]), "residual": int(c[1]), "broken": int(c[2])}
+
+    def _count_bonds(self, state: State) -> None:
+        """Launch the count of bonds by status into ``self._bond_count_sums`` (no read)."""
+        self._bond_count_sums.zero_()
         wp.launch(
             self.bond_kernels.count_bonds_by_status,
             self.model.bonds.count,
-            [self._bind(state).bonds, counts],
+            [self._bind(state).bonds, self._bond_count_sums],
             device=self.device,
         )
-        c = counts.numpy()
-        return {"intact": int(c[0]), "residual": int(c[1]), "broken": int(c[2])}
 
     def _take_snapshot(self, state: State) -> None:
         """Keep a copy of ``state`` at the start of a block (to redo the block), reusing the buffers."""
@@ -662,6 +735,7 @@ class Solver:
         ):
             wp.copy(getattr(state, name), getattr(snap, name), count=count)
         wp.copy(self.rebuild_flag, self._snapshot_rebuild_flag)
+        self._rebuild_pending = None
         self._take_snapshot(state)
 
     def _block(self, state: State, n: int, estimate: bool) -> None:
@@ -999,6 +1073,10 @@ class Solver:
         """Grow the pair buffers if the last rebuild overflowed; True if it did (the caller redoes)."""
         if not int(self.overflow_flag.numpy()[0]):
             return False
+        return self._grow_pairs(state)
+
+    def _grow_pairs(self, state: State) -> bool:
+        """Grow the pair buffers to the last rebuild's needs (it overflowed); True (the caller redoes)."""
         needed = int(state.pair_offsets.numpy()[-1])
         capacity = max(int(needed * 1.25) + 64, state.pair_capacity * 2)
         state.grow_pairs(capacity)
@@ -1072,31 +1150,30 @@ class Solver:
         )
 
     # -- checks ---------------------------------------------------------------------------------------
-    def _check_block(self, state: State, n: int) -> None:
-        """Stop with a clear error if the block went unstable (one small device read per block)."""
-        bad = int(self.first_bad.numpy()[0])
-        if bad != NO_BAD_BODY:
-            step, body = divmod(bad, 2**32)
+    def _check_block(self, state: State, n: int, report: SimpleNamespace) -> None:
+        """Stop with a clear error if the block went unstable (from the block report: no device read)."""
+        if report.bad_step >= 0:
             self._raise_unstable(
-                state, step, body, "is not finite or moved more than half its radius in one step"
-            )
-        self._check_motion_resolution(state, float(state.dt.numpy()[0]))
-        kinetic = self.kinetic_energy(state)
+                state, report.bad_step, report.bad_body,
+                "is not finite or moved more than half its radius in one step",
+            )  # fmt: skip
+        self._check_motion_resolution(state, report.dt)
+        kinetic = report.kinetic
         if not math.isfinite(kinetic):
-            self._raise_unstable(state, state.step, None, "kinetic energy is not finite")
+            self._raise_unstable(state, report.step, None, "kinetic energy is not finite")
         previous = self._kinetic_previous
         self._kinetic_previous = kinetic
         if previous is not None:
             # Floor: every free body at 1 % of the runaway speed (half its radius per step); below it a
             # jump is just a scene starting to move.
-            dt = float(state.dt.numpy()[0])
+            dt = report.dt
             r_min = self._smallest_body_radius
             floor = 0.5 * self.total_mass * (0.01 * 0.5 * r_min / dt) ** 2
             if kinetic > self.options.ke_jump_factor * max(previous, floor):
                 v = np.linalg.norm(state.body_v.numpy(), axis=1)
                 self._raise_unstable(
                     state,
-                    state.step,
+                    report.step,
                     int(np.argmax(v)),
                     f"kinetic energy jumped from {previous:.4g} J to {kinetic:.4g} J within {n} steps",
                 )

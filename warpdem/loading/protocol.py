@@ -470,9 +470,7 @@ class PlatenGauge:
             "stress_top": stress_top,
             "stress_bottom": stress_bottom,
             "kinetic_energy": solver.kinetic_energy(state),
-            "unbalanced_force_ratio": mean_unbalanced / per_contact
-            if per_contact > 0
-            else math.nan,
+            "unbalanced_force_ratio": mean_unbalanced / per_contact if per_contact > 0 else math.nan,
             "platen_imbalance": abs(f_top + f_bottom) / mean_reaction if mean_reaction > 0 else math.nan,
             "contacts_bottom": float(len(contacts[0][0])),
             "contacts_top": float(len(contacts[1][0])),
