@@ -94,9 +94,9 @@ for step in ${STEPS:-specimen_CA large profile pytest sweep scaling scaling10m s
     fast_compression) loading $step compression --fast || { pack; exit 0; } ;;
     fast_tension) loading $step tension --fast || { pack; exit 0; } ;;
     pytest)
-      [ "$(left)" -gt 220 ] || continue
+      [ "$(left)" -gt 110 ] || continue
       echo "== pytest on cuda (loading, checkpoints, engine, deterministic)"
-      WARPDEM_TEST_DEVICE=cuda timeout 200 python -m pytest -q tests/test_loading.py tests/test_checkpoint.py tests/test_engine.py tests/test_deterministic.py \
+      WARPDEM_TEST_DEVICE=cuda timeout $(( $(left) - 15 )) python -m pytest -q tests/test_loading.py tests/test_checkpoint.py tests/test_engine.py tests/test_deterministic.py \
         -p no:cacheprovider > "$ret/pytest_cuda.txt" 2>&1
       mark pytest  # once, pass or fail: the result comes back in pytest_cuda.txt
       tail -5 "$ret/pytest_cuda.txt"
