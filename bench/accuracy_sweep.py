@@ -133,7 +133,10 @@ def recommend(lines: list[dict], tolerance: float) -> dict | None:
     for key, runs in by_change.items():
         if not json.loads(key):
             continue
-        errors = [abs(r["peak_stress_mpa_rel_error"] or np.inf) for r in runs]
+        errors = [
+            abs(r["peak_stress_mpa_rel_error"]) if r["peak_stress_mpa_rel_error"] is not None else np.inf
+            for r in runs
+        ]
         if max(errors) <= tolerance:
             cost = sum(r["wall_seconds"] for r in runs)
             if best is None or cost < best[0]:
@@ -208,16 +211,27 @@ def main() -> None:
             done = [json.loads(x) for x in open(args.jsonl) if x.strip().startswith("{")]
         except FileNotFoundError:
             pass
-    done = [d for d in done if d.get("bench") == "accuracy-sweep"]
+    # Lines of this sweep only: same specimen, device, reference rate and stop rule (a jsonl may hold others).
+    device_name = wp.get_device(args.device).name
+    sweep = {"specimen": args.specimen, "device": device_name, "reference_rate": args.reference_rate,
+             "stop_strain_factor": args.stop_strain_factor}  # fmt: skip
+    done = [d for d in done if all(d.get(k) == v for k, v in sweep.items())]
+    finished = [d for d in done if d.get("bench") == "accuracy-sweep"]
+    # A run that started in an earlier call and left no result was killed (time, memory): not retried.
+    started = [d for d in done if d.get("bench") == "accuracy-sweep-started"]
     lines = []
     for test in args.test or ["tension", "compression"]:
-        reference = next((d for d in done if d["test"] == test and not d["change"]), None)
+        reference = next((d for d in finished if d["test"] == test and not d["change"]), None)
         for change in [{}, *variants(args.quick)]:
             key = json.dumps(change, sort_keys=True)
-            same = (d for d in done if d["test"] == test)
-            earlier = [d for d in same if json.dumps(d["change"], sort_keys=True) == key]
+            earlier = [
+                d for d in finished if d["test"] == test and json.dumps(d["change"], sort_keys=True) == key
+            ]
             if earlier:
                 lines.append(earlier[0])
+                continue
+            if any(d["test"] == test and json.dumps(d["change"], sort_keys=True) == key for d in started):
+                print(json.dumps({"killed_earlier": {"test": test, "change": change}}), flush=True)
                 continue
             if args.time_left is not None:
                 ref_wall = reference["wall_seconds"] if reference else args.reference_estimate
@@ -238,9 +252,14 @@ def main() -> None:
                     continue
             if change and reference is None:
                 continue  # its errors need the reference, which has not run yet
+            if args.jsonl and args.time_left is not None:
+                with open(args.jsonl, "a") as f:
+                    f.write(json.dumps({"bench": "accuracy-sweep-started", "test": test, "change": change,
+                                        **sweep}) + "\n")  # fmt: skip
             line = run_one(
                 args.specimen, args.device, test, args.reference_rate, change, args.stop_strain_factor
             )
+            line.update(sweep)
             if not change:
                 reference = line
             line = with_errors(line, reference)

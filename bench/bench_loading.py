@@ -23,21 +23,26 @@ from benchlib import common_fields, kernel_profile
 
 def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate_factor: float,
              profile: bool = False, deterministic: bool = False,
-             steps_per_block: int = 100) -> dict:  # fmt: skip
+             steps_per_block: int = 100, measure_every: int | None = None) -> dict:  # fmt: skip
     from warpdem.loading import LoadingOptions, LoadingRun
     from warpdem.solver import SolverOptions
 
-    options = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=warmup)
+    options = LoadingOptions(
+        test=test, rate_factor=rate_factor, max_steps=warmup, measure_every=measure_every
+    )
     solver_options = SolverOptions(deterministic=deterministic, steps_per_block=steps_per_block)
     run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="bench_loading_"), solver_options,
                      checkpoint_seconds=1e9)  # fmt: skip
     run.run(progress=False)  # warm-up: kernel compilation, graph capture, first rebuilds
     run.options = dataclasses.replace(options, max_steps=warmup + steps)
     wp.synchronize_device(device)
+    first_step = int(state.step)
     start = time.perf_counter()
     run.run(progress=False)
     wp.synchronize_device(device)
     total = time.perf_counter() - start
+    # A run stops at the first measurement at or past max_steps: count the steps it took.
+    steps = int(state.step) - first_step
     t_write = time.perf_counter()
     run.write()
     write_seconds = time.perf_counter() - t_write
@@ -71,6 +76,8 @@ def main() -> None:
         "--profile", action="store_true", help="time per kernel over 1000 more steps (CPU: 100)"
     )
     parser.add_argument("--deterministic", action="store_true", help="fixed-order sums (its cost)")
+    parser.add_argument("--measure-every", type=int, default=None,
+                        help="steps between measurements (default: the automatic interval)")  # fmt: skip
     parser.add_argument("--steps-per-block", type=int, default=100,
                         help="steps per graph launch / host check (the solver's default 100)")  # fmt: skip
     args = parser.parse_args()
@@ -87,7 +94,7 @@ def main() -> None:
             result = build_specimen("CA", scale=args.scale, device=device, progress=False)
             model, state = result.model, result.state
         line = run_case(model, state, device, test, args.steps, args.warmup, args.rate_factor, args.profile,
-                        args.deterministic, args.steps_per_block)  # fmt: skip
+                        args.deterministic, args.steps_per_block, args.measure_every)  # fmt: skip
         line["specimen"] = args.specimen or f"CA scale {args.scale}"
         print(json.dumps(line), flush=True)
 

@@ -221,7 +221,7 @@ def test_tension_run_is_quasi_static_before_the_peak_and_counts_every_failure(
     assert series["cracks_tensile"][-1] > series["cracks_shear"][-1]  # tension breaks bonds in tension
 
 
-def test_the_automatic_measurement_interval_follows_the_strain_per_measurement(specimen_file, device, tmp_path):
+def test_the_automatic_measurement_interval_follows_the_strain(specimen_file, device, tmp_path):
     """measure_every=None: the interval is the steps that strain the specimen by measure_strain at the
     first timestep (2 v / H0 per second), in whole blocks, and the series is sampled at exactly it."""
     from warpdem.loading import LoadingOptions, LoadingRun
@@ -230,7 +230,8 @@ def test_the_automatic_measurement_interval_follows_the_strain_per_measurement(s
     options = LoadingOptions(test="compression", measure_strain=4.0e-6, max_steps=1)
     run = LoadingRun(model, state, options, tmp_path)
     run.run(progress=False)
-    dt = float(run.state.dt.numpy()[0])
+    dt = run.progress["measure_every_dt"]  # the first timestep
+    assert dt == pytest.approx(float(run.state.dt.numpy()[0]), rel=0.05)
     expected = 4.0e-6 / (2.0 * options.speed / run.gauge.h0 * dt)
     every = run.measure_every()
     assert every % 100 == 0 and expected <= every < expected + 100

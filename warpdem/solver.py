@@ -736,6 +736,10 @@ class Solver:
             wp.copy(getattr(state, name), getattr(snap, name), count=count)
         wp.copy(self.rebuild_flag, self._snapshot_rebuild_flag)
         self._rebuild_pending = None
+        # The block being redone may have read past an overflowed pair buffer (deterministic gathers do)
+        # and flagged a body on garbage forces; the block start had no unstable body, or the run would
+        # have stopped there.
+        self.first_bad.fill_(NO_BAD_BODY)
         self._take_snapshot(state)
 
     def _block(self, state: State, n: int, estimate: bool) -> None:

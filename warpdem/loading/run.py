@@ -185,10 +185,17 @@ class LoadingRun:
             block = self.solver_options.steps_per_block
             every = self.options.measure_every
             if every is None:
-                # The gauge's H0 is set by the first measurement (the unloaded state), before this.
-                strain_per_step = 2.0 * self.options.speed / self.gauge.h0 * float(self.state.dt.numpy()[0])
+                # The gauge's H0 is set by the first measurement (the unloaded state), dt by prepare().
+                dt = float(self.state.dt.numpy()[0])
+                if self.gauge.h0 is None or not dt > 0.0:
+                    raise RuntimeError(
+                        "measure_every(): the automatic interval needs the first measurement and the "
+                        "timestep; call it after run() has started"
+                    )
+                strain_per_step = 2.0 * self.options.speed / self.gauge.h0 * dt
                 every = max(self.options.strain_per_measurement / strain_per_step, MIN_MEASURE_EVERY)
                 every = block * math.ceil(every / block)
+                self.progress["measure_every_dt"] = dt  # the timestep it was computed from [s]
             self.progress["measure_every"] = int(every)
         return int(self.progress["measure_every"])
 
