@@ -55,7 +55,7 @@ def test_loading_bench_and_accuracy_sweep_smoke(tmp_path):
     path = tmp_path / "small.h5"
     save_checkpoint(path, result.model, result.state)
     (line,) = _run("bench_loading.py", "--device", "cpu", "--specimen", str(path), "--steps", "400",
-                   "--warmup", "200", "--profile")  # fmt: skip
+                   "--warmup", "200", "--measure-every", "200", "--profile")  # fmt: skip
     assert line["bench"] == "loading-tension" and line["bonds"] > 0 and line["us_per_step"] > 0
     assert line["steps"] == 400 and line["bond_code_loaded"] and line["clump_code_loaded"]
     # the per-kernel profile names the step's kernels, and no kernel takes more than a whole step
