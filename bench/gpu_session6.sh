@@ -127,13 +127,14 @@ for step in ${STEPS:-specimen_CA large profile pytest sweep scaling scaling10m s
       tail -c 800 "$work/$step.err"
       ;;
     large)
-      [ "$(left)" -gt 330 ] || continue
+      [ "$(left)" -gt ${LARGE_MIN_LEFT:-330} ] || continue
       echo "== specimen cube ${SIDE:-252} mm"
       timeout $(( $(left) - 20 )) python bench/specimen_large.py --side-mm ${SIDE:-252} --device cuda --warm-up-mm 30 \
         > "$ret/specimen_large_cuda.jsonl" 2> "$work/large_err.txt"
       mark large  # once: a build that overruns the time left has missed the 5-minute target anyway
       tail -c 2000 "$work/large_err.txt" | tr '\r' '\n' | tail -6
       cat "$ret/specimen_large_cuda.jsonl"
+      pack  # at once: a call cut short by the device budget still returns the build's line
       ;;
   esac
 done
