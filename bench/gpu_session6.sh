@@ -72,9 +72,9 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 for step in ${STEPS:-specimen_CA large profile pytest sweep scaling scaling10m specimen_CB}; do
   done_step $step && continue
   case $step in
-    specimen_CA|specimen_CB) [ "$(left)" -gt 210 ] && specimen ${step#specimen_} ;;
+    specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
     profile)
-      [ "$(left)" -gt 330 ] || continue
+      [ "$(left)" -gt ${PROFILE_MIN_LEFT:-330} ] || continue
       echo "== loading benchmark with kernel profile (direct launches for the profile)"
       (cd bench && timeout 150 python bench_loading.py --device cuda --specimen "$work/CA.h5" --test compression \
         --test tension --steps 5000 --measure-every 1000 --profile 2>"$work/profile.err" \
