@@ -81,13 +81,19 @@ for step in ${STEPS:-specimen_CA large profile pytest sweep scaling scaling10m s
         > "$ret/bench_loading_profile_cuda.jsonl") && mark profile
       tail -c 1000 "$work/profile.err" | grep -v "^Module"
       grep '^{' "$ret/bench_loading_profile_cuda.jsonl" | head -c 3000; echo
+      pack
+      [ "$(left)" -gt 100 ] || continue
       echo "== the cost of deterministic mode (CA compression)"
       (cd bench && timeout 90 python bench_loading.py --device cuda --specimen "$work/CA.h5" --test compression \
         --steps 5000 --measure-every 1000 --deterministic --profile 2>>"$work/profile.err" | grep '^{' | tee -a "$ret/bench_loading_profile_cuda.jsonl" | head -c 400)
+      pack
+      [ "$(left)" -gt 100 ] || continue
       echo "== blocks of 500 steps (host work per block amortised 5x)"
       (cd bench && timeout 90 python bench_loading.py --device cuda --specimen "$work/CA.h5" --test compression \
         --test tension --steps 5000 --measure-every 1000 --steps-per-block 500 2>>"$work/profile.err" | grep '^{' \
         | tee -a "$ret/bench_loading_profile_cuda.jsonl" | head -c 600)
+      pack
+      [ "$(left)" -gt 70 ] || continue
       (cd bench && timeout 60 python bench_engine.py --device cuda --bodies 40000 --steps 1000 --profile \
         2>"$work/engine.err" > "$ret/bench_engine_profile_cuda.jsonl") || tail -c 1500 "$work/engine.err"
       ;;
