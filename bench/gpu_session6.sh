@@ -107,6 +107,7 @@ for step in ${STEPS:-specimen_CA large profile pytest sweep scaling scaling10m s
         -p no:cacheprovider > "$ret/pytest_cuda.txt" 2>&1
       mark pytest  # once, pass or fail: the result comes back in pytest_cuda.txt
       tail -5 "$ret/pytest_cuda.txt"
+      pack
       ;;
     sweep)
       # Error against run time on the H100 (issue 6 §2), resumable: each call runs the variants that still
