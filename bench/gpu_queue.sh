@@ -1,15 +1,16 @@
 #!/usr/bin/env bash
-# GPU session 6: what issues 4, 5 and 6 still need from the H100, as a queue of steps that several
-# 10-minute device commands work through while the machine stays warm (they share /tmp/gpu6).
+# The GPU queue: what issues 4 and 6 still need from the H100, as steps that several 10-minute device
+# commands work through while the machine stays warm (they share /tmp/gpu6).
 # Each call runs the next unfinished steps until DEADLINE seconds (default 560) have passed; a loading
-# test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it.
-# Everything that comes back is packed into one tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files).
-#   steps (STEPS, in order): CA specimen (timed) -> 1M-particle cube (host-side assembly fixed in the
-#          sixth session; target <= 300 s) -> kernel profile of both loading tests, deterministic cost,
-#          engine scene (the sixth session's kernel changes against its profile) -> CA compression at the
-#          paper's rate and with --fast on that one specimen (the fast setting's check: GPU builds of one
-#          seed differ) -> CUDA tests -> bonded blocks of 0.3M and 4M, then 10M particles -> CB specimen
-# Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_session6.sh "$OUT"
+# test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it,
+# and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
+# tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
+#   steps (STEPS, in order): CA specimen (timed) -> 1M-particle cube (warm-up on a 30 mm cube first;
+#          target <= 300 s) -> kernel profile of both loading tests, deterministic cost, blocks of 500,
+#          engine scene -> CUDA tests -> accuracy sweep (compression, tension; stops at 1.3 x the peak
+#          strain) -> bonded blocks of 0.3M and 4M, then 10M particles -> CB specimen
+#   for short calls: LARGE_MIN_LEFT, SPEC_MIN_LEFT, PROFILE_MIN_LEFT (seconds a step needs to start)
+# Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_queue.sh "$OUT"
 set -u
 out=${1:-out/gpu6}
 deadline=${DEADLINE:-560}
