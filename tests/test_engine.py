@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+import warp as wp
 
 from warpdem.builder import ModelBuilder, morton_order
 from warpdem.materials import Material
@@ -201,6 +202,32 @@ def test_non_finite_state_stops_with_the_body_named(device):
 
 
 # -------------------------------------------------------------------------------- specialisation
+def test_a_block_reads_the_device_once(device, monkeypatch):
+    """Everything the host checks between blocks comes from the block report (kernels/report.py): one
+    device read per block, on top of what each advance() reads once (on a GPU every read waits for the
+    device). Counted as the difference between an advance of 5 blocks and one of 2."""
+    model, state, _, _ = _pressed_pair(device)
+    solver = Solver(model, steps_per_block=20)
+    solver.advance(state, 40)  # graph capture, first rebuild
+    rebuilds = solver.rebuild_count
+    reads = []
+    original = wp.array.numpy
+
+    def counted(self):
+        reads.append(1)
+        return original(self)
+
+    monkeypatch.setattr(wp.array, "numpy", counted)
+    per_advance = []
+    for blocks in (2, 5):
+        reads.clear()
+        solver.advance(state, 20 * blocks)
+        per_advance.append(len(reads))
+    monkeypatch.undo()
+    assert solver.rebuild_count == rebuilds  # no rebuild in between: its reads would count too
+    assert per_advance[1] - per_advance[0] == 3
+
+
 def test_sphere_only_scene_builds_no_clump_kernels(device):
     model, _, _, _ = _pressed_pair(device)
     solver = Solver(model, damping=0.0)
