@@ -3,7 +3,8 @@
 The solver updates a :class:`~warpdem.model.State` in place. Steps run in *blocks* of
 ``steps_per_block`` (default 100). On CUDA a block is one CUDA graph launch (captured once), with the
 neighbour rebuild inside it as a conditional node decided on the device; everything the host must
-do (grow buffers, check for blow-up, write output) happens between blocks. The automatic timestep is
+do (grow buffers, check for blow-up, write output) happens between blocks, from one device read
+per block (the block report, kernels/report.py). The automatic timestep is
 re-estimated at the start of every block whose first step is a multiple of ``steps_per_block``, so a
 run that is stopped and resumed at a block boundary re-estimates at the same steps as one that was not.
 
