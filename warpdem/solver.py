@@ -508,7 +508,7 @@ class Solver:
             bond_counts=tuple(
                 int(r[k])
                 for k in (block_report.BONDS_INTACT, block_report.BONDS_RESIDUAL, block_report.BONDS_BROKEN)
-            ),  # fmt: skip
+            ),
             dt=float(r[block_report.DT]),
             kinetic=float(r[block_report.KINETIC]),
         )
@@ -527,7 +527,7 @@ class Solver:
                 self.force_sum,
                 self.torque_sum,
                 *self._spread_arrays(),
-            ],  # fmt: skip
+            ],
             device=self.device,
         )
 
