@@ -8,7 +8,12 @@ For one specimen and each test (tension, compression), runs the reference (plate
 * timestep safety factor: 0.3, 0.7, 0.9;
 * neighbour skin: 0.1 and 0.4 x the smallest radius (default 0.2);
 * the fast setting of ``warpdem run --fast`` (``FAST_SETTING[test]``: compression x 2 the rate, tension
-  10x heavier platen-bonded bodies), and rate x 2 alone.
+  10x heavier platen-bonded bodies), and rate x 2 alone (tension only: in compression it is the fast
+  setting).
+
+The runs go in two tiers (:func:`run_order`): every test's reference, fast setting, rates and mass
+scales first, then the safety factors and skins, so that a sweep cut short by the device budget still
+has what chooses the fast setting.
 
 One JSON line per run: the setting, steps, wall seconds, peak stress / strain, crack propagation ratio
 and their relative errors against the reference. ``--plot FILE.png`` draws the Pareto view (peak-stress
@@ -34,15 +39,35 @@ import time
 import numpy as np
 
 
-def variants(quick: bool) -> list[dict]:
-    """(name, changes) of every run after the reference; ``quick`` keeps one per kind."""
-    out = [{"fast": True}] + [{"rate": r} for r in (2.0, 4.0, 16.0, 64.0)]
-    out += [{"mass_scale": m} for m in (10.0, 100.0)]
-    out += [{"safety": f} for f in (0.3, 0.7, 0.9)]
-    out += [{"skin_factor": s} for s in (0.1, 0.4)]
+def variants(quick: bool) -> list[list[dict]]:
+    """The changes run after the reference, in two tiers; ``quick`` keeps one per kind.
+
+    Tier 1 (the fast setting, loading rate, mass scaling) answers what ``--fast`` should be and costs
+    about 1.8 references per test; tier 2 (safety factor, skin) costs about 5. The sweep runs tier 1 of
+    every test before tier 2 of any, so a device budget that runs out part-way still has the runs that
+    choose the fast setting.
+    """
+    tier1 = [{"fast": True}] + [{"rate": r} for r in (2.0, 4.0, 16.0, 64.0)]
+    tier1 += [{"mass_scale": m} for m in (10.0, 100.0)]
+    tier2 = [{"safety": f} for f in (0.7, 0.9, 0.3)] + [{"skin_factor": s} for s in (0.4, 0.1)]
     if quick:
-        out = [{"fast": True}, {"rate": 4.0}, {"mass_scale": 10.0}, {"safety": 0.7}, {"skin_factor": 0.4}]
-    return out
+        tier1 = [{"fast": True}, {"rate": 4.0}, {"mass_scale": 10.0}]
+        tier2 = [{"safety": 0.7}, {"skin_factor": 0.4}]
+    return [tier1, tier2]
+
+
+def _same_as_fast(test: str, change: dict) -> bool:
+    """A rate change equal to the test's fast setting (compression's is rate x 2): a run already made."""
+    from warpdem.loading import FAST_SETTING
+
+    return set(change) == {"rate"} and FAST_SETTING[test] == {"rate_factor": change["rate"]}
+
+
+def run_order(tests: list[str], quick: bool) -> list[tuple[str, dict]]:
+    """(test, change) in the order they run: each test's reference and tier 1, then each test's tier 2."""
+    tier1, tier2 = variants(quick)
+    order = [(t, c) for t in tests for c in [{}, *tier1]] + [(t, c) for t in tests for c in tier2]
+    return [(t, c) for t, c in order if not _same_as_fast(t, c)]
 
 
 def step_ratio(test: str, change: dict) -> float:
@@ -220,54 +245,52 @@ def main() -> None:
     # A run that started in an earlier call and left no result was killed (time, memory): not retried.
     started = [d for d in done if d.get("bench") == "accuracy-sweep-started"]
     lines = []
-    for test in args.test or ["tension", "compression"]:
-        reference = next((d for d in finished if d["test"] == test and not d["change"]), None)
-        for change in [{}, *variants(args.quick)]:
-            key = json.dumps(change, sort_keys=True)
-            earlier = [
-                d for d in finished if d["test"] == test and json.dumps(d["change"], sort_keys=True) == key
-            ]
-            if earlier:
-                lines.append(earlier[0])
-                continue
-            if any(d["test"] == test and json.dumps(d["change"], sort_keys=True) == key for d in started):
-                print(json.dumps({"killed_earlier": {"test": test, "change": change}}), flush=True)
-                continue
-            if args.time_left is not None:
-                ref_wall = reference["wall_seconds"] if reference else args.reference_estimate
-                predicted = 1.2 * ref_wall * step_ratio(test, change) if ref_wall else 0.0
-                if predicted > args.time_left - (time.perf_counter() - start):
-                    print(
-                        json.dumps(
-                            {
-                                "left_for_next_call": {
-                                    "test": test,
-                                    "change": change,
-                                    "predicted_seconds": predicted,
-                                }
+    references = {d["test"]: d for d in finished if not d["change"]}
+    for test, change in run_order(args.test or ["tension", "compression"], args.quick):
+        reference = references.get(test)
+        key = json.dumps(change, sort_keys=True)
+        earlier = [
+            d for d in finished if d["test"] == test and json.dumps(d["change"], sort_keys=True) == key
+        ]
+        if earlier:
+            lines.append(earlier[0])
+            continue
+        if any(d["test"] == test and json.dumps(d["change"], sort_keys=True) == key for d in started):
+            print(json.dumps({"killed_earlier": {"test": test, "change": change}}), flush=True)
+            continue
+        if args.time_left is not None:
+            ref_wall = reference["wall_seconds"] if reference else args.reference_estimate
+            predicted = 1.2 * ref_wall * step_ratio(test, change) if ref_wall else 0.0
+            if predicted > args.time_left - (time.perf_counter() - start):
+                print(
+                    json.dumps(
+                        {
+                            "left_for_next_call": {
+                                "test": test,
+                                "change": change,
+                                "predicted_seconds": predicted,
                             }
-                        ),
-                        flush=True,
-                    )
-                    continue
-            if change and reference is None:
-                continue  # its errors need the reference, which has not run yet
-            if args.jsonl and args.time_left is not None:
-                with open(args.jsonl, "a") as f:
-                    f.write(json.dumps({"bench": "accuracy-sweep-started", "test": test, "change": change,
-                                        **sweep}) + "\n")  # fmt: skip
-            line = run_one(
-                args.specimen, args.device, test, args.reference_rate, change, args.stop_strain_factor
-            )
-            line.update(sweep)
-            if not change:
-                reference = line
-            line = with_errors(line, reference)
-            lines.append(line)
-            print(json.dumps(line), flush=True)
-            if args.jsonl:
-                with open(args.jsonl, "a") as f:
-                    f.write(json.dumps(line) + "\n")
+                        }
+                    ),
+                    flush=True,
+                )
+                continue
+        if change and reference is None:
+            continue  # its errors need the reference, which has not run yet
+        if args.jsonl and args.time_left is not None:
+            with open(args.jsonl, "a") as f:
+                f.write(json.dumps({"bench": "accuracy-sweep-started", "test": test, "change": change,
+                                    **sweep}) + "\n")  # fmt: skip
+        line = run_one(args.specimen, args.device, test, args.reference_rate, change, args.stop_strain_factor)
+        line.update(sweep)
+        if not change:
+            reference = references[test] = line
+        line = with_errors(line, reference)
+        lines.append(line)
+        print(json.dumps(line), flush=True)
+        if args.jsonl:
+            with open(args.jsonl, "a") as f:
+                f.write(json.dumps(line) + "\n")
     print(json.dumps({"recommended": recommend(lines, args.tolerance)}), flush=True)
 
 
