@@ -196,6 +196,35 @@ def plot(lines: list[dict], path: str, tolerance: float) -> None:
     fig.savefig(path, dpi=130)
 
 
+def _percent(value) -> str:
+    return "—" if value is None else f"{100 * value:+.1f} %"
+
+
+def table(lines: list[dict]) -> str:
+    """The finished runs of ``lines`` as the markdown table of docs/accuracy-vs-cost.md."""
+    rows = [
+        "| test | change | Δt s | steps | wall s | peak MPa | peak error | peak-strain error | crack prop. "
+        "ratio |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in lines:
+        if r.get("bench") != "accuracy-sweep":
+            continue
+        change = ", ".join(f"{k} {v:g}" for k, v in r["change"].items()) or "reference"
+        ratio = r.get("crack_propagation_ratio")
+        errors = (
+            (None, None)
+            if not r["change"]
+            else (r.get("peak_stress_mpa_rel_error"), r.get("peak_strain_rel_error"))
+        )
+        rows.append(
+            f"| {r['test']} | {change} | {r['dt']:.3g} | {r['steps']:,} | {r['wall_seconds']:.1f} | "
+            f"{r['peak_stress_mpa']:.3f} | {_percent(errors[0])} | {_percent(errors[1])} | "
+            f"{'—' if ratio is None else f'{ratio:.2f}'} |"
+        )
+    return "\n".join(rows)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--specimen", help="specimen .h5 (warpdem specimen)")
@@ -205,6 +234,9 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="one variant per kind")
     parser.add_argument("--jsonl", default=None, help="append lines here (and read them for --plot)")
     parser.add_argument("--plot", default=None, help="write the Pareto PNG from --jsonl and stop")
+    parser.add_argument(
+        "--table", action="store_true", help="print the runs of --jsonl as a markdown table and stop"
+    )
     parser.add_argument("--tolerance", type=float, default=0.02)
     parser.add_argument(
         "--stop-strain-factor", type=float, default=3.0,
@@ -219,6 +251,9 @@ def main() -> None:
     parser.add_argument("--reference-estimate", type=float, default=None,
                         help="predicted wall seconds of a reference run, for --time-left")  # fmt: skip
     args = parser.parse_args()
+    if args.table:
+        print(table([json.loads(x) for x in open(args.jsonl) if x.strip()]))
+        return
     if args.plot:
         lines = [json.loads(x) for x in open(args.jsonl) if x.strip()]
         plot(lines, args.plot, args.tolerance)

@@ -79,6 +79,32 @@ def test_loading_bench_and_accuracy_sweep_smoke(tmp_path):
     assert all(r["status"] == "finished" for r in runs)
     _run("accuracy_sweep.py", "--plot", str(tmp_path / "pareto.png"), "--jsonl", str(jsonl))
     assert (tmp_path / "pareto.png").stat().st_size > 10_000
+    # the markdown table of the docs: one row per run, the reference without errors
+    rows = _bench_module("accuracy_sweep").table(runs).splitlines()
+    assert len(rows) == len(runs) + 2 and "| reference |" in rows[2] and rows[2].count("—") == 2
+
+
+def _bench_module(name: str):
+    sys.path.insert(0, str(BENCH))
+    try:
+        return __import__(name)
+    finally:
+        sys.path.remove(str(BENCH))
+
+
+def test_accuracy_sweep_runs_what_chooses_the_fast_setting_first():
+    """Every test's reference, fast setting, rates and mass scales run before any safety or skin run (a
+    sweep cut short by the device budget keeps what chooses --fast); compression's rate x 2 is its fast
+    setting and is not run twice."""
+    sweep = _bench_module("accuracy_sweep")
+    order = sweep.run_order(["compression", "tension"], quick=False)
+    kinds = [next(iter(change), "reference") for _, change in order]
+    last_tier1 = max(i for i, k in enumerate(kinds) if k in ("reference", "fast", "rate", "mass_scale"))
+    first_tier2 = min(i for i, k in enumerate(kinds) if k in ("safety", "skin_factor"))
+    assert last_tier1 < first_tier2
+    assert ("compression", {"rate": 2.0}) not in order and ("tension", {"rate": 2.0}) in order
+    assert order.index(("compression", {})) < order.index(("compression", {"fast": True}))
+    assert len(order) == len(set((t, json.dumps(c, sort_keys=True)) for t, c in order)) == 25
 
 
 def test_scaling_plot_reads_bench_lines_and_draws(tmp_path):
