@@ -5,10 +5,11 @@
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it,
 # and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
-#   steps (STEPS, in order): CA specimen (timed) -> 1M-particle cube (warm-up on a 30 mm cube first;
-#          target <= 300 s) -> kernel profile of both loading tests, deterministic cost, blocks of 500,
-#          engine scene -> CUDA tests -> accuracy sweep (compression, tension; stops at 1.3 x the peak
-#          strain) -> bonded blocks of 0.3M and 4M, then 10M particles -> CB specimen
+#   steps (STEPS, in order): 1M-particle cube (warm-up on a 30 mm cube first; target <= 300 s) -> CA
+#          specimen (timed) -> CUDA tests (with two deterministic builds of a small specimen) -> kernel
+#          profile of both loading tests, deterministic cost, blocks of 500, engine scene -> accuracy
+#          sweep (stops at 1.3 x the peak strain; the runs that choose --fast first) -> CA specimen built
+#          --deterministic (its cost) -> bonded blocks of 0.3M and 4M, then 10M particles -> CB specimen
 #   for short calls: LARGE_MIN_LEFT, SPEC_MIN_LEFT, PROFILE_MIN_LEFT (seconds a step needs to start)
 # Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_queue.sh "$OUT"
 set -u
@@ -33,9 +34,11 @@ pack() {
   echo "== packed $(ls "$ret" | wc -l) files into gpu6_$call.tar.gz; steps done: $(ls "$work" | grep ^done_ | tr '\n' ' ')"
 }
 
-specimen() {  # $1 = preset
-  timeout 200 python -m warpdem specimen --preset "$1" --device cuda --out "$work/$1.h5" > "$work/$1.txt" 2>&1
-  tail -3 "$work/$1.txt"; cp "$work/$1.json" "$ret/specimen_$1_cuda.json" && mark "specimen_$1"
+specimen() {  # $1 = preset, $2 = file stem (default the preset), then extra options
+  local preset=$1 stem=${2:-$1}
+  shift; shift
+  timeout 200 python -m warpdem specimen --preset "$preset" --device cuda --out "$work/$stem.h5" "$@" > "$work/$stem.txt" 2>&1
+  tail -3 "$work/$stem.txt"; cp "$work/$stem.json" "$ret/specimen_${stem}_cuda.json" && mark "specimen_$stem"
 }
 
 loading() {  # $1 = step name, $2 = test, then extra run options; stops gracefully before the deadline and
@@ -70,10 +73,11 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 }
 
 # STEPS: the queue in order (default: what the sixth session left).
-for step in ${STEPS:-specimen_CA large profile pytest sweep scaling scaling10m specimen_CB}; do
+for step in ${STEPS:-large specimen_CA pytest profile sweep specimen_CAdet scaling scaling10m specimen_CB}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
+    specimen_CAdet) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen CA CAdet --deterministic ;;  # its cost
     profile)
       [ "$(left)" -gt ${PROFILE_MIN_LEFT:-330} ] || continue
       echo "== loading benchmark with kernel profile (direct launches for the profile)"
@@ -105,7 +109,7 @@ for step in ${STEPS:-specimen_CA large profile pytest sweep scaling scaling10m s
       [ "$(left)" -gt 110 ] || continue
       echo "== pytest on cuda (loading, checkpoints, engine, deterministic)"
       WARPDEM_TEST_DEVICE=cuda timeout $(( $(left) - 15 )) python -m pytest -q tests/test_loading.py tests/test_checkpoint.py tests/test_engine.py tests/test_deterministic.py \
-        -p no:cacheprovider > "$ret/pytest_cuda.txt" 2>&1
+        tests/test_specimen_build.py::test_small_specimen_deterministic_build_is_reproducible -p no:cacheprovider > "$ret/pytest_cuda.txt" 2>&1
       mark pytest  # once, pass or fail: the result comes back in pytest_cuda.txt
       tail -5 "$ret/pytest_cuda.txt"
       pack

@@ -165,3 +165,21 @@ def test_specimen_cli_rejects_bad_arguments(tmp_path):
                 str(tmp_path / "ca.h5"),
             ]
         )
+
+
+def test_small_specimen_deterministic_build_is_reproducible(device, tmp_path):
+    """With ``deterministic`` the packing sums in a fixed order, so two builds of one seed are the same to
+    the bit on any device. (Run with WARPDEM_TEST_DEVICE=cuda, this is what atomics break: two GPU builds
+    without the flag differ, docs/validation.md.)"""
+    first, second = (
+        build_specimen(
+            SMALL, seed=3, device=device, template_cache=str(tmp_path), progress=False, deterministic=True
+        )  # fmt: skip
+        for _ in range(2)
+    )
+    assert first.summary["deterministic"] and first.summary["bonds"] == second.summary["bonds"] > 0
+    for name in ("particle_x", "body_q"):
+        assert np.array_equal(getattr(first.state, name).numpy(), getattr(second.state, name).numpy()), name
+    for name in ("i", "j", "radius", "tensile", "overlap0"):
+        a, b = (getattr(r.model.bonds, name).numpy() for r in (first, second))
+        assert np.array_equal(a, b), name

@@ -132,7 +132,8 @@ def cmd_specimen(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     _check_radius_multiplier(args)
     result = build_specimen(args.preset, scale=args.scale, seed=args.seed, device=device, progress=True,
-                            bond_radius_multiplier=args.bond_radius_multiplier)  # fmt: skip
+                            bond_radius_multiplier=args.bond_radius_multiplier,
+                            deterministic=args.deterministic)  # fmt: skip
     extra = {"preset": args.preset, "scale": args.scale, "seed": args.seed}
     save_checkpoint(out, result.model, result.state, extra_attrs=extra)
     summary_path = out.with_suffix(".json")
@@ -344,7 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "specimen",
-        help="build a bonded concrete specimen with platens (prototype)",
+        help="build a bonded concrete specimen with platens",
         description="Build a Group CA/CB specimen (Table 2 mix, cylinder of MODEL.md §7): clumps, fine "
         "aggregate and mortar, compacted, bonded, with platens. Writes FILE.h5 (Model + State + bonds) and "
         "FILE.json (summary) beside it.",
@@ -358,6 +359,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--bond-radius-multiplier", type=float, default=None, help=RADIUS_MULTIPLIER_HELP)
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
+    p.add_argument(
+        "--deterministic", action="store_true",
+        help="pack with fixed-order sums: a GPU build is then the same on every run of one seed (CPU builds "
+        "are anyway)",
+    )  # fmt: skip
     p.add_argument(
         "--out", required=True, help="output specimen file, e.g. out/ca.h5 (ca.json goes beside it)"
     )

@@ -309,9 +309,11 @@ def _block_obstacles(
 # --------------------------------------------------------------------------------------------- compaction
 
 
-def _settle(model, state, gravity, height, max_steps, damping, ke_tol, bar=None, block=500):
+def _settle(
+    model, state, gravity, height, max_steps, damping, ke_tol, bar=None, block=500, deterministic=False
+):
     """Run until the mean speed sqrt(2 KE / M) is below ``ke_tol`` x sqrt(g H); returns steps taken."""
-    solver = Solver(model, damping=damping)
+    solver = Solver(model, damping=damping, deterministic=deterministic)
     total_mass = solver.total_mass
     v_ref = math.sqrt(gravity * height)
     steps = 0
@@ -338,7 +340,7 @@ class _Press:
     """Press the packing with a rigid lid to a height, and unload it (compaction stage 6)."""
 
     def __init__(self, bodies, templates, soft, container, g, H, density, dev, damping, tol, max_steps,
-                 press_speed, bar):  # fmt: skip
+                 press_speed, bar, deterministic=False):  # fmt: skip
         self.bodies, self.templates, self.soft, self.container = bodies, templates, soft, container
         self.g, self.H, self.density, self.dev = g, H, density, dev
         self.damping, self.tol, self.max_steps, self.press_speed, self.bar = (
@@ -348,6 +350,7 @@ class _Press:
             press_speed,
             bar,
         )
+        self.deterministic = deterministic
         self.steps = 0
 
     def _model(self, gravity: float, lid_z=None, lid_speed=0.0):
@@ -374,7 +377,7 @@ class _Press:
         top = self._top()
         speed = self.press_speed * math.sqrt(self.g * self.H)
         model, state, lid, (b, cids, sids, tids) = self._model(self.g, max(top, target), speed)
-        solver = Solver(model, damping=self.damping)
+        solver = Solver(model, damping=self.damping, deterministic=self.deterministic)
         lid_steps = 0
         while lid_steps < self.max_steps and float(state.wall_point.numpy()[lid][2]) > target:
             solver.advance(state, 100)
@@ -383,7 +386,8 @@ class _Press:
         vel = model.wall_velocity.numpy()
         vel[lid] = 0.0
         model.wall_velocity.assign(vel)
-        steps, _ = _settle(model, state, self.g, self.H, self.max_steps, self.damping, self.tol, self.bar)
+        steps, _ = _settle(model, state, self.g, self.H, self.max_steps, self.damping, self.tol, self.bar,
+                           deterministic=self.deterministic)  # fmt: skip
         self.steps += lid_steps + steps
         _read_back(self.bodies, model, state, b, cids, sids, tids, self.density)
         x, r = state.particle_x.numpy(), model.particle_radius.numpy()
@@ -446,6 +450,7 @@ def build_specimen(
     bond_radius_multiplier: float | None = None,
     height_tolerance: float = 0.15e-3,
     max_press_rounds: int = 3,
+    deterministic: bool = False,
 ) -> SpecimenResult:
     """Build a bonded concrete specimen with platens.
 
@@ -453,7 +458,8 @@ def build_specimen(
         preset: ``"CA"``/``"CB"`` (Table 2 mix in its Φ72 mm cylinder, MODEL.md §7), or a
             ``(container, mix)`` pair (:class:`Cylinder` or :class:`Prism`, :class:`Mix`).
         scale: factor on the container's dimensions only (particle sizes unchanged), in (0, 1] typically.
-        seed: seed of locators, lattice jitter and bond variation (same seed, same specimen).
+        seed: seed of locators, lattice jitter and bond variation (same seed, same specimen: on a GPU only
+            with ``deterministic``).
         device: Warp device of the packing and of the returned model.
         template_cache: directory of the HDF5 template cache (default: ``load_or_make_template``'s).
         progress: show tqdm bars per stage.
@@ -471,6 +477,10 @@ def build_specimen(
         bond_radius_multiplier: λ̄ of the installed bonds (R̄ = λ̄ sqrt(R_A R_B)), > 0; default the group's
             calibrated value :data:`~warpdem.bond_params.CALIBRATED_RADIUS_MULTIPLIER` (a deviation
             from Eq. 1, see docs/validation.md); 1 gives the paper's bond radius.
+        deterministic: pack with the solver's fixed-order sums (:class:`~warpdem.solver.SolverOptions`),
+            so that a GPU build is the same from run to run for one seed. Without it a GPU build's
+            contact sums (atomics) add in a varying order and two builds of one seed differ. CPU builds
+            are reproducible either way (one thread adds in one order); on the CPU the flag only costs time.
 
     Returns:
         :class:`SpecimenResult`.
@@ -643,8 +653,9 @@ def build_specimen(
         model = b.finalize(dev)
         state = model.state()
         steps, _ = _settle(
-            model, state, g, H, max_compaction_steps, compaction_damping, settle_tolerance, bar
-        )
+            model, state, g, H, max_compaction_steps, compaction_damping, settle_tolerance, bar,
+            deterministic=deterministic,
+        )  # fmt: skip
         steps_total += steps
         _read_back(bodies, model, state, b, cids, sids, tids, agg_mat.density)
         sphere_top, clump_top = _tops(bodies, templates, b, tids, agg_mat.density)
@@ -680,7 +691,7 @@ def build_specimen(
     bodies.sphere_radius = [r for r, k in zip(bodies.sphere_radius, keep, strict=True) if k]
     bodies.sphere_phase = [p for p, k in zip(bodies.sphere_phase, keep, strict=True) if k]
     press = _Press(bodies, templates, soft, container, g, H, agg_mat.density, dev, compaction_damping,
-                   settle_tolerance, max_compaction_steps, press_speed, bar)  # fmt: skip
+                   settle_tolerance, max_compaction_steps, press_speed, bar, deterministic)  # fmt: skip
     press_steps = 0
     target = H
     press_rounds = 0
@@ -793,6 +804,7 @@ def build_specimen(
         device=str(dev),
         seed=int(seed),
         # diagnostics
+        deterministic=bool(deterministic),
         target_height_mm=1e3 * H,
         target_diameter_mm=1e3 * (container.diameter if isinstance(container, Cylinder) else container.width),
         contacts=int(len(pairs)),
