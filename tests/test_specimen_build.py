@@ -171,9 +171,10 @@ def test_small_specimen_deterministic_build_is_reproducible(device, tmp_path):
     """With ``deterministic`` the packing sums in a fixed order, so two builds of one seed are the same to
     the bit on any device. (Run with WARPDEM_TEST_DEVICE=cuda, this is what atomics break: two GPU builds
     without the flag differ, docs/validation.md.)"""
+    tiny = (Cylinder(0.022, 0.022), SMALL_MIX)  # 1,000 particles: two builds in ~35 s on the 2-core CPU
     first, second = (
         build_specimen(
-            SMALL, seed=3, device=device, template_cache=str(tmp_path), progress=False, deterministic=True
+            tiny, seed=3, device=device, template_cache=str(tmp_path), progress=False, deterministic=True
         )  # fmt: skip
         for _ in range(2)
     )
