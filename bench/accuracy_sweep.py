@@ -43,9 +43,9 @@ def variants(quick: bool) -> list[list[dict]]:
     """The changes run after the reference, in two tiers; ``quick`` keeps one per kind.
 
     Tier 1 (the fast setting, loading rate, mass scaling) answers what ``--fast`` should be and costs
-    about 1.8 references per test; tier 2 (safety factor, skin) costs about 5. The sweep runs tier 1 of
-    every test before tier 2 of any, so a device budget that runs out part-way still has the runs that
-    choose the fast setting.
+    1.2-1.6 references per test (in steps, :func:`step_ratio`); tier 2 (safety factor, skin) about 4.9.
+    The sweep runs tier 1 of every test before tier 2 of any, so a device budget that runs out part-way
+    still has the runs that choose the fast setting.
     """
     tier1 = [{"fast": True}] + [{"rate": r} for r in (2.0, 4.0, 16.0, 64.0)]
     tier1 += [{"mass_scale": m} for m in (10.0, 100.0)]

@@ -175,7 +175,7 @@ def test_small_specimen_deterministic_build_is_reproducible(device, tmp_path):
     first, second = (
         build_specimen(
             tiny, seed=3, device=device, template_cache=str(tmp_path), progress=False, deterministic=True
-        )  # fmt: skip
+        )
         for _ in range(2)
     )
     assert first.summary["deterministic"] and first.summary["bonds"] == second.summary["bonds"] > 0
