@@ -101,6 +101,22 @@ def test_small_specimen_builds(small):
     assert np.isclose(zp.min(), -0.9e-3) and zp.max() > 0.029
 
 
+def test_small_specimen_axial_profile_and_pictures(small, tmp_path):
+    from warpdem.specimen.pictures import write_specimen_pictures
+
+    res, _ = small
+    ends = res.summary["axial_profile"]
+    assert ends["end_depth_mm"] == pytest.approx(0.1 * res.summary["target_height_mm"])
+    # a bonded specimen has bonds across every section; end ratios are over the interior's mean
+    assert 0.0 < ends["weakest_plane_capacity_ratio"] <= 1.0
+    assert ends["bottom_end_capacity_ratio"] > 0.0 and ends["top_end_capacity_ratio"] > 0.0
+    for key in ("solid_fraction_bottom_slab", "solid_fraction_top_slab", "solid_fraction_interior"):
+        assert 0.3 < ends[key] < 0.8, key  # a dense packing, not a gas and not above close packing
+    out = write_specimen_pictures(res.model, res.state, tmp_path / "small", "small")
+    for key in ("slice", "profile"):
+        assert out[key].stat().st_size > 10_000, key  # a drawn PNG, not an empty figure
+
+
 def test_small_specimen_pressed_and_bonded_within_tolerance(small):
     res, _ = small
     s = res.summary
@@ -141,6 +157,8 @@ def test_bad_preset():
 
     with pytest.raises(ValidationError):
         build_specimen("XX", progress=False)
+    with pytest.raises(ValidationError, match="press_margin"):
+        build_specimen("CA", press_margin=0.6, progress=False)
 
 
 def test_specimen_cli_rejects_bad_arguments(tmp_path):
@@ -151,6 +169,9 @@ def test_specimen_cli_rejects_bad_arguments(tmp_path):
               "--out", str(tmp_path / "ca.h5")])  # fmt: skip
     with pytest.raises(SystemExit, match="must end in .h5"):
         main(["specimen", "--preset", "CA", "--device", "cpu", "--out", str(tmp_path / "ca.txt")])
+    with pytest.raises(SystemExit, match=r"--press-margin = -0.1 is out of range; allowed: \[0, 0.5\]"):
+        main(["specimen", "--preset", "CA", "--press-margin", "-0.1", "--device", "cpu",
+              "--out", str(tmp_path / "ca.h5")])  # fmt: skip
     with pytest.raises(SystemExit, match="scale"):
         main(
             [

@@ -126,6 +126,10 @@ def cmd_specimen(args) -> int:
         )
     if not 0.0 < args.scale <= 1.0:
         raise SystemExit(f"warpdem specimen: --scale = {args.scale} is out of range; allowed: (0, 1]")
+    if not 0.0 <= args.press_margin <= 0.5:
+        raise SystemExit(
+            f"warpdem specimen: --press-margin = {args.press_margin} is out of range; allowed: [0, 0.5]"
+        )
     from warpdem.record import save_checkpoint
     from warpdem.specimen.build import build_specimen
 
@@ -133,7 +137,7 @@ def cmd_specimen(args) -> int:
     _check_radius_multiplier(args)
     result = build_specimen(args.preset, scale=args.scale, seed=args.seed, device=device, progress=True,
                             bond_radius_multiplier=args.bond_radius_multiplier,
-                            deterministic=args.deterministic)  # fmt: skip
+                            deterministic=args.deterministic, press_margin=args.press_margin)  # fmt: skip
     extra = {"preset": args.preset, "scale": args.scale, "seed": args.seed}
     save_checkpoint(out, result.model, result.state, extra_attrs=extra)
     summary_path = out.with_suffix(".json")
@@ -148,9 +152,15 @@ def cmd_specimen(args) -> int:
     print(f"  specimen: {out}\n  summary : {summary_path}")
     from warpdem.specimen.pictures import write_specimen_pictures
 
-    title = f"{args.preset} (scale {args.scale:g}, seed {args.seed}): mid-plane slice"
+    title = f"{args.preset} (scale {args.scale:g}, seed {args.seed})"
     pictures = write_specimen_pictures(result.model, result.state, out.with_suffix(""), title)
     print(f"  slice   : {pictures['slice']}")
+    if pictures["profile"] is not None:
+        ends = s["axial_profile"]
+        print(
+            f"  profile : {pictures['profile']} (bond capacity, end {ends['end_depth_mm']:.1f} mm / interior:"
+            f" bottom {ends['bottom_end_capacity_ratio']:.2f}, top {ends['top_end_capacity_ratio']:.2f})"
+        )
     if pictures["usd"] is not None:
         print(f"  USD     : {pictures['usd']} (all phases)")
         print(f"            {pictures['usd_aggregates']} (aggregates + platens)")
@@ -363,6 +373,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--deterministic", action="store_true",
         help="pack with fixed-order sums: a GPU build is then the same on every run of one seed (CPU builds "
         "are anyway)",
+    )  # fmt: skip
+    p.add_argument(
+        "--press-margin", type=float, default=0.03, metavar="M",
+        help="keep the mortar up to (1 + M) x the height when trimming, before the lid presses the packing "
+        "down; in [0, 0.5], default 0.03. 0.15 gives ends as strong as the interior but a denser, stronger "
+        "specimen than the calibration's (docs/specimen.md, 'Axial profile')",
     )  # fmt: skip
     p.add_argument(
         "--out", required=True, help="output specimen file, e.g. out/ca.h5 (ca.json goes beside it)"

@@ -51,6 +51,7 @@ from ..solver import Solver
 from ..validation import ValidationError, require_range
 from .gradation import PRESET_CONTAINERS, PRESET_MIXES, Cylinder, Mix, PlacementError, Prism, place_locators
 from .platens import add_platens
+from .profile import axial_profile
 from .templates import load_or_make_template
 
 __all__ = ["MORTAR_DIAMETER", "SpecimenResult", "build_specimen", "SUMMARY_KEYS"]
@@ -510,6 +511,7 @@ def build_specimen(
         raise ValidationError(f"group = {group!r}; allowed: {sorted(GROUP_PRESETS)}")
     require_range("scale", scale, 0.0, low_inclusive=False)
     require_range("mortar_surplus", mortar_surplus, 1.0)
+    require_range("press_margin", press_margin, 0.0, 0.5)
     require_range("lattice_spacing", lattice_spacing, 1.0, low_inclusive=False)
     container = _scaled(container0, float(scale))
     H = float(container.height)
@@ -839,6 +841,9 @@ def build_specimen(
         stage_seconds=stage_seconds,
         group=group,
         scale=float(scale),
+        # Bond capacity of cross-sections and solid fraction of slabs along z, the ends (10 % of the
+        # height each) against the interior (docs/specimen.md, "Axial profile").
+        axial_profile=None if model.bonds is None else axial_profile(model, state).summary(end_depth=0.1 * H),
     )
     del body
     platen_bodies = None

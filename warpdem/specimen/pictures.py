@@ -1,9 +1,10 @@
-"""Pictures of a specimen (issue 4): a PNG of the mid-plane slice coloured by phase, and USD stages of
-all phases and of the aggregates + platens only (the paper's Fig. 3).
+"""Pictures of a specimen (issue 4): a PNG of the mid-plane slice coloured by phase, a PNG of the axial
+profile (bond capacity of cross-sections, solid fraction of slabs), and USD stages of all phases and of
+the aggregates + platens only (the paper's Fig. 3).
 
-``write_specimen_pictures(model, state, stem)`` writes ``<stem>_slice.png``, ``<stem>.usdc`` and
-``<stem>_aggregates.usdc`` (the USD files need usd-core; without it they are skipped and the function
-says so in its return value).
+``write_specimen_pictures(model, state, stem)`` writes ``<stem>_slice.png``, ``<stem>_profile.png``,
+``<stem>.usdc`` and ``<stem>_aggregates.usdc`` (the USD files need usd-core; without it they are skipped
+and the function says so in its return value).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 
 from ..io.usd import PHASE_COLORS
 from ..model import Model, Phase, State
+from .profile import axial_profile, plot_axial_profile
 
 
 def plot_mid_plane_slice(model: Model, state: State, path, title: str = "") -> Path:
@@ -59,10 +61,21 @@ def plot_mid_plane_slice(model: Model, state: State, path, title: str = "") -> P
 
 
 def write_specimen_pictures(model: Model, state: State, stem, title: str = "") -> dict:
-    """Write the slice PNG and the two USD stages beside ``stem`` (a path without suffix); returns
-    {"slice": path, "usd": path or None, "usd_aggregates": path or None, "note": str}."""
+    """Write the slice PNG, the axial-profile PNG (bonded specimens) and the two USD stages beside ``stem``
+    (a path without suffix); ``title`` names the specimen in the PNG titles. Returns {"slice": path,
+    "profile": path or None, "usd": path or None, "usd_aggregates": path or None, "note": str}."""
     stem = Path(stem)
-    out = {"slice": plot_mid_plane_slice(model, state, stem.with_name(stem.name + "_slice.png"), title)}
+    named = f"{title}: " if title else ""
+    out = {
+        "slice": plot_mid_plane_slice(
+            model, state, stem.with_name(stem.name + "_slice.png"), f"{named}mid-plane slice (y = centre)"
+        ),
+        "profile": None,
+    }
+    if model.bonds is not None:
+        out["profile"] = plot_axial_profile(
+            axial_profile(model, state), stem.with_name(stem.name + "_profile.png"), f"{named}axial profile"
+        )
     try:
         from ..io.usd import UsdWriter
     except ImportError as exc:  # pragma: no cover - usd.py imports pxr lazily
