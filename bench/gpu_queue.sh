@@ -10,6 +10,7 @@
 #          profile of both loading tests, deterministic cost, blocks of 500, engine scene -> accuracy
 #          sweep (stops at 1.3 x the peak strain; the runs that choose --fast first) -> CA specimen built
 #          --deterministic (its cost) -> bonded blocks of 0.3M and 4M, then 10M particles -> CB specimen
+#          -> CA specimen with --press-margin 0.15 (its axial profile)
 #   for short calls: LARGE_MIN_LEFT, SPEC_MIN_LEFT, PROFILE_MIN_LEFT (seconds a step needs to start)
 # Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_queue.sh "$OUT"
 set -u
@@ -73,11 +74,13 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 }
 
 # STEPS: the queue in order (default: what the sixth session left).
-for step in ${STEPS:-large specimen_CA pytest profile sweep specimen_CAdet scaling scaling10m specimen_CB}; do
+for step in ${STEPS:-large specimen_CA pytest profile sweep specimen_CAdet scaling scaling10m specimen_CB specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
     specimen_CAdet) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen CA CAdet --deterministic ;;  # its cost
+    # even ends (docs/specimen.md, "Axial profile"): its axial profile and counts at full scale
+    specimen_CAm15) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen CA CAm15 --press-margin 0.15 ;;
     profile)
       [ "$(left)" -gt ${PROFILE_MIN_LEFT:-330} ] || continue
       echo "== loading benchmark with kernel profile (direct launches for the profile)"
