@@ -169,6 +169,9 @@ def test_specimen_cli_rejects_bad_arguments(tmp_path):
               "--out", str(tmp_path / "ca.h5")])  # fmt: skip
     with pytest.raises(SystemExit, match="must end in .h5"):
         main(["specimen", "--preset", "CA", "--device", "cpu", "--out", str(tmp_path / "ca.txt")])
+    with pytest.raises(SystemExit, match="--mortar-surplus = 0.9 is out of range; allowed: >= 1"):
+        main(["specimen", "--preset", "CA", "--mortar-surplus", "0.9", "--device", "cpu",
+              "--out", str(tmp_path / "ca.h5")])  # fmt: skip
     with pytest.raises(SystemExit, match=r"--press-margin = -0.1 is out of range; allowed: \[0, 0.5\]"):
         main(["specimen", "--preset", "CA", "--press-margin", "-0.1", "--device", "cpu",
               "--out", str(tmp_path / "ca.h5")])  # fmt: skip

@@ -126,6 +126,10 @@ def cmd_specimen(args) -> int:
         )
     if not 0.0 < args.scale <= 1.0:
         raise SystemExit(f"warpdem specimen: --scale = {args.scale} is out of range; allowed: (0, 1]")
+    if not args.mortar_surplus >= 1.0:
+        raise SystemExit(
+            f"warpdem specimen: --mortar-surplus = {args.mortar_surplus} is out of range; allowed: >= 1"
+        )
     if not 0.0 <= args.press_margin <= 0.5:
         raise SystemExit(
             f"warpdem specimen: --press-margin = {args.press_margin} is out of range; allowed: [0, 0.5]"
@@ -137,7 +141,8 @@ def cmd_specimen(args) -> int:
     _check_radius_multiplier(args)
     result = build_specimen(args.preset, scale=args.scale, seed=args.seed, device=device, progress=True,
                             bond_radius_multiplier=args.bond_radius_multiplier,
-                            deterministic=args.deterministic, press_margin=args.press_margin)  # fmt: skip
+                            deterministic=args.deterministic, press_margin=args.press_margin,
+                            mortar_surplus=args.mortar_surplus)  # fmt: skip
     extra = {"preset": args.preset, "scale": args.scale, "seed": args.seed}
     save_checkpoint(out, result.model, result.state, extra_attrs=extra)
     summary_path = out.with_suffix(".json")
@@ -379,6 +384,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep the mortar up to (1 + M) x the height when trimming, before the lid presses the packing "
         "down; in [0, 0.5], default 0.03. 0.15 gives ends as strong as the interior but a denser, stronger "
         "specimen than the calibration's (docs/specimen.md, 'Axial profile')",
+    )  # fmt: skip
+    p.add_argument(
+        "--mortar-surplus", type=float, default=1.08, metavar="S",
+        help="mortar spheres made before compaction, x the estimate that fills the container, >= 1 (default "
+        "1.08); with --press-margin 0.15, 1.0 keeps the default's density closer (docs/specimen.md)",
     )  # fmt: skip
     p.add_argument(
         "--out", required=True, help="output specimen file, e.g. out/ca.h5 (ca.json goes beside it)"
