@@ -213,9 +213,9 @@ def plot_axial_profile(profile: AxialProfile, path, title: str = "") -> Path:
     for k, (name, frac) in enumerate(profile.solid_fraction.items()):
         ax1.barh(mid, frac, height=0.9 * height, left=left, color=f"C{k}", label=name.replace("_", " "))
         left = left + frac
-    ax1.set_xlim(0.0, 1.0)  # dense packings stay below ~0.75: the legend's corner stays clear
+    ax1.set_xlim(0.0, 1.0)
     ax1.set_xlabel("solid fraction of the slab")
-    ax1.legend(fontsize=7, loc="lower right")
+    ax1.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, frameon=False)
     fig.suptitle(title or "axial profile", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
