@@ -107,8 +107,8 @@ def axial_profile(
             2 margin) / (planes + 1), k = 1..planes.
         slabs: number of slabs of equal thickness over the extent (>= 3: two ends and an interior).
         margin: [m] >= 0; default one median particle diameter. Closer to an end than that, a plane
-            passes below the centres of the first layer of particles and crosses few or no bonds: its
-            capacity says nothing about the packing.
+            cuts through the first layer of particles (below their centres, it crosses no bond at all),
+            so its capacity is low by geometry and says little about the packing.
 
     Solid fractions: spheres count exactly (spherical caps); a clump's volume (its mass over its
     material's density, i.e. the pebble union) is shared among the slabs in proportion to its
