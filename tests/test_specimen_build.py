@@ -112,7 +112,9 @@ def test_small_specimen_axial_profile_and_pictures(small, tmp_path):
     assert ends["bottom_end_capacity_ratio"] > 0.0 and ends["top_end_capacity_ratio"] > 0.0
     for key in ("solid_fraction_bottom_slab", "solid_fraction_top_slab", "solid_fraction_interior"):
         assert 0.3 < ends[key] < 0.8, key  # a dense packing, not a gas and not above close packing
-    out = write_specimen_pictures(res.model, res.state, tmp_path / "small", "small")
+    profile = res.extra["axial_profile"]  # the summary's numbers come from it; the pictures reuse it
+    assert profile.summary(end_depth=0.1 * res.summary["target_height_mm"] * 1e-3) == pytest.approx(ends)
+    out = write_specimen_pictures(res.model, res.state, tmp_path / "small", "small", profile)
     for key in ("slice", "profile"):
         assert out[key].stat().st_size > 10_000, key  # a drawn PNG, not an empty figure
 

@@ -158,7 +158,9 @@ def cmd_specimen(args) -> int:
     from warpdem.specimen.pictures import write_specimen_pictures
 
     title = f"{args.preset} (scale {args.scale:g}, seed {args.seed})"
-    pictures = write_specimen_pictures(result.model, result.state, out.with_suffix(""), title)
+    pictures = write_specimen_pictures(
+        result.model, result.state, out.with_suffix(""), title, result.extra.get("axial_profile")
+    )
     print(f"  slice   : {pictures['slice']}")
     if pictures["profile"] is not None:
         ends = s["axial_profile"]

@@ -93,6 +93,7 @@ class SpecimenResult:
         platens: builder indices (bottom, top) of the platens, or None; ``platen_bodies``: their stored
             body indices in ``model``.
         container: the (scaled) container.
+        extra: ``"axial_profile"``: the :class:`~warpdem.specimen.profile.AxialProfile` of a bonded specimen.
     """
 
     model: Model
@@ -841,15 +842,18 @@ def build_specimen(
         stage_seconds=stage_seconds,
         group=group,
         scale=float(scale),
-        # Bond capacity of cross-sections and solid fraction of slabs along z, the ends (10 % of the
-        # height each) against the interior (docs/specimen.md, "Axial profile").
-        axial_profile=None if model.bonds is None else axial_profile(model, state).summary(end_depth=0.1 * H),
     )
+    # Bond capacity of cross-sections and solid fraction of slabs along z, the ends (10 % of the height
+    # each) against the interior (docs/specimen.md, "Axial profile"); after generation_seconds, which
+    # it is not part of.
+    profile = None if model.bonds is None else axial_profile(model, state)
+    summary["axial_profile"] = None if profile is None else profile.summary(end_depth=0.1 * H)
     del body
     platen_bodies = None
     if platen_ids is not None:
         platen_bodies = (model.body_index(platen_ids[0]), model.body_index(platen_ids[1]))
-    return SpecimenResult(model, state, summary, container, platen_ids, platen_bodies)
+    extra = {} if profile is None else {"axial_profile": profile}  # the pictures draw it without redoing it
+    return SpecimenResult(model, state, summary, container, platen_ids, platen_bodies, extra)
 
 
 def _overlapping_pairs(centers: np.ndarray, radii: np.ndarray) -> int:

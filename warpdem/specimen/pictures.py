@@ -60,10 +60,12 @@ def plot_mid_plane_slice(model: Model, state: State, path, title: str = "") -> P
     return Path(path)
 
 
-def write_specimen_pictures(model: Model, state: State, stem, title: str = "") -> dict:
+def write_specimen_pictures(model: Model, state: State, stem, title: str = "", profile=None) -> dict:
     """Write the slice PNG, the axial-profile PNG (bonded specimens) and the two USD stages beside ``stem``
-    (a path without suffix); ``title`` names the specimen in the PNG titles. Returns {"slice": path,
-    "profile": path or None, "usd": path or None, "usd_aggregates": path or None, "note": str}."""
+    (a path without suffix); ``title`` names the specimen in the PNG titles; ``profile``: its
+    :class:`~warpdem.specimen.profile.AxialProfile` if already computed (else computed here). Returns
+    {"slice": path, "profile": path or None, "usd": path or None, "usd_aggregates": path or None,
+    "note": str}."""
     stem = Path(stem)
     named = f"{title}: " if title else ""
     out = {
@@ -74,7 +76,9 @@ def write_specimen_pictures(model: Model, state: State, stem, title: str = "") -
     }
     if model.bonds is not None:
         out["profile"] = plot_axial_profile(
-            axial_profile(model, state), stem.with_name(stem.name + "_profile.png"), f"{named}axial profile"
+            profile or axial_profile(model, state),
+            stem.with_name(stem.name + "_profile.png"),
+            f"{named}axial profile",
         )
     try:
         from ..io.usd import UsdWriter
