@@ -1,0 +1,93 @@
+"""omega_max of a specimen in its loading set-up, against the automatic timestep; which bodies set it.
+
+For each test (tension: glued platens; compression: frictional platens) the specimen is set up by
+warpdem.loading as a run would be, stepped ``--steps`` steps, and then warpdem.frequency estimates
+omega_max of the linearised system. One JSON line per test: device, sizes, the automatic dt, the
+critical dt 2 / (sqrt(1 + gamma) omega_max), their ratio (how far the automatic step sits below the
+limit), the share of the mode in rotations, the top bodies (phase, clump, mass, share) and the cost of
+the estimate [s]. Each top body says whether it is bonded to or touches a platen.
+
+    python bench/omega_max.py --scale 0.3 --test tension --test compression      # builds a CA specimen
+    python bench/omega_max.py --specimen ca.h5 --test tension
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+
+import numpy as np
+import warp as wp
+
+
+def estimate_case(model, state, test: str, steps: int, rate_factor: float) -> dict:
+    from warpdem.frequency import describe_mode, estimate_frequency
+    from warpdem.loading import LoadingOptions, LoadingRun
+
+    options = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=steps)
+    run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="omega_max_"),
+                     checkpoint_seconds=1e9)  # fmt: skip
+    run.run(progress=False)
+    damping = run.solver_options.damping
+    dt_auto = float(run.state.dt.numpy()[0])
+    start = time.perf_counter()
+    estimate = estimate_frequency(run.model, run.state, damping=damping)
+    seconds = time.perf_counter() - start
+    flags = run.model.body_flags.numpy()
+    return {
+        "bench": f"omega-max-{test}",
+        "device": wp.get_device(run.model.device).name if run.model.device.is_cuda else "cpu",
+        "particles": int(run.model.particle_count),
+        "bodies": int(run.model.body_count),
+        "free_bodies": int(np.count_nonzero((flags & 1) == 0)),
+        "bonds": int(estimate.stiffness.bonds),
+        "contacts": int(estimate.stiffness.contacts),
+        "wall_contacts": int(estimate.stiffness.wall_contacts),
+        "steps_before": int(run.state.step),
+        "damping": damping,
+        "omega_max": estimate.omega_max,
+        "critical_dt_s": estimate.critical_dt,
+        "auto_dt_s": dt_auto,
+        "critical_over_auto": estimate.critical_dt / dt_auto,
+        "rotation_share": estimate.rotation_share,
+        "top_bodies": describe_mode(run.model, run.state, estimate, count=5),
+        "estimate_s": seconds,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--device", default=None)
+    parser.add_argument("--specimen", default=None, help="specimen .h5 (default: build the CA preset)")
+    parser.add_argument("--preset", default="CA")
+    parser.add_argument("--scale", type=float, default=0.3, help="preset scale when building (default 0.3)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--test", choices=("tension", "compression"), action="append", default=None)
+    parser.add_argument("--steps", type=int, default=200, help="loading steps before the estimate")
+    parser.add_argument("--rate-factor", type=float, default=1.0)
+    args = parser.parse_args()
+    wp.config.quiet = True
+    wp.init()
+    device = args.device or ("cuda" if wp.is_cuda_available() else "cpu")
+    from warpdem.record import load_checkpoint
+    from warpdem.specimen.build import build_specimen
+
+    for test in args.test or ["compression"]:
+        if args.specimen:
+            model, state, _ = load_checkpoint(args.specimen, device)
+        else:
+            result = build_specimen(
+                args.preset, scale=args.scale, seed=args.seed, device=device, progress=False
+            )
+            model, state = result.model, result.state
+        line = estimate_case(model, state, test, args.steps, args.rate_factor)
+        line["specimen"] = args.specimen or f"{args.preset} scale {args.scale} seed {args.seed}"
+        print(json.dumps(line), flush=True)
+
+
+if __name__ == "__main__":
+    main()

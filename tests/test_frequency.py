@@ -1,0 +1,176 @@
+"""omega_max of the linearised system (warpdem.frequency) against closed forms and the measured limit.
+
+* A bonded chain along a tilted axis: its axial and twisting subsystems decouple from the rest, and
+  their highest frequencies are the closed form 2 sqrt(k/m) sin(n pi / (2 (n + 1))) of a fixed-fixed
+  chain of n masses.
+* A dimer clump bonded end-on to a fixed sphere, in a random orientation: axial, twisting and the
+  coupled transverse-rocking pair are closed forms of one or two degrees of freedom.
+* The 3x3x3 bonded lattice of docs/stability.md: omega_max = 4.1783e6 rad/s there (from an
+  independent dense assembly, bench/stability.py), and the leap-frog with local damping is bounded
+  just below 2 / (sqrt(1 + gamma) omega_max) and not just above it.
+"""
+
+import dataclasses
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from warpdem import MORTAR_CA, ModelBuilder, Phase
+from warpdem.bond_params import BOND_CA
+from warpdem.bonds import install_bonds
+from warpdem.frequency import assemble_stiffness, describe_mode, estimate_frequency
+from warpdem.rotations import quat_to_matrix
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
+import stability as bench_stability  # noqa: E402  (bench/stability.py: the lattice scene and run_bounded)
+
+R = 1.33e-3  # m
+GAMMA = 0.08
+ELASTIC_BOND = dataclasses.replace(
+    BOND_CA,
+    tensile_strength=1e15,
+    compressive_strength=1e15,
+    cohesion=1e15,
+    strength_cv=0.0,
+    modulus_cv=0.0,
+    bond_radius="geometric",
+    radius_multiplier=1.0,
+)
+
+
+def _random_rotation(seed):
+    q = np.random.default_rng(seed).normal(size=4)
+    q /= np.linalg.norm(q)
+    return q, quat_to_matrix(q)
+
+
+def _chain(device, free, axis):
+    builder = ModelBuilder()
+    mortar = builder.add_material(MORTAR_CA)
+    for k in range(free + 2):
+        fixed = k in (0, free + 1)
+        # fixed ends of mortar phase: every bond is then a MORTAR bond of one stiffness (a platen phase
+        # would make the end bonds WALL bonds, 10x stiffer)
+        builder.add_sphere(2 * R * k * axis, R, mortar, phase=Phase.MORTAR, kinematic=fixed)
+    model = builder.finalize(device)
+    state = model.state()
+    install_bonds(model, state, ELASTIC_BOND)
+    return model, state
+
+
+def _fixed_fixed_chain_omega(k, m, n):
+    return 2.0 * math.sqrt(k / m) * math.sin(n * math.pi / (2 * (n + 1)))
+
+
+def test_chain_axial_and_twist_subsystems_match_the_closed_form(device):
+    n = 6
+    axis = np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])
+    model, state = _chain(device, n, axis)
+    stiff = assemble_stiffness(model, state)
+    assert stiff.bonds == n + 1 and stiff.wall_contacts == 0
+    area, inertia, polar = model.bonds.section()
+    k_axial = float(model.bonds.kn.numpy()[0] * area[0])
+    k_twist = float(model.bonds.ks.numpy()[0] * polar[0])
+    mass = float(model.body_mass.numpy()[1])
+    moment = float(model.body_inertia.numpy()[1, 0])
+    k = stiff.matrix.toarray()
+    # project every body's translation and rotation onto the chain axis
+    t_axis = np.zeros((6 * n, n))
+    r_axis = np.zeros((6 * n, n))
+    for b in range(n):
+        t_axis[6 * b : 6 * b + 3, b] = axis
+        r_axis[6 * b + 3 : 6 * b + 6, b] = axis
+    # the axial (and twisting) subspace is invariant: K maps it into itself
+    for basis in (t_axis, r_axis):
+        image = k @ basis
+        residual = image - basis @ np.linalg.lstsq(basis, image, rcond=None)[0]
+        assert np.abs(residual).max() <= 1e-9 * np.abs(image).max()
+    axial = np.linalg.eigvalsh(t_axis.T @ k @ t_axis / mass).max() ** 0.5
+    twist = np.linalg.eigvalsh(r_axis.T @ k @ r_axis / moment).max() ** 0.5
+    assert axial == pytest.approx(_fixed_fixed_chain_omega(k_axial, mass, n), rel=1e-9)
+    assert twist == pytest.approx(_fixed_fixed_chain_omega(k_twist, moment, n), rel=1e-9)
+    estimate = estimate_frequency(model, state, damping=GAMMA)
+    assert estimate.omega_max >= max(axial, twist) * (1 - 1e-12)
+    assert estimate.critical_dt == pytest.approx(2 / (math.sqrt(1 + GAMMA) * estimate.omega_max), rel=1e-15)
+    assert estimate.body_share.sum() == pytest.approx(1.0, rel=1e-12)
+
+
+def _dimer_on_fixed_sphere(device, orientation_seed):
+    """A fixed sphere at the origin and a dimer clump (two touching pebbles of radius R) on a random
+    axis e, its near pebble touching the sphere and bonded to it. Returns model, state, axis e."""
+    q, rot = _random_rotation(orientation_seed)
+    e = rot[:, 0]
+    builder = ModelBuilder()
+    mortar = builder.add_material(MORTAR_CA)
+    template = builder.add_clump_template([(-R, 0, 0), (R, 0, 0)], [R, R], name="dimer")
+    builder.add_sphere((0, 0, 0), R, mortar, phase=Phase.MORTAR, kinematic=True)
+    builder.add_clump(template, 3 * R * e, mortar, orientation=q, phase=Phase.AGGREGATE)
+    model = builder.finalize(device)
+    state = model.state()
+    install_bonds(model, state, ELASTIC_BOND)
+    assert model.bonds.count == 1
+    return model, state, e
+
+
+@pytest.mark.parametrize("orientation_seed", [0, 1])
+def test_clump_modes_match_the_closed_forms_in_any_orientation(device, orientation_seed):
+    model, state, e = _dimer_on_fixed_sphere(device, orientation_seed)
+    area, inertia, polar = model.bonds.section()
+    kn, ks = float(model.bonds.kn.numpy()[0]), float(model.bonds.ks.numpy()[0])
+    m_pebble = MORTAR_CA.density * 4 / 3 * math.pi * R**3
+    mass = 2 * m_pebble
+    i_axial = 2 * 0.4 * m_pebble * R**2  # two spheres on the axis (they touch: no overlap)
+    i_transverse = i_axial + 2 * m_pebble * R**2  # + parallel axis, offsets +-R
+    lever = 2 * R  # from the clump's centre (3R along e) to the contact point (R along e)
+    # axial: one spring on the mass; twist: one torsion spring on the axial moment
+    omega_axial = math.sqrt(kn * area[0] / mass)
+    omega_twist = math.sqrt(ks * polar[0] / i_axial)
+    # transverse translation u and rocking theta: d = u - lever theta, K = [[ks A, -l ks A],
+    # [-l ks A, l^2 ks A + kn I]], M = diag(m, I_t): the larger root of det(K - w^2 M) = 0
+    ka, kb = ks * area[0], kn * inertia[0]
+    k_matrix = np.array([[ka, -lever * ka], [-lever * ka, lever**2 * ka + kb]])
+    m_matrix = np.diag([mass, i_transverse])
+    omega_rock = math.sqrt(np.linalg.eigvals(np.linalg.solve(m_matrix, k_matrix)).real.max())
+    expected = max(omega_axial, omega_twist, omega_rock)
+    estimate = estimate_frequency(model, state, damping=GAMMA)
+    # the union inertia is integrated in slabs (docs/engine.md): 1e-3 covers its error
+    assert estimate.omega_max == pytest.approx(expected, rel=1e-3)
+    # every free frequency: the six of the clump, in any orientation
+    k = assemble_stiffness(model, state)
+    s = k.mass_inv_sqrt.toarray()
+    frequencies = np.sort(np.sqrt(np.clip(np.linalg.eigvalsh(s @ k.matrix.toarray() @ s), 0, None)))
+    rock_pair = np.sort(np.sqrt(np.linalg.eigvals(np.linalg.solve(m_matrix, k_matrix)).real))
+    expected_all = np.sort([omega_axial, omega_twist, *rock_pair, *rock_pair])
+    np.testing.assert_allclose(frequencies, expected_all, rtol=1e-3)
+    (row,) = describe_mode(model, state, estimate, count=1)
+    assert row["clump"] and row["pebbles"] == 2 and row["phase"] == "AGGREGATE" and row["platen"]
+
+
+def test_lattice_omega_max_and_the_measured_stability_limit(device):
+    def make():
+        return bench_stability.bonded_lattice(device, 3, seed=2, bond=ELASTIC_BOND)
+
+    model, state = make()
+    estimate = estimate_frequency(model, state, damping=GAMMA)
+    # docs/stability.md: 4.1783e6 rad/s from the dense assembly of bench/stability.py
+    assert estimate.omega_max == pytest.approx(bench_stability.lattice_omega_max(model, state), rel=1e-9)
+    assert estimate.omega_max == pytest.approx(4.1783e6, rel=1e-4)
+    # Stepped at a fixed dt, the damped leap-frog stays bounded at 0.97 of the critical step and grows
+    # at 1.03 (measured limit: omega dt = 1.92444 against 2 / sqrt(1.08) = 1.92450, docs/stability.md).
+    assert bench_stability.run_bounded(make, 0.97 * estimate.critical_dt, GAMMA, 4000)
+    assert not bench_stability.run_bounded(make, 1.03 * estimate.critical_dt, GAMMA, 4000)
+
+
+def test_no_free_connection_is_refused(device):
+    builder = ModelBuilder()
+    mortar = builder.add_material(MORTAR_CA)
+    builder.add_sphere((0, 0, 0), R, mortar)
+    builder.add_sphere((1.0, 0, 0), R, mortar)
+    model = builder.finalize(device)
+    with pytest.raises(ValueError, match="no free body is connected"):
+        estimate_frequency(model, model.state())
+    with pytest.raises(ValueError, match="damping"):
+        estimate_frequency(model, model.state(), damping=1.5)
