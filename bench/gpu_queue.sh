@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
-# The GPU queue: what issues 4 and 6 still need from the H100, as steps that several 10-minute device
+# The GPU queue: the GPU measurements the open issues need, as steps that several 10-minute device
 # commands work through while the machine stays warm (they share /tmp/gpu6).
 # Each call runs the next unfinished steps until DEADLINE seconds (default 560) have passed; a loading
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it,
 # and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
-#   steps (STEPS, in order): 1M-particle cube (warm-up on a 30 mm cube first; target <= 300 s) -> CA
-#          specimen (timed) -> CUDA tests (with two deterministic builds of a small specimen) -> kernel
-#          profile of both loading tests, deterministic cost, blocks of 500, engine scene -> accuracy
+#   steps (STEPS, in order): CA specimen (timed) -> CUDA tests (with two deterministic builds of a small
+#          specimen) -> omega_max of the CA specimen in both tests -> kernel
+#          profile of both loading tests, deterministic cost, blocks of 500, engine scene -> 1M-particle cube
+#          (warm-up on a 30 mm cube first; target <= 300 s) -> accuracy
 #          sweep (stops at 1.3 x the peak strain; the runs that choose --fast first) -> CA specimen built
 #          --deterministic (its cost) -> bonded blocks of 0.3M and 4M, then 10M particles -> CB specimen
 #          -> CA specimen with --press-margin 0.15 (its axial profile)
@@ -74,7 +75,7 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 }
 
 # STEPS: the queue in order (default: what the sixth session left).
-for step in ${STEPS:-large specimen_CA pytest profile sweep specimen_CAdet scaling scaling10m specimen_CB specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA pytest omega profile large sweep specimen_CAdet scaling scaling10m specimen_CB specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -104,6 +105,17 @@ for step in ${STEPS:-large specimen_CA pytest profile sweep specimen_CAdet scali
       [ "$(left)" -gt 70 ] || continue
       (cd bench && timeout 60 python bench_engine.py --device cuda --bodies 40000 --steps 1000 --profile \
         2>"$work/engine.err" > "$ret/bench_engine_profile_cuda.jsonl") || tail -c 1500 "$work/engine.err"
+      ;;
+    omega)
+      # omega_max of the CA specimen in both loading set-ups against the automatic step, and which bodies
+      # set it (issue 19 §1); the estimate runs on the host after 500 loading steps on the GPU.
+      [ "$(left)" -gt 120 ] || continue
+      echo "== omega_max of the CA specimen (tension, compression)"
+      (cd bench && timeout $(( $(left) - 20 )) python omega_max.py --device cuda --specimen "$work/CA.h5" \
+        --test tension --test compression --steps 500 2>"$work/omega.err" | grep '^{' \
+        > "$ret/omega_max_cuda.jsonl") && mark omega
+      tail -c 800 "$work/omega.err" | grep -v "^Module"; cut -c1-600 "$ret/omega_max_cuda.jsonl"
+      pack
       ;;
     compression|tension) loading $step $step || { pack; exit 0; } ;;
     fast_compression) loading $step compression --fast || { pack; exit 0; } ;;

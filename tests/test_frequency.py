@@ -76,7 +76,7 @@ def test_chain_axial_and_twist_subsystems_match_the_closed_form(device):
     k_twist = float(model.bonds.ks.numpy()[0] * polar[0])
     mass = float(model.body_mass.numpy()[1])
     moment = float(model.body_inertia.numpy()[1, 0])
-    k = stiff.matrix.toarray()
+    k = stiff.dense()
     # project every body's translation and rotation onto the chain axis
     t_axis = np.zeros((6 * n, n))
     r_axis = np.zeros((6 * n, n))
@@ -140,8 +140,7 @@ def test_clump_modes_match_the_closed_forms_in_any_orientation(device, orientati
     assert estimate.omega_max == pytest.approx(expected, rel=1e-3)
     # every free frequency: the six of the clump, in any orientation
     k = assemble_stiffness(model, state)
-    s = k.mass_inv_sqrt.toarray()
-    frequencies = np.sort(np.sqrt(np.clip(np.linalg.eigvalsh(s @ k.matrix.toarray() @ s), 0, None)))
+    frequencies = np.sort(np.sqrt(np.clip(np.linalg.eigvalsh(k.dense(scaled=True)), 0, None)))
     rock_pair = np.sort(np.sqrt(np.linalg.eigvals(np.linalg.solve(m_matrix, k_matrix)).real))
     expected_all = np.sort([omega_axial, omega_twist, *rock_pair, *rock_pair])
     np.testing.assert_allclose(frequencies, expected_all, rtol=1e-3)
@@ -162,6 +161,15 @@ def test_lattice_omega_max_and_the_measured_stability_limit(device):
     # at 1.03 (measured limit: omega dt = 1.92444 against 2 / sqrt(1.08) = 1.92450, docs/stability.md).
     assert bench_stability.run_bounded(make, 0.97 * estimate.critical_dt, GAMMA, 4000)
     assert not bench_stability.run_bounded(make, 1.03 * estimate.critical_dt, GAMMA, 4000)
+
+
+def test_lanczos_matches_the_dense_eigenvalue_on_a_larger_lattice(device):
+    """6x6x6 lattice (180 free bodies, 1080 DOF: the Lanczos path) against bench/stability.py's dense
+    eigenvalues; the iteration stops at a relative residual of 1e-8, so 1e-7 is its tolerance."""
+    model, state = bench_stability.bonded_lattice(device, 6, seed=3, bond=ELASTIC_BOND)
+    estimate = estimate_frequency(model, state)
+    assert estimate.stiffness.size == 6 * 180
+    assert estimate.omega_max == pytest.approx(bench_stability.lattice_omega_max(model, state), rel=1e-7)
 
 
 def test_no_free_connection_is_refused(device):

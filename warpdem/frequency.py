@@ -16,7 +16,8 @@ what the kernels integrate at the current configuration:
 * kinematic bodies (platens) are held fixed: their springs count for their partners only;
 * clumps are rigid bodies with their full world-frame inertia tensor R diag(I) R^T.
 
-It runs on the host (numpy assembly, scipy's Lanczos ``eigsh``); its cost is measured in
+It runs on the host with numpy alone (a COO assembly and a Lanczos iteration with full
+reorthogonalisation), so that it also runs where scipy is not installed; its cost is measured in
 docs/stability.md. Units: SI (rad/s, N/m, kg, kg m^2).
 """
 
@@ -26,8 +27,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.linalg import eigsh
 
 from warpdem.model import Model, Phase, State, WallKind
 
@@ -40,22 +39,50 @@ _BOND_BROKEN = 2
 
 @dataclass(frozen=True)
 class Stiffness:
-    """The assembled tangent stiffness of the free bodies.
+    """The assembled tangent stiffness of the free bodies, and their mass matrix.
 
     Attributes:
-        matrix: symmetric sparse K [N/m, N, N m/rad blocks], 6 DOF per free body (u_x, u_y, u_z,
-            theta_x, theta_y, theta_z; world frame), in the order of ``free_bodies``.
+        rows, cols, values: K in coordinate form (duplicates add up) [N/m, N, N m/rad blocks], 6 DOF per
+            free body (u_x, u_y, u_z, theta_x, theta_y, theta_z; world frame), in ``free_bodies`` order.
+        size: 6 x the number of free bodies.
         free_bodies: stored body index of each 6-DOF block (numpy int64).
-        mass_inv_sqrt: sparse M^-1/2 in the same DOF order (block-diagonal).
+        mass_inv_sqrt: (free bodies, 6, 6) blocks of M^-1/2 (m^-1/2 on translations, R diag(I^-1/2) R^T
+            on rotations).
         bonds, contacts, wall_contacts: how many of each were assembled.
     """
 
-    matrix: sp.csr_matrix
+    rows: np.ndarray
+    cols: np.ndarray
+    values: np.ndarray
+    size: int
     free_bodies: np.ndarray
-    mass_inv_sqrt: sp.csr_matrix
+    mass_inv_sqrt: np.ndarray
     bonds: int
     contacts: int
     wall_contacts: int
+
+    def matvec(self, v: np.ndarray) -> np.ndarray:
+        """K v."""
+        return np.bincount(self.rows, weights=self.values * v[self.cols], minlength=self.size)
+
+    def scaled_matvec(self, v: np.ndarray) -> np.ndarray:
+        """M^-1/2 K M^-1/2 v (its eigenvalues are the squared angular frequencies)."""
+
+        def scale(u):
+            return np.einsum("kij,kj->ki", self.mass_inv_sqrt, u.reshape(-1, 6)).ravel()
+
+        return scale(self.matvec(scale(v)))
+
+    def dense(self, scaled: bool = False) -> np.ndarray:
+        """K (or M^-1/2 K M^-1/2) as a dense matrix: for small scenes and tests."""
+        k = np.zeros((self.size, self.size))
+        np.add.at(k, (self.rows, self.cols), self.values)
+        if scaled:
+            s = np.zeros((self.size, self.size))
+            for b, block in enumerate(self.mass_inv_sqrt):
+                s[6 * b : 6 * b + 6, 6 * b : 6 * b + 6] = block
+            k = s @ k @ s
+        return k
 
 
 @dataclass(frozen=True)
@@ -126,19 +153,35 @@ def _series(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a * b / (a + b)
 
 
-def _touching_pairs(x: np.ndarray, radius: np.ndarray, body: np.ndarray) -> np.ndarray:
-    """Particle pairs (i < j, of different bodies) that overlap (shape (m, 2))."""
-    from scipy.spatial import cKDTree
+def _touching_pairs(state: State, x: np.ndarray, radius: np.ndarray, body: np.ndarray) -> np.ndarray:
+    """Particle pairs (i < j, of different bodies) that overlap (shape (m, 2)).
 
+    From the state's candidate-pair list when a solver has built it for these positions (it holds every
+    pair within the skin); otherwise by a direct search (scipy's cKDTree, or all pairs in numpy for
+    small scenes where scipy is absent)."""
     if len(x) < 2:
         return np.zeros((0, 2), dtype=np.int64)
-    pairs = cKDTree(x).query_pairs(2.0 * float(radius.max()), output_type="ndarray")
+    if state.neighbour_list_valid:
+        count = int(state.pair_offsets.numpy()[-1])
+        pairs = np.stack([state.pair_i.numpy()[:count], state.pair_j.numpy()[:count]], 1).astype(np.int64)
+    else:
+        try:
+            from scipy.spatial import cKDTree
+
+            pairs = cKDTree(x).query_pairs(2.0 * float(radius.max()), output_type="ndarray").astype(np.int64)
+        except ImportError:
+            if len(x) > 20_000:
+                raise RuntimeError(
+                    "omega_max: without scipy, a scene of more than 20,000 particles needs the state's "
+                    "neighbour list (advance a Solver by one step first)"
+                ) from None
+            pairs = np.stack(np.triu_indices(len(x), 1), 1)
     if len(pairs) == 0:
         return pairs.reshape(0, 2)
+    pairs = np.sort(pairs, axis=1)
     i, j = pairs[:, 0], pairs[:, 1]
     gap = np.linalg.norm(x[j] - x[i], axis=1) - radius[i] - radius[j]
-    keep = (gap < 0.0) & (body[i] != body[j])
-    return np.sort(pairs[keep], axis=1)
+    return pairs[(gap < 0.0) & (body[i] != body[j])]
 
 
 def assemble_stiffness(model: Model, state: State) -> Stiffness:
@@ -190,7 +233,7 @@ def assemble_stiffness(model: Model, state: State) -> Stiffness:
         bonded_pairs = set(zip(bi.tolist(), bj.tolist(), strict=True))
         n_bonds = len(live)
 
-    pairs = _touching_pairs(x, radius, body)
+    pairs = _touching_pairs(state, x, radius, body)
     if bonded_pairs and len(pairs):
         mask = np.fromiter(((a, b) not in bonded_pairs for a, b in pairs.tolist()), bool, len(pairs))
         pairs = pairs[mask]
@@ -236,13 +279,14 @@ def assemble_stiffness(model: Model, state: State) -> Stiffness:
             vals.append(sub.ravel())
             n_walls += len(p)
 
-    if rows:
-        matrix = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                               shape=(size, size)).tocsr()  # fmt: skip
-    else:
-        matrix = sp.csr_matrix((size, size))
+    def joined(parts, dtype):
+        return np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype=dtype)
+
     return Stiffness(
-        matrix=matrix,
+        rows=joined(rows, np.int64),
+        cols=joined(cols, np.int64),
+        values=joined(vals, np.float64),
+        size=size,
         free_bodies=free_bodies,
         mass_inv_sqrt=_mass_inv_sqrt(model, state, free_bodies),
         bonds=n_bonds,
@@ -251,8 +295,8 @@ def assemble_stiffness(model: Model, state: State) -> Stiffness:
     )
 
 
-def _mass_inv_sqrt(model: Model, state: State, free_bodies: np.ndarray) -> sp.csr_matrix:
-    """Block-diagonal M^-1/2: m^-1/2 on translations, R diag(I^-1/2) R^T on rotations (world frame)."""
+def _mass_inv_sqrt(model: Model, state: State, free_bodies: np.ndarray) -> np.ndarray:
+    """Blocks of M^-1/2 (shape (n, 6, 6)): m^-1/2 on translations, R diag(I^-1/2) R^T on rotations."""
     mass = model.body_mass.numpy()[free_bodies]
     principal = model.body_inertia.numpy()[free_bodies]
     quat = state.body_rot.numpy()[free_bodies]  # (x, y, z, w), principal frame -> world
@@ -264,7 +308,35 @@ def _mass_inv_sqrt(model: Model, state: State, free_bodies: np.ndarray) -> sp.cs
     blocks = np.zeros((len(free_bodies), 6, 6))
     blocks[:, 0:3, 0:3] = np.eye(3)[None] / np.sqrt(mass)[:, None, None]
     blocks[:, 3:6, 3:6] = np.einsum("kij,kj,klj->kil", rot, 1.0 / np.sqrt(principal), rot)
-    return sp.block_diag(list(blocks), format="csr") if len(blocks) else sp.csr_matrix((0, 0))
+    return blocks
+
+
+def _largest_eigenpair(matvec, size: int, tol: float, max_iterations: int = 300, seed: int = 0):
+    """Largest eigenvalue and its unit eigenvector of a symmetric operator (Lanczos with full
+    reorthogonalisation; stops when the Ritz residual |beta_m y_m| < tol * lambda)."""
+    rng = np.random.default_rng(seed)
+    q = rng.standard_normal(size)
+    q /= np.linalg.norm(q)
+    basis = [q]
+    alphas, betas = [], []
+    lam, ritz = 0.0, np.array([1.0])
+    for m in range(min(max_iterations, size)):
+        w = matvec(basis[-1])
+        alpha = float(basis[-1] @ w)
+        alphas.append(alpha)
+        q_mat = np.array(basis)
+        w -= q_mat.T @ (q_mat @ w)  # full reorthogonalisation: twice is enough (Kahan)
+        w -= q_mat.T @ (q_mat @ w)
+        beta = float(np.linalg.norm(w))
+        t = np.diag(alphas) + np.diag(betas, 1) + np.diag(betas, -1)
+        values, vectors = np.linalg.eigh(t)
+        lam, ritz = values[-1], vectors[:, -1]
+        if abs(beta * ritz[-1]) <= tol * abs(lam) or beta <= 1e-300 or m + 1 == size:
+            break
+        betas.append(beta)
+        basis.append(w / beta)
+    vector = np.array(basis[: len(ritz)]).T @ ritz
+    return lam, vector / np.linalg.norm(vector)
 
 
 def estimate_frequency(
@@ -275,7 +347,7 @@ def estimate_frequency(
     Args:
         model, state: the scene (any device; the arrays are read once to the host).
         damping: local damping gamma for ``critical_dt`` = 2 / (sqrt(1 + gamma) omega_max), in [0, 1).
-        tol: relative tolerance of the Lanczos eigenvalue (scipy ``eigsh``).
+        tol: relative residual at which the Lanczos iteration stops (scenes of more than 100 bodies).
 
     Raises:
         ValueError: if nothing is free or nothing is stiff (omega_max would be 0).
@@ -283,18 +355,13 @@ def estimate_frequency(
     if not 0.0 <= damping < 1.0 or not math.isfinite(damping):
         raise ValueError(f"damping = {damping} is out of range; allowed: [0, 1)")
     stiffness = assemble_stiffness(model, state)
-    s = stiffness.mass_inv_sqrt
-    size = stiffness.matrix.shape[0]
-    if size == 0 or stiffness.matrix.nnz == 0:
+    if stiffness.size == 0 or not len(stiffness.values):
         raise ValueError("omega_max: no free body is connected to anything (no bond, contact or wall)")
-    scaled = (s @ stiffness.matrix @ s).tocsr()
-    scaled = 0.5 * (scaled + scaled.T)
-    if size <= 600:
-        values, vectors = np.linalg.eigh(scaled.toarray())
+    if stiffness.size <= 600:
+        values, vectors = np.linalg.eigh(stiffness.dense(scaled=True))
         lam, vec = values[-1], vectors[:, -1]
     else:
-        values, vectors = eigsh(scaled, k=1, which="LA", tol=tol)
-        lam, vec = values[0], vectors[:, 0]
+        lam, vec = _largest_eigenpair(stiffness.scaled_matvec, stiffness.size, tol)
     if lam <= 0.0:
         raise ValueError("omega_max: the stiffness has no positive eigenvalue")
     omega = math.sqrt(lam)
@@ -316,24 +383,17 @@ def describe_mode(model: Model, state: State, estimate: FrequencyEstimate, count
     """The bodies that carry most of the omega_max mode, largest share first: stored index, share of the
     mode's kinetic energy, phase, clump or not, mass [kg], pebbles, and ``platen``: whether one of its
     particles is bonded to or touches a particle of a kinematic body."""
-    from scipy.spatial import cKDTree
-
     phase = model.particle_phase.numpy()
     start = model.body_particle_start.numpy()
     pebbles = model.body_particle_count.numpy()
     flags = model.body_flags.numpy()
     mass = model.body_mass.numpy()
     body = model.particle_body.numpy()
-    radius = model.particle_radius.numpy()
-    x = state.particle_x.numpy()
-    kinematic_particle = (flags[body] & _KINEMATIC) != 0
+    kinematic = (flags & _KINEMATIC) != 0
     near_platen = np.zeros(model.body_count, dtype=bool)
-    if kinematic_particle.any():
-        tree = cKDTree(x[kinematic_particle])
-        reach = radius + float(radius[kinematic_particle].max())
-        for p in np.flatnonzero(~kinematic_particle):
-            if tree.query_ball_point(x[p], reach[p], return_length=True):
-                near_platen[body[p]] = True
+    touching = _touching_pairs(state, state.particle_x.numpy(), model.particle_radius.numpy(), body)
+    for a, b in ((touching[:, 0], touching[:, 1]), (touching[:, 1], touching[:, 0])):
+        near_platen[body[a][kinematic[body[b]]]] = True
     if model.bonds is not None and model.bonds.count:
         bi, bj = body[model.bonds.i.numpy()], body[model.bonds.j.numpy()]
         glued = (flags[bi] & _KINEMATIC) != (flags[bj] & _KINEMATIC)
