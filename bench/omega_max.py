@@ -9,11 +9,17 @@ the estimate [s]. Each top body says whether it is bonded to or touches a platen
 
     python bench/omega_max.py --scale 0.3 --test tension --test compression      # builds a CA specimen
     python bench/omega_max.py --specimen ca.h5 --test tension
+    python bench/omega_max.py --scale 0.4 --rate-factor 20 --track 20000    # along a whole reduced test
+
+With ``--track N`` the run goes on to its stop rule and the estimate is repeated every N steps (one line
+each, with the strain, stress and intact bonds at that moment): how omega_max moves as bonds break and
+contacts form, so how often a step set from it must be re-estimated.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import tempfile
 import time
@@ -22,30 +28,29 @@ import numpy as np
 import warp as wp
 
 
-def estimate_case(model, state, test: str, steps: int, rate_factor: float) -> dict:
+def _line(run, test: str) -> dict:
     from warpdem.frequency import describe_mode, estimate_frequency
-    from warpdem.loading import LoadingOptions, LoadingRun
 
-    options = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=steps)
-    run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="omega_max_"),
-                     checkpoint_seconds=1e9)  # fmt: skip
-    run.run(progress=False)
     damping = run.solver_options.damping
     dt_auto = float(run.state.dt.numpy()[0])
     start = time.perf_counter()
     estimate = estimate_frequency(run.model, run.state, damping=damping)
     seconds = time.perf_counter() - start
     flags = run.model.body_flags.numpy()
+    status = run.state.bond_status.numpy()
     return {
         "bench": f"omega-max-{test}",
-        "device": wp.get_device(run.model.device).name if run.model.device.is_cuda else "cpu",
+        "device": run.model.device.name if run.model.device.is_cuda else "cpu",
         "particles": int(run.model.particle_count),
         "bodies": int(run.model.body_count),
         "free_bodies": int(np.count_nonzero((flags & 1) == 0)),
         "bonds": int(estimate.stiffness.bonds),
+        "intact_bonds": int(np.count_nonzero(status == 0)),
         "contacts": int(estimate.stiffness.contacts),
         "wall_contacts": int(estimate.stiffness.wall_contacts),
-        "steps_before": int(run.state.step),
+        "step": int(run.state.step),
+        "strain": float(run.series["strain"][-1]),
+        "stress_mpa": float(run.series["stress"][-1]) / 1e6,
         "damping": damping,
         "omega_max": estimate.omega_max,
         "critical_dt_s": estimate.critical_dt,
@@ -55,6 +60,21 @@ def estimate_case(model, state, test: str, steps: int, rate_factor: float) -> di
         "top_bodies": describe_mode(run.model, run.state, estimate, count=5),
         "estimate_s": seconds,
     }
+
+
+def estimate_case(model, state, test: str, steps: int, rate_factor: float, track: int = 0):
+    """Yield one line after ``steps`` loading steps, then (``track`` > 0) every ``track`` steps to the
+    run's stop rule."""
+    from warpdem.loading import LoadingOptions, LoadingRun
+
+    options = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=steps)
+    run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="omega_max_"), checkpoint_seconds=1e9)
+    run.run(progress=False)
+    yield _line(run, test)
+    while track > 0 and run.progress["stop_reason"].startswith("max_steps"):
+        run.options = dataclasses.replace(options, max_steps=run.options.max_steps + track)
+        run.run(progress=False)
+        yield _line(run, test)
 
 
 def main() -> None:
@@ -69,6 +89,7 @@ def main() -> None:
     parser.add_argument("--test", choices=("tension", "compression"), action="append", default=None)
     parser.add_argument("--steps", type=int, default=200, help="loading steps before the estimate")
     parser.add_argument("--rate-factor", type=float, default=1.0)
+    parser.add_argument("--track", type=int, default=0, help="estimate every N steps to the stop rule")
     args = parser.parse_args()
     wp.config.quiet = True
     wp.init()
@@ -84,9 +105,10 @@ def main() -> None:
                 args.preset, scale=args.scale, seed=args.seed, device=device, progress=False
             )
             model, state = result.model, result.state
-        line = estimate_case(model, state, test, args.steps, args.rate_factor)
-        line["specimen"] = args.specimen or f"{args.preset} scale {args.scale} seed {args.seed}"
-        print(json.dumps(line), flush=True)
+        for line in estimate_case(model, state, test, args.steps, args.rate_factor, args.track):
+            line["specimen"] = args.specimen or f"{args.preset} scale {args.scale} seed {args.seed}"
+            line["rate_factor"] = args.rate_factor
+            print(json.dumps(line), flush=True)
 
 
 if __name__ == "__main__":
