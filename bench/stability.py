@@ -30,7 +30,7 @@ from warpdem.validation import ValidationError
 
 R = 1.33e-3  # m, mortar sphere radius
 GAMMA = 0.08
-PAPER_SPEED = {"tension": 2.5e-4, "compression": 2.5e-3}  # m/s per platen (MODEL.md §7)
+PAPER_SPEED = {"tension": 2.5e-4, "compression": 2.5e-3}  # m/s per platen (docs/spec.md §7)
 #: Bonds that never fail and have no random variation: linear springs for the closed forms.
 ELASTIC_BOND = dataclasses.replace(
     BOND_CA,

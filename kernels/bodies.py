@@ -1,6 +1,6 @@
 """Body-level kernels: force reset, integration, pebble positions, clock, timestep estimate, checks.
 
-Integration is the explicit central-difference (leap-frog) scheme of PFC (MODEL.md §5): velocities
+Integration is the explicit central-difference (leap-frog) scheme of PFC (docs/spec.md §5): velocities
 live at half steps, positions at whole steps. Translation of every body and rotation of spheres:
 
     v(n+1/2) = v(n-1/2) + (F + F_d) / m dt,     x(n+1) = x(n) + v(n+1/2) dt,
@@ -182,7 +182,7 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
                     kinetic = kinetic + HALF * inertia[0] * wp.dot(w_old, w_new)
                 wp.atomic_add(energy, 0, kinetic)
                 wp.atomic_add(energy, 2, -body_mass[b] * wp.dot(gravity, x_old))
-        # Blow-up guard (MODEL.md §6): a body must stay finite and move less than half its radius a step.
+        # Blow-up guard (docs/spec.md §6): a body must stay finite and move less than half its radius a step.
         speed = wp.length(v_new)
         bad = not (wp.isfinite(x_new) and wp.isfinite(v_new) and wp.isfinite(w_new))
         if is_free and speed * dt > HALF * body_min_radius[b]:
@@ -273,7 +273,7 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         body_rotational_stiffness: wp.array(dtype=wp.float64),
         dt_min: wp.array(dtype=wp.float64),
     ):
-        """PFC's estimate (MODEL.md §6): min over free bodies of sqrt(m / K_t) and sqrt(I_min / K_r).
+        """PFC's estimate (docs/spec.md §6): min over free bodies of sqrt(m / K_t) and sqrt(I_min / K_r).
 
         A body with no contacts yet still counts one contact with a like particle (its nominal
         stiffness), so that two spheres about to collide get a step that resolves the collision. A clump

@@ -1,9 +1,9 @@
-"""The modified parallel bond (MPB, MODEL.md §3-4): intact law, failure, residual state, crack events.
+"""The modified parallel bond (MPB, docs/spec.md §3-4): intact law, failure, residual state, crack events.
 
 One thread per bond. A bond is the only interaction of its pair while it is intact or residual (the
 pair-contact kernel skips such pairs); once broken the pair is an ordinary linear contact.
 
-Conventions (MODEL.md §3): n points from particle i (A) to j (B); relative motion is that of j with
+Conventions (docs/spec.md §3): n points from particle i (A) to j (B); relative motion is that of j with
 respect to i; F_n is the bond's normal force, tension positive; the bond acts on j with
 F_j = -F_n n + F_s and moment M_b + M_t n, and on i with the opposite; each body also receives
 (c - x_body) x F. Shear force and bending moment are stored as global vectors and carried onto the
@@ -62,7 +62,7 @@ class BondArrays:
     residual_exponent: wp.float64  # attenuation exponent (0.7, Eq. 8)
     removal_fraction: wp.float64  # residual bond removed when F_im < this x A sigma_t
     # 1: a failed bond's contact counts overlap beyond max(U_n0, 0) (the packing's own overlap is the
-    # zero-force point); 0: the literal F_n = k U_n of MODEL.md §4.1 (BondModel.broken_contact_reference)
+    # zero-force point); 0: the literal F_n = k U_n of docs/spec.md §4.1 (BondModel.broken_contact_reference)
     contact_offset_weight: wp.float64
     # state
     status: wp.array(dtype=wp.int32)  # BOND_INTACT / BOND_RESIDUAL / BOND_BROKEN
@@ -229,7 +229,7 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
                 else:
                     bonds.status[b] = BOND_BROKEN
         else:
-            # Residual state of a mortar bond after tensile failure (MODEL.md §4.2, Eq. 8-11).
+            # Residual state of a mortar bond after tensile failure (docs/spec.md §4.2, Eq. 8-11).
             delta_p = bonds.opening_at_failure[b]
             sigma_t = bonds.tensile[b]
             force_at_max = bonds.force_at_max[b]
@@ -286,7 +286,7 @@ def make_bond_kernels(features: Features) -> SimpleNamespace:
         body_translational_stiffness: wp.array(dtype=wp.float64),
         body_rotational_stiffness: wp.array(dtype=wp.float64),
     ):
-        """Intact bonds' share of the timestep estimate (MODEL.md §6): K_t += (k_n + k_s) A,
+        """Intact bonds' share of the timestep estimate (docs/spec.md §6): K_t += (k_n + k_s) A,
         K_r += k_n I + k_s J + k_n A |a x n|^2 + k_s A |a|^2 with a = c - x (lever_rotational_stiffness)."""
         b = wp.tid()
         if bonds.status[b] != BOND_INTACT:

@@ -1,4 +1,4 @@
-"""Linear contact with series stiffness and Coulomb slip (MODEL.md §4.1, Eq. 2-7 and 18-19).
+"""Linear contact with series stiffness and Coulomb slip (docs/spec.md §4.1, Eq. 2-7 and 18-19).
 
 One thread per candidate pair (particle-particle) or per particle (particle-wall). On the fast path
 forces and moments go straight into the bodies with atomics: a pebble's force acts on its clump with
@@ -130,7 +130,7 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
     ):
         """Linear contact of one candidate pair; a pair that is apart forgets its shear force.
 
-        A pair joined by an intact or residual bond is the bond's alone (MODEL.md §3): skipped here. A
+        A pair joined by an intact or residual bond is the bond's alone (docs/spec.md §3): skipped here. A
         pair whose bond has failed counts its overlap from ``contact_offset_weight * max(U_n0, 0)`` (the
         overlap it was bonded at; see ``BondModel.broken_contact_reference``).
 
@@ -385,7 +385,7 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
         body_rotational_stiffness: wp.array(dtype=wp.float64),
         bond_status: wp.array(dtype=wp.int32),
     ):
-        """Sum each body's contact stiffness for the timestep estimate (MODEL.md §6).
+        """Sum each body's contact stiffness for the timestep estimate (docs/spec.md §6).
 
         K_t gets k_n + k_s of every touching contact, K_r gets k_n |a x n|^2 + k_s |a|^2 with a = c - x
         (:func:`lever_rotational_stiffness`): upper bounds of the largest eigenvalue of each contact's

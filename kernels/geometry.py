@@ -1,4 +1,4 @@
-"""Contact geometry shared by the contact and bond kernels (MODEL.md §2), and how a pair's action
+"""Contact geometry shared by the contact and bond kernels (docs/spec.md §2), and how a pair's action
 reaches its two bodies."""
 
 import warp as wp
@@ -10,7 +10,7 @@ from .laws import HALF, ONE, WALL_CYLINDER, ZERO
 @wp.func
 def pair_geometry(particles: ParticleArrays, i: int, j: int):
     """Overlap U_n [m] (> 0 touching), unit normal from i to j, and the contact point at the middle of
-    the overlap on the line of centres (MODEL.md §2)."""
+    the overlap on the line of centres (docs/spec.md §2)."""
     xi = particles.x[i]
     ri = particles.radius[i]
     d = particles.x[j] - xi
@@ -26,7 +26,7 @@ def pair_geometry(particles: ParticleArrays, i: int, j: int):
 def failed_bond_overlap(overlap: wp.float64, overlap0: wp.float64, offset_weight: wp.float64):
     """Overlap [m] a failed bond's linear contact pushes with: beyond ``offset_weight * max(U_n0, 0)``, the
     overlap the pair was bonded at (BondModel.broken_contact_reference: weight 1 "installed", 0 the
-    literal F = k U_n of MODEL.md §4.1)."""
+    literal F = k U_n of docs/spec.md §4.1)."""
     return overlap - offset_weight * wp.max(overlap0, ZERO)
 
 

@@ -7,7 +7,7 @@ follows the particle order, which the builder sorts along a Morton curve), and l
 its old shear force by scanning the old row of ``i`` (pair-key matching).
 
 The grid is built on the float64 positions themselves: warp-lang 1.19's ``wp.HashGrid`` takes
-``dtype=wp.float64`` and then accepts ``vec3d`` points and queries. (MODEL.md §8 describes the trap
+``dtype=wp.float64`` and then accepts ``vec3d`` points and queries. (docs/spec.md §8 describes the trap
 of querying a float32 grid with a ``vec3d`` point, which finds nothing; the ``grid-pairs`` case
 would catch it.)
 """

@@ -1,7 +1,7 @@
-"""Physics laws as ``@wp.func``: one function per law, its equation (MODEL.md / the paper) in the docstring.
+"""Physics laws as @wp.func: one function per law, its equation (docs/spec.md, the paper) in the docstring.
 
 Everything is float64: a loading step moves a platen by ~1e-11 m, far below float32 resolution
-of a coordinate near 0.1 m (MODEL.md §8).
+of a coordinate near 0.1 m (docs/spec.md §8).
 """
 
 import warp as wp
@@ -62,7 +62,7 @@ def lever_rotational_stiffness(kn: wp.float64, ks: wp.float64, arm: wp.vec3d, n:
     normal spring, with torque k_n (a × n)(a × n)ᵀ θ; the shear part is at most |θ||a| long, with torque
     at most k_s |a|² |θ|. So k_n |a × n|² + k_s |a|² bounds the largest eigenvalue. For a sphere a ∥ n,
     and the normal spring adds nothing: the earlier bound (k_n + k_s)|a|² overestimated a mortar
-    sphere's rotational stiffness about 2x and set the automatic Δt of bonded specimens (MODEL.md §6).
+    sphere's rotational stiffness about 2x and set the automatic Δt of bonded specimens (docs/spec.md §6).
     """
     an = wp.cross(arm, n)
     return kn * wp.dot(an, an) + ks * wp.dot(arm, arm)
@@ -70,7 +70,7 @@ def lever_rotational_stiffness(kn: wp.float64, ks: wp.float64, arm: wp.vec3d, n:
 
 @wp.func
 def rotate_shear_onto_plane(shear: wp.vec3d, normal: wp.vec3d) -> wp.vec3d:
-    """Carry a stored shear vector onto the current contact plane (MODEL.md §2).
+    """Carry a stored shear vector onto the current contact plane (docs/spec.md §2).
 
     Removes the component along the new normal and rescales to keep the magnitude, so a contact
     that rolls or turns keeps its shear force instead of losing it to the projection.
@@ -121,7 +121,7 @@ def linear_contact_shear(
 
 @wp.func
 def point_velocity(linear: wp.vec3d, angular: wp.vec3d, center: wp.vec3d, point: wp.vec3d) -> wp.vec3d:
-    """Velocity [m/s] of a rigid-body point: v + omega x (point - center) (MODEL.md §2)."""
+    """Velocity [m/s] of a rigid-body point: v + omega x (point - center) (docs/spec.md §2)."""
     return linear + wp.cross(angular, point - center)
 
 

@@ -1,4 +1,4 @@
-"""Measurement kernels of the loading tests (MODEL.md §7): where the platens touch the specimen, and how
+"""Measurement kernels of the loading tests (docs/spec.md §7): where the platens touch the specimen, and how
 far the free bodies are from equilibrium. They run once per measurement (every M steps), not per step.
 
 ``platen_slot[body]`` is 0 for the bottom platen, 1 for the top one, -1 for every other body. Each
@@ -28,7 +28,7 @@ def _platen_contact_row(
     end: wp.array(dtype=wp.int32),
 ):
     """Append the row of pair (i, j) if exactly one side is a platen pebble, with the contact point of
-    :func:`pair_geometry` (as for crack events, MODEL.md §3). The buffers hold one row per candidate pair
+    :func:`pair_geometry` (as for crack events, docs/spec.md §3). The buffers hold one row per candidate pair
     and bond, so they cannot overflow."""
     si = platen_slot[particles.body[i]]
     sj = platen_slot[particles.body[j]]

@@ -1,4 +1,4 @@
-"""MPB parameters and macro -> micro relations: MODEL.md §10's worked numbers, options, variation, checks."""
+"""MPB parameters and macro -> micro relations: the worked numbers of docs/spec.md §10, options, checks."""
 
 from __future__ import annotations
 
@@ -23,9 +23,9 @@ from warpdem.bond_params import (
 from warpdem.materials import AGGREGATE_BASALT, MORTAR_CA, MORTAR_CB
 from warpdem.validation import ValidationError
 
-R = 1.33e-3  # m: the 2.66 mm mortar sphere of MODEL.md §10
+R = 1.33e-3  # m: the 2.66 mm mortar sphere of docs/spec.md §10
 
-# MODEL.md §10, Group CA mortar-mortar bond between two 2.66 mm spheres: (key, printed value).
+# docs/spec.md §10, Group CA mortar-mortar bond between two 2.66 mm spheres: (key, printed value).
 TABLE_10 = [
     ("kn", 7.6692e12),
     ("ks", 3.1955e12),
@@ -127,7 +127,7 @@ def test_wall_factors_and_vectorised_classes():
     np.testing.assert_allclose(st, 3.02e6 * np.array([1.0, 0.45, 50.0]), rtol=1e-12)
     np.testing.assert_allclose(sc, 31.3e6 * np.array([1.0, 0.45, 50.0]), rtol=1e-12)
     np.testing.assert_allclose(c, 9.73e6 * np.array([1.0, 0.45, 50.0]), rtol=1e-12)
-    # Defaults of MODEL.md §7: 100x strength, 10x stiffness.
+    # Defaults of docs/spec.md §7: 100x strength, 10x stiffness.
     assert BOND_CA.strengths(ContactClass.WALL).tensile == pytest.approx(302e6, rel=1e-12)
     assert BOND_CA.stiffness(R, R, ContactClass.WALL).normal == pytest.approx(10 * base_kn, rel=1e-12)
 
@@ -183,7 +183,7 @@ def test_presets():
     for mortar, _, bond in GROUP_PRESETS.values():
         assert bond.youngs_modulus == mortar.youngs_modulus and bond.poisson_ratio == mortar.poisson_ratio
     assert BOND_CA.friction_angle_deg == 35.0 and BOND_CA.residual_shear_cap == "cohesion"
-    assert BOND_CA.residual_removal_ratio == pytest.approx(720, rel=1e-3)  # MODEL.md §4.2: ~720 delta_p
+    assert BOND_CA.residual_removal_ratio == pytest.approx(720, rel=1e-3)  # docs/spec.md §4.2: ~720 delta_p
     assert (EXPERIMENT_CA.peak_stress, EXPERIMENT_CA.peak_strain) == (24.54e6, 1.54e-3)
     assert (EXPERIMENT_CA.chi, EXPERIMENT_CA.beta) == (2.0, 0.8)
 

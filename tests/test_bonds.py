@@ -119,7 +119,7 @@ def test_a_failed_bond_pushes_only_beyond_the_overlap_it_was_bonded_at(device, r
     """Two mortar spheres bonded at an overlap U0 = 0.05 R (a soft-compacted packing) are pulled until
     the bond fails (shear failure: straight to the linear contact, no residual state), then held at
     overlap U0/2. "installed": the contact is U0/2 short of touching, no force; "touching": the literal
-    F_n = k U_n = k U0/2 of MODEL.md §4.1."""
+    F_n = k U_n = k U0/2 of docs/spec.md §4.1."""
     u0 = 0.05 * R
     builder = ModelBuilder()
     mortar = builder.add_material(MORTAR_CA)
@@ -170,7 +170,7 @@ def test_add_bonds_keeps_the_existing_ones_and_skips_duplicates(device):
 
 def test_the_automatic_step_counts_an_overlapping_bonded_pair_once(device):
     """A free mortar sphere bonded to a fixed one at the overlap of a packed specimen (U0 = 0.05 R):
-    its step is that of the bond alone (MODEL.md §6 with K_t = (k_n + k_s) A, K_r = k_n I + k_s J +
+    its step is that of the bond alone (docs/spec.md §6 with K_t = (k_n + k_s) A, K_r = k_n I + k_s J +
     (k_n + k_s) A |c - x|^2), not the bond plus a linear contact that the intact bond precludes."""
     u0 = 0.05 * R
     builder = ModelBuilder()

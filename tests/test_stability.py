@@ -27,7 +27,7 @@ R = 1.33e-3  # m, the paper's mortar sphere radius
 GAMMA = 0.08  # the paper's local damping
 #: 2 / sqrt(1 + gamma): the leap-frog limit of omega dt with local damping (docs/stability.md derives it).
 DAMPED_LIMIT = 2.0 / math.sqrt(1.0 + GAMMA)
-#: The paper's platen speed in tension [m/s] (MODEL.md §7), per platen.
+#: The paper's platen speed in tension [m/s] (docs/spec.md §7), per platen.
 PAPER_TENSION_SPEED = 2.5e-4
 
 #: Bonds that never fail (strengths far beyond any load here), without random variation, so that the

@@ -1,4 +1,4 @@
-"""What a concrete researcher reads from a loading test (MODEL.md §9): peak stress and strain, the crack
+"""What a concrete researcher reads from a loading test (docs/spec.md §9): peak stress and strain, the crack
 propagation point, residual stress, and the comparison with the experiment. Pure numpy, so it runs on
 saved results (``warpdem report``) as well as at the end of a run; ``docs/analysis.md`` defines each
 quantity.

@@ -1,4 +1,4 @@
-"""Modified parallel bond (MPB) parameters and the macro -> micro relations (MODEL.md §3, §4, §7).
+"""Modified parallel bond (MPB) parameters and the macro -> micro relations (docs/spec.md §3, §4, §7).
 
 Everything here is plain numpy / Python in SI units (m, N, Pa, rad); the kernels receive the
 per-bond arrays this module computes. Equation numbers (Eq. N) are the paper's.
@@ -15,7 +15,7 @@ per-bond arrays this module computes. Equation numbers (Eq. N) are the paper's.
 * Presets :data:`BOND_CA`, :data:`BOND_CB`, :data:`GROUP_PRESETS`, :data:`EXPERIMENT_CA`,
   :data:`CALIBRATED_RADIUS_MULTIPLIER` (the specimens' calibrated λ̄, a deviation).
 * :func:`two_ball_closed_forms` — closed-form numbers of one bond between two balls, for the
-  bond verification cases (MODEL.md §10).
+  bond verification cases (docs/spec.md §10).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from .validation import ValidationError, require_finite, require_range
 
 
 class ContactClass(IntEnum):
-    """Class of a contact (MODEL.md §1): sets the stiffness and strength factors of its bond."""
+    """Class of a contact (docs/spec.md §1): sets the stiffness and strength factors of its bond."""
 
     MORTAR = 0  #: mortar-mortar (non-ITZ); the only class with a residual state after tension
     ITZ = 1  #: aggregate-mortar or aggregate-aggregate (interfacial transition zone)
@@ -41,9 +41,9 @@ class ContactClass(IntEnum):
 
 #: Allowed values of :attr:`BondModel.bond_radius`.
 BOND_RADIUS_RULES = ("geometric", "arithmetic", "min")
-#: Allowed values of :attr:`BondModel.residual_shear_cap` (MODEL.md §4.2 [choice]).
+#: Allowed values of :attr:`BondModel.residual_shear_cap` (docs/spec.md §4.2 [choice]).
 RESIDUAL_SHEAR_CAPS = ("cohesion",)
-#: Allowed values of :attr:`BondModel.broken_contact_reference` (a deviation from MODEL.md §4.1, see there).
+#: Allowed values of :attr:`BondModel.broken_contact_reference` (deviates from docs/spec.md §4.1).
 BROKEN_CONTACT_REFERENCES = ("installed", "touching")
 
 
@@ -118,7 +118,7 @@ def mohr_coulomb_strength(cohesion, mean_compression, tan_phi):
         tan_phi: tan of the friction angle φ.
 
     Returns:
-        τ̄ [Pa], broadcast over the inputs; never negative (MODEL.md §3 [choice]): a bond in
+        τ̄ [Pa], broadcast over the inputs; never negative (docs/spec.md §3 [choice]): a bond in
         tension beyond c / tan φ has no shear strength left.
     """
     tau = np.asarray(cohesion, dtype=np.float64) + np.asarray(mean_compression, dtype=np.float64) * tan_phi
@@ -129,7 +129,7 @@ def residual_normal_force(opening, peak_opening, area, tensile_strength, exponen
     """Residual normal force of a mortar bond after tensile failure, at a new maximum opening (Eq. 8).
 
     F̄_n^res = Ā σ̄_t (δ / δ_p)^(-ð) [N] (tension positive), valid for δ >= δ_max >= δ_p
-    (MODEL.md §4.2; partly closed bonds carry no force, which the kernel handles).
+    (docs/spec.md §4.2; partly closed bonds carry no force, which the kernel handles).
 
     Args:
         opening: δ [m] (> 0). peak_opening: δ_p [m] (> 0), the opening at tensile failure.
@@ -143,7 +143,7 @@ def residual_normal_force(opening, peak_opening, area, tensile_strength, exponen
 
 @dataclass(frozen=True)
 class BondModel:
-    """Macroscopic mortar properties and options of the modified parallel bond (MODEL.md §3-4).
+    """Macroscopic mortar properties and options of the modified parallel bond (docs/spec.md §3-4).
 
     The bond micro-parameters follow from these by :meth:`radius`, :meth:`geometry`,
     :meth:`stiffness` and :meth:`strengths`; all methods are vectorised over numpy arrays.
@@ -169,16 +169,16 @@ class BondModel:
         residual_removal_fraction: in [0, 1); a residual bond is removed when F̄_n^im falls below
             this fraction of Ā σ̄_t (0 = never removed by this rule).
         residual_shear_cap: τ̄ of the residual shear cap |F̄_s| <= (τ̄ / σ̄_t) |F̄_n^im| (Eq. 9-10);
-            only "cohesion" (τ̄ = the bond's c) for now (MODEL.md §4.2 [choice]).
+            only "cohesion" (τ̄ = the bond's c) for now (docs/spec.md §4.2 [choice]).
         wall_strength_factor: > 0; platen bonds (tension test) get this times the mortar strengths.
         wall_stiffness_factor: > 0; platen bonds get this times the mortar bond stiffnesses.
         bond_gap_tolerance: [m], >= 0. At bonding, a pair is bonded when its gap
             (distance - R_A - R_B) is <= this value. The default 1e-8 m (1e-5 of a mortar radius)
-            bonds the pairs that touch or overlap (MODEL.md §7, "bond every touching pair")
+            bonds the pairs that touch or overlap (docs/spec.md §7, "bond every touching pair")
             including those that floating-point rounding leaves a hair apart (measured: an exact
             touching lattice bonded only half its pairs with 0.0).
         broken_contact_reference: where the linear contact of a failed bond starts to push.
-            ``"installed"`` (default, **deviation** from MODEL.md §4.1): at the overlap the pair was
+            ``"installed"`` (default, **deviation** from docs/spec.md §4.1): at the overlap the pair was
             bonded at, F_n = k (U_n - max(U_n0, 0)), so a packed specimen is stress-free before and
             after failure. ``"touching"``: the literal F_n = k U_n. Measured on a Φ30 mm specimen
             compacted with soft moduli: overlaps up to 0.1 mm make that k U_n0 ≈ 5 kN against a bond
@@ -323,7 +323,7 @@ class BondModel:
         """Bond stiffnesses (k̄_n, k̄_s) [Pa/m] (Eq. 20-21).
 
         k̄_n = E / L, k̄_s = E / (2 (1 + nu) L), L = R_A + R_B; ITZ contacts x ξ (with the mortar's
-        E, nu: MODEL.md §3 [choice]); WALL contacts x ``wall_stiffness_factor``. Broadcast over
+        E, nu: docs/spec.md §3 [choice]); WALL contacts x ``wall_stiffness_factor``. Broadcast over
         ``ra``, ``rb`` [m] and ``contact_class`` (ints or :class:`ContactClass`).
         """
         length = _positive_array("ra [m]", ra) + _positive_array("rb [m]", rb)
@@ -356,7 +356,7 @@ class BondModel:
 
     # ------------------------------------------------------------------ random variation
     def random_factors(self, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """Per-bond (strength_factor, modulus_factor), each of shape (count,) (MODEL.md §3).
+        """Per-bond (strength_factor, modulus_factor), each of shape (count,) (docs/spec.md §3).
 
         Independent normal factors 1 + cv z, z ~ N(0, 1) truncated at |z| <= ``variation_truncation``
         by resampling (not clipping); cv = ``strength_cv`` resp. ``modulus_cv``. The strength factor
@@ -386,7 +386,7 @@ def _truncated_standard_normal(rng: np.random.Generator, count: int, truncation:
     return z
 
 
-# ---------------------------------------------------------------------- presets (MODEL.md §7, Table 5)
+# ---------------------------------------------------------------------- presets (docs/spec.md §7, Table 5)
 #: Group CA mortar bond: E 20.4 GPa, nu 0.2, σ_t 3.02 MPa, σ_c 31.3 MPa, c 9.73 MPa, φ 35°.
 BOND_CA = BondModel.from_material(MORTAR_CA, 3.02e6, 31.3e6, 9.73e6)
 #: Group CB mortar bond: E 25.9 GPa, nu 0.2, σ_t 4.17 MPa, σ_c 52.2 MPa, c 16.7 MPa, φ 35°.
@@ -399,7 +399,7 @@ BOND_CB = BondModel.from_material(MORTAR_CB, 4.17e6, 52.2e6, 16.7e6)
 #: (2-core CPU), about 23.8 MPa (-3 %) projected to the paper's rate (to be confirmed by a paper-rate
 #: run on the GPU). The same value serves both tests and both groups, so the tension test,
 #: the CA stiffness and peak strain, and all of Group CB stay predictions. ``BOND_CA``/``BOND_CB``
-#: keep λ̄ = 1 (the paper's law, MODEL.md §10 worked numbers); pass ``bond_radius_multiplier=1``
+#: keep λ̄ = 1 (the paper's law, docs/spec.md §10 worked numbers); pass ``bond_radius_multiplier=1``
 #: to ``build_specimen`` (``--bond-radius-multiplier 1``) for the paper-literal specimen.
 CALIBRATED_RADIUS_MULTIPLIER: dict[str, float] = {"CA": 1.6, "CB": 1.6}
 #: Per group: (mortar Material, aggregate Material, BondModel).
@@ -410,7 +410,7 @@ GROUP_PRESETS: dict[str, tuple[Material, Material, BondModel]] = {
 
 
 def empirical_compression_curve(strain, f_p, eps_p, chi=2.0, beta=0.8):
-    """Empirical uniaxial compression curve (Eq. 37, MODEL.md §9) [same unit as ``f_p``].
+    """Empirical uniaxial compression curve (Eq. 37, docs/spec.md §9) [same unit as ``f_p``].
 
     With x = ε / ε_p:  σ = f_p (χ x - x^2) / (1 + (χ - 2) x) for x < 1,
     σ = f_p x / (β (x - 1)^2 + x) for x >= 1. Both branches give f_p at x = 1; the initial slope
@@ -438,7 +438,7 @@ def empirical_compression_curve(strain, f_p, eps_p, chi=2.0, beta=0.8):
 
 @dataclass(frozen=True)
 class CompressionExperiment:
-    """Measured uniaxial compression parameters of a group and their Eq. 37 curve (MODEL.md §9)."""
+    """Measured uniaxial compression parameters of a group and their Eq. 37 curve (docs/spec.md §9)."""
 
     name: str
     peak_stress: float  #: f_p [Pa]
@@ -473,7 +473,7 @@ def two_ball_closed_forms(
     material_a: Material | None = None,
     material_b: Material | None = None,
 ) -> dict:
-    """Closed-form numbers of one bond between two balls of radii ``ra``, ``rb`` [m] (MODEL.md §10).
+    """Closed-form numbers of one bond between two balls of radii ``ra``, ``rb`` [m] (docs/spec.md §10).
 
     No random variation. Keys (SI units):
 
@@ -489,7 +489,7 @@ def two_ball_closed_forms(
       (pure twist, σ̄ = 0, τ_max = |M_t| R̄ / J̄ reaches c).
     * ``shear_sliding`` c / k̄_s [m], ``shear_force`` c Ā [N] (pure shear, σ̄ = 0).
     * ``residual_force_2`` and ``residual_force_10`` — Ā σ̄_t (δ/δ_p)^(-ð) at δ = 2 δ_p, 10 δ_p [N]
-      (Eq. 8); ``has_residual_state`` — True only for MORTAR bonds (MODEL.md §4.2).
+      (Eq. 8); ``has_residual_state`` — True only for MORTAR bonds (docs/spec.md §4.2).
     * ``contact_kn``, ``contact_ks`` — post-break linear contact k_n^i, k_s^i [N/m]: entity
       k_n = 4 E R, k_s = 2 E R / (1 + nu) (Eq. 18-19) in series (Eq. 4-5). Each ball's E, nu come
       from ``material_a`` / ``material_b`` if given, else the bond's mortar E, nu.

@@ -1,4 +1,4 @@
-"""Bond installation and the persistent bond list (MODEL.md §3), independent of the neighbour search.
+"""Bond installation and the persistent bond list (docs/spec.md §3), independent of the neighbour search.
 
 ``install_bonds(model, state, bond_model)`` bonds every pair of particles (of different bodies) whose
 gap is within the bond model's tolerance, records U_n at installation, the bond geometry, the contact
@@ -79,7 +79,7 @@ class Bonds:
 
 
 def classify_pairs(phase_i: np.ndarray, phase_j: np.ndarray) -> np.ndarray:
-    """Contact class of particle pairs from their phases (MODEL.md §1): platen -> WALL; mortar-mortar ->
+    """Contact class of particle pairs from their phases (docs/spec.md §1): platen -> WALL; mortar-mortar ->
     MORTAR; anything with an aggregate (coarse or fine) -> ITZ. Other phases count as mortar."""
     platen = (phase_i == Phase.PLATEN) | (phase_j == Phase.PLATEN)
     aggregate_i = (phase_i == Phase.AGGREGATE) | (phase_i == Phase.FINE_AGGREGATE)

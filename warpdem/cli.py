@@ -363,7 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "specimen",
         help="build a bonded concrete specimen with platens",
-        description="Build a Group CA/CB specimen (Table 2 mix, cylinder of MODEL.md §7): clumps, fine "
+        description="Build a Group CA/CB specimen (Table 2 mix, cylinder of docs/spec.md §7): clumps, fine "
         "aggregate and mortar, compacted, bonded, with platens. Writes FILE.h5 (Model + State + bonds) and "
         "FILE.json (summary) beside it.",
     )
@@ -400,7 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "run",
         help="a uniaxial tension or compression test on a specimen",
-        description="Run a uniaxial test (MODEL.md §7): build the preset specimen (or load one), load it "
+        description="Run a uniaxial test (docs/spec.md §7): build the preset specimen (or load one), load it "
         "at the paper's platen speed (x --rate-factor) to three times the peak strain, and write "
         "results.h5, summary.json, PNG figures and a USD stage into --out. Ctrl-C stops at the next "
         "measurement and keeps everything; --resume continues.",

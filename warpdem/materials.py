@@ -21,7 +21,7 @@ class Material:
         youngs_modulus: Young's modulus E [Pa], > 0; sets the entity stiffnesses of Eq. 18-19,
             k_n = 4 E R and k_s = 2 E R / (1 + nu).
         poisson_ratio: Poisson's ratio nu, in [0, 0.5).
-        friction: Coulomb friction coefficient mu >= 0 (a pair uses the smaller of its two, MODEL.md §4.1).
+        friction: Coulomb friction coefficient mu >= 0 (a pair takes the smaller: docs/spec.md §4.1).
     """
 
     name: str

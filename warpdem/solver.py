@@ -93,7 +93,7 @@ class SolverOptions:
     """Options of :class:`Solver` (validated; see the field notes for units and ranges).
 
     Attributes:
-        dt: fixed timestep [s]; ``None`` selects the automatic step of MODEL.md §6.
+        dt: fixed timestep [s]; ``None`` selects the automatic step of docs/spec.md §6.
         safety: safety factor f of the automatic step, in (0, 1].
         dt_max: largest automatic step [s] (also the step of a scene with nothing to estimate from).
         damping: local damping constant gamma of Eq. 34-35, in [0, 1); 0 switches damping code off.
@@ -1091,7 +1091,7 @@ class Solver:
 
     # -- timestep -------------------------------------------------------------------------------------
     def _estimate_timestep(self, state: State) -> None:
-        """dt = safety x min over free bodies of sqrt(m/K_t), sqrt(I/K_r) (MODEL.md §6), on the device."""
+        """dt = safety x min over free bodies of sqrt(m/K_t), sqrt(I/K_r) (docs/spec.md §6), on the device."""
         m = self.model
         dev = self.device
         kc = self.contact_kernels

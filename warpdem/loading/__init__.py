@@ -1,4 +1,4 @@
-"""Uniaxial tension and compression tests on built specimens (MODEL.md §7, §9): protocols and
+"""Uniaxial tension and compression tests on built specimens (docs/spec.md §7, §9): protocols and
 measurement (:mod:`.protocol`), the checkpointed run (:mod:`.run`), figures and the USD stage
 (:mod:`.report`)."""
 

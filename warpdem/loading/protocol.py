@@ -1,11 +1,11 @@
-"""Uniaxial tension and compression protocols (MODEL.md §7): what is done to a specimen before loading,
+"""Uniaxial tension and compression protocols (docs/spec.md §7): what is done to a specimen before loading,
 and how it is measured while loading.
 
 * Tension: every platen–specimen pair within ``platen_bond_gap`` is bonded with a WALL-class bond
   ``platen_strength_factor`` times stronger and ``platen_stiffness_factor`` times stiffer than a mortar
   bond (defaults 100 and 10, so it never breaks); the platens move apart, 0.25 mm/s each.
 * Compression: no platen bonds; the platen pebbles get friction μ_w = 0.15 (pair friction is the
-  smaller of the two, MODEL.md §4.1); the platens move together, 2.5 mm/s each.
+  smaller of the two, docs/spec.md §4.1); the platens move together, 2.5 mm/s each.
 
 Measurement (every ``measure_every`` steps; :class:`PlatenGauge`):
 
@@ -37,7 +37,7 @@ from ..model import Model, Phase, State
 from ..validation import ValidationError, require_range
 
 TESTS = ("tension", "compression")
-#: Platen speeds of the paper [m/s], each platen (MODEL.md §7).
+#: Platen speeds of the paper [m/s], each platen (docs/spec.md §7).
 DEFAULT_PLATEN_SPEED = {"tension": 2.5e-4, "compression": 2.5e-3}
 #: Strain caps that stop a run whose peak never shows (well beyond the paper's 3 x peak strain).
 DEFAULT_MAX_STRAIN = {"tension": 5.0e-3, "compression": 2.0e-2}

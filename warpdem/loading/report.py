@@ -35,7 +35,7 @@ MODE_NAMES = {0: "tensile", 1: "compressive", 2: "shear"}
 
 
 def experiment_for(results: dict):
-    """The experiment to compare with: Group CA compression (the only one MODEL.md gives)."""
+    """The experiment to compare with: Group CA compression (the only one docs/spec.md gives)."""
     group = results["meta"].get("group") or results["meta"].get("preset")
     if results["options"]["test"] == "compression" and group == "CA":
         return EXPERIMENT_CA

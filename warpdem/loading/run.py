@@ -1,4 +1,4 @@
-"""The loading run: advance, measure, record, checkpoint, stop (MODEL.md §7; issue 5).
+"""The loading run: advance, measure, record, checkpoint, stop (docs/spec.md §7; issue 5).
 
 A :class:`LoadingRun` owns one test on one specimen. Everything it knows goes into ``DIR/results.h5``:
 

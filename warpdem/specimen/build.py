@@ -1,4 +1,4 @@
-"""Specimen assembly: aggregates from locators, mortar packed by the engine, bonds, platens (MODEL.md §1, §7).
+"""Specimen assembly: aggregates from locators, engine-packed mortar, bonds, platens (docs/spec.md §1, §7).
 
 :func:`build_specimen` runs these stages (see docs/specimen.md, "Specimen assembly"):
 
@@ -58,7 +58,7 @@ __all__ = ["MORTAR_DIAMETER", "SpecimenResult", "build_specimen", "SUMMARY_KEYS"
 
 _DEBUG = bool(__import__("os").environ.get("WARPDEM_SPECIMEN_DEBUG"))
 
-#: Mortar sphere diameter [m] (MODEL.md §1).
+#: Mortar sphere diameter [m] (docs/spec.md §1).
 MORTAR_DIAMETER = 2.66e-3
 
 #: Keys of the summary dict (the issue's CLI JSON).
@@ -457,7 +457,7 @@ def build_specimen(
     """Build a bonded concrete specimen with platens.
 
     Args:
-        preset: ``"CA"``/``"CB"`` (Table 2 mix in its Φ72 mm cylinder, MODEL.md §7), or a
+        preset: ``"CA"``/``"CB"`` (Table 2 mix in its Φ72 mm cylinder, docs/spec.md §7), or a
             ``(container, mix)`` pair (:class:`Cylinder` or :class:`Prism`, :class:`Mix`).
         scale: factor on the container's dimensions only (particle sizes unchanged), in (0, 1] typically.
         seed: seed of locators, lattice jitter and bond variation (same seed, same specimen: on a GPU only
@@ -819,7 +819,7 @@ def build_specimen(
         press_steps=press_steps,
         press_rounds=press_rounds,
         platen_distance_mm=1e3 * (top if lid_z is None else lid_z),
-        # The paper's 39,208 particles / 150,659 contacts (MODEL.md §7) match these counts: specimen
+        # The paper's 39,208 particles / 150,659 contacts (docs/spec.md §7) match these counts: specimen
         # particles without the platen pebbles, and contacts with the clump-internal pebble pairs (see
         # docs/specimen.md, "How the paper counts").
         specimen_particles=n_specimen,

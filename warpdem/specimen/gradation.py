@@ -1,4 +1,4 @@
-"""Containers, mixes and locator spheres: where each aggregate of a specimen goes (MODEL.md §1, §7).
+"""Containers, mixes and locator spheres: where each aggregate of a specimen goes (docs/spec.md §1, §7).
 
 The paper's generation (§7): for each component of the mix, largest first, place non-overlapping
 *locator* spheres at random in the container, their diameters uniform within the component's size

@@ -1,4 +1,4 @@
-"""Loading platens ("ball-walls", MODEL.md §1): one rigid, kinematic clump of pebbles per end face.
+"""Loading platens ("ball-walls", docs/spec.md §1): one rigid, kinematic clump of pebbles per end face.
 
 Each platen is a single layer of equal pebbles (radius 0.9 mm) on a hexagonal lattice whose
 neighbour spacing is ``2 r - max_overlap`` (1.35 mm by default: neighbours overlap by exactly
@@ -26,9 +26,9 @@ from .gradation import Cylinder, Prism
 
 __all__ = ["PLATEN_PEBBLE_RADIUS", "PLATEN_MAX_OVERLAP", "platen_pebbles", "add_platens"]
 
-#: Platen pebble radius [m] (MODEL.md §1: ball-walls of 0.9 mm radius spheres).
+#: Platen pebble radius [m] (docs/spec.md §1: ball-walls of 0.9 mm radius spheres).
 PLATEN_PEBBLE_RADIUS = 0.9e-3
-#: Overlap of neighbouring platen pebbles [m] (MODEL.md §1: up to 0.45 mm).
+#: Overlap of neighbouring platen pebbles [m] (docs/spec.md §1: up to 0.45 mm).
 PLATEN_MAX_OVERLAP = 0.45e-3
 
 

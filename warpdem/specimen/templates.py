@@ -1,7 +1,7 @@
 """Coarse-aggregate clump templates: random convex polyhedra filled with overlapping pebbles.
 
 A template is a rigid clump of overlapping spheres ("pebbles") whose union approximates a random
-convex polyhedron of given size L x W x H (MODEL.md section 1 and Table 1). This module
+convex polyhedron of given size L x W x H (docs/spec.md §1 and Table 1). This module
 
 * generates the polyhedron (:func:`random_convex_polyhedron`),
 * fills it with pebbles (:func:`fill_with_pebbles`: diameter >= 1.8 mm, pairwise overlap
@@ -42,7 +42,7 @@ __all__ = [
 #: and a cached file with another version is regenerated.
 GENERATOR_VERSION = 1
 
-#: Paper's Table 1 (MODEL.md section 7): size L x W x H [m], pebble count, coefficient of irregularity
+#: Paper's Table 1 (docs/spec.md §7): size L x W x H [m], pebble count, coefficient of irregularity
 #: [-], angularity [-], surface texture depth [m].
 TABLE1: dict[str, dict] = {
     "A": dict(
@@ -75,7 +75,7 @@ TABLE1: dict[str, dict] = {
     ),
 }
 
-#: Default pebble limits of the paper (MODEL.md section 7) [m].
+#: Default pebble limits of the paper (docs/spec.md §7) [m].
 MIN_DIAMETER = 1.8e-3
 MAX_OVERLAP = 0.675e-3
 #: Default number of faces of a generated polyhedron (one random tangent plane of the ellipsoid each).

@@ -1,4 +1,4 @@
-"""Verification cases of the modified parallel bond (MPB, MODEL.md §3-4, §10): two balls and closed forms.
+"""Verification cases of the modified parallel bond (MPB, docs/spec.md §3-4, §10): two balls and closed forms.
 
 Every case uses the same two-ball rig: pairs of equal mortar spheres (R = 1.33 mm, ``MORTAR_CA``,
 ``Phase.MORTAR``), touching along a generic direction n0, both *kinematic*: ball A of each pair stays
@@ -42,7 +42,7 @@ RADIUS = 1.33e-3  #: mortar sphere radius [m] (diameter 2.66 mm)
 DT = 1.0e-6  #: fixed step [s]; with kinematic bodies only the increment v dt matters
 #: The Group CA mortar bond without random variation, so that every closed form is exact.
 BOND = dataclasses.replace(BOND_CA, strength_cv=0.0, modulus_cv=0.0)
-#: Closed forms of one mortar-mortar and one ITZ bond of the rig (MODEL.md §10).
+#: Closed forms of one mortar-mortar and one ITZ bond of the rig (docs/spec.md §10).
 MORTAR = two_ball_closed_forms(BOND, RADIUS, RADIUS, ContactClass.MORTAR, MORTAR_CA, MORTAR_CA)
 ITZ = two_ball_closed_forms(BOND, RADIUS, RADIUS, ContactClass.ITZ, MORTAR_CA, MORTAR_CA)
 
@@ -577,7 +577,7 @@ def case_bond_shear_break_mc(device: str = "cpu") -> list[Check]:
 
 # -------------------------------------------------------------------------------------------------- ITZ
 def case_itz_reduction(device: str = "cpu") -> list[Check]:
-    """An ITZ bond has ξ x the stiffness and λ x the strengths of a mortar bond (MODEL.md §3).
+    """An ITZ bond has ξ x the stiffness and λ x the strengths of a mortar bond (docs/spec.md §3).
 
     Eight pairs, a mortar and an ITZ bond side by side for each test (classes passed to install_bonds):
     tension, compression and twist to failure (each expected after ~1000 steps; with ξ = λ the ITZ
@@ -703,7 +703,7 @@ def case_residual_softening(device: str = "cpu") -> list[Check]:
 
     Δ = δ* / 100.37 per step (failure after ~100 steps); from 1.2 δ_p on the opening rate is ten-fold.
     δ_p is the state's ``bond_opening_at_failure``; the force is F_A . n at the start-of-step opening δ,
-    every step a new maximum. The MODEL.md §10 numbers at 2 δ_p and 10 δ_p are read off the samples
+    every step a new maximum. The docs/spec.md §10 numbers at 2 δ_p and 10 δ_p are read off the samples
     (log-log interpolation, exact for a power law).
     """
     name = "residual-softening"
@@ -747,7 +747,7 @@ def case_residual_softening(device: str = "cpu") -> list[Check]:
     for x, key in ((2.0, "residual_force_2"), (10.0, "residual_force_10")):
         got = math.exp(float(np.interp(math.log(x), np.log(ratio), np.log(force))))
         checks.append(
-            check_close(name, f"residual force at {x:g} δ_p [N] vs MODEL.md §10", MORTAR[key], got, 1e-6)
+            check_close(name, f"residual force at {x:g} δ_p [N] vs docs/spec.md §10", MORTAR[key], got, 1e-6)
         )
     return checks
 

@@ -1,4 +1,4 @@
-"""Verification cases of bonded structures (MODEL.md §3, §10): many bonds, chains, a block pulled apart.
+"""Verification cases of bonded structures (docs/spec.md §3, §10): many bonds, chains, a block pulled apart.
 
 Where :mod:`warpdem.verification.bond` checks one bond between two kinematic balls, these cases check
 what follows from many bonds acting together, against closed forms or exact discrete solutions:
@@ -75,7 +75,7 @@ def _chain_scene(device: str, count: int, chains: int, kinematic, bond_model, or
 
 
 def _automatic_dt(model, state) -> float:
-    """The engine's automatic step for this scene (MODEL.md §6), to run it at a fixed step."""
+    """The engine's automatic step for this scene (docs/spec.md §6), to run it at a fixed step."""
     probe = Solver(model, damping=0.0)
     probe.prepare(state)
     return float(state.dt.numpy()[0])
@@ -412,7 +412,7 @@ def case_cantilever_tip(device: str = "cpu") -> list[Check]:
 WAVE_BALLS = 200
 WAVE_STATIONS = (20, 180)
 WAVE_STEP = 1.0e-8  #: displacement step imposed on ball 0 in one time step [m]
-#: MODEL.md §10: long-wave speed of a bonded chain of CA mortar balls [m/s] (printed to 5 digits).
+#: docs/spec.md §10: long-wave speed of a bonded chain of CA mortar balls [m/s] (printed to 5 digits).
 TABLE_WAVE_SPEED = 3729.5
 
 
@@ -427,7 +427,7 @@ def case_chain_wave_speed(device: str = "cpu") -> list[Check]:
     the first time (linearly interpolated between steps) its axial displacement reaches a/3; the speed
     is (k₂ − k₁) ℓ / (t₂ − t₁) between stations 20 and 180 (before the reflection from the free end
     arrives). The same speed from the a/2 crossings (shifted by the widening, ~0.4 %) shows the result
-    does not hinge on the threshold. c₀ is also checked against MODEL.md §10's 3729.5 m/s.
+    does not hinge on the threshold. c₀ is also checked against docs/spec.md §10's 3729.5 m/s.
     """
     name = "chain-wave-speed"
     model, state, index = _chain_scene(device, WAVE_BALLS, 1, lambda k: k == 0, BOND)
@@ -466,7 +466,7 @@ def case_chain_wave_speed(device: str = "cpu") -> list[Check]:
         speeds[fraction] = (k2 - k1) * SPACING / (t2 - t1)
     held = record[-1, 0]
     return [
-        check_close(name, "long-wave speed ℓ√(k̄_nĀ/m) vs MODEL.md §10 [m/s]", TABLE_WAVE_SPEED, c0, 2e-5),
+        check_close(name, "long-wave speed ℓ√(k̄_nĀ/m) vs docs/spec.md §10 [m/s]", TABLE_WAVE_SPEED, c0, 2e-5),
         check_close(
             name, f"front speed, a/3 crossings at balls {k1} and {k2} [m/s]", c0, speeds[1 / 3], 0.01
         ),
