@@ -266,8 +266,8 @@ def _read_bonds(path: str, group: h5py.Group, device):
     from .bonds import Bonds
 
     bond_model = BondModel(**{k: _to_python(v) for k, v in group["bond_model"].attrs.items()})
-    # Only the Bonds fields: files written before A, I and J were derived from R (kernels.bonds.bond_section)
-    # also hold "area", "inertia" and "polar", which are skipped.
+    # Only the Bonds fields: a file may also hold "area", "inertia" and "polar" columns, which are skipped
+    # (A, I and J come from R: kernels.bonds.bond_section).
     fields = {f.name for f in dataclasses.fields(Bonds)}
     arrays = {
         name: _read_warp_array(path, group[name], device) for name in group if name in fields - {"bond_model"}

@@ -43,7 +43,7 @@ DEFAULT_PLATEN_SPEED = {"tension": 2.5e-4, "compression": 2.5e-3}
 DEFAULT_MAX_STRAIN = {"tension": 5.0e-3, "compression": 2.0e-2}
 #: Strain between measurements when LoadingOptions.measure_every is automatic (see there).
 DEFAULT_MEASURE_STRAIN = {"tension": 5.0e-8, "compression": 5.0e-7}
-#: The automatic interval never measures more often than this (steps): what the fixed default was.
+#: The automatic interval never measures more often than this (steps); the interval of docs/results' runs.
 MIN_MEASURE_EVERY = 200
 
 #: The fast settings (``warpdem run --fast``; ``LoadingOptions(test=t, **FAST_SETTING[t])``), one per test,

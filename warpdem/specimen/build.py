@@ -567,9 +567,9 @@ def build_specimen(
     spacing = lattice_spacing * MORTAR_DIAMETER
     jitter = spacing - MORTAR_DIAMETER
     area = container.volume / H
-    # The mortar lattice must fit in the same column as the aggregates: where it needed more room, the
-    # first version stacked the extra mortar above them, and the top 20 mm of the full-scale CA cylinder
-    # came out without any aggregate. Instead the aggregate centres are stretched along z (which keeps
+    # The mortar lattice must fit in the same column as the aggregates: stacking the mortar that needs
+    # more room above them would leave the top 20 mm of the full-scale CA cylinder without any
+    # aggregate. Instead the aggregate centres are stretched along z (which keeps
     # them apart) until the lattice fits among them.
     stretch = 1.0
     for _ in range(12):
