@@ -349,26 +349,6 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
                 rotational = HALF * wp.dot(body_momentum[b], w)
         out[b] = e + rotational
 
-    def gather_body_rows(
-        index: wp.array(dtype=wp.int32),
-        first: wp.array(dtype=wp.vec3d),
-        second: wp.array(dtype=wp.vec3d),
-        out_first: wp.array(dtype=wp.vec3d),
-        out_second: wp.array(dtype=wp.vec3d),
-    ):
-        """Copy rows ``index`` of two per-body arrays (e.g. positions [m] and velocities [m/s] of the
-        kinematic bodies, or the platens' positions and forces [N]) into small arrays, so that host
-        checks and measurements read a few rows instead of every body's.
-
-        A kernel rather than ``wp.indexedarray(...).numpy()``: on CUDA that copy checks the runtime's last
-        error, and after the H100 refuses a conditional graph node (solver) that stale "invalid argument"
-        made it fail.
-        """
-        k = wp.tid()
-        b = index[k]
-        out_first[k] = first[b]
-        out_second[k] = second[b]
-
     kernels = {}
     for fn in (
         clear_forces,
@@ -379,8 +359,6 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
         kinetic_energy,
     ):
         kernels[fn.__name__] = wp.kernel(fn, enable_backward=False, module=module)
-    if kinematic:
-        kernels["gather_body_rows"] = wp.kernel(gather_body_rows, enable_backward=False, module=module)
     if clumps:
         kernels["update_particle_positions"] = wp.kernel(
             update_particle_positions, enable_backward=False, module=module
@@ -388,4 +366,26 @@ def make_body_kernels(features: Features) -> SimpleNamespace:
     return SimpleNamespace(**kernels)
 
 
-__all__ = ["make_body_kernels", "NO_BAD_BODY"]
+@wp.kernel(enable_backward=False)
+def gather_body_rows(
+    index: wp.array(dtype=wp.int32),
+    first: wp.array(dtype=wp.vec3d),
+    second: wp.array(dtype=wp.vec3d),
+    out_first: wp.array(dtype=wp.vec3d),
+    out_second: wp.array(dtype=wp.vec3d),
+):
+    """Copy rows ``index`` of two per-body arrays (e.g. positions [m] and velocities [m/s] of the
+    kinematic bodies, or the platens' positions and forces [N]) into small arrays, so that host
+    checks and measurements read a few rows instead of every body's.
+
+    A kernel rather than ``wp.indexedarray(...).numpy()``: on CUDA that copy checks the runtime's last
+    error, and after the H100 refuses a conditional graph node (solver) that stale "invalid argument"
+    made it fail.
+    """
+    k = wp.tid()
+    b = index[k]
+    out_first[k] = first[b]
+    out_second[k] = second[b]
+
+
+__all__ = ["make_body_kernels", "gather_body_rows", "NO_BAD_BODY"]

@@ -99,7 +99,7 @@ def test_crack_event_buffer_grows_and_the_block_is_redone(device):
     for capacity in (4, 100_000):
         model, state = _bonded_block(device, speed=0.3)
         solver = Solver(model, damping=0.0, deterministic=True)
-        solver._crack_events = CrackEventBuffer(model.device, capacity)  # far too small: must grow
+        solver.forces.events = CrackEventBuffer(model.device, capacity)  # far too small: must grow
         solver.advance(state, 300)
         events = solver.crack_events()
         counts = solver.bond_counts(state)

@@ -130,7 +130,7 @@ def test_shear_history_survives_a_rebuild(device):
     solver.advance(state, 300)
     before = state.pair_shear.numpy()[: state.pair_count].copy()
     assert np.linalg.norm(before) > 0, "the test needs a contact with shear"
-    solver._rebuild(state)  # a rebuild at an arbitrary moment must not lose the history
+    solver.neighbours.rebuild(state)  # a rebuild at an arbitrary moment must not lose the history
     after = state.pair_shear.numpy()[: state.pair_count]
     np.testing.assert_array_equal(after, before)
 
@@ -307,7 +307,7 @@ def test_host_decided_rebuilds_happen_at_block_boundaries_instead_of_replaying_b
         solver = Solver(model, skin=1e-4, dt=1e-6, steps_per_block=25)
         solver.rebuild_in_graph = False
         if rule == "exact only":
-            solver._boundary_skin = lambda s=solver: 0.5 * s.skin
+            solver.neighbours.boundary_fraction = 0.5
         solver.advance(state, 500)
         assert solver.stats["blocks"] == 20 and solver.rebuild_count >= 8  # 2e-4 m of travel
         replays[rule] = solver.stats["replayed_blocks"]
@@ -323,10 +323,10 @@ def test_a_graph_refused_at_launch_falls_back_to_host_decided_rebuilds(device, m
     must start that way. The failure is simulated here by making the first conditional launch raise."""
     import warp as wp
 
-    from warpdem import solver as solver_module
     from warpdem.scenes import granular_column
+    from warpdem.solver import GraphSupport
 
-    monkeypatch.setattr(solver_module, "_CONDITIONAL_REBUILD_REFUSED", set())
+    support = GraphSupport()  # this test's own record of refusing devices
     real_launch = wp.capture_launch
     refused = []
 
@@ -340,7 +340,7 @@ def test_a_graph_refused_at_launch_falls_back_to_host_decided_rebuilds(device, m
     for simulate in (False, True):
         model = granular_column(200, clump_fraction=0.2, seed=5, spacing_factor=1.1).finalize(device)
         state = model.state()
-        active = Solver(model, skin=2e-6, deterministic=True, steps_per_block=25)
+        active = Solver(model, skin=2e-6, deterministic=True, steps_per_block=25, graph_support=support)
         active.rebuild_in_graph = False if not simulate else True
         if simulate:
             monkeypatch.setattr(wp, "capture_launch", launch_refusing_conditionals)
@@ -348,7 +348,8 @@ def test_a_graph_refused_at_launch_falls_back_to_host_decided_rebuilds(device, m
         results.append((state.body_q.numpy(), state.body_v.numpy()))
     monkeypatch.setattr(wp, "capture_launch", real_launch)
     assert refused == [True] and not active.rebuild_in_graph and "simulated" in active.graph_error
-    assert not Solver(model).rebuild_in_graph  # remembered for the device
+    assert not Solver(model, graph_support=support).rebuild_in_graph  # remembered for the device
+    assert Solver(model, graph_support=GraphSupport()).rebuild_in_graph  # by that registry only
     for a, b in zip(*results, strict=True):
         np.testing.assert_array_equal(a, b)
 

@@ -22,6 +22,8 @@ import warp as wp
 
 from warpdem.kernels.features import Features
 
+from .bond_list import BOND_STATE_ARRAYS
+
 
 class Phase(IntEnum):
     """What a particle is made of; decides its colour in outputs and, with bonds, the contact class."""
@@ -240,8 +242,6 @@ class State:
         """Names of this state's arrays (bond arrays included when the model has bonds)."""
         if self.model.bonds is None:
             return _STATE_ARRAYS
-        from warpdem.bonds import BOND_STATE_ARRAYS
-
         return _STATE_ARRAYS + BOND_STATE_ARRAYS
 
     def clone(self) -> State:

@@ -27,12 +27,13 @@ import math
 import numpy as np
 import warp as wp
 
+from warpdem.kernels.bodies import gather_body_rows
 from warpdem.kernels.bonds import BOND_BROKEN
 from warpdem.kernels.laws import BODY_KINEMATIC
 from warpdem.kernels.measure import free_body_force_magnitude, platen_bond_contacts, platen_pair_contacts
 
 from ..bond_params import ContactClass
-from ..bonds import add_bonds, bond_struct, find_bond_pairs
+from ..bonds import add_bonds, find_bond_pairs
 from ..model import Model, Phase, State
 from ..validation import ValidationError, require_range
 
@@ -397,7 +398,7 @@ class PlatenGauge:
             )
         key, z, end = self._rows
         self._row_count.zero_()
-        bound = solver._bind(state)
+        bound = solver.bindings(state)
         wp.launch(
             platen_pair_contacts,
             capacity,
@@ -405,11 +406,10 @@ class PlatenGauge:
             device=dev,
         )
         if self.model.bonds is not None:
-            bonds = bond_struct(self.model.bonds, state)
             wp.launch(
                 platen_bond_contacts,
                 self.model.bonds.count,
-                [bonds, bound.particles, self.platen_slot, self._row_count, key, z, end],
+                [bound.bonds, bound.particles, self.platen_slot, self._row_count, key, z, end],
                 device=dev,
             )
         rows = int(self._row_count.numpy()[0])
@@ -427,7 +427,7 @@ class PlatenGauge:
         contacts = self._contacts(solver, state)
         # The two platens' rows only (positions and force sums), not every body's.
         wp.launch(
-            solver.body_kernels.gather_body_rows,
+            gather_body_rows,
             2,
             [self._platen_index, state.body_q, state.body_force, self._platen_q, self._platen_force],
             device=self.model.device,

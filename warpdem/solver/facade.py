@@ -1,0 +1,245 @@
+"""Solver: neighbour search, contact forces and leap-frog integration, advanced in blocks of steps.
+
+The solver updates a :class:`~warpdem.model.State` in place. Steps run in *blocks* of
+``steps_per_block`` (default 100). On CUDA a block is one CUDA graph launch (captured once), with the
+neighbour rebuild inside it as a conditional node decided on the device; everything the host must
+do (grow buffers, check for blow-up, write output) happens between blocks, from one device read
+per block (the block report, kernels/report.py). The automatic timestep is
+re-estimated at the start of every block whose first step is a multiple of ``steps_per_block``, so a
+run that is stopped and resumed at a block boundary re-estimates at the same steps as one that was not.
+
+Per step: (rebuild, if the previous step left the skin) -> pair contacts (bonded pairs skipped) -> bonds
+-> [deterministic: gather per particle] -> wall contacts (near-wall particles only) -> [deterministic
+with clumps: gather per chunk of a body's pebbles, then per body of several chunks] -> integrate bodies
+(+ skin check; writes the step's force sums to the State and resets the accumulators to gravity for the
+next step, so no clear-forces launch per step: it runs once per block) -> pebble positions (clumps,
++ skin check) -> clock (+ walls). Crack events are drained to the host after every block.
+
+The Solver only composes its parts (docs/design.md): the :class:`~.neighbours.NeighbourList`, the
+:class:`~.forces.ForcePipeline`, the :class:`~.integrator.Integrator`, the
+:class:`~.timestep.TimestepEstimator`, the :class:`~.blocks.BlockRunner` and the
+:class:`~.health.HealthCheck`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+
+from ..model import Model, State
+from ..validation import require_range
+from .bindings import Absent, Binder, Bindings, BodySums
+from .blocks import DEFAULT_GRAPH_SUPPORT, BlockRunner, GraphSupport
+from .forces import ForcePipeline
+from .health import HealthCheck
+from .integrator import Integrator
+from .neighbours import NeighbourList
+from .options import SolverOptions
+from .timestep import TimestepEstimator
+
+
+class Solver:
+    """Advances a State of ``model``: ``Solver(model).advance(state, steps)``.
+
+    Args:
+        model: the scene.
+        options: a :class:`SolverOptions`; keyword arguments override its fields
+            (``Solver(model, dt=1e-7, damping=0.0)``).
+        graph_support: the registry of devices that refused the conditional rebuild (default: the
+            process's, :data:`~.blocks.DEFAULT_GRAPH_SUPPORT`).
+    """
+
+    def __init__(self, model: Model, options: SolverOptions | None = None,
+                 graph_support: GraphSupport | None = None, **overrides):  # fmt: skip
+        options = dataclasses.replace(options or SolverOptions(), **overrides)
+        self.model = model
+        self.options = options
+        self.device = model.device
+        self.features = features = dataclasses.replace(
+            model.features,
+            damping=options.damping > 0.0,
+            track_energy=options.track_energy,
+            deterministic=bool(options.deterministic),
+        )
+        absent = Absent(self.device)
+        sums = BodySums(model, features)
+        self._binder = Binder(model, features, sums)
+        self.neighbours = NeighbourList(model, features, self._binder, absent, options.skin)
+        self.forces = ForcePipeline(model, features, self.neighbours, absent)
+        energy = self.forces.energy
+        self.integrator = Integrator(model, features, options.damping, sums, self.neighbours, energy)
+        self.timestep = TimestepEstimator(
+            model, options.safety, options.dt_max, self._binder, self.forces, self.integrator
+        )
+        self.health = HealthCheck(model, features, options.ke_jump_factor, self.integrator)
+        self.blocks = BlockRunner(
+            model, self._binder, absent, self.neighbours, self.forces, self.integrator, self.timestep,
+            self.health, True if options.use_graph is None else bool(options.use_graph),
+            graph_support or DEFAULT_GRAPH_SUPPORT,
+        )  # fmt: skip
+        #: (step, intact, residual, broken) after every block; the failures of every single step
+        #: follow from crack_events()["step"].
+        self.bond_history: list[tuple[int, int, int, int]] = []
+
+    # -- running --------------------------------------------------------------------------------------
+    def prepare(self, state: State) -> None:
+        """Build the neighbour list (unless the state carries a valid one) and set the timestep."""
+        if self.features.bonds != (self.model.bonds is not None):
+            raise RuntimeError("the model's bonds changed after this Solver was made: make a new Solver")
+        if self.model.bonds is not None and not hasattr(state, "bond_status"):
+            state.add_bond_arrays()
+        nl = self.neighbours
+        nl.fit_pairs(state)
+        if not state.neighbour_list_valid:
+            capacity = state.pair_capacity
+            nl.build(state)
+            if state.pair_capacity != capacity:
+                self.blocks.forget_graphs()
+            state.neighbour_list_valid = True
+        else:
+            nl.ensure_columns(state)  # derived from the pair list a loaded state carries
+        self.forces.fit_pairs(state)
+        # Whether the next step must rebuild: normally raised by the last integration, recomputed here so
+        # that a state loaded from a checkpoint continues exactly as the uninterrupted run would.
+        nl.rebuild_flag.zero_()
+        nl.flag_boundary_rebuild(state)
+        self.blocks.rebuild_pending = None
+        if self.options.dt is not None:
+            state.dt.fill_(self.options.dt)
+        elif float(state.dt.numpy()[0]) <= 0.0:
+            self.timestep.estimate(state)
+
+    def advance(self, state: State, steps: int, callback: Callable[[State, int], None] | None = None) -> None:
+        """Advance ``state`` by ``steps`` steps in place.
+
+        Args:
+            callback: called as ``callback(state, steps_done)`` after every block (progress, output).
+
+        Raises:
+            SimulationError: the run went unstable; the message names the step and the body.
+        """
+        require_range("steps", steps, low=0)
+        self.prepare(state)
+        self.health.check_motion_resolution(state, float(state.dt.numpy()[0]), force=True)
+        step = state.step
+        done = 0
+        block = self.options.steps_per_block
+        while done < steps:
+            # Blocks end at multiples of steps_per_block so re-estimation happens at the same steps
+            # whatever the calls were (bit-identical resume).
+            n = min(steps - done, block - step % block)
+            estimate = self.options.dt is None and step % block == 0
+            report = self.blocks.run_block(state, n, estimate)
+            if self.features.bonds:
+                self.bond_history.append((report.step, *report.bond_counts))
+            self.health.check_block(state, n, report)
+            step += n
+            done += n
+            if callback is not None:
+                callback(state, done)
+
+    # -- what other parts of warpdem bind to ----------------------------------------------------------
+    def bindings(self, state: State) -> Bindings:
+        """The Warp structs (particles, bodies, pairs, walls, bonds) of ``state`` that this solver's
+        kernels take, for kernels launched on its state from outside (measurements)."""
+        return self._binder(state)
+
+    # -- diagnostics ----------------------------------------------------------------------------------
+    def energy_terms(self) -> dict:
+        """Energies [J] of the last step (needs ``track_energy=True``).
+
+        ``kinetic`` is 1/2 m v(n-1/2).v(n+1/2) summed over free bodies (translation and rotation),
+        ``contact`` the elastic energy of all contacts at x(n), ``gravity`` -m g.x(n); their sum is the
+        quantity leap-frog conserves for linear contacts without friction and damping.
+        """
+        if not self.options.track_energy:
+            raise RuntimeError("energy_terms() needs Solver(..., track_energy=True)")
+        e = self.forces.energy.numpy()
+        return {
+            "kinetic": float(e[0]),
+            "contact": float(e[1]),
+            "gravity": float(e[2]),
+            "total": float(e[0] + e[1] + e[2]),
+        }
+
+    def kinetic_energy(self, state: State) -> float:
+        """Kinetic energy [J] of the free bodies at the current half step: a fixed-order sum (the same on
+        every run, also on a GPU), not an atomic one."""
+        self.health.sum_kinetic_energy(state)
+        return float(self.health.kinetic.numpy()[0])
+
+    def contact_count(self, state: State) -> int:
+        """Particle-particle pairs that overlap now (wall contacts not included)."""
+        return self.forces.contact_count(state, self._binder(state))
+
+    def candidate_pairs(self, state: State) -> np.ndarray:
+        """The candidate pairs (k, 2) of particle indices (i < j), as listed now."""
+        count = state.pair_count
+        return np.stack([state.pair_i.numpy()[:count], state.pair_j.numpy()[:count]], axis=1)
+
+    def crack_events(self, clear: bool = False) -> dict:
+        """All bond failures so far, as numpy arrays by field (one row per failure): bond, step, time [s],
+        position [m], normal, mode (0 tension, 1 compression, 2 shear), contact_class (0 mortar, 1 ITZ,
+        2 wall), sigma_max, sigma_min, tau_max [Pa] and the strengths at failure tensile, compressive,
+        shear_strength [Pa] (see :mod:`warpdem.events`). ``clear`` empties the host list afterwards."""
+        return self.forces.events.events(clear)
+
+    def bond_counts(self, state: State) -> dict:
+        """Bonds by state now: {"intact": n, "residual": n, "broken": n}."""
+        return self.forces.bond_counts(self._binder(state))
+
+    @property
+    def rebuild_count(self) -> int:
+        """Neighbour-list rebuilds so far (including the first)."""
+        return self.neighbours.rebuild_count
+
+    @property
+    def skin(self) -> float:
+        """Verlet skin [m]."""
+        return self.neighbours.skin
+
+    @property
+    def total_mass(self) -> float:
+        """Mass [kg] of the free (not kinematic) bodies."""
+        return self.health.total_mass
+
+    @property
+    def body_kernels(self):
+        """The body kernel module of this feature set (kernels/bodies.py)."""
+        return self.integrator.kernels
+
+    @property
+    def split_body_count(self) -> int:
+        """Deterministic mode with clumps: bodies whose pebbles are gathered in more than one chunk."""
+        return self.forces.chunks.split_body_count if self.forces.chunks is not None else 0
+
+    @property
+    def stats(self) -> dict:
+        """Blocks advanced, blocks replayed with direct launches, graph captures (BlockRunner.stats)."""
+        return self.blocks.stats
+
+    @property
+    def use_graph(self) -> bool:
+        """Whether blocks run as captured graphs (off after a failed capture; may be switched)."""
+        return self.blocks.use_graph
+
+    @use_graph.setter
+    def use_graph(self, on: bool) -> None:
+        self.blocks.use_graph = on
+
+    @property
+    def rebuild_in_graph(self) -> bool:
+        """True: the neighbour rebuild is a conditional node of the block graph; False: the host
+        decides between blocks (set when the device refuses the conditional node; may be switched)."""
+        return self.blocks.rebuild_in_graph
+
+    @rebuild_in_graph.setter
+    def rebuild_in_graph(self, on: bool) -> None:
+        self.blocks.rebuild_in_graph = bool(on)
+
+    @property
+    def graph_error(self) -> str | None:
+        """Why graph capture or the conditional rebuild was switched off, if it was."""
+        return self.blocks.graph_error

@@ -1,0 +1,59 @@
+"""The automatic timestep (MODEL.md §6): dt = safety x min over free bodies of sqrt(m / K_t) and
+sqrt(I / K_r), from the stiffness of every contact and bond a body has now, on the device."""
+
+from __future__ import annotations
+
+import warp as wp
+
+from ..model import Model, State
+from .bindings import Binder
+from .forces import ForcePipeline
+from .integrator import Integrator
+from .options import DT_ROUND_BITS
+
+
+class TimestepEstimator:
+    """Writes the estimated step into ``state.dt`` (rounded to DT_ROUND_BITS significant bits).
+
+    Args:
+        safety: the safety factor f; dt_max: the largest step [s].
+        forces, integrator: the parts whose kernel modules hold the stiffness and timestep kernels.
+    """
+
+    def __init__(self, model: Model, safety: float, dt_max: float, binder: Binder, forces: ForcePipeline,
+                 integrator: Integrator):  # fmt: skip
+        self.model = model
+        self.safety = safety
+        self.dt_max = dt_max
+        self.binder = binder
+        self.forces = forces
+        self.integrator = integrator
+        self.device = dev = model.device
+        self.body_kt = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
+        self.body_kr = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
+        self.dt_min = wp.zeros(1, dtype=wp.float64, device=dev)
+
+    def estimate(self, state: State) -> None:
+        m = self.model
+        dev = self.device
+        kc = self.forces.contact_kernels
+        kb = self.integrator.kernels
+        features = self.forces.features
+        self.body_kt.zero_()
+        self.body_kr.zero_()
+        self.dt_min.fill_(1.0e30)
+        bound = self.binder(state)
+        sums = [self.body_kt, self.body_kr]
+        status, _ = self.forces.pair_bond_arrays(state)
+        pairs = [bound.pairs, bound.particles, bound.bodies, *sums, status]
+        wp.launch(kc.pair_stiffness, state.pair_capacity, pairs, device=dev)
+        if features.bonds:
+            bonds = [bound.bonds, bound.particles, bound.bodies, *sums]
+            wp.launch(self.forces.bond_kernels.bond_stiffness, m.bonds.count, bonds, device=dev)
+        if features.walls:
+            walls = [bound.walls, bound.particles, bound.bodies, *sums]
+            wp.launch(kc.wall_stiffness, m.particle_count, walls, device=dev)
+        bodies = [m.body_mass, m.body_inertia, m.body_flags, m.body_nominal_stiffness, *sums, self.dt_min]
+        wp.launch(kb.critical_timestep, m.body_count, bodies, device=dev)
+        rule = [self.dt_min, self.safety, self.dt_max, DT_ROUND_BITS, state.dt]
+        wp.launch(kb.apply_timestep, 1, rule, device=dev)
