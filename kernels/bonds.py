@@ -18,6 +18,7 @@ from types import SimpleNamespace
 import warp as wp
 
 from .arrays import BodyArrays, ParticleArrays
+from .enums import BondStatus, FailureMode
 from .features import Features
 from .geometry import apply_pair_action, apply_pair_action_spread, failed_bond_overlap, pair_geometry
 from .laws import (
@@ -29,13 +30,13 @@ from .laws import (
     series_stiffness,
 )
 
-BOND_INTACT = wp.constant(0)
-BOND_RESIDUAL = wp.constant(1)
-BOND_BROKEN = wp.constant(2)
+BOND_INTACT = wp.constant(int(BondStatus.INTACT))
+BOND_RESIDUAL = wp.constant(int(BondStatus.RESIDUAL))
+BOND_BROKEN = wp.constant(int(BondStatus.BROKEN))
 
-MODE_TENSION = wp.constant(0)
-MODE_COMPRESSION = wp.constant(1)
-MODE_SHEAR = wp.constant(2)
+MODE_TENSION = wp.constant(int(FailureMode.TENSION))
+MODE_COMPRESSION = wp.constant(int(FailureMode.COMPRESSION))
+MODE_SHEAR = wp.constant(int(FailureMode.SHEAR))
 
 INFINITE_RATIO = wp.constant(wp.float64(1.0e300))
 

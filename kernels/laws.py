@@ -6,6 +6,8 @@ of a coordinate near 0.1 m (MODEL.md §8).
 
 import warp as wp
 
+from .enums import BodyFlag, WallKind
+
 ZERO = wp.constant(wp.float64(0.0))
 HALF = wp.constant(wp.float64(0.5))
 ONE = wp.constant(wp.float64(1.0))
@@ -13,12 +15,12 @@ TWO = wp.constant(wp.float64(2.0))
 FOUR = wp.constant(wp.float64(4.0))
 
 # Body flags (Model.body_flags, bit field).
-BODY_KINEMATIC = wp.constant(1)  # moves at its prescribed velocity; forces on it are only recorded
-BODY_CLUMP = wp.constant(2)  # a rigid clump of several pebbles (anisotropic inertia, orientation tracked)
+BODY_KINEMATIC = wp.constant(int(BodyFlag.KINEMATIC))
+BODY_CLUMP = wp.constant(int(BodyFlag.CLUMP))
 
 # Wall kinds (Model.wall_kind).
-WALL_PLANE = wp.constant(0)
-WALL_CYLINDER = wp.constant(1)
+WALL_PLANE = wp.constant(int(WallKind.PLANE))
+WALL_CYLINDER = wp.constant(int(WallKind.CYLINDER))
 
 
 @wp.func

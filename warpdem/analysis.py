@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 
+from warpdem.kernels.enums import Phase
+
 from .bond_params import CompressionExperiment, empirical_compression_curve
 
 
@@ -154,3 +156,20 @@ def analyse(series: dict, test: str, experiment: CompressionExperiment | None = 
     if experiment is not None and test == "compression":
         out["experiment"] = compare_with_experiment(strain, stress, experiment)
     return out
+
+
+def displacement_component(results: dict, displacement: np.ndarray) -> tuple[np.ndarray, str]:
+    """Axial (tension) or radial (compression) displacement [m] per particle, and its label.
+
+    The radial displacement is taken after removing the specimen's mean lateral displacement: a
+    sideways drift of the whole specimen would otherwise show as expansion on one side and contraction
+    on the other."""
+    if results["options"]["test"] == "tension":
+        return displacement[:, 2], "axial displacement u_z (µm)"
+    x0 = results["x_start"]
+    spec = results["particle_phase"] != Phase.PLATEN
+    centre = 0.5 * (x0[spec].min(axis=0) + x0[spec].max(axis=0))
+    radial = x0[:, :2] - centre[:2]
+    norm = np.maximum(np.linalg.norm(radial, axis=1), 1e-12)
+    lateral = displacement[:, :2] - displacement[spec, :2].mean(axis=0)
+    return np.sum(lateral * radial, axis=1) / norm, "radial displacement u_r (µm)"

@@ -7,7 +7,6 @@ solver and bond installation (:mod:`warpdem.bonds`) can all use it without impor
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING
 
 import numpy as np
 import warp as wp
@@ -15,9 +14,6 @@ import warp as wp
 from warpdem.kernels.bonds import BondArrays
 
 from .bond_params import BondModel, ContactClass
-
-if TYPE_CHECKING:
-    from .model import State
 
 #: State arrays of bonds (all bond-sized), saved in checkpoints with the rest of the State.
 BOND_STATE_ARRAYS = (
@@ -78,8 +74,9 @@ class Bonds:
 
 
 
-def bond_struct(bonds: Bonds, state: State) -> BondArrays:
-    """The Warp struct the bond kernels take, bound to ``state``'s bond arrays."""
+def bond_struct(bonds: Bonds, state) -> BondArrays:
+    """The Warp struct the bond kernels take, bound to the bond arrays of ``state`` (a
+    :class:`~warpdem.model.State`)."""
     s = BondArrays()
     s.count = bonds.count
     for name in (

@@ -22,22 +22,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
 from typing import NamedTuple
 
 import numpy as np
 
+from warpdem.kernels.enums import ContactClass
+
 from .materials import AGGREGATE_BASALT, MORTAR_CA, MORTAR_CB, Material
 from .validation import ValidationError, require_finite, require_range
-
-
-class ContactClass(IntEnum):
-    """Class of a contact (MODEL.md §1): sets the stiffness and strength factors of its bond."""
-
-    MORTAR = 0  #: mortar-mortar (non-ITZ); the only class with a residual state after tension
-    ITZ = 1  #: aggregate-mortar or aggregate-aggregate (interfacial transition zone)
-    WALL = 2  #: platen (ball-wall) - specimen
-
 
 #: Allowed values of :attr:`BondModel.bond_radius`.
 BOND_RADIUS_RULES = ("geometric", "arithmetic", "min")

@@ -15,31 +15,14 @@ measured 2-3x slower in a prototype, so the order is the engine's, not the user'
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
 import warp as wp
 
+from warpdem.kernels.enums import Phase, WallKind  # noqa: F401 (re-exported: warpdem.model.Phase)
 from warpdem.kernels.features import Features
 
 from .bond_list import BOND_STATE_ARRAYS
-
-
-class Phase(IntEnum):
-    """What a particle is made of; decides its colour in outputs and, with bonds, the contact class."""
-
-    MORTAR = 0
-    FINE_AGGREGATE = 1
-    AGGREGATE = 2
-    PLATEN = 3
-    OTHER = 4
-
-
-class WallKind(IntEnum):
-    """Wall geometry: an infinite plane, or the inside of an infinite cylinder surface."""
-
-    PLANE = 0
-    CYLINDER = 1
 
 
 @dataclass

@@ -27,6 +27,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from ..analysis import displacement_component
 from ..model import Phase
 from .usd import PHASE_COLORS
 
@@ -141,8 +142,6 @@ def write_loading_stage(out_dir, results: dict, states: dict, max_vectors: int =
     stage.SetDefaultPrim(world.GetPrim())
     strain_attr = world.GetPrim().CreateAttribute("warpdem:strain", Sdf.ValueTypeNames.Double, custom=True)
     step_attr = world.GetPrim().CreateAttribute("warpdem:step", Sdf.ValueTypeNames.Int64, custom=True)
-
-    from ..loading.report import displacement_component
 
     test = results["options"]["test"]
     x0 = results["x_start"]

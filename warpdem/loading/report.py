@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis import analyse
+from ..analysis import analyse, displacement_component
 from ..bond_params import EXPERIMENT_CA
 from ..model import Phase
 from .run import read_frame, read_results
@@ -267,23 +267,6 @@ def plot_crack_maps(results: dict, states: dict, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
-
-
-def displacement_component(results: dict, displacement: np.ndarray) -> tuple[np.ndarray, str]:
-    """Axial (tension) or radial (compression) displacement [m] per particle, and its label.
-
-    The radial displacement is taken after removing the specimen's mean lateral displacement: a
-    sideways drift of the whole specimen would otherwise show as expansion on one side and contraction
-    on the other."""
-    if results["options"]["test"] == "tension":
-        return displacement[:, 2], "axial displacement u_z (µm)"
-    x0 = results["x_start"]
-    spec = results["particle_phase"] != Phase.PLATEN
-    centre = 0.5 * (x0[spec].min(axis=0) + x0[spec].max(axis=0))
-    radial = x0[:, :2] - centre[:2]
-    norm = np.maximum(np.linalg.norm(radial, axis=1), 1e-12)
-    lateral = displacement[:, :2] - displacement[spec, :2].mean(axis=0)
-    return np.sum(lateral * radial, axis=1) / norm, "radial displacement u_r (µm)"
 
 
 def plot_displacement_slices(out_dir: Path, results: dict, states: dict, path: Path) -> None:

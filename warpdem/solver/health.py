@@ -10,6 +10,7 @@ import numpy as np
 import warp as wp
 
 from warpdem.kernels.bodies import gather_body_rows
+from warpdem.kernels.enums import BodyFlag
 from warpdem.kernels.features import Features
 
 from ..model import Model, State
@@ -35,8 +36,9 @@ class HealthCheck:
         self.kinetic_per_body = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
         self._kinetic_previous = None
         self._smallest_body_radius = float(model.body_min_radius.numpy().min())
-        self.total_mass = float(model.body_mass.numpy()[(model.body_flags.numpy() & 1) == 0].sum())
-        self._kinematic_bodies = np.flatnonzero(model.body_flags.numpy() & 1)
+        kinematic = (model.body_flags.numpy() & BodyFlag.KINEMATIC) != 0
+        self.total_mass = float(model.body_mass.numpy()[~kinematic].sum())
+        self._kinematic_bodies = np.flatnonzero(kinematic)
         # Device indices of the kinematic bodies: the motion check gathers their poses on the device
         # instead of copying every body's to the host at each advance().
         if self._kinematic_bodies.size:
