@@ -13,12 +13,11 @@ frame by an exact splitting (:func:`warpdem.kernels.laws.free_rotor_step`).
 
 from __future__ import annotations
 
-import functools
 from types import SimpleNamespace
 
 import warp as wp
 
-from .features import Features
+from .features import Features, specialised
 from .geometry import SPREAD_WAYS
 from .laws import BODY_CLUMP, BODY_KINEMATIC, HALF, ZERO, free_rotor_step, local_damping
 
@@ -27,16 +26,16 @@ NO_BAD_BODY = 9223372036854775807
 STEP_SHIFT = wp.constant(wp.int64(4294967296))
 
 
-@functools.cache
-def make_body_kernels(features: Features) -> SimpleNamespace:
-    """Build the body kernels specialised on ``features`` (one Warp module per feature set)."""
+@specialised("bodies", "clumps", "moving_walls", "kinematic", "damping", "track_energy", "deterministic")
+def make_body_kernels(features: Features, module: str) -> SimpleNamespace:
+    """Build the body kernels specialised on ``features`` (``deterministic`` only through spread_sums;
+    the solver builds them with it off: integration does not depend on how forces were summed)."""
     clumps = features.clumps
     kinematic = features.kinematic
     damping = features.damping
     track_energy = features.track_energy
     moving_walls = features.moving_walls
     spread = features.spread_sums
-    module = f"warpdem_bodies_{features.key}"
 
     def clear_forces(
         body_mass: wp.array(dtype=wp.float64),

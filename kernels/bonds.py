@@ -12,14 +12,13 @@ current contact plane each step; the twisting moment is stored as its signed com
 
 from __future__ import annotations
 
-import functools
 from types import SimpleNamespace
 
 import warp as wp
 
 from .arrays import BodyArrays, ParticleArrays
 from .enums import BondStatus, FailureMode
-from .features import Features
+from .features import Features, specialised
 from .geometry import apply_pair_action, apply_pair_action_spread, failed_bond_overlap, pair_geometry
 from .laws import (
     ONE,
@@ -121,13 +120,12 @@ def failure_ratio(stress: wp.float64, strength: wp.float64) -> wp.float64:
     return ZERO
 
 
-@functools.cache
-def make_bond_kernels(features: Features) -> SimpleNamespace:
+@specialised("bonds", "clumps", "deterministic")
+def make_bond_kernels(features: Features, module: str) -> SimpleNamespace:
     """Build the bond kernels specialised on ``features``."""
     clumps = features.clumps
     deterministic = features.deterministic
     spread = features.spread_sums
-    module = f"warpdem_bonds_c{int(clumps)}x{int(deterministic)}"
 
     def update_bonds(
         bonds: BondArrays,

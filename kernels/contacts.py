@@ -22,7 +22,7 @@ import warp as wp
 
 from .arrays import BodyArrays, PairArrays, ParticleArrays, WallArrays
 from .bonds import BOND_BROKEN, BOND_INTACT
-from .features import Features
+from .features import Features, specialised
 from .geometry import (
     add_body_action_spread,
     apply_pair_action,
@@ -103,8 +103,8 @@ def elastic_energy(normal_force: wp.float64, overlap: wp.float64, shear: wp.vec3
     return energy
 
 
-@functools.cache
-def make_contact_kernels(features: Features) -> SimpleNamespace:
+@specialised("contacts", "clumps", "bonds", "walls", "track_energy", "deterministic")
+def make_contact_kernels(features: Features, module: str) -> SimpleNamespace:
     """Build the contact kernels specialised on ``features``."""
     clumps = features.clumps
     bonds_on = features.bonds
@@ -112,8 +112,6 @@ def make_contact_kernels(features: Features) -> SimpleNamespace:
     track_energy = features.track_energy
     deterministic = features.deterministic
     spread = features.spread_sums
-    flags = f"c{int(clumps)}b{int(bonds_on)}w{int(walls_on)}e{int(track_energy)}x{int(deterministic)}"
-    module = f"warpdem_contacts_{flags}"
 
     def pair_contact_forces(
         pairs: PairArrays,

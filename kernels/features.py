@@ -2,7 +2,21 @@
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass, fields
+
+#: One letter per flag, for module names.
+_LETTERS = {
+    "clumps": "c",
+    "bonds": "b",
+    "walls": "w",
+    "moving_walls": "m",
+    "kinematic": "k",
+    "damping": "d",
+    "track_energy": "e",
+    "deterministic": "x",
+}
 
 
 @dataclass(frozen=True)
@@ -41,14 +55,35 @@ class Features:
     @property
     def key(self) -> str:
         """A short, stable name for the Warp module of this feature set (e.g. ``"c1w0m0k1d1e0x0"``)."""
-        letters = {
-            "clumps": "c",
-            "bonds": "b",
-            "walls": "w",
-            "moving_walls": "m",
-            "kinematic": "k",
-            "damping": "d",
-            "track_energy": "e",
-            "deterministic": "x",
-        }
-        return "".join(f"{letters[f.name]}{int(getattr(self, f.name))}" for f in fields(self))
+        return "".join(f"{_LETTERS[f.name]}{int(getattr(self, f.name))}" for f in fields(self))
+
+
+def specialised(stage: str, *flags: str) -> Callable:
+    """Decorator of a kernel factory ``build(features, module)`` of one stage (bodies, contacts, ...):
+    ``make(features)`` builds the stage once per combination of the ``flags`` it uses, in a Warp module
+    named after them (``warpdem_<stage>_<letters>``, e.g. ``warpdem_grid_c1b0``), and returns the same
+    namespace for feature sets that differ only in flags the stage does not read. The other flags are
+    False in the features the factory sees, so it cannot read them by mistake. Fewer variants: less
+    compile time, and no module defined twice.
+    """
+    names = [f.name for f in fields(Features)]
+    unknown = set(flags) - set(names)
+    if unknown:
+        raise ValueError(f"specialised({stage!r}): unknown feature flags {sorted(unknown)}; allowed: {names}")
+    used = [name for name in names if name in flags]  # in field order: stable module names
+
+    def decorate(build: Callable) -> Callable:
+        @functools.cache
+        def cached(values: tuple):
+            chosen = dict(zip(used, values, strict=True))
+            features = Features(**({name: False for name in names} | chosen))
+            letters = "".join(f"{_LETTERS[name]}{int(value)}" for name, value in chosen.items())
+            return build(features, f"warpdem_{stage}_{letters}")
+
+        @functools.wraps(build)
+        def make(features: Features):
+            return cached(tuple(bool(getattr(features, name)) for name in used))
+
+        return make
+
+    return decorate

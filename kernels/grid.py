@@ -14,21 +14,19 @@ would catch it.)
 
 from __future__ import annotations
 
-import functools
 from types import SimpleNamespace
 
 import warp as wp
 
 from .arrays import PairArrays, ParticleArrays
-from .features import Features
+from .features import Features, specialised
 
 
-@functools.cache
-def make_grid_kernels(features: Features) -> SimpleNamespace:
+@specialised("grid", "clumps", "bonds")
+def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
     """Build the neighbour-search kernels specialised on ``features``."""
     clumps = features.clumps
     bonds_on = features.bonds
-    module = f"warpdem_grid_c{int(clumps)}b{int(bonds_on)}"
 
     def skin_exceeded(
         particle_x: wp.array(dtype=wp.vec3d),

@@ -268,13 +268,17 @@ class BlockRunner:
         capture fails altogether, warn, switch graphs off and return None.
 
         Only this solver's kernel modules are loaded before capture (loading modules is not allowed
-        while capturing, and ``force_module_load`` would compile every module in the process).
+        while capturing, and ``force_module_load`` would compile every module in the process). They are
+        loaded for the block size the launches use: Warp launches CPU kernels with block_dim 1, and a load
+        with the module's default (256) is another build (measured: every module compiled twice on the
+        CPU, once for nothing).
         """
         kernel_sets = (self.integrator.kernels, self.forces.contact_kernels, self.neighbours.grid_kernels,
                        self.forces.bond_kernels)  # fmt: skip
+        block_dim = 1 if self.device.is_cpu else None
         for kernels in kernel_sets:
             if kernels is not None:
-                next(iter(vars(kernels).values())).module.load(self.device)
+                next(iter(vars(kernels).values())).module.load(self.device, block_dim=block_dim)
         while True:
             try:
                 with wp.ScopedCapture(self.device, force_module_load=False) as capture:
