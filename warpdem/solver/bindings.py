@@ -27,16 +27,15 @@ SPREAD_MIN_PARTICLES = 16
 
 
 class Absent:
-    """The arrays that kernel arguments of absent features are bound to: the kernels compile the reads
-    out (``wp.static`` on the feature flags), so these are never read; one place makes them, so every
-    part binds the same few stand-ins instead of allocating its own."""
+    """The empty arrays that kernel arguments of absent features are bound to (bond rows and status
+    without bonds, the per-pair, per-bond and per-particle results that only the deterministic mode
+    keeps): the kernels compile those reads and writes out (``wp.static`` on the feature flags), so an
+    empty array is enough, and one place makes them for every part."""
 
     def __init__(self, device):
-        #: int32 (bond rows and columns, bond status; two entries, as a row is [p, p + 1]).
-        self.int32 = wp.zeros(2, dtype=wp.int32, device=device)
-        self.float64 = wp.zeros(1, dtype=wp.float64, device=device)
-        #: vec3d: the per-pair, per-bond or per-particle results that only the deterministic mode keeps.
-        self.vec3 = wp.zeros(1, dtype=wp.vec3d, device=device)
+        self.int32 = wp.empty(0, dtype=wp.int32, device=device)
+        self.float64 = wp.empty(0, dtype=wp.float64, device=device)
+        self.vec3 = wp.empty(0, dtype=wp.vec3d, device=device)
 
 
 def _struct(cls, **fields):

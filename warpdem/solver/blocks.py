@@ -22,7 +22,7 @@ from warpdem.kernels import report as block_report
 from warpdem.kernels.bodies import NO_BAD_BODY
 
 from ..model import Model, State
-from .bindings import Absent, Binder
+from .bindings import Binder
 from .forces import ForcePipeline
 from .health import HealthCheck
 from .integrator import Integrator
@@ -58,13 +58,12 @@ class BlockRunner:
         graph_support: the registry of devices that refused the conditional rebuild.
     """
 
-    def __init__(self, model: Model, binder: Binder, absent: Absent, neighbours: NeighbourList,
+    def __init__(self, model: Model, binder: Binder, neighbours: NeighbourList,
                  forces: ForcePipeline, integrator: Integrator, timestep: TimestepEstimator,
                  health: HealthCheck, use_graph: bool, graph_support: GraphSupport):  # fmt: skip
         self.model = model
         self.features = forces.features
         self.binder = binder
-        self.absent = absent
         self.neighbours = neighbours
         self.forces = forces
         self.integrator = integrator
@@ -186,11 +185,11 @@ class BlockRunner:
         what the steps left, then the boundary rebuild check, the bond counts and the kinetic-energy sum
         run, stage 1 records them, and the report comes back."""
         nl = self.neighbours
-        events = self.forces.events.struct if self.features.bonds else None
+        events = self.forces.events.struct  # without bonds: a one-entry buffer that stays empty
         args = [
             nl.overflow_flag,
-            events.count if events is not None else self.absent.int32,
-            events.overflow if events is not None else self.absent.int32,
+            events.count,
+            events.overflow,
             self.integrator.first_bad,
             state.clock_step,
             nl.rebuild_flag,

@@ -75,7 +75,7 @@ class Solver:
         )
         self.health = HealthCheck(model, features, options.ke_jump_factor, self.integrator)
         self.blocks = BlockRunner(
-            model, self._binder, absent, self.neighbours, self.forces, self.integrator, self.timestep,
+            model, self._binder, self.neighbours, self.forces, self.integrator, self.timestep,
             self.health, True if options.use_graph is None else bool(options.use_graph),
             graph_support or DEFAULT_GRAPH_SUPPORT,
         )  # fmt: skip
