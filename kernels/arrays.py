@@ -1,5 +1,5 @@
-"""Warp structs that bundle the arrays a contact kernel reads, so kernels take a few named groups
-instead of twenty loose arrays (the solver binds them once per State, see ``Solver._bind``).
+"""Warp structs that bundle the arrays a kernel reads, so kernels take a few named groups instead of
+twenty loose arrays (the solver binds them once per State: warpdem/solver/bindings.py).
 
 All lengths in m, velocities in m/s and rad/s, forces in N, stiffnesses in N/m.
 """
@@ -62,3 +62,63 @@ class WallArrays:
     friction: wp.array(dtype=wp.float64)
     shear: wp.array(dtype=wp.vec3d)  # [particle * count + wall], force on the wall [N]
     near: wp.array(dtype=wp.int32)  # per particle: 1 if within the skin of a wall at the last rebuild
+
+
+@wp.struct
+class BodyStatics:
+    """Per-body constants of the Model, as the body kernels (integration, timestep, energy) read them."""
+
+    mass: wp.array(dtype=wp.float64)  # [kg]
+    inv_mass: wp.array(dtype=wp.float64)  # [1/kg]; 0 for kinematic bodies
+    inertia: wp.array(dtype=wp.vec3d)  # principal moments [kg m^2]
+    inv_inertia: wp.array(dtype=wp.vec3d)  # [1/(kg m^2)]
+    flags: wp.array(dtype=wp.int32)  # BodyFlag bits (kernels/enums.py)
+    min_radius: wp.array(dtype=wp.float64)  # smallest pebble radius [m] (runaway check)
+    nominal_stiffness: wp.array(dtype=wp.float64)  # one contact with a like particle [N/m] (timestep)
+
+
+@wp.struct
+class BodyMotion:
+    """Per-body motion of the State: pose and the half-step velocities."""
+
+    q: wp.array(dtype=wp.vec3d)  # centre of mass [m]
+    rot: wp.array(dtype=wp.quatd)  # principal frame -> world (clumps)
+    v: wp.array(dtype=wp.vec3d)  # [m/s]
+    w: wp.array(dtype=wp.vec3d)  # [rad/s], world frame
+    momentum: wp.array(dtype=wp.vec3d)  # world angular momentum of clumps [kg m^2/s]
+
+
+@wp.struct
+class ForceSums:
+    """What integration reads and resets: the force kernels' accumulators [N, N m] (as in BodyArrays),
+    and the State's record of the step's totals (``body_force`` / ``body_torque``)."""
+
+    force: wp.array(dtype=wp.vec3d)
+    torque: wp.array(dtype=wp.vec3d)
+    spread_slot: wp.array(dtype=wp.int32)
+    spread_force: wp.array(dtype=wp.vec3d)
+    spread_torque: wp.array(dtype=wp.vec3d)
+    body_force: wp.array(dtype=wp.vec3d)
+    body_torque: wp.array(dtype=wp.vec3d)
+
+
+@wp.struct
+class Clock:
+    """The step, the simulated time and the prescribed walls, which advance with them."""
+
+    dt: wp.array(dtype=wp.float64)  # [1]: the current step [s]
+    time: wp.array(dtype=wp.float64)  # [1]: [s]
+    step: wp.array(dtype=wp.int64)  # [1]
+    wall_velocity: wp.array(dtype=wp.vec3d)  # [m/s] (Model)
+    wall_point: wp.array(dtype=wp.vec3d)  # [m]
+    wall_point_at_build: wp.array(dtype=wp.vec3d)  # at the last neighbour rebuild [m]
+
+
+@wp.struct
+class SkinCheck:
+    """The neighbour list's rebuild trigger: a particle farther than ``half_skin`` from where it was at the
+    last rebuild raises ``rebuild[0]``."""
+
+    x_at_build: wp.array(dtype=wp.vec3d)  # particle centres at the last rebuild [m]
+    half_skin: wp.float64  # [m]
+    rebuild: wp.array(dtype=wp.int32)  # [1]

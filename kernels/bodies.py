@@ -17,6 +17,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from .arrays import BodyMotion, BodyStatics, Clock, ForceSums, SkinCheck
 from .features import Features, specialised
 from .geometry import SPREAD_WAYS
 from .laws import BODY_CLUMP, BODY_KINEMATIC, HALF, ZERO, free_rotor_step, local_damping
@@ -38,58 +39,35 @@ def make_body_kernels(features: Features, module: str) -> SimpleNamespace:
     spread = features.spread_sums
 
     def clear_forces(
-        body_mass: wp.array(dtype=wp.float64),
-        body_flags: wp.array(dtype=wp.int32),
+        statics: BodyStatics,
         gravity: wp.vec3d,
-        force_sum: wp.array(dtype=wp.vec3d),
-        torque_sum: wp.array(dtype=wp.vec3d),
-        spread_slot: wp.array(dtype=wp.int32),
-        spread_force: wp.array(dtype=wp.vec3d),
-        spread_torque: wp.array(dtype=wp.vec3d),
+        sums: ForceSums,
     ):
         """Set the force accumulators to their start-of-step value: gravity (none on kinematic bodies:
         they only record), zero torque, a crowded body's partial sums zero (Features.spread_sums).
         Launched once before each block: within a block, integrate_bodies resets them for the next step."""
         b = wp.tid()
-        f = body_mass[b] * gravity
+        f = statics.mass[b] * gravity
         if wp.static(kinematic):
-            if body_flags[b] & BODY_KINEMATIC:
+            if statics.flags[b] & BODY_KINEMATIC:
                 f = wp.vec3d(ZERO, ZERO, ZERO)
-        force_sum[b] = f
-        torque_sum[b] = wp.vec3d(ZERO, ZERO, ZERO)
+        sums.force[b] = f
+        sums.torque[b] = wp.vec3d(ZERO, ZERO, ZERO)
         if wp.static(spread):
-            slot = spread_slot[b]
+            slot = sums.spread_slot[b]
             if slot >= 0:
                 for k in range(SPREAD_WAYS):
-                    spread_force[slot * SPREAD_WAYS + k] = wp.vec3d(ZERO, ZERO, ZERO)
-                    spread_torque[slot * SPREAD_WAYS + k] = wp.vec3d(ZERO, ZERO, ZERO)
+                    sums.spread_force[slot * SPREAD_WAYS + k] = wp.vec3d(ZERO, ZERO, ZERO)
+                    sums.spread_torque[slot * SPREAD_WAYS + k] = wp.vec3d(ZERO, ZERO, ZERO)
 
     def integrate_bodies(
-        body_mass: wp.array(dtype=wp.float64),
-        body_inv_mass: wp.array(dtype=wp.float64),
-        body_inertia: wp.array(dtype=wp.vec3d),
-        body_inv_inertia: wp.array(dtype=wp.vec3d),
-        body_flags: wp.array(dtype=wp.int32),
-        body_min_radius: wp.array(dtype=wp.float64),
-        force_sum: wp.array(dtype=wp.vec3d),
-        torque_sum: wp.array(dtype=wp.vec3d),
-        spread_slot: wp.array(dtype=wp.int32),
-        spread_force: wp.array(dtype=wp.vec3d),
-        spread_torque: wp.array(dtype=wp.vec3d),
-        body_force: wp.array(dtype=wp.vec3d),
-        body_torque: wp.array(dtype=wp.vec3d),
+        statics: BodyStatics,
+        sums: ForceSums,
+        motion: BodyMotion,
+        clock: Clock,
+        skin: SkinCheck,
         gravity: wp.vec3d,
         damping_gamma: wp.float64,
-        dt_array: wp.array(dtype=wp.float64),
-        clock_step: wp.array(dtype=wp.int64),
-        body_q: wp.array(dtype=wp.vec3d),
-        body_rot: wp.array(dtype=wp.quatd),
-        body_v: wp.array(dtype=wp.vec3d),
-        body_w: wp.array(dtype=wp.vec3d),
-        body_momentum: wp.array(dtype=wp.vec3d),
-        particle_x_at_build: wp.array(dtype=wp.vec3d),
-        half_skin: wp.float64,
-        rebuild: wp.array(dtype=wp.int32),
         first_bad: wp.array(dtype=wp.int64),
         energy: wp.array(dtype=wp.float64),
     ):
@@ -104,148 +82,125 @@ def make_body_kernels(features: Features, module: str) -> SimpleNamespace:
         rebuild when the body has left its skin (with clumps, :func:`update_particle_positions` does).
         """
         b = wp.tid()
-        dt = dt_array[0]
-        flags = body_flags[b]
-        v_old = body_v[b]
-        w_old = body_w[b]
+        dt = clock.dt[0]
+        flags = statics.flags[b]
+        v_old = motion.v[b]
+        w_old = motion.w[b]
         v_new = v_old
         w_new = w_old
         is_free = True
         if wp.static(kinematic):
             if flags & BODY_KINEMATIC:
                 is_free = False
-        force = force_sum[b]
-        torque = torque_sum[b]
+        force = sums.force[b]
+        torque = sums.torque[b]
         if wp.static(spread):
             # A crowded body's partial sums fold into its sums (a kinematic body's reaction included).
-            slot = spread_slot[b]
+            slot = sums.spread_slot[b]
             if slot >= 0:
                 for k in range(SPREAD_WAYS):
-                    force = force + spread_force[slot * SPREAD_WAYS + k]
-                    torque = torque + spread_torque[slot * SPREAD_WAYS + k]
-                    spread_force[slot * SPREAD_WAYS + k] = wp.vec3d(ZERO, ZERO, ZERO)
-                    spread_torque[slot * SPREAD_WAYS + k] = wp.vec3d(ZERO, ZERO, ZERO)
-        body_force[b] = force
-        body_torque[b] = torque
+                    force = force + sums.spread_force[slot * SPREAD_WAYS + k]
+                    torque = torque + sums.spread_torque[slot * SPREAD_WAYS + k]
+                    sums.spread_force[slot * SPREAD_WAYS + k] = wp.vec3d(ZERO, ZERO, ZERO)
+                    sums.spread_torque[slot * SPREAD_WAYS + k] = wp.vec3d(ZERO, ZERO, ZERO)
+        sums.body_force[b] = force
+        sums.body_torque[b] = torque
         # The next step starts from gravity, as clear_forces sets it.
-        start_force = body_mass[b] * gravity
+        start_force = statics.mass[b] * gravity
         if not is_free:
             start_force = wp.vec3d(ZERO, ZERO, ZERO)
-        force_sum[b] = start_force
-        torque_sum[b] = wp.vec3d(ZERO, ZERO, ZERO)
+        sums.force[b] = start_force
+        sums.torque[b] = wp.vec3d(ZERO, ZERO, ZERO)
         if is_free:
             if wp.static(damping):
                 force = force + local_damping(force, v_old, damping_gamma)
                 torque = torque + local_damping(torque, w_old, damping_gamma)
-            v_new = v_old + force * (body_inv_mass[b] * dt)
+            v_new = v_old + force * (statics.inv_mass[b] * dt)
             is_clump = False
             if wp.static(clumps):
                 if flags & BODY_CLUMP:
                     is_clump = True
             if is_clump:
                 if wp.static(clumps):
-                    momentum = body_momentum[b] + torque * dt
-                    rot, w_new = free_rotor_step(body_rot[b], momentum, body_inv_inertia[b], dt)
-                    body_momentum[b] = momentum
-                    body_rot[b] = rot
+                    momentum = motion.momentum[b] + torque * dt
+                    rot, w_new = free_rotor_step(motion.rot[b], momentum, statics.inv_inertia[b], dt)
+                    motion.momentum[b] = momentum
+                    motion.rot[b] = rot
             else:
                 # A sphere's inertia is isotropic: omega changes by T / I, orientation is not tracked.
-                w_new = w_old + torque * (body_inv_inertia[b][0] * dt)
-            body_v[b] = v_new
-            body_w[b] = w_new
+                w_new = w_old + torque * (statics.inv_inertia[b][0] * dt)
+            motion.v[b] = v_new
+            motion.w[b] = w_new
         elif wp.static(clumps):
             # Prescribed spin of a kinematic clump: rotate at its angular velocity.
             if flags & BODY_CLUMP:
                 angle = wp.length(w_old) * dt
                 if angle > ZERO:
                     spin = wp.quat_from_axis_angle(w_old / wp.length(w_old), angle)
-                    body_rot[b] = wp.normalize(spin * body_rot[b])
-        x_old = body_q[b]
+                    motion.rot[b] = wp.normalize(spin * motion.rot[b])
+        x_old = motion.q[b]
         x_new = x_old + v_new * dt
-        body_q[b] = x_new
+        motion.q[b] = x_new
         if wp.static(not clumps):
-            if wp.length(x_new - particle_x_at_build[b]) > half_skin:
-                rebuild[0] = 1
+            if wp.length(x_new - skin.x_at_build[b]) > skin.half_skin:
+                skin.rebuild[0] = 1
         if wp.static(track_energy):
             # 1/2 m v(n-1/2).v(n+1/2) pairs with the potential at x(n) into the quantity that leap-frog
             # conserves exactly for linear springs (see docs/verification.md, energy-drift).
             if is_free:
-                inertia = body_inertia[b]
-                kinetic = HALF * body_mass[b] * wp.dot(v_old, v_new)
+                inertia = statics.inertia[b]
+                kinetic = HALF * statics.mass[b] * wp.dot(v_old, v_new)
                 if wp.static(clumps):
                     if flags & BODY_CLUMP:
-                        kinetic = kinetic + HALF * wp.dot(body_momentum[b], HALF * (w_old + w_new))
+                        kinetic = kinetic + HALF * wp.dot(motion.momentum[b], HALF * (w_old + w_new))
                     else:
                         kinetic = kinetic + HALF * inertia[0] * wp.dot(w_old, w_new)
                 else:
                     kinetic = kinetic + HALF * inertia[0] * wp.dot(w_old, w_new)
                 wp.atomic_add(energy, 0, kinetic)
-                wp.atomic_add(energy, 2, -body_mass[b] * wp.dot(gravity, x_old))
+                wp.atomic_add(energy, 2, -statics.mass[b] * wp.dot(gravity, x_old))
         # Blow-up guard (MODEL.md §6): a body must stay finite and move less than half its radius a step.
         speed = wp.length(v_new)
         bad = not (wp.isfinite(x_new) and wp.isfinite(v_new) and wp.isfinite(w_new))
-        if is_free and speed * dt > HALF * body_min_radius[b]:
+        if is_free and speed * dt > HALF * statics.min_radius[b]:
             bad = True
         if bad:
-            wp.atomic_min(first_bad, 0, clock_step[0] * STEP_SHIFT + wp.int64(b))
+            wp.atomic_min(first_bad, 0, clock.step[0] * STEP_SHIFT + wp.int64(b))
 
     @wp.func
     def clock_thread(
         t: int,
-        dt_array: wp.array(dtype=wp.float64),
-        wall_velocity: wp.array(dtype=wp.vec3d),
-        clock_time: wp.array(dtype=wp.float64),
-        clock_step: wp.array(dtype=wp.int64),
-        wall_point: wp.array(dtype=wp.vec3d),
-        wall_point_at_build: wp.array(dtype=wp.vec3d),
-        half_skin: wp.float64,
-        rebuild: wp.array(dtype=wp.int32),
+        clock: Clock,
+        skin: SkinCheck,
     ):
         """Thread t's share of the end of a step: thread 0 advances time and step count, thread w moves
         prescribed wall w; a wall that has moved half the skin since the last rebuild asks for the next
         one (near-wall lists)."""
-        dt = dt_array[0]
+        dt = clock.dt[0]
         if t == 0:
-            clock_time[0] = clock_time[0] + dt
-            clock_step[0] = clock_step[0] + wp.int64(1)
+            clock.time[0] = clock.time[0] + dt
+            clock.step[0] = clock.step[0] + wp.int64(1)
         if wp.static(moving_walls):
-            if t < wall_point.shape[0]:
-                point = wall_point[t] + wall_velocity[t] * dt
-                wall_point[t] = point
-                if wp.length(point - wall_point_at_build[t]) > half_skin:
-                    rebuild[0] = 1
+            if t < clock.wall_point.shape[0]:
+                point = clock.wall_point[t] + clock.wall_velocity[t] * dt
+                clock.wall_point[t] = point
+                if wp.length(point - clock.wall_point_at_build[t]) > skin.half_skin:
+                    skin.rebuild[0] = 1
 
     def advance_clock(
-        dt_array: wp.array(dtype=wp.float64),
-        wall_velocity: wp.array(dtype=wp.vec3d),
-        clock_time: wp.array(dtype=wp.float64),
-        clock_step: wp.array(dtype=wp.int64),
-        wall_point: wp.array(dtype=wp.vec3d),
-        wall_point_at_build: wp.array(dtype=wp.vec3d),
-        half_skin: wp.float64,
-        rebuild: wp.array(dtype=wp.int32),
+        clock: Clock,
+        skin: SkinCheck,
     ):
         """End of step in scenes without clumps (one thread per wall, at least one): :func:`clock_thread`."""
-        clock_thread(
-            wp.tid(), dt_array, wall_velocity, clock_time, clock_step, wall_point, wall_point_at_build,
-            half_skin, rebuild,
-        )  # fmt: skip
+        clock_thread(wp.tid(), clock, skin)
 
     def update_particle_positions(
         particle_body: wp.array(dtype=wp.int32),
         particle_offset: wp.array(dtype=wp.vec3d),
-        body_q: wp.array(dtype=wp.vec3d),
-        body_rot: wp.array(dtype=wp.quatd),
-        particle_x_at_build: wp.array(dtype=wp.vec3d),
-        half_skin: wp.float64,
         particle_x: wp.array(dtype=wp.vec3d),
-        rebuild: wp.array(dtype=wp.int32),
-        dt_array: wp.array(dtype=wp.float64),
-        wall_velocity: wp.array(dtype=wp.vec3d),
-        clock_time: wp.array(dtype=wp.float64),
-        clock_step: wp.array(dtype=wp.int64),
-        wall_point: wp.array(dtype=wp.vec3d),
-        wall_point_at_build: wp.array(dtype=wp.vec3d),
+        motion: BodyMotion,
+        skin: SkinCheck,
+        clock: Clock,
     ):
         """World position of each pebble from its body's pose (clump scenes only); asks for the next
         step's neighbour rebuild when a pebble has left its skin (see grid.skin_exceeded). Also the end
@@ -254,20 +209,14 @@ def make_body_kernels(features: Features, module: str) -> SimpleNamespace:
         t = wp.tid()
         if t < particle_x.shape[0]:
             b = particle_body[t]
-            x = body_q[b] + wp.quat_rotate(body_rot[b], particle_offset[t])
+            x = motion.q[b] + wp.quat_rotate(motion.rot[b], particle_offset[t])
             particle_x[t] = x
-            if wp.length(x - particle_x_at_build[t]) > half_skin:
-                rebuild[0] = 1
-        clock_thread(
-            t, dt_array, wall_velocity, clock_time, clock_step, wall_point, wall_point_at_build, half_skin,
-            rebuild,
-        )  # fmt: skip
+            if wp.length(x - skin.x_at_build[t]) > skin.half_skin:
+                skin.rebuild[0] = 1
+        clock_thread(t, clock, skin)
 
     def critical_timestep(
-        body_mass: wp.array(dtype=wp.float64),
-        body_inertia: wp.array(dtype=wp.vec3d),
-        body_flags: wp.array(dtype=wp.int32),
-        body_nominal_stiffness: wp.array(dtype=wp.float64),
+        statics: BodyStatics,
         body_translational_stiffness: wp.array(dtype=wp.float64),
         body_rotational_stiffness: wp.array(dtype=wp.float64),
         dt_min: wp.array(dtype=wp.float64),
@@ -283,19 +232,19 @@ def make_body_kernels(features: Features, module: str) -> SimpleNamespace:
         """
         b = wp.tid()
         if wp.static(kinematic):
-            if body_flags[b] & BODY_KINEMATIC:
+            if statics.flags[b] & BODY_KINEMATIC:
                 return
-        nominal = body_nominal_stiffness[b]
+        nominal = statics.nominal_stiffness[b]
         k_t = wp.max(body_translational_stiffness[b], nominal)
-        dt_b = wp.sqrt(body_mass[b] / k_t)
+        dt_b = wp.sqrt(statics.mass[b] / k_t)
         k_r = body_rotational_stiffness[b]
         if wp.static(clumps):
-            if body_flags[b] & BODY_CLUMP:
-                moments = body_inertia[b]
-                reach_squared = wp.float64(1.5) * (moments[0] + moments[1] + moments[2]) / body_mass[b]
+            if statics.flags[b] & BODY_CLUMP:
+                moments = statics.inertia[b]
+                reach_squared = wp.float64(1.5) * (moments[0] + moments[1] + moments[2]) / statics.mass[b]
                 k_r = wp.max(k_r, nominal * reach_squared)
         if k_r > ZERO:
-            inertia = body_inertia[b]
+            inertia = statics.inertia[b]
             i_min = wp.min(inertia[0], wp.min(inertia[1], inertia[2]))
             dt_b = wp.min(dt_b, wp.sqrt(i_min / k_r))
         wp.atomic_min(dt_min, 0, dt_b)
@@ -322,30 +271,26 @@ def make_body_kernels(features: Features, module: str) -> SimpleNamespace:
         dt_array[0] = dt
 
     def kinetic_energy(
-        body_mass: wp.array(dtype=wp.float64),
-        body_inertia: wp.array(dtype=wp.vec3d),
-        body_flags: wp.array(dtype=wp.int32),
-        body_v: wp.array(dtype=wp.vec3d),
-        body_w: wp.array(dtype=wp.vec3d),
-        body_momentum: wp.array(dtype=wp.vec3d),
+        statics: BodyStatics,
+        motion: BodyMotion,
         out: wp.array(dtype=wp.float64),
     ):
         """Each body's kinetic energy [J] at the current half step (0 for kinematic bodies). The total is a
         fixed-order sum of this array (Solver.kinetic_energy), not an atomic one, so it is the same from run
         to run on a GPU too (deterministic mode, resume)."""
         b = wp.tid()
-        flags = body_flags[b]
+        flags = statics.flags[b]
         if wp.static(kinematic):
             if flags & BODY_KINEMATIC:
                 out[b] = ZERO
                 return
-        v = body_v[b]
-        w = body_w[b]
-        e = HALF * body_mass[b] * wp.dot(v, v)
-        rotational = HALF * body_inertia[b][0] * wp.dot(w, w)
+        v = motion.v[b]
+        w = motion.w[b]
+        e = HALF * statics.mass[b] * wp.dot(v, v)
+        rotational = HALF * statics.inertia[b][0] * wp.dot(w, w)
         if wp.static(clumps):
             if flags & BODY_CLUMP:
-                rotational = HALF * wp.dot(body_momentum[b], w)
+                rotational = HALF * wp.dot(motion.momentum[b], w)
         out[b] = e + rotational
 
     kernels = {}

@@ -12,7 +12,16 @@ import dataclasses
 import numpy as np
 import warp as wp
 
-from warpdem.kernels.arrays import BodyArrays, PairArrays, ParticleArrays, WallArrays
+from warpdem.kernels.arrays import (
+    BodyArrays,
+    BodyMotion,
+    BodyStatics,
+    Clock,
+    ForceSums,
+    PairArrays,
+    ParticleArrays,
+    WallArrays,
+)
 from warpdem.kernels.bonds import BondArrays
 from warpdem.kernels.features import Features
 from warpdem.kernels.geometry import SPREAD_WAYS
@@ -71,9 +80,10 @@ class BodySums:
 
 @dataclasses.dataclass(frozen=True)
 class Bindings:
-    """The Warp structs of one State: ``particles``, ``bodies`` (with the force accumulators), ``pairs``,
-    ``walls`` and ``bonds`` (None without bonds). ``key`` changes whenever one of the bound arrays was
-    reallocated (a new state, grown pair buffers, a load), so a captured graph keyed on it always
+    """The Warp structs of one State: for the contact kernels ``particles``, ``bodies`` (with the force
+    accumulators), ``pairs``, ``walls`` and ``bonds`` (None without bonds); for the body kernels
+    ``statics``, ``motion``, ``sums`` and ``clock``. ``key`` changes whenever one of the bound arrays
+    was reallocated (a new state, grown pair buffers, a load), so a captured graph keyed on it always
     points at the same memory as the structs."""
 
     particles: ParticleArrays
@@ -81,6 +91,10 @@ class Bindings:
     pairs: PairArrays
     walls: WallArrays
     bonds: BondArrays | None
+    statics: BodyStatics
+    motion: BodyMotion
+    sums: ForceSums
+    clock: Clock
     key: tuple
 
 
@@ -92,16 +106,16 @@ class Binder:
         self.features = features
         self.sums = sums
         self._bound: Bindings | None = None
+        m = model
+        self._statics = _struct(
+            BodyStatics, mass=m.body_mass, inv_mass=m.body_inv_mass, inertia=m.body_inertia,
+            inv_inertia=m.body_inv_inertia, flags=m.body_flags, min_radius=m.body_min_radius,
+            nominal_stiffness=m.body_nominal_stiffness,
+        )  # fmt: skip
 
     def __call__(self, state: State) -> Bindings:
-        key = (
-            id(state),
-            state.body_q.ptr,
-            state.pair_j.ptr,
-            state.particle_x.ptr,
-            state.wall_shear.ptr,
-            state.bond_status.ptr if self.features.bonds else 0,
-        )
+        # Every bound State array: a load or a regrown buffer reallocates some of them, not all.
+        key = (id(state), state.particle_x.ptr, *(getattr(state, name).ptr for name in state.array_names))
         if self._bound is not None and self._bound.key == key:
             return self._bound
         m = self.model
@@ -126,6 +140,21 @@ class Binder:
                 near=state.wall_near,
             ),
             bonds=bond_struct(m.bonds, state) if self.features.bonds else None,
+            statics=self._statics,
+            motion=_struct(
+                BodyMotion, q=state.body_q, rot=state.body_rot, v=state.body_v, w=state.body_w,
+                momentum=state.body_momentum,
+            ),
+            sums=_struct(
+                ForceSums, force=s.force, torque=s.torque, spread_slot=s.spread_slot,
+                spread_force=s.spread_force, spread_torque=s.spread_torque, body_force=state.body_force,
+                body_torque=state.body_torque,
+            ),
+            clock=_struct(
+                Clock, dt=state.dt, time=state.clock_time, step=state.clock_step,
+                wall_velocity=m.wall_velocity, wall_point=state.wall_point,
+                wall_point_at_build=state.wall_point_at_build,
+            ),
             key=key,
         )  # fmt: skip
         return self._bound

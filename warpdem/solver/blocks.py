@@ -106,7 +106,7 @@ class BlockRunner:
         self._take_snapshot(state)
         events = self.forces.events
         while True:
-            self.integrator.clear_forces()
+            self.integrator.clear_forces(self.binder(state))
             self.neighbours.overflow_flag.zero_()
             if self.features.bonds:
                 events.reset()
@@ -170,8 +170,9 @@ class BlockRunner:
         # The flag was raised by the previous step's integration (or when the run was prepared).
         if self.rebuild_in_graph or not self._capturing():
             wp.capture_if(self.neighbours.rebuild_flag, on_true=lambda: self.neighbours.rebuild(state))
-        self.forces.apply(state, self.binder(state))
-        self.integrator.step(state)
+        bound = self.binder(state)
+        self.forces.apply(state, bound)
+        self.integrator.step(state, bound)
 
     def _grow_pairs(self, state: State) -> None:
         """Grow the pair buffers to the last rebuild's needs; graphs of the old buffers are dropped."""
@@ -202,7 +203,7 @@ class BlockRunner:
         nl.flag_boundary_rebuild(state)
         if self.features.bonds:
             self.forces.count_bonds(self.binder(state))
-        self.health.sum_kinetic_energy(state)
+        self.health.sum_kinetic_energy(self.binder(state))
         wp.launch(block_report.fill_block_report, 1, [1, *args], device=self.device)
         r = self._report.numpy()
         bond_counts = (block_report.BONDS_INTACT, block_report.BONDS_RESIDUAL, block_report.BONDS_BROKEN)

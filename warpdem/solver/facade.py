@@ -167,7 +167,7 @@ class Solver:
     def kinetic_energy(self, state: State) -> float:
         """Kinetic energy [J] of the free bodies at the current half step: a fixed-order sum (the same on
         every run, also on a GPU), not an atomic one."""
-        self.health.sum_kinetic_energy(state)
+        self.health.sum_kinetic_energy(self._binder(state))
         return float(self.health.kinetic.numpy()[0])
 
     def contact_count(self, state: State) -> int:

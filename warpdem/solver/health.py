@@ -14,6 +14,7 @@ from warpdem.kernels.enums import BodyFlag
 from warpdem.kernels.features import Features
 
 from ..model import Model, State
+from .bindings import Bindings
 from .integrator import Integrator
 from .options import MOTION_ROUNDING_TOLERANCE, SimulationError
 
@@ -49,13 +50,12 @@ class HealthCheck:
             self._kinematic_v = wp.empty(count, dtype=wp.vec3d, device=dev)
         self._motion_checked_dt = None  # dt at the last prescribed-motion resolution check
 
-    def sum_kinetic_energy(self, state: State) -> None:
+    def sum_kinetic_energy(self, bound: Bindings) -> None:
         """Launch the kinetic-energy sum [J] into ``self.kinetic`` (no read): a fixed-order sum (the same
         on every run, also on a GPU), not an atomic one."""
-        m = self.model
-        bodies = [m.body_mass, m.body_inertia, m.body_flags, state.body_v, state.body_w, state.body_momentum]
         kernel = self.integrator.kernels.kinetic_energy
-        wp.launch(kernel, m.body_count, [*bodies, self.kinetic_per_body], device=self.device)
+        args = [bound.statics, bound.motion, self.kinetic_per_body]
+        wp.launch(kernel, self.model.body_count, args, device=self.device)
         with wp.ScopedDevice(self.device):  # Warp's reduction runs on the current device, not the array's
             wp.utils.array_sum(self.kinetic_per_body, out=self.kinetic)
 

@@ -7,11 +7,12 @@ import dataclasses
 
 import warp as wp
 
+from warpdem.kernels.arrays import SkinCheck
 from warpdem.kernels.bodies import NO_BAD_BODY, make_body_kernels
 from warpdem.kernels.features import Features
 
 from ..model import Model, State
-from .bindings import BodySums
+from .bindings import Bindings, BodySums
 from .neighbours import NeighbourList
 
 
@@ -43,55 +44,49 @@ class Integrator:
         # Body kernels do not depend on how contact forces are summed: one module serves both modes.
         self.kernels = make_body_kernels(dataclasses.replace(features, deterministic=False))
         self.first_bad = wp.full(1, NO_BAD_BODY, dtype=wp.int64, device=self.device)
+        self._skin: SkinCheck | None = None
 
-    def clear_forces(self) -> None:
+    def clear_forces(self, bound: Bindings) -> None:
         """Start-of-step accumulators (gravity; kernels/bodies.py clear_forces), once per block: every
         step's integration resets them for the next, so the steps themselves launch no clear."""
-        m = self.model
-        s = self.sums
-        wp.launch(
-            self.kernels.clear_forces,
-            m.body_count,
-            [m.body_mass, m.body_flags, wp.vec3d(*m.gravity), s.force, s.torque, *s.spread()],
-            device=self.device,
-        )
+        gravity = wp.vec3d(*self.model.gravity)
+        args = [bound.statics, gravity, bound.sums]
+        wp.launch(self.kernels.clear_forces, self.model.body_count, args, device=self.device)
 
-    def step(self, state: State) -> None:
+    def step(self, state: State, bound: Bindings) -> None:
         """Integrate the bodies, then move the pebbles (clumps) and the clock and walls."""
-        self.integrate_bodies(state)
-        self.advance_particles_and_clock(state)
+        self.integrate_bodies(bound, self._skin_check(state))
+        self.advance_particles_and_clock(state, bound, self._skin_check(state))
 
-    def integrate_bodies(self, state: State) -> None:
+    def _skin_check(self, state: State) -> SkinCheck:
+        """The neighbour list's rebuild trigger at half the skin, for ``state``'s rebuild positions."""
+        nl = self.neighbours
+        if self._skin is None or self._skin.x_at_build.ptr != state.particle_x_at_build.ptr:
+            self._skin = SkinCheck()
+            self._skin.x_at_build = state.particle_x_at_build
+            self._skin.half_skin = 0.5 * nl.skin
+            self._skin.rebuild = nl.rebuild_flag
+        return self._skin
+
+    def integrate_bodies(self, bound: Bindings, skin: SkinCheck) -> None:
         """Leap-frog step; writes the step's force sums to the State and resets the accumulators to
         gravity for the next step (kernels/bodies.py integrate_bodies)."""
-        m = self.model
-        s = self.sums
-        nl = self.neighbours
-        statics = [m.body_mass, m.body_inv_mass, m.body_inertia, m.body_inv_inertia, m.body_flags,
-                   m.body_min_radius]  # fmt: skip
-        sums = [s.force, s.torque, *s.spread(), state.body_force, state.body_torque]
-        motion = [state.body_q, state.body_rot, state.body_v, state.body_w, state.body_momentum]
-        skin_check = [state.particle_x_at_build, 0.5 * nl.skin, nl.rebuild_flag]
+        gravity = wp.vec3d(*self.model.gravity)
         wp.launch(
             self.kernels.integrate_bodies,
-            m.body_count,
-            [*statics, *sums, wp.vec3d(*m.gravity), self.damping, state.dt, state.clock_step, *motion,
-             *skin_check, self.first_bad, self.energy],
+            self.model.body_count,
+            [bound.statics, bound.sums, bound.motion, bound.clock, skin, gravity, self.damping,
+             self.first_bad, self.energy],
             device=self.device,
         )  # fmt: skip
 
-    def advance_particles_and_clock(self, state: State) -> None:
+    def advance_particles_and_clock(self, state: State, bound: Bindings, skin: SkinCheck) -> None:
         """Pebble positions (clumps, + skin check) and the clock (+ walls), in one launch with clumps."""
         m = self.model
-        nl = self.neighbours
-        clock = [state.dt, m.wall_velocity, state.clock_time, state.clock_step, state.wall_point,
-                 state.wall_point_at_build]  # fmt: skip
         if self.features.clumps:
-            pebbles = [m.particle_body, m.particle_offset, state.body_q, state.body_rot,
-                       state.particle_x_at_build, 0.5 * nl.skin, state.particle_x,
-                       nl.rebuild_flag]  # fmt: skip
+            pebbles = [m.particle_body, m.particle_offset, state.particle_x, bound.motion, skin, bound.clock]
             count = max(m.particle_count, m.wall_count)
-            wp.launch(self.kernels.update_particle_positions, count, [*pebbles, *clock], device=self.device)
+            wp.launch(self.kernels.update_particle_positions, count, pebbles, device=self.device)
         else:
-            clock_args = [*clock, 0.5 * nl.skin, nl.rebuild_flag]
-            wp.launch(self.kernels.advance_clock, max(1, m.wall_count), clock_args, device=self.device)
+            count = max(1, m.wall_count)
+            wp.launch(self.kernels.advance_clock, count, [bound.clock, skin], device=self.device)

@@ -53,7 +53,6 @@ class TimestepEstimator:
         if features.walls:
             walls = [bound.walls, bound.particles, bound.bodies, *sums]
             wp.launch(kc.wall_stiffness, m.particle_count, walls, device=dev)
-        bodies = [m.body_mass, m.body_inertia, m.body_flags, m.body_nominal_stiffness, *sums, self.dt_min]
-        wp.launch(kb.critical_timestep, m.body_count, bodies, device=dev)
+        wp.launch(kb.critical_timestep, m.body_count, [bound.statics, *sums, self.dt_min], device=dev)
         rule = [self.dt_min, self.safety, self.dt_max, DT_ROUND_BITS, state.dt]
         wp.launch(kb.apply_timestep, 1, rule, device=dev)
