@@ -12,13 +12,13 @@ current contact plane each step; the twisting moment is stored as its signed com
 
 from __future__ import annotations
 
-import functools
 from types import SimpleNamespace
 
 import warp as wp
 
 from .arrays import BodyArrays, ParticleArrays
-from .features import Features
+from .enums import BondStatus, FailureMode
+from .features import Features, specialised
 from .geometry import apply_pair_action, apply_pair_action_spread, failed_bond_overlap, pair_geometry
 from .laws import (
     ONE,
@@ -29,13 +29,13 @@ from .laws import (
     series_stiffness,
 )
 
-BOND_INTACT = wp.constant(0)
-BOND_RESIDUAL = wp.constant(1)
-BOND_BROKEN = wp.constant(2)
+BOND_INTACT = wp.constant(int(BondStatus.INTACT))
+BOND_RESIDUAL = wp.constant(int(BondStatus.RESIDUAL))
+BOND_BROKEN = wp.constant(int(BondStatus.BROKEN))
 
-MODE_TENSION = wp.constant(0)
-MODE_COMPRESSION = wp.constant(1)
-MODE_SHEAR = wp.constant(2)
+MODE_TENSION = wp.constant(int(FailureMode.TENSION))
+MODE_COMPRESSION = wp.constant(int(FailureMode.COMPRESSION))
+MODE_SHEAR = wp.constant(int(FailureMode.SHEAR))
 
 INFINITE_RATIO = wp.constant(wp.float64(1.0e300))
 
@@ -120,13 +120,12 @@ def failure_ratio(stress: wp.float64, strength: wp.float64) -> wp.float64:
     return ZERO
 
 
-@functools.cache
-def make_bond_kernels(features: Features) -> SimpleNamespace:
+@specialised("bonds", "clumps", "deterministic")
+def make_bond_kernels(features: Features, module: str) -> SimpleNamespace:
     """Build the bond kernels specialised on ``features``."""
     clumps = features.clumps
     deterministic = features.deterministic
     spread = features.spread_sums
-    module = f"warpdem_bonds_c{int(clumps)}x{int(deterministic)}"
 
     def update_bonds(
         bonds: BondArrays,
