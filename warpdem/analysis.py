@@ -131,26 +131,120 @@ def compare_with_experiment(strain, stress, experiment: CompressionExperiment) -
     }
 
 
-def analyse(series: dict, test: str, experiment: CompressionExperiment | None = None) -> dict:
+def reached_peak(strain, stress, floor: float = 0.0, drop: float = 0.9) -> bool:
+    """Whether the series has passed its peak: the largest stress exceeds ``floor`` [Pa] and a later sample
+    has fallen below ``drop`` x it (the loading run's stop rule without its strain condition). A curve
+    still rising when the run stopped (``--max-steps``, Ctrl-C, kill) has no peak yet: its largest stress
+    is only a lower bound of the peak."""
+    stress = np.asarray(stress, dtype=float)
+    if stress.size < 2:
+        return False
+    f_max, _, k = peak(strain, stress)
+    return bool(f_max > floor and np.any(stress[k + 1 :] < drop * f_max))
+
+
+#: Quasi-static guard (:func:`quasi_static_check`): the largest kinetic energy / external work at the peak.
+#: Measured 7.6e-4 (tension) and 4.9e-4 (compression) on the Φ30 mm test specimen at 40 x the paper's
+#: rates, 0.3-0.5 at 1000 x (CPU, 2026-12-17): a limit 65x above the trusted runs.
+QUASI_STATIC_KE_RATIO = 0.05
+#: ... the largest force-weighted platen imbalance Σ|F_top + F_bottom| / Σ mean|F| up to the peak
+#: (inertia makes the two platens carry different forces). Measured 0.013 (tension) and 0.021
+#: (compression) at 40 x.
+QUASI_STATIC_IMBALANCE = 0.2
+#: ... the fewest samples up to the peak: fewer cannot place the peak or the crack propagation point.
+MIN_SAMPLES_TO_PEAK = 20
+
+
+def quasi_static_check(series: dict, volume_m3: float, max_strain_step: float | None = None,
+                       floor: float = 0.0, drop: float = 0.9) -> dict:  # fmt: skip
+    """Whether a run's result can be trusted as quasi-static, from its series (columns ``strain``,
+    ``strain_platen``, ``stress``, ``stress_top``, ``stress_bottom`` [Pa], ``kinetic_energy`` [J]).
+
+    Evaluated over the samples up to the peak (or up to the last sample when the curve has no peak yet):
+
+    * ``samples_to_peak`` >= :data:`MIN_SAMPLES_TO_PEAK` (only when a peak was reached);
+    * the largest platen strain between two samples <= 1.25 x ``max_strain_step`` (the loading run keeps
+      it below ``max_strain_step``; 25 % for timestep changes between its checks);
+    * kinetic energy / external work W at the peak <= :data:`QUASI_STATIC_KE_RATIO`, with
+      W = ``volume_m3`` ∫ σ dε_platen (trapezoids; volume = area x H0 [m^3]); evaluated only once the
+      stress there exceeds ``floor`` (early in a run the start-up velocity field dominates);
+    * force-weighted platen imbalance <= :data:`QUASI_STATIC_IMBALANCE`.
+
+    Returns ``{"ok", "failures" (one phrase each), "samples_to_peak", "max_strain_step",
+    "ke_work_ratio", "platen_imbalance", "limits"}``; NaN where not evaluated.
+    """
+    strain = np.asarray(series["strain"], dtype=float)
+    stress = np.asarray(series["stress"], dtype=float)
+    limits = {"ke_work_ratio": QUASI_STATIC_KE_RATIO, "platen_imbalance": QUASI_STATIC_IMBALANCE,
+              "samples_to_peak": MIN_SAMPLES_TO_PEAK, "max_strain_step": max_strain_step}  # fmt: skip
+    out = {"ok": True, "failures": [], "samples_to_peak": 0, "max_strain_step": math.nan,
+           "ke_work_ratio": math.nan, "platen_imbalance": math.nan, "limits": limits}  # fmt: skip
+    if stress.size < 2:
+        return out
+    has_peak = reached_peak(strain, stress, floor, drop)
+    k = peak(strain, stress)[2] if has_peak else stress.size - 1
+    window = slice(0, k + 1)
+    out["samples_to_peak"] = k + 1
+    if has_peak and k + 1 < MIN_SAMPLES_TO_PEAK:
+        out["failures"].append(f"{k + 1} samples up to the peak (at least {MIN_SAMPLES_TO_PEAK})")
+    platen = np.asarray(series["strain_platen"], dtype=float)
+    steps = np.abs(np.diff(platen[window]))
+    if steps.size:
+        out["max_strain_step"] = float(steps.max())
+        if max_strain_step is not None and steps.max() > 1.25 * max_strain_step:
+            out["failures"].append(
+                f"strain between samples {steps.max():.2e} (at most {max_strain_step:.2e})"
+            )
+    work = volume_m3 * np.sum(0.5 * (stress[1 : k + 1] + stress[:k]) * np.diff(platen[window]))
+    if stress[k] > floor and work > 0.0:
+        ratio = float(np.asarray(series["kinetic_energy"], dtype=float)[k] / work)
+        out["ke_work_ratio"] = ratio
+        if ratio > QUASI_STATIC_KE_RATIO:
+            out["failures"].append(f"kinetic energy {ratio:.2f} of the work at the peak (at most "
+                                   f"{QUASI_STATIC_KE_RATIO:g})")  # fmt: skip
+    top = np.asarray(series["stress_top"], dtype=float)[window]
+    bottom = np.asarray(series["stress_bottom"], dtype=float)[window]
+    mean_force = np.sum(0.5 * (np.abs(top) + np.abs(bottom)))
+    if mean_force > 0.0:
+        imbalance = float(np.sum(np.abs(top - bottom)) / mean_force)
+        out["platen_imbalance"] = imbalance
+        if imbalance > QUASI_STATIC_IMBALANCE:
+            out["failures"].append(
+                f"platen imbalance {imbalance:.2f} (at most {QUASI_STATIC_IMBALANCE:g})"
+            )
+    out["ok"] = not out["failures"]
+    return out
+
+
+def analyse(series: dict, test: str, experiment: CompressionExperiment | None = None,
+            peak_floor: float = 0.0, peak_drop: float = 0.9) -> dict:  # fmt: skip
     """The summary numbers of a test from its measurement series (keys ``strain``, ``stress`` [Pa],
-    ``cracks_total``): peak, crack propagation point and ratio, residual stress at twice the peak
-    strain, and the experiment comparison (compression, where one exists)."""
+    ``cracks_total``): whether the peak was reached (:func:`reached_peak` with ``peak_floor`` [Pa] and
+    ``peak_drop``), the peak, crack propagation point and ratio, residual stress at twice the peak
+    strain, and the experiment comparison (compression, where one exists). Without a peak these are
+    NaN and the comparison ``None``: the largest stress so far (``max_stress_mpa``) is only a lower
+    bound of the peak, and comparing it with the experiment would report a meaningless error."""
     strain, stress = np.asarray(series["strain"]), np.asarray(series["stress"])
+    keys = ("peak_stress_mpa", "peak_strain", "crack_propagation_stress_mpa", "crack_propagation_strain",
+            "crack_propagation_ratio", "residual_stress_2x_peak_mpa", "max_stress_mpa",
+            "max_stress_strain")  # fmt: skip
+    out = {**dict.fromkeys(keys, math.nan), "reached_peak": False, "experiment": None}
     if strain.size == 0:
-        keys = ("peak_stress_mpa", "peak_strain", "crack_propagation_stress_mpa", "crack_propagation_strain",
-                "crack_propagation_ratio", "residual_stress_2x_peak_mpa")  # fmt: skip
-        return {**dict.fromkeys(keys, math.nan), "experiment": None}
+        return out
     f_p, e_p, _ = peak(strain, stress)
+    out.update(max_stress_mpa=f_p / 1e6, max_stress_strain=e_p)
+    if not reached_peak(strain, stress, peak_floor, peak_drop):
+        return out
     point = crack_propagation_point(strain, series["cracks_total"], stress=stress)
-    out = {
+    out.update({
+        "reached_peak": True,
         "peak_stress_mpa": f_p / 1e6,
         "peak_strain": e_p,
         "crack_propagation_stress_mpa": point.stress / 1e6 if point else math.nan,
         "crack_propagation_strain": point.strain if point else math.nan,
         "crack_propagation_ratio": point.stress / f_p if point and f_p > 0 else math.nan,
         "residual_stress_2x_peak_mpa": residual_stress(strain, stress, 2.0 * e_p) / 1e6,
-        "experiment": None,
-    }
+    })  # fmt: skip
     if experiment is not None and test == "compression":
         out["experiment"] = compare_with_experiment(strain, stress, experiment)
     return out

@@ -34,7 +34,9 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime
+import errno
 import os
+import shutil
 import warnings
 from collections.abc import Mapping
 
@@ -155,8 +157,10 @@ def save_checkpoint(
     best at a step that is a multiple of ``steps_per_block``; see the module docstring.
 
     Args:
-        path: file to write; replaced if it exists. The data go to ``path + ".tmp"`` in the same folder
-            first, which is renamed onto ``path`` only once complete and flushed to disk.
+        path: file to write; replaced if it exists. The file is built in memory, then written to
+            ``path + ".tmp"`` in the same folder, which is renamed onto ``path`` only once complete and
+            flushed to disk (:func:`write_file_atomically`); a failed write raises :class:`OutputError`
+            and leaves ``path`` as it was.
         model, state: what to save (any device; arrays are copied to the host).
         solver_options: the run's :class:`~warpdem.solver.SolverOptions` (or a mapping of its fields),
             stored so the run can be resumed with the same solver; ``None`` values are stored as "none".
@@ -174,38 +178,85 @@ def save_checkpoint(
             f"save_checkpoint({path!r}): extra_attrs {clash} clash with attributes the writer sets"
         )
     options = _options_to_dict(solver_options) if solver_options is not None else None
+    # The file is built in memory (HDF5's core driver) and only then written out with plain os.write
+    # calls: h5py writing straight to a full disk crashed the interpreter (segmentation fault, dozens
+    # of "Exception ignored" tracebacks), while os.write raises a clean OSError (ENOSPC, EROFS, EFBIG).
+    with h5py.File(os.path.basename(path), "w", driver="core", backing_store=False) as f:
+        root = f.create_group("checkpoint")
+        root.attrs["format_version"] = FORMAT_VERSION
+        root.attrs["warpdem_version"] = _warpdem_version()
+        root.attrs["warp_version"] = str(wp.config.version)
+        root.attrs["device"] = str(model.device)
+        root.attrs["created"] = datetime.datetime.now(datetime.timezone.utc).isoformat()
+        root.attrs["step"] = state.step
+        root.attrs["time"] = state.time
+        for key, value in extra_attrs.items():
+            root.attrs[key] = value
+        _write_model(root.create_group("model"), model)
+        _write_state(root.create_group("state"), state)
+        if options is not None:
+            group = root.create_group("solver_options")
+            for key, value in options.items():
+                group.attrs[key] = "none" if value is None else value
+        if write_extra is not None:
+            write_extra(f)
+        f.flush()
+        image = f.id.get_file_image()
+    write_file_atomically(path, image)
+
+
+class OutputError(OSError):
+    """A file could not be written (disk full, read-only, no permission); the previous file is kept.
+
+    ``str()`` is one line that names the file, the cause and what was kept."""
+
+    def __str__(self) -> str:
+        return str(self.strerror)
+
+
+def _write_all(fd: int, data) -> None:
+    """os.write until every byte is out (a module function so tests can inject faults)."""
+    view = memoryview(data)
+    while view:
+        written = os.write(fd, view)
+        view = view[written:]
+
+
+def write_file_atomically(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically: to ``path + ".tmp"``, fsync, rename onto ``path``.
+
+    Checks the free space first (the size is known), so a full disk is refused before anything is
+    touched. On any failure the ``.tmp`` is removed and ``path`` is left as it was (the last good file).
+
+    Raises:
+        OutputError: the write failed; the message names the file, the errno and whether an older
+            complete ``path`` is kept.
+    """
+    path = os.fspath(path)
     tmp = path + ".tmp"
+    folder = os.path.dirname(os.path.abspath(path))
+    kept = "the previous complete file is kept" if os.path.exists(path) else "no earlier file exists"
     try:
-        with h5py.File(tmp, "w") as f:
-            root = f.create_group("checkpoint")
-            root.attrs["format_version"] = FORMAT_VERSION
-            root.attrs["warpdem_version"] = _warpdem_version()
-            root.attrs["warp_version"] = str(wp.config.version)
-            root.attrs["device"] = str(model.device)
-            root.attrs["created"] = datetime.datetime.now(datetime.timezone.utc).isoformat()
-            root.attrs["step"] = state.step
-            root.attrs["time"] = state.time
-            for key, value in extra_attrs.items():
-                root.attrs[key] = value
-            _write_model(root.create_group("model"), model)
-            _write_state(root.create_group("state"), state)
-            if options is not None:
-                group = root.create_group("solver_options")
-                for key, value in options.items():
-                    group.attrs[key] = "none" if value is None else value
-            if write_extra is not None:
-                write_extra(f)
-            f.flush()
-        # Make the bytes durable before the rename, so a crash leaves either the old file or the new one.
-        fd = os.open(tmp, os.O_RDONLY)
+        free = shutil.disk_usage(folder).free
+        if free < len(data):
+            raise OSError(errno.ENOSPC, f"{len(data) / 1e6:.1f} MB needed, {free / 1e6:.1f} MB free")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         try:
+            _write_all(fd, data)
+            # Make the bytes durable before the rename, so a crash leaves either the old file or the new one.
             os.fsync(fd)
         finally:
             os.close(fd)
         os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
             os.remove(tmp)
+        if isinstance(exc, OSError) and not isinstance(exc, OutputError):
+            reason = exc.strerror or str(exc)
+            name = errno.errorcode.get(exc.errno, "") if exc.errno else ""
+            raise OutputError(
+                exc.errno, f"cannot write {path!r}: {reason}{f' ({name})' if name else ''}; {kept}"
+            ) from exc
         raise
 
 
@@ -408,4 +459,7 @@ def _open_checkpoint(path: str):
         yield f["checkpoint"]
 
 
-__all__ = ["FORMAT_VERSION", "save_checkpoint", "load_checkpoint", "checkpoint_info"]
+__all__ = [
+    "FORMAT_VERSION", "OutputError", "save_checkpoint", "load_checkpoint", "checkpoint_info",
+    "write_file_atomically",
+]  # fmt: skip

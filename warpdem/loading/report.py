@@ -4,7 +4,9 @@ regenerates them without re-running anything).
 Files written into DIR:
 
 * ``summary.json`` — keys of :data:`SUMMARY_KEYS` (issue 5), plus ``status``, ``stop_reason``,
-  ``strain_at_states`` and the rest of the analysis;
+  ``reached_peak`` (without a peak, the peak, crack propagation, residual and experiment keys are null
+  and ``max_stress_mpa`` is the largest stress so far), ``quasi_static`` (the guard's numbers,
+  :func:`warpdem.analysis.quasi_static_check`), ``strain_at_states`` and the rest of the analysis;
 * ``stress_strain.png`` (the paper's Fig. 13: with the experiment and Eq. 37 for compression of CA),
   ``cracks_vs_strain.png`` (Fig. 11), ``crack_maps.png`` (projections at crack propagation, peak and
   3 x peak strain, Fig. 10/12), ``displacement_slices.png`` (axial displacement in tension, radial in
@@ -20,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis import analyse
+from ..analysis import analyse, quasi_static_check
 from ..bond_params import EXPERIMENT_CA
 from ..model import Phase
-from .run import read_frame, read_results
+from .run import MAX_MEASURE_STRAIN, read_frame, read_results
 
 SUMMARY_KEYS = (
     "test", "preset", "device", "particles", "bonds", "steps", "dt", "wall_seconds", "peak_stress_mpa",
@@ -45,9 +47,13 @@ def experiment_for(results: dict):
 def summarise(results: dict) -> dict:
     """The summary dict of a run (module docstring)."""
     series = results["series"]
-    analysis = analyse(series, results["options"]["test"], experiment_for(results))
-    last = {k: (float(v[-1]) if len(v) else 0.0) for k, v in series.items()}
     progress = results["progress"]
+    test = results["options"]["test"]
+    floor, drop = progress.get("peak_floor", 0.0), results["options"].get("peak_drop", 0.9)
+    analysis = analyse(series, test, experiment_for(results), peak_floor=floor, peak_drop=drop)
+    volume = results["specimen"]["area_m2"] * results.get("h0", math.nan)
+    quasi_static = quasi_static_check(series, volume, MAX_MEASURE_STRAIN[test], floor, drop)
+    last = {k: (float(v[-1]) if len(v) else 0.0) for k, v in series.items()}
     states = key_states(results, analysis)
     summary = {
         "test": results["options"]["test"],
@@ -67,6 +73,10 @@ def summarise(results: dict) -> dict:
         "cracks_compressive": int(last.get("cracks_compressive", 0)),
         "experiment": analysis["experiment"],
         # beyond the fixed keys
+        "reached_peak": analysis["reached_peak"],
+        "max_stress_mpa": analysis["max_stress_mpa"],
+        "max_stress_strain": analysis["max_stress_strain"],
+        "quasi_static": quasi_static,
         "status": progress["status"],
         "stop_reason": progress["stop_reason"],
         "crack_propagation_strain": analysis["crack_propagation_strain"],
@@ -126,13 +136,24 @@ def text_summary(summary: dict) -> str:
         f"  steps             {summary['steps']} (dt {f(summary['dt'], '%.3e')} s), wall "
         f"{summary['wall_seconds']:.1f} s, rate factor {summary['rate_factor']:g}",
         f"  peak stress       {f(summary['peak_stress_mpa'], '%.3f')} MPa at strain "
-        f"{f(summary['peak_strain'], '%.3e')}",
+        f"{f(summary['peak_strain'], '%.3e')}"
+        if summary.get("reached_peak", True)
+        else f"  peak stress       not reached: the stress was still rising (highest so far "
+        f"{f(summary.get('max_stress_mpa'), '%.3f')} MPa at strain "
+        f"{f(summary.get('max_stress_strain'), '%.3e')})",
         f"  crack propagation {f(summary['crack_propagation_stress_mpa'], '%.3f')} MPa "
         f"(ratio to peak {f(summary['crack_propagation_ratio'], '%.2f')})",
         f"  residual at 2 x peak strain {f(summary['residual_stress_2x_peak_mpa'], '%.3f')} MPa",
         f"  cracks            {summary['cracks_total']} (tensile {summary['cracks_tensile']}, shear "
         f"{summary['cracks_shear']}, compressive {summary['cracks_compressive']})",
     ]
+    q = summary.get("quasi_static")
+    if q:
+        facts = (f"kinetic energy / work {f(q['ke_work_ratio'], '%.1e')}, platen imbalance "
+                 f"{f(q['platen_imbalance'], '%.3f')}, {q['samples_to_peak']} samples to the "
+                 f"{'peak' if summary.get('reached_peak', True) else 'end'}")  # fmt: skip
+        verdict = "yes" if q["ok"] else "NO: " + "; ".join(q["failures"])
+        lines.append(f"  quasi-static      {verdict} ({facts})")
     t = summary.get("timing") or {}
     if "advance_seconds" in t:
         lines.append(

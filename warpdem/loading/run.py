@@ -11,9 +11,19 @@ A :class:`LoadingRun` owns one test on one specimen. Everything it knows goes in
   of strain, for the figures and the USD stage;
 * ``/run`` attributes: options, specimen facts, progress (peak so far, wall seconds, status) as JSON.
 
-The file is rewritten atomically (temp file, fsync, rename) every ``checkpoint_seconds`` and at the end,
-so a kill at any moment leaves the previous complete file. Ctrl-C is deferred to the next measurement:
-the run then writes the file and stops with status ``interrupted``; a second Ctrl-C aborts at once.
+The file is rewritten atomically (built in memory, written to a temp file, fsync, rename) every
+``checkpoint_seconds`` and at the end, so a kill at any moment leaves the previous complete file, and a
+failed write (disk full, read-only) raises :class:`~warpdem.record.OutputError` with the previous file
+kept. Ctrl-C and SIGTERM (schedulers, ``timeout``, container stops) are deferred to the next
+measurement: the run then writes the file and stops with status ``interrupted``; a second signal aborts
+at once, leaving the last complete file.
+
+**Quasi-static guard.** A result is only worth reporting if the test stayed quasi-static. The run bounds
+the strain between two measurements by :data:`MAX_MEASURE_STRAIN` (the interval is refined
+automatically when the timestep or the platen speed would exceed it, and a run in which a single solver
+block exceeds it is refused with :class:`NotQuasiStatic`), and at the end checks the series with
+:func:`warpdem.analysis.quasi_static_check` (kinetic energy against the work, platen imbalance, samples
+to the peak). A run that fails ends with status ``not quasi-static`` and the reasons in ``stop_reason``.
 """
 
 from __future__ import annotations
@@ -29,9 +39,11 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from ..analysis import quasi_static_check
 from ..events import EVENT_FIELDS
 from ..record import load_checkpoint, save_checkpoint
 from ..solver import SimulationError, Solver, SolverOptions
+from ..validation import ValidationError
 from .protocol import MIN_MEASURE_EVERY, LoadingOptions, PlatenGauge, prepare_specimen
 
 SERIES_COLUMNS = (
@@ -44,6 +56,18 @@ SERIES_COLUMNS = (
 MODE_COLUMNS = ("cracks_tensile", "cracks_compressive", "cracks_shear")  # event mode 0, 1, 2
 CLASS_COLUMNS = ("cracks_mortar", "cracks_itz", "cracks_wall")  # event contact_class 0, 1, 2
 RESULTS_FILE = "results.h5"
+#: The most strain between two measurements [-]: 1/50 of the CA peak strains (1.2e-4 tension, 1.5e-3
+#: compression), so the peak is placed within 2 % of its strain and the crack propagation point has at
+#: least 50 samples to be fitted on. The automatic interval (``measure_strain``, 1/25-1/60 of this) stays
+#: below it at the paper's rates; a high --rate-factor or --mass-scale used to give 2 to 8 samples in all.
+MAX_MEASURE_STRAIN = {"tension": 2.5e-6, "compression": 3.0e-5}
+#: The signals that stop a run at its next measurement (a second one aborts at once).
+STOP_SIGNALS = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
+
+
+class NotQuasiStatic(ValidationError):
+    """The requested loading cannot be measured quasi-statically (one solver block strains the specimen
+    more than MAX_MEASURE_STRAIN)."""
 
 
 def _json_default(value):
@@ -106,13 +130,14 @@ class LoadingRun:
             "peak_strain": 0.0, "start_step": int(state.step),
             "last_frame_strain": -math.inf,
         }  # fmt: skip
-        self._interrupted = False
+        self._interrupted = ""  # the name of the signal that asked the run to stop
         #: Solver counters of the processes before a resume (set by resume(); this process's solver
         #: counts from zero, also across several run() calls).
         self._counter_base: dict = {}
         #: A maximum counts as the peak only above this stress [Pa]: options.peak_floor_fraction of the mortar
         #: bond tensile strength (seating at the start of a compression test wobbles around 0.01 MPa).
         self.peak_floor = options.peak_floor_fraction * float(model.bonds.bond_model.tensile_strength)
+        self.progress["peak_floor"] = self.peak_floor
 
     # -- running -----------------------------------------------------------------------------------
     def run(self, progress: bool = True) -> dict:
@@ -130,7 +155,12 @@ class LoadingRun:
             total=self._estimated_steps(), desc=opts.test, unit="step", disable=not progress, mininterval=0.5
         )
         bar.update(int(self.state.step) - self.progress["start_step"])
-        previous_handler = signal.signal(signal.SIGINT, self._on_interrupt)
+        previous_handlers = {sig: signal.signal(sig, self._on_interrupt) for sig in STOP_SIGNALS}
+
+        def restore_handlers():
+            for sig, handler in previous_handlers.items():
+                signal.signal(sig, handler)
+
         t_wall, t_saved = time.perf_counter(), time.perf_counter()
         wall_before = self.progress["wall_seconds"]
         try:
@@ -140,7 +170,8 @@ class LoadingRun:
                     self.progress.update(status="finished", stop_reason=reason)
                     break
                 if self._interrupted:
-                    self.progress.update(status="interrupted", stop_reason="interrupted (Ctrl-C)")
+                    reason = f"interrupted ({self._interrupted})"
+                    self.progress.update(status="interrupted", stop_reason=reason)
                     break
                 t0 = time.perf_counter()
                 try:
@@ -150,6 +181,7 @@ class LoadingRun:
                     break
                 t1 = time.perf_counter()
                 row = self._measure()
+                measure_every = self._refine_interval()
                 self._add_time("advance", t1 - t0)
                 self._add_time("measure", time.perf_counter() - t1)
                 bar.total = max(bar.n + measure_every, self._estimated_steps())
@@ -165,22 +197,54 @@ class LoadingRun:
         except BaseException:
             # An exception in the middle of a block (a second Ctrl-C, an error): the state is not at a
             # measurement and its crack events are not drained, so the last complete results.h5 is kept.
-            signal.signal(signal.SIGINT, previous_handler)
+            restore_handlers()
             bar.close()
             raise
-        signal.signal(signal.SIGINT, previous_handler)
+        restore_handlers()
         bar.close()
         self.progress["wall_seconds"] = wall_before + time.perf_counter() - t_wall
         if self.frames["step"] and self.frames["step"][-1] != int(self.state.step):
-            self._append_frame(self.series["strain"][-1])  # the state the run stopped at
+            # The state the run stopped at, outside the frame schedule: resume() drops it again, so that
+            # a resumed run's frames fall at the same steps as an uninterrupted run's.
+            scheduled = self.progress["last_frame_strain"]
+            self._append_frame(self.series["strain"][-1])
+            self.progress.update(last_frame_strain=scheduled, stop_frame=True)
+        self._judge()
         self.write()
         return self.progress
+
+    def quasi_static(self) -> dict:
+        """:func:`warpdem.analysis.quasi_static_check` of the series so far."""
+        series, _ = self.arrays()
+        volume = float(self.specimen["area_m2"]) * float(self.gauge.h0 or 0.0)
+        return quasi_static_check(series, volume, MAX_MEASURE_STRAIN[self.options.test], self.peak_floor,
+                                  self.options.peak_drop)  # fmt: skip
+
+    def _judge(self) -> None:
+        """The quasi-static verdict into ``progress``; a finished run that fails it ends as
+        ``not quasi-static`` (its numbers cannot be trusted), with the reasons in ``stop_reason``."""
+        check = self.quasi_static()
+        self.progress["quasi_static"] = check
+        if self.progress["status"] == "finished" and not check["ok"]:
+            self.progress.update(
+                status="not quasi-static",
+                stop_reason=f"not quasi-static: {'; '.join(check['failures'])} (stopped at "
+                f"{self.progress['stop_reason']})",
+            )
 
     def measure_every(self) -> int:
         """Steps between measurements: ``options.measure_every``, or (automatic) the steps that strain the
         specimen by ``options.strain_per_measurement`` at the first timestep, in whole solver blocks and
         at least MIN_MEASURE_EVERY. Fixed at the first call and kept in ``progress`` so a resumed run
-        measures at the same steps. Needs the timestep (after ``solver.prepare``)."""
+        measures at the same steps. Needs the timestep (after ``solver.prepare``).
+
+        The automatic interval is also at most the steps of :data:`MAX_MEASURE_STRAIN` (the floor of
+        MIN_MEASURE_EVERY steps gives way to it), and :meth:`_refine_interval` shortens it during the run
+        if the timestep grows.
+
+        Raises:
+            NotQuasiStatic: one solver block already strains the specimen beyond MAX_MEASURE_STRAIN.
+        """
         if "measure_every" not in self.progress:
             block = self.solver_options.steps_per_block
             every = self.options.measure_every
@@ -193,11 +257,50 @@ class LoadingRun:
                         "timestep; call it after run() has started"
                     )
                 strain_per_step = 2.0 * self.options.speed / self.gauge.h0 * dt
+                bound = MAX_MEASURE_STRAIN[self.options.test] / strain_per_step  # steps
                 every = max(self.options.strain_per_measurement / strain_per_step, MIN_MEASURE_EVERY)
                 every = block * math.ceil(every / block)
+                if every > bound:
+                    every = block * math.floor(bound / block)
+                self._require_block_fits(strain_per_step)
                 self.progress["measure_every_dt"] = dt  # the timestep it was computed from [s]
             self.progress["measure_every"] = int(every)
         return int(self.progress["measure_every"])
+
+    def _strain_per_step(self) -> float:
+        """Platen strain per step at the current timestep (2 v / H0 x dt)."""
+        return 2.0 * self.options.speed / self.gauge.h0 * float(self.state.dt.numpy()[0])
+
+    def _require_block_fits(self, strain_per_step: float) -> None:
+        block = self.solver_options.steps_per_block
+        limit = MAX_MEASURE_STRAIN[self.options.test]
+        if block * strain_per_step > limit:
+            raise NotQuasiStatic(
+                f"not quasi-static: one solver block ({block} steps) strains the specimen by "
+                f"{block * strain_per_step:.2e} at platen speed {self.options.speed:.3g} m/s (rate factor "
+                f"{self.options.rate_factor:g}, mass scale {self.options.mass_scale:g}); allowed: at most "
+                f"{limit:g} between measurements; lower the rate factor or the mass scale"
+            )
+
+    def _refine_interval(self) -> int:
+        """After a measurement: if the automatic interval would now strain the specimen by more than
+        MAX_MEASURE_STRAIN (the timestep grew), shorten it to whole blocks that do not, and keep the new
+        value in ``progress`` (a resumed run goes on with it, so it measures at the same steps).
+        An interval the user fixed (``options.measure_every``) is left alone; the end-of-run check
+        reports it if it was too long."""
+        every = self.measure_every()
+        if self.options.measure_every is not None:
+            return every
+        strain_per_step = self._strain_per_step()
+        limit = MAX_MEASURE_STRAIN[self.options.test]
+        if every * strain_per_step <= limit:
+            return every
+        self._require_block_fits(strain_per_step)
+        block = self.solver_options.steps_per_block
+        every = block * math.floor(limit / strain_per_step / block)
+        self.progress["measure_every"] = int(every)
+        self.progress.setdefault("interval_refinements", []).append([int(self.state.step), int(every)])
+        return int(every)
 
     def _add_time(self, phase: str, seconds: float) -> None:
         """Accumulate wall time [s] by phase in ``progress["timing"]``, which summary.json reports:
@@ -221,7 +324,7 @@ class LoadingRun:
     def _on_interrupt(self, signum, frame):
         if self._interrupted:
             raise KeyboardInterrupt
-        self._interrupted = True
+        self._interrupted = STOP_SIGNALS.get(signum, "signal") if signum is not None else "Ctrl-C"
 
     def _stop_reason(self) -> str:
         opts, p = self.options, self.progress
@@ -340,8 +443,14 @@ class LoadingRun:
         return path
 
     @classmethod
-    def resume(cls, out_dir, device=None, checkpoint_seconds: float | None = None) -> LoadingRun:
-        """Continue the run whose ``results.h5`` is in ``out_dir`` from its last complete write."""
+    def resume(
+        cls, out_dir, device=None, checkpoint_seconds: float | None = None, max_steps: int | None = None
+    ) -> LoadingRun:
+        """Continue the run whose ``results.h5`` is in ``out_dir`` from its last complete write.
+
+        ``max_steps`` (loading steps from the start of the test, >= 1) replaces the saved limit, so a
+        run stopped by it can be extended; ``None`` keeps the saved one. Every other option is the
+        run's own."""
         path = Path(out_dir) / RESULTS_FILE
         if not path.exists():
             raise FileNotFoundError(f"--resume: no {RESULTS_FILE} in {os.fspath(out_dir)!r} to resume from")
@@ -349,6 +458,8 @@ class LoadingRun:
         with h5py.File(path, "r") as f:
             run = f["run"]
             options = LoadingOptions(**json.loads(run.attrs["options"]))
+            if max_steps is not None:
+                options = dataclasses.replace(options, max_steps=int(max_steps))
             progress = json.loads(run.attrs["progress"])
             specimen = json.loads(run.attrs["specimen"])
             meta = json.loads(run.attrs["meta"])
@@ -371,6 +482,10 @@ class LoadingRun:
             prepared=specimen,
         )  # fmt: skip
         run.series, run.cracks, run.frames, run.x_start = series, cracks, frames, x_start
+        if progress.pop("stop_frame", False):
+            # The frame of the state the last process stopped at is not on the schedule (run()).
+            for values in frames.values():
+                values.pop()
         run.progress = progress
         run.progress["status"] = "running"
         run._counter_base = {
@@ -385,7 +500,7 @@ class LoadingRun:
 def read_results(out_dir) -> dict:
     """The records of ``DIR/results.h5`` as numpy arrays and dicts: series, cracks, frames (step,
     strain; displacements stay in the file, see :func:`read_frame`), options, meta, specimen, progress,
-    x_start, and model facts (particle phase, radius, count, bonds)."""
+    x_start, the gauge's H0 [m], and model facts (particle phase, radius, count, bonds)."""
     path = Path(out_dir) / RESULTS_FILE
     with h5py.File(path, "r") as f:
         run = f["run"]
@@ -406,7 +521,14 @@ def read_results(out_dir) -> dict:
             "dt": float(f["checkpoint/state/dt"][0]) if "dt" in f["checkpoint/state"] else math.nan,
             "device": str(f["checkpoint"].attrs["device"]),
             "warpdem_version": str(f["checkpoint"].attrs["warpdem_version"]),
+            "h0": float(run["gauge/h0"][()]) if "gauge" in run and "h0" in run["gauge"] else math.nan,
         }
+        if "peak_floor" not in out["progress"]:
+            # Files written before the floor was kept in progress: the run's own rule, from its bond model.
+            strength = 0.0
+            if "bonds" in model:
+                strength = float(model["bonds/bond_model"].attrs.get("tensile_strength", 0.0))
+            out["progress"]["peak_floor"] = out["options"].get("peak_floor_fraction", 0.1) * strength
     return out
 
 
