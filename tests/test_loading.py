@@ -273,6 +273,14 @@ def test_an_interrupted_run_resumes_to_the_same_results(specimen_file, device, t
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
     np.testing.assert_array_equal(ca["bond"], cb["bond"])
     np.testing.assert_array_equal(whole.state.body_q.numpy(), resumed.state.body_q.numpy())
+    # /frames too (issue 20, defect 12): the frame of the state Ctrl-C stopped at is not on the schedule,
+    # and the resumed run drops it again, so its frames fall at the uninterrupted run's steps.
+    for name in ("step", "strain"):
+        np.testing.assert_array_equal(whole.frames[name], resumed.frames[name], err_msg=name)
+    np.testing.assert_array_equal(
+        np.stack(whole.frames["displacement"]), np.stack(resumed.frames["displacement"])
+    )
+    assert 5 * whole.measure_every() not in whole.frames["step"]  # the stop frame would show there
     # The solver counters carry over the resume: the same blocks and rebuilds as the uninterrupted run.
     for counter in ("blocks", "rebuilds"):
         assert resumed.progress["timing"][counter] == whole.progress["timing"][counter], counter
@@ -292,7 +300,9 @@ def test_cli_run_and_report_write_every_output(specimen_file, device, tmp_path):
     assert set(SUMMARY_KEYS) <= set(summary)
     assert summary["test"] == "compression" and summary["steps"] == 3000
     assert summary["stop_reason"] == "max_steps 3000"
-    assert summary["peak_stress_mpa"] > 0
+    # 3000 steps at x20 reach 2e-4 of the ~3e-3 peak strain: no peak is claimed (issue 20, defect 11)
+    assert summary["reached_peak"] is False and summary["peak_stress_mpa"] is None
+    assert summary["max_stress_mpa"] > 0 and summary["quasi_static"]["ok"]
     timing = summary["timing"]  # where the wall time went: phases add up to at most the wall time
     assert timing["blocks"] == 3000 // 100 and timing["advance_seconds"] > 0 and timing["measure_seconds"] > 0
     assert timing["advance_seconds"] + timing["measure_seconds"] <= summary["wall_seconds"]
@@ -300,7 +310,17 @@ def test_cli_run_and_report_write_every_output(specimen_file, device, tmp_path):
         assert (out / name).stat().st_size > 10_000
     with pytest.raises(SystemExit, match="exists"):
         main(args)
+    # `warpdem report` regenerates what was deleted (a report that did nothing used to pass here)
+    written = ["summary.json", "stress_strain.png", "cracks_vs_strain.png", "crack_maps.png",
+               "displacement_slices.png"]  # fmt: skip
+    if (out / "loading.usdc").exists():
+        written.append("loading.usdc")
+    for name in written:
+        (out / name).unlink()
     assert main(["report", str(out)]) == 0
+    for name in written:
+        assert (out / name).stat().st_size > 1000, name
+    assert json.loads((out / "summary.json").read_text()) == summary
     _check_results_schema(out)
     pytest.importorskip("pxr")
     from pxr import Usd
@@ -409,8 +429,11 @@ def test_a_killed_run_resumes_to_the_same_results(specimen_file, device, tmp_pat
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert 0 < step < 6000
-    subprocess.run(base[:5] + ["--out", str(killed), "--resume", "--device", device], check=True,
-                   capture_output=True, env=env)  # fmt: skip
+    resumed = subprocess.run(base[:5] + ["--out", str(killed), "--resume", "--device", device], check=True,
+                             capture_output=True, env=env, text=True)  # fmt: skip
+    # it resumed (from the killed run's last write, at a measurement after the start), not restarted
+    line = next(x for x in resumed.stdout.splitlines() if x.startswith("resuming the tension test"))
+    assert int(line.rsplit("at step ", 1)[1]) >= step > 0
     with h5py.File(tmp_path / "whole" / "results.h5", "r") as a, h5py.File(killed / "results.h5", "r") as b:
         for name in a["series"]:
             np.testing.assert_array_equal(a["series"][name][...], b["series"][name][...], err_msg=name)
@@ -547,7 +570,7 @@ def test_an_unstable_run_stops_with_a_message_and_keeps_its_records(specimen_fil
 
     model, state = _load(specimen_file, device)
     run = LoadingRun(model, state, LoadingOptions(test="tension", rate_factor=40.0), tmp_path,
-                     SolverOptions(dt=2e-6))  # fmt: skip
+                     SolverOptions(dt=2e-6, steps_per_block=1))  # fmt: skip
     progress = run.run(progress=False)
     assert progress["status"] == "unstable"
     assert "step" in progress["stop_reason"]

@@ -160,7 +160,9 @@ def quasi_static_check(series: dict, volume_m3: float, max_strain_step: float | 
     """Whether a run's result can be trusted as quasi-static, from its series (columns ``strain``,
     ``strain_platen``, ``stress``, ``stress_top``, ``stress_bottom`` [Pa], ``kinetic_energy`` [J]).
 
-    Evaluated over the samples up to the peak (or up to the last sample when the curve has no peak yet):
+    Evaluated over the samples up to the peak; when the curve has no peak yet (:func:`reached_peak`),
+    only the strain between samples is checked (no peak is claimed, and early in a test the start-up
+    velocity field and the seating of the platens dominate the other two ratios):
 
     * ``samples_to_peak`` >= :data:`MIN_SAMPLES_TO_PEAK` (only when a peak was reached);
     * the largest platen strain between two samples <= 1.25 x ``max_strain_step`` (the loading run keeps
@@ -168,7 +170,8 @@ def quasi_static_check(series: dict, volume_m3: float, max_strain_step: float | 
     * kinetic energy / external work W at the peak <= :data:`QUASI_STATIC_KE_RATIO`, with
       W = ``volume_m3`` ∫ σ dε_platen (trapezoids; volume = area x H0 [m^3]); evaluated only once the
       stress there exceeds ``floor`` (early in a run the start-up velocity field dominates);
-    * force-weighted platen imbalance <= :data:`QUASI_STATIC_IMBALANCE`.
+    * force-weighted platen imbalance <= :data:`QUASI_STATIC_IMBALANCE`, over the samples whose stress
+      exceeds ``floor``.
 
     Returns ``{"ok", "failures" (one phrase each), "samples_to_peak", "max_strain_step",
     "ke_work_ratio", "platen_imbalance", "limits"}``; NaN where not evaluated.
@@ -195,6 +198,12 @@ def quasi_static_check(series: dict, volume_m3: float, max_strain_step: float | 
             out["failures"].append(
                 f"strain between samples {steps.max():.2e} (at most {max_strain_step:.2e})"
             )
+    if not has_peak:
+        # No peak is claimed, so there is no result to judge beyond the sampling: early in a test the
+        # start-up velocity field and the seating of the platens dominate both ratios below (measured on
+        # the Φ30 mm specimen at x20 compression, 0.5 MPa into the test: imbalance 0.49, KE/W 0.028).
+        out["ok"] = not out["failures"]
+        return out
     work = volume_m3 * np.sum(0.5 * (stress[1 : k + 1] + stress[:k]) * np.diff(platen[window]))
     if stress[k] > floor and work > 0.0:
         ratio = float(np.asarray(series["kinetic_energy"], dtype=float)[k] / work)
@@ -202,8 +211,11 @@ def quasi_static_check(series: dict, volume_m3: float, max_strain_step: float | 
         if ratio > QUASI_STATIC_KE_RATIO:
             out["failures"].append(f"kinetic energy {ratio:.2f} of the work at the peak (at most "
                                    f"{QUASI_STATIC_KE_RATIO:g})")  # fmt: skip
-    top = np.asarray(series["stress_top"], dtype=float)[window]
-    bottom = np.asarray(series["stress_bottom"], dtype=float)[window]
+    # Over the samples above the floor only: while the platens seat, both forces are near zero and
+    # their difference is noise of the contacts coming and going.
+    loaded = stress[window] > floor
+    top = np.asarray(series["stress_top"], dtype=float)[window][loaded]
+    bottom = np.asarray(series["stress_bottom"], dtype=float)[window][loaded]
     mean_force = np.sum(0.5 * (np.abs(top) + np.abs(bottom)))
     if mean_force > 0.0:
         imbalance = float(np.sum(np.abs(top - bottom)) / mean_force)

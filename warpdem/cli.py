@@ -1,17 +1,34 @@
-"""The ``warpdem`` command line: ``warpdem verify``, ``warpdem demo``."""
+"""The ``warpdem`` command line: ``verify``, ``specimen``, ``run``, ``report``, ``demo``.
+
+Errors: every bad option (:mod:`warpdem.cli_checks`), unreadable input file, unwritable output and
+Ctrl-C outside a run's measurement loop ends the command with one line ``error: ...`` on stderr and a
+non-zero exit status; ``--debug`` shows the traceback instead. Exit status of ``warpdem run``: 0 a
+trusted result, 1 an error, 2 unstable, 3 not quasi-static, 130 interrupted (Ctrl-C or SIGTERM).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 
+from . import cli_checks
 
-def _init_warp(quiet: bool = True):
+#: Set by main(): Warp's own lines ("Module ... load on device 'cpu' took ... ms") only with --verbose.
+_VERBOSE = False
+#: Exit status of a run whose result failed the quasi-static guard.
+EXIT_NOT_QUASI_STATIC = 3
+EXIT_INTERRUPTED = 130
+
+
+def _init_warp():
     import warp as wp
 
-    wp.config.quiet = quiet
+    wp.config.quiet = not _VERBOSE
+    # Warp 1.x prints its module-load lines at log level INFO; WARNING keeps warnings and errors.
+    wp.config.log_level = wp.LOG_INFO if _VERBOSE else wp.LOG_WARNING
     wp.init()
     return wp
 
@@ -93,18 +110,16 @@ def cmd_verify(args) -> int:
 
 def cmd_demo(args) -> int:
     """Drop spheres and clumps into a cylinder; write USD frames and an HDF5 checkpoint."""
+    cli_checks.check_demo(args)
+    from warpdem.io.outdir import check_writable
+
+    check_writable(args.out)
     wp = _init_warp()
     device = _check_device(wp, args.device)
     from warpdem.demo import run_demo
 
     run_demo(device=device, out_dir=args.out, bodies=args.bodies, frames=args.frames, seed=args.seed)
     return 0
-
-
-def _check_radius_multiplier(args) -> None:
-    value = args.bond_radius_multiplier
-    if value is not None and not value > 0.0:
-        raise SystemExit(f"warpdem: --bond-radius-multiplier = {value} is out of range; allowed: > 0")
 
 
 RADIUS_MULTIPLIER_HELP = (
@@ -117,28 +132,25 @@ def cmd_specimen(args) -> int:
     """Build a bonded specimen with platens; write FILE.h5 (checkpoint) and FILE.json (summary) beside it."""
     from pathlib import Path
 
+    from warpdem.io.outdir import OutputLock, check_writable, required_bytes
+
+    cli_checks.check_specimen(args)
+    out = Path(args.out)
+    # Before the build: a read-only or full folder used to be found only when the file was written.
+    check_writable(out.parent, required_bytes(cli_checks.estimated_particles(args.scale)), "--out folder")
+    lock = OutputLock(out.parent, name=f".{out.name}.lock").acquire()
+    try:
+        return _build_specimen_file(args, out)
+    finally:
+        lock.release()
+
+
+def _build_specimen_file(args, out) -> int:
     wp = _init_warp()
     device = _check_device(wp, args.device)
-    out = Path(args.out)
-    if out.suffix != ".h5":
-        raise SystemExit(
-            f"warpdem specimen: --out = {args.out!r} must end in .h5 (the JSON summary goes beside it)"
-        )
-    if not 0.0 < args.scale <= 1.0:
-        raise SystemExit(f"warpdem specimen: --scale = {args.scale} is out of range; allowed: (0, 1]")
-    if not args.mortar_surplus >= 1.0:
-        raise SystemExit(
-            f"warpdem specimen: --mortar-surplus = {args.mortar_surplus} is out of range; allowed: >= 1"
-        )
-    if not 0.0 <= args.press_margin <= 0.5:
-        raise SystemExit(
-            f"warpdem specimen: --press-margin = {args.press_margin} is out of range; allowed: [0, 0.5]"
-        )
     from warpdem.record import save_checkpoint
     from warpdem.specimen.build import build_specimen
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    _check_radius_multiplier(args)
     result = build_specimen(args.preset, scale=args.scale, seed=args.seed, device=device, progress=True,
                             bond_radius_multiplier=args.bond_radius_multiplier,
                             deterministic=args.deterministic, press_margin=args.press_margin,
@@ -185,126 +197,242 @@ def cmd_run(args) -> int:
     """A uniaxial tension or compression test (issue 5): results.h5, summary.json, figures, USD in --out."""
     from pathlib import Path
 
-    wp = _init_warp()
-    device = _check_device(wp, args.device)
-    out = Path(args.out)
-    from warpdem.loading import FAST_SETTING, LoadingOptions, LoadingRun
-    from warpdem.loading.report import text_summary, write_report
-    from warpdem.solver import SolverOptions
+    from warpdem.io.outdir import OutputLock, check_writable, required_bytes
 
+    cli_checks.check_run(args)
+    out = Path(args.out)
     if args.resume and args.fast:
         raise SystemExit(
             "warpdem run: --fast applies to a new run; --resume continues with the run's own settings"
         )
     if args.resume:
-        try:
-            run = LoadingRun.resume(out, device=device, checkpoint_seconds=60.0 * args.checkpoint_minutes)
-        except (FileNotFoundError, RuntimeError) as exc:
-            raise SystemExit(f"warpdem run: {exc}") from None
-        if run.options.test != args.test:
-            raise SystemExit(
-                f"warpdem run: --resume found a {run.options.test} test in {out}, not {args.test}"
-            )
-        print(f"resuming the {args.test} test in {out} at step {run.state.step}")
-    else:
-        if (args.specimen is None) == (args.preset is None):
-            raise SystemExit("warpdem run: give exactly one of --preset CA|CB and --specimen FILE.h5")
-        if args.specimen is not None and args.bond_radius_multiplier is not None:
-            raise SystemExit(
-                "warpdem run: --bond-radius-multiplier applies to --preset only (a --specimen file keeps "
-                "the bonds it was built with)"
-            )
-        if args.specimen is not None and not Path(args.specimen).exists():
-            raise SystemExit(f"warpdem run: --specimen {args.specimen!r} does not exist")
-        reduced = not device.startswith("cuda") and args.scale is None and args.rate_factor is None
-        fast = FAST_SETTING[args.test] if args.fast else {}
-        if args.fast:
-            if (
-                args.rate_factor is not None
-                or args.mass_scale != 1.0
-                or args.platen_layer_mass_scale is not None
-            ):
-                raise SystemExit(
-                    f"warpdem run: --fast sets {', '.join(fast)} itself; give either --fast or "
-                    "--rate-factor / --mass-scale / --platen-layer-mass-scale"
-                )
-            if reduced and args.preset is not None:
-                raise SystemExit(
-                    "warpdem run: --fast is the fast setting of the full test (hours on a CPU); without "
-                    "CUDA give --scale too (e.g. --scale 0.4), or leave --fast out for the reduced test"
-                )
-            args.rate_factor = fast.get("rate_factor")
-            args.platen_layer_mass_scale = fast.get("platen_layer_mass_scale")
-        if reduced and args.preset is not None:
-            args.scale, args.rate_factor = CPU_REDUCED_SCALE, CPU_REDUCED_RATE
-            print(
-                f"No CUDA device: running a reduced {args.test} test (specimen scale {args.scale}, "
-                f"platen speed x {args.rate_factor:g}) that finishes in minutes on a CPU. The full test is\n"
-                f"  warpdem run {args.test} --preset {args.preset} --scale 1 --rate-factor 1 --out {out}\n"
-                "(2.6 million steps of a 45,000-particle specimen: 7.3 minutes on an H100)."
-            )
-        args.scale = 1.0 if args.scale is None else args.scale
-        args.rate_factor = 1.0 if args.rate_factor is None else args.rate_factor
-        if args.max_steps is not None and args.max_steps < 1:
-            raise SystemExit(f"warpdem run: --max-steps = {args.max_steps} is out of range; allowed: >= 1")
-        if args.rate_factor <= 0:
-            raise SystemExit(f"warpdem run: --rate-factor = {args.rate_factor} is out of range; allowed: > 0")
-        if not args.mass_scale >= 1.0:
-            raise SystemExit(f"warpdem run: --mass-scale = {args.mass_scale} is out of range; allowed: >= 1")
-        layer_scale = 1.0 if args.platen_layer_mass_scale is None else args.platen_layer_mass_scale
-        if not layer_scale >= 1.0:
-            raise SystemExit(
-                f"warpdem run: --platen-layer-mass-scale = {layer_scale} is out of range; allowed: >= 1"
-            )
-        if args.test != "tension" and args.platen_layer_mass_scale is not None:
-            raise SystemExit(
-                "warpdem run: --platen-layer-mass-scale applies to tension (bonded platens) only"
-            )
-        if (out / "results.h5").exists() and not args.overwrite:
-            raise SystemExit(
-                f"warpdem run: {out / 'results.h5'} exists; use --resume to continue it or --overwrite"
-            )
-        meta = {"device_name": _device_name(wp, device), "scale": args.scale, "seed": args.seed,
-                "fast": bool(args.fast)}  # fmt: skip
-        if args.specimen is not None:
-            from warpdem.record import checkpoint_info, load_checkpoint
-
-            model, state, _ = load_checkpoint(args.specimen, device)
-            info = checkpoint_info(args.specimen)
-            meta.update(specimen=str(args.specimen), preset=info.get("preset"), scale=info.get("scale"),
-                        seed=info.get("seed"))  # fmt: skip
-        else:
-            if not 0.0 < args.scale <= 1.0:
-                raise SystemExit(f"warpdem run: --scale = {args.scale} is out of range; allowed: (0, 1]")
-            from warpdem.specimen.build import build_specimen
-
-            _check_radius_multiplier(args)
-            result = build_specimen(
-                args.preset,
-                scale=args.scale,
-                seed=args.seed,
-                device=device,
-                progress=True,
-                bond_radius_multiplier=args.bond_radius_multiplier,
-            )
-            model, state = result.model, result.state
-            meta.update(preset=args.preset, specimen_summary=result.summary)
-        meta["group"] = meta.get("preset")
-        options = LoadingOptions(test=args.test, rate_factor=args.rate_factor, max_steps=args.max_steps,
-                                 mass_scale=args.mass_scale, platen_layer_mass_scale=layer_scale)  # fmt: skip
-        meta["platen_speed"] = options.speed
-        solver_options = SolverOptions(deterministic=args.deterministic)
-        run = LoadingRun(
-            model,
-            state,
-            options,
-            out,
-            solver_options,
-            meta,
-            checkpoint_seconds=60.0 * args.checkpoint_minutes,
+        return _resume_run(args, out)
+    if (args.specimen is None) == (args.preset is None):
+        raise SystemExit("warpdem run: give exactly one of --preset CA|CB and --specimen FILE.h5")
+    if args.specimen is not None and args.bond_radius_multiplier is not None:
+        raise SystemExit(
+            "warpdem run: --bond-radius-multiplier applies to --preset only (a --specimen file keeps "
+            "the bonds it was built with)"
         )
+    particles = _check_specimen_file(args.specimen) if args.specimen is not None else None
+    wp = _init_warp()
+    device = _check_device(wp, args.device)
+    from warpdem.loading import FAST_SETTING, LoadingOptions
+
+    reduced = not device.startswith("cuda") and args.scale is None and args.rate_factor is None
+    fast = FAST_SETTING[args.test] if args.fast else {}
+    if args.fast:
+        given = (args.rate_factor, args.mass_scale, args.platen_layer_mass_scale)
+        if any(value is not None for value in given):
+            raise SystemExit(
+                f"warpdem run: --fast sets {', '.join(fast)} itself; give either --fast or "
+                "--rate-factor / --mass-scale / --platen-layer-mass-scale"
+            )
+        if reduced and args.preset is not None:
+            raise SystemExit(
+                "warpdem run: --fast is the fast setting of the full test (hours on a CPU); without "
+                "CUDA give --scale too (e.g. --scale 0.4), or leave --fast out for the reduced test"
+            )
+        args.rate_factor = fast.get("rate_factor")
+        args.platen_layer_mass_scale = fast.get("platen_layer_mass_scale")
+    if reduced and args.preset is not None:
+        args.scale, args.rate_factor = CPU_REDUCED_SCALE, CPU_REDUCED_RATE
+        print(
+            f"No CUDA device: running a reduced {args.test} test (specimen scale {args.scale}, "
+            f"platen speed x {args.rate_factor:g}) that finishes in minutes on a CPU. The full test is\n"
+            f"  warpdem run {args.test} --preset {args.preset} --scale 1 --rate-factor 1 --out {out}\n"
+            "(2.6 million steps of a 45,000-particle specimen: 7.3 minutes on an H100)."
+        )
+    args.scale = 1.0 if args.scale is None else args.scale
+    args.rate_factor = 1.0 if args.rate_factor is None else args.rate_factor
+    args.seed = 0 if args.seed is None else args.seed
+    mass_scale = 1.0 if args.mass_scale is None else args.mass_scale
+    layer_scale = 1.0 if args.platen_layer_mass_scale is None else args.platen_layer_mass_scale
+    if args.test != "tension" and args.platen_layer_mass_scale is not None:
+        raise SystemExit("warpdem run: --platen-layer-mass-scale applies to tension (bonded platens) only")
+    options = LoadingOptions(test=args.test, rate_factor=args.rate_factor, max_steps=args.max_steps,
+                             mass_scale=mass_scale, platen_layer_mass_scale=layer_scale)  # fmt: skip
+    if particles is None:
+        particles = cli_checks.estimated_particles(args.scale)
+    # Before anything is built: the folder must take the results, and no other run may be using it.
+    check_writable(out, required_bytes(particles))
+    lock = OutputLock(out).acquire()  # the kernel drops it on any exit of the process, kill -9 included
+    try:
+        return _new_run(args, out, wp, device, options, lock)
+    finally:
+        lock.release()
+
+
+def _new_run(args, out, wp, device, options, lock) -> int:
+    from warpdem.io.outdir import move_aside
+    from warpdem.loading import LoadingRun
+    from warpdem.solver import SolverOptions
+
+    if (out / "results.h5").exists() and not args.overwrite:
+        raise SystemExit(
+            f"warpdem run: {out / 'results.h5'} exists; use --resume to continue it or --overwrite"
+        )
+    if args.overwrite:
+        aside = move_aside(out)
+        if aside is not None:
+            print(f"--overwrite: the previous run in {out} is moved to {aside}")
+    meta = {"device_name": _device_name(wp, device), "scale": args.scale, "seed": args.seed,
+            "fast": bool(args.fast)}  # fmt: skip
+    if args.specimen is not None:
+        from warpdem.record import checkpoint_info, load_checkpoint
+
+        model, state, _ = load_checkpoint(args.specimen, device)
+        info = checkpoint_info(args.specimen)
+        meta.update(specimen=str(args.specimen), preset=info.get("preset"), scale=info.get("scale"),
+                    seed=info.get("seed"))  # fmt: skip
+    else:
+        from warpdem.specimen.build import build_specimen
+
+        result = build_specimen(
+            args.preset,
+            scale=args.scale,
+            seed=args.seed,
+            device=device,
+            progress=True,
+            bond_radius_multiplier=args.bond_radius_multiplier,
+        )
+        model, state = result.model, result.state
+        meta.update(preset=args.preset, specimen_summary=result.summary)
+    meta["group"] = meta.get("preset")
+    meta["platen_speed"] = options.speed
+    solver_options = SolverOptions(deterministic=bool(args.deterministic))
+    try:
+        run = LoadingRun(model, state, options, out, solver_options, meta,
+                         checkpoint_seconds=60.0 * args.checkpoint_minutes)  # fmt: skip
+    except cli_checks.ValidationError as exc:
+        if args.specimen is None:
+            raise
+        raise cli_checks.ValidationError(f"--specimen {args.specimen!r}: {exc}") from None
+    return _finish_run(args, run, out, lock)
+
+
+def _check_specimen_file(path) -> int:
+    """A --specimen file must be a warpdem specimen (not a results.h5, a demo or anything else); its
+    particle count, checked against the floor. Only the file's metadata are read (no arrays)."""
+    from pathlib import Path
+
+    import h5py
+
+    if not Path(path).exists():
+        raise SystemExit(f"warpdem run: --specimen {path!r} does not exist")
+    try:
+        with h5py.File(path, "r") as f:
+            if "checkpoint" not in f:
+                raise cli_checks.ValidationError(
+                    f"--specimen {path!r} is an HDF5 file but not a warpdem specimen (no /checkpoint)"
+                )
+            if "run" in f:
+                raise cli_checks.ValidationError(
+                    f"--specimen {path!r} is the results.h5 of a loading test, not a specimen; give the "
+                    "file of warpdem specimen (or --resume to continue that test)"
+                )
+            model = f["checkpoint/model"]
+            particles = int(model["particle_phase"].shape[0])
+            bonded = "bonds" in model
+    except OSError as exc:  # h5py: truncated, random bytes, not HDF5
+        raise cli_checks.ValidationError(
+            f"--specimen {path!r} cannot be read as a warpdem specimen ({exc})"
+        ) from None
+    except KeyError as exc:
+        raise cli_checks.ValidationError(
+            f"--specimen {path!r} is not a warpdem specimen (no {exc.args[0] if exc.args else 'item'})"
+        ) from None
+    if not bonded:
+        raise cli_checks.ValidationError(
+            f"--specimen {path!r} has no bonds: it is not a specimen of warpdem specimen (a demo checkpoint?)"
+        )
+    if particles < cli_checks.MIN_SPECIMEN_PARTICLES:
+        raise cli_checks.ValidationError(
+            f"--specimen {path!r} has {particles} particles; allowed: at least "
+            f"{cli_checks.MIN_SPECIMEN_PARTICLES} (a smaller specimen is not concrete)"
+        )
+    return particles
+
+
+def _resume_run(args, out) -> int:
+    """--resume: the run's own options; a changed one is refused by name, --max-steps extends the run."""
+    from warpdem.io.outdir import OutputLock, check_writable, required_bytes
+    from warpdem.loading.run import RESULTS_FILE
+
+    path = out / RESULTS_FILE
+    if not path.exists():
+        raise SystemExit(f"warpdem run: --resume: no {RESULTS_FILE} in {str(out)!r} to resume from")
+    saved = _saved_run(path)
+    if saved["options"]["test"] != args.test:
+        raise SystemExit(
+            f"warpdem run: --resume found a {saved['options']['test']} test in {out}, not {args.test}"
+        )
+    conflicts = cli_checks.resume_conflicts(args, saved)
+    if conflicts:
+        raise SystemExit(
+            f"warpdem run: --resume continues the run with its own settings; these differ: "
+            f"{', '.join(conflicts)} (leave them out, or start a new run with --overwrite)"
+        )
+    done = int(saved["steps_done"])
+    if args.max_steps is not None and args.max_steps <= done:
+        raise SystemExit(
+            f"warpdem run: --max-steps = {args.max_steps} is out of range for this run; allowed: more than "
+            f"the {done} loading steps it has done"
+        )
+    check_writable(out, required_bytes(saved["particles"]))
+    lock = OutputLock(out).acquire()
+    try:
+        return _continue_run(args, out, lock)
+    finally:
+        lock.release()
+
+
+def _continue_run(args, out, lock) -> int:
+    from warpdem.loading import LoadingRun
+
+    wp = _init_warp()
+    device = _check_device(wp, args.device)
+    try:
+        run = LoadingRun.resume(out, device=device, checkpoint_seconds=60.0 * args.checkpoint_minutes,
+                                max_steps=args.max_steps)  # fmt: skip
+    except (FileNotFoundError, RuntimeError) as exc:
+        raise SystemExit(f"warpdem run: {exc}") from None
+    extended = ""
+    if args.max_steps is not None:
+        extended = f", to {args.max_steps} loading steps"
+    print(f"resuming the {args.test} test in {out} at step {run.state.step}{extended}")
+    return _finish_run(args, run, out, lock)
+
+
+def _saved_run(path) -> dict:
+    """What --resume compares: the saved options, solver options, meta, steps done and particles."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            run = f["run"]
+            progress = json.loads(run.attrs["progress"])
+            steps = f["series/step"][...]
+            return {
+                "options": json.loads(run.attrs["options"]),
+                "meta": json.loads(run.attrs["meta"]),
+                "solver": {k: v.item() if hasattr(v, "item") else v
+                           for k, v in f["checkpoint/solver_options"].attrs.items()},  # fmt: skip
+                "steps_done": int(steps[-1]) - int(progress.get("start_step", 0)) if len(steps) else 0,
+                "particles": int(f["checkpoint/model/particle_phase"].shape[0]),
+            }
+    except (OSError, KeyError) as exc:
+        raise cli_checks.ValidationError(
+            f"--resume: {str(path)!r} cannot be read as a loading run ({exc})"
+        ) from None
+
+
+def _finish_run(args, run, out, lock) -> int:
+    from warpdem.loading.report import text_summary, write_report
+
     status = run.run(progress=True)
     summary = write_report(out)
+    lock.release()
     print(text_summary(summary))
     print(f"  results: {out / 'results.h5'}\n  summary: {out / 'summary.json'}")
     print(
@@ -314,10 +442,13 @@ def cmd_run(args) -> int:
         print(f"  USD    : {out / 'loading.usdc'} (usdview, Omniverse, Blender)")
     if status["status"] == "interrupted":
         print(f"  interrupted: continue with  warpdem run {args.test} --out {out} --resume")
-        return 130
+        return EXIT_INTERRUPTED
     if status["status"] == "unstable":
         print(f"  the run went unstable: {status['stop_reason']}")
         return 2
+    if status["status"] == "not quasi-static":
+        print(f"  the result cannot be trusted: {status['stop_reason']}; lower --rate-factor or --mass-scale")
+        return EXIT_NOT_QUASI_STATIC
     return 0
 
 
@@ -346,6 +477,18 @@ def build_parser() -> argparse.ArgumentParser:
         description="Discrete-element simulation of concrete fracture on NVIDIA Warp (CPU and CUDA).",
     )
     sub = parser.add_subparsers(dest="command", required=True)
+    # --debug and --verbose on every subcommand (after its name, where users type them).
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", help="show the Python traceback of an error")
+    common.add_argument(
+        "--verbose", action="store_true", help="show Warp's own messages (module loads and compile times)"
+    )
+    add_parser = sub.add_parser
+
+    def add_command(name, **kwargs):
+        return add_parser(name, parents=[common], **kwargs)
+
+    sub.add_parser = add_command
 
     p = sub.add_parser(
         "verify",
@@ -373,7 +516,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--scale", type=float, default=1.0, help="shrink the container only, in (0, 1] (default 1)"
     )
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--seed", type=int, default=0, help=f"random seed in [0, {cli_checks.MAX_SEED}] (default 0)"
+    )
     p.add_argument("--bond-radius-multiplier", type=float, default=None, help=RADIUS_MULTIPLIER_HELP)
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
     p.add_argument(
@@ -413,7 +558,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help=f"container scale in (0, 1] (default 1; {CPU_REDUCED_SCALE} on a CPU with --preset)",
     )
-    p.add_argument("--seed", type=int, default=0, help="specimen seed (default 0)")
+    p.add_argument(
+        "--seed", type=int, default=None, help=f"specimen seed in [0, {cli_checks.MAX_SEED}] (default 0)"
+    )
     p.add_argument("--bond-radius-multiplier", type=float, default=None, help=RADIUS_MULTIPLIER_HELP)
     p.add_argument("--specimen", default=None, help="a specimen file from warpdem specimen instead")
     p.add_argument(
@@ -437,20 +584,29 @@ def build_parser() -> argparse.ArgumentParser:
         "default 1)",
     )
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
-    p.add_argument("--deterministic", action="store_true", help="fixed-order sums (bit-reproducible)")
+    p.add_argument(
+        "--deterministic", action="store_true", default=None, help="fixed-order sums (bit-reproducible)"
+    )
     p.add_argument(
         "--mass-scale",
         type=float,
-        default=1.0,
+        default=None,
         help="density scaling of all bodies, >= 1 (Δt grows with its square root; default 1)",
     )
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")
-    p.add_argument("--max-steps", type=int, default=None, help="stop after this many loading steps")
     p.add_argument(
-        "--checkpoint-minutes", type=float, default=3.0, help="minutes between rewrites of results.h5 (3)"
-    )
+        "--overwrite", action="store_true",
+        help="replace an existing run in --out (its files are moved at once into --out/replaced-<time>/)",
+    )  # fmt: skip
+    p.add_argument(
+        "--max-steps", type=int, default=None,
+        help="stop after this many loading steps; with --resume, extends a run stopped by it",
+    )  # fmt: skip
+    p.add_argument(
+        "--checkpoint-minutes", type=float, default=3.0,
+        help=f"minutes between rewrites of results.h5, in (0, {cli_checks.MAX_CHECKPOINT_MINUTES:g}] (3)",
+    )  # fmt: skip
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
@@ -478,12 +634,48 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _term_as_interrupt(signum, frame):
+    """SIGTERM outside a run's measurement loop (the run defers it itself): stop like Ctrl-C."""
+    raise KeyboardInterrupt
+
+
 def main(argv=None) -> int:
+    """Parse, run the subcommand; turn expected failures into one line ``error: ...`` (module docstring)."""
+    global _VERBOSE
+    from .record import OutputError
+    from .validation import ValidationError
+
     args = build_parser().parse_args(argv)
-    if getattr(args, "device", "") is None:
-        wp = _init_warp()
-        args.device = "cuda" if wp.is_cuda_available() else "cpu"
-    return args.func(args)
+    _VERBOSE = bool(getattr(args, "verbose", False))
+    debug = bool(getattr(args, "debug", False))
+    previous = signal.signal(signal.SIGTERM, _term_as_interrupt)
+    try:
+        if getattr(args, "device", "") is None:
+            wp = _init_warp()
+            args.device = "cuda" if wp.is_cuda_available() else "cpu"
+        return args.func(args)
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        out = getattr(args, "out", None)
+        kept = f"; {out}/results.h5 is the last complete record" if args.command == "run" and out else ""
+        print(f"error: interrupted{kept}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (ValidationError, OutputError) as exc:
+        if debug:
+            raise
+        raise SystemExit(f"error: warpdem {args.command}: {exc}") from None
+    except OSError as exc:  # an input or output file the command could not use
+        if debug:
+            raise
+        where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
+        raise SystemExit(f"error: warpdem {args.command}:{where} {exc.strerror or exc}") from None
+    except SystemExit as exc:
+        if isinstance(exc.code, str) and not exc.code.startswith("error: "):
+            raise SystemExit(f"error: {exc.code}") from None
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

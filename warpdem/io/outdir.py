@@ -90,12 +90,14 @@ class OutputBusy(OutputError):
 class OutputLock:
     """An exclusive lock on an output folder for as long as this object is held (module docstring).
 
-    ``with OutputLock(dir):`` or ``lock = OutputLock(dir).acquire()`` ... ``lock.release()``.
+    ``with OutputLock(dir):`` or ``lock = OutputLock(dir).acquire()`` ... ``lock.release()``. ``name``:
+    the lock file in ``folder`` (``warpdem specimen`` locks one file's name, so that two specimens can be
+    built side by side in one folder).
     """
 
-    def __init__(self, folder, what: str = "--out"):
+    def __init__(self, folder, what: str = "--out", name: str = LOCK_NAME):
         self.folder = Path(folder)
-        self.path = self.folder / LOCK_NAME
+        self.path = self.folder / name
         self.what = what
         self._fd = None
 
