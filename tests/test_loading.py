@@ -219,6 +219,21 @@ def test_tension_run_is_quasi_static_before_the_peak_and_counts_every_failure(
     failed = final_counts["residual"] + final_counts["broken"]
     assert len(cracks["bond"]) == failed == series["cracks_total"][-1]
     assert series["cracks_tensile"][-1] > series["cracks_shear"][-1]  # tension breaks bonds in tension
+    # The quasi-static guard passes this run (issue 20): measured KE/W 7.6e-4 at the peak, imbalance 0.013.
+    check = progress["quasi_static"]
+    assert check["ok"] and check["ke_work_ratio"] < 0.01 and check["platen_imbalance"] < 0.05
+    assert check["samples_to_peak"] == k + 1
+    # The report and its USD stage (framesPerSecond, extents = ComputeExtent, particle indices, no NaN).
+    from warpdem.loading.report import write_report
+
+    summary = write_report(tmp_path)
+    assert summary["reached_peak"] is True and summary["status"] == "finished"
+    assert summary["peak_stress_mpa"] == pytest.approx(series["stress"][k] / 1e6)
+    if (tmp_path / "loading.usdc").exists():
+        from test_usd import check_loading_stage
+
+        stage = check_loading_stage(tmp_path)
+        assert stage.GetPrimAtPath("/World/states/peak/force_chains").IsValid()
 
 
 def test_the_automatic_measurement_interval_follows_the_strain(specimen_file, device, tmp_path):
@@ -323,12 +338,11 @@ def test_cli_run_and_report_write_every_output(specimen_file, device, tmp_path):
     assert json.loads((out / "summary.json").read_text()) == summary
     _check_results_schema(out)
     pytest.importorskip("pxr")
-    from pxr import Usd
+    from test_usd import check_loading_stage
 
-    stage = Usd.Stage.Open(str(out / "loading.usdc"))
+    stage = check_loading_stage(out)
     points = stage.GetPrimAtPath("/World/particles/mortar").GetAttribute("points")
-    last = stage.GetEndTimeCode()
-    assert len(points.Get(last)) > 0 and stage.GetPrimAtPath("/World/cracks").IsValid()
+    assert len(points.Get(stage.GetEndTimeCode())) > 0 and stage.GetPrimAtPath("/World/cracks").IsValid()
 
 
 def _elastic_column_block(device, n=3, m=8):

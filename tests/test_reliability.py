@@ -527,8 +527,12 @@ def test_sigterm_stops_like_ctrl_c_and_a_busy_folder_is_refused(specimen_file, d
         second = _run_cli(["run", "tension", "--specimen", str(specimen_file), "--device", device, "--out",
                            str(out), "--overwrite"])  # fmt: skip
         assert second.returncode == 1
-        assert second.stderr.strip().splitlines()[-1].startswith(
-            f"error: warpdem run: --out '{out}' is in use by another warpdem run (pid {proc.pid}, started"
+        assert (
+            second.stderr.strip()
+            .splitlines()[-1]
+            .startswith(
+                f"error: warpdem run: --out '{out}' is in use by another warpdem run (pid {proc.pid}, started"
+            )
         )
         proc.send_signal(signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=300)
@@ -544,3 +548,29 @@ def test_sigterm_stops_like_ctrl_c_and_a_busy_folder_is_refused(specimen_file, d
     assert last >= seen
     assert "interrupted: continue with" in stdout
     assert not (out / "results.h5.tmp").exists() and not list(out.glob("replaced-*"))
+
+
+def test_a_second_sigterm_leaves_the_last_good_file_and_exits_cleanly(specimen_file, device, tmp_path):
+    """Defect 7: two signals in a row (an impatient scheduler): the second aborts at once. Whatever it
+    interrupts (a block, the final write, the report), the exit is 130 with one line, results.h5 is a
+    complete file of the run and no .tmp is left."""
+    out = tmp_path / "twice"
+    args = ["run", "tension", "--specimen", str(specimen_file), "--rate-factor", "40", "--max-steps",
+            "20000", "--device", device, "--out", str(out), "--checkpoint-minutes", "0.005"]  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-m", "warpdem", *args], env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        seen = _wait_for_rows(out / "results.h5", 3, proc)
+        proc.send_signal(signal.SIGTERM)
+        time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stderr[-2000:]
+    assert "Traceback" not in stderr and stderr.strip().splitlines()[-1].startswith("error: interrupted")
+    with h5py.File(out / "results.h5", "r") as f:
+        rows = len(f["series/step"])
+        assert int(f["series/step"][-1]) >= seen and rows == len(f["series/strain"])
+    assert not (out / "results.h5.tmp").exists()

@@ -164,3 +164,95 @@ def test_cylinder_and_moving_wall(tmp_path):
     with UsdWriter(path, model) as usd:
         usd.write_frame(state)
     assert Usd.Stage.Open(str(path)).GetEndTimeCode() == 0
+
+
+def check_stage(path) -> Usd.Stage:
+    """What every stage warpdem writes must satisfy (issue 20): z up, framesPerSecond set and equal to
+    timeCodesPerSecond, every Boundable's authored extent equal to what ``ComputeExtentFromPlugins``
+    gives (widths included) at every time sample, and no NaN or infinity in any float attribute."""
+    stage = Usd.Stage.Open(str(path))
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
+    assert stage.HasAuthoredMetadata("framesPerSecond"), "framesPerSecond unset"
+    assert stage.GetFramesPerSecond() == stage.GetTimeCodesPerSecond()
+    checked = 0
+    for prim in stage.Traverse():
+        for attr in prim.GetAttributes():
+            samples = attr.GetTimeSamples() or [Usd.TimeCode.Default()]
+            for t in samples:
+                value = attr.Get(t)
+                if value is None or not hasattr(value, "__len__") or isinstance(value, str):
+                    if isinstance(value, float):
+                        assert np.isfinite(value), f"{attr.GetPath()} at {t}"
+                    continue
+                try:
+                    arr = np.asarray(value, dtype=float)
+                except (TypeError, ValueError):
+                    continue
+                assert np.all(np.isfinite(arr)), f"{attr.GetPath()} at {t}"
+        if not prim.IsA(UsdGeom.Boundable) or prim.IsA(UsdGeom.Gprim) and not prim.IsA(UsdGeom.PointBased):
+            continue  # implicit shapes (the crack disc prototypes) compute their own extent
+        boundable = UsdGeom.Boundable(prim)
+        extent = boundable.GetExtentAttr()
+        assert extent.HasAuthoredValue(), f"{prim.GetPath()} has no extent"
+        for t in extent.GetTimeSamples() or [Usd.TimeCode.Default()]:
+            want = UsdGeom.Boundable.ComputeExtentFromPlugins(boundable, t)
+            np.testing.assert_allclose(np.asarray(extent.Get(t)), np.asarray(want), rtol=1e-6, atol=1e-9,
+                                       err_msg=f"{prim.GetPath()} at {t}")  # fmt: skip
+            checked += 1
+    assert checked > 0
+    return stage
+
+
+def test_writer_stages_pass_the_stage_checks(tmp_path):
+    """The UsdWriter's stages (the demo's and the specimen pictures' writer), .usda and .usdc."""
+    model = make_model()
+    state = model.state()
+    for name in ("run.usda", "run.usdc"):
+        with UsdWriter(tmp_path / name, model, fps=30) as usd:
+            usd.write_frame(state)
+            usd.write_frame(state)
+        check_stage(tmp_path / name)
+
+
+def check_loading_stage(out_dir) -> Usd.Stage:
+    """A loading test's stage against its results.h5: the stage checks, each particle once with its
+    warpdem:particleIndex and its results.h5 position, the colour scale and vector scale stored, every
+    crack written once, and force chains of both signs where the state has them."""
+    import h5py
+
+    from warpdem.loading import read_results
+
+    stage = check_stage(out_dir / "loading.usdc")
+    results = read_results(out_dir)
+    test = results["options"]["test"]
+    x0, phase = results["x_start"], results["particle_phase"]
+    last = int(stage.GetEndTimeCode())
+    with h5py.File(out_dir / "results.h5", "r") as f:
+        u_last = f["frames/displacement"][last]
+    seen = []
+    for p in Phase:
+        prim = stage.GetPrimAtPath(f"/World/particles/{p.name.lower()}")
+        if not prim.IsValid():
+            continue
+        idx = np.asarray(prim.GetAttribute("warpdem:particleIndex").Get())
+        assert np.all(phase[idx] == int(p)), p
+        np.testing.assert_array_equal(np.asarray(UsdGeom.Points(prim).GetPointsAttr().Get(last)),
+                                      (x0[idx] + u_last[idx].astype(float)).astype(np.float32))  # fmt: skip
+        seen.append(idx)
+    seen = np.concatenate(seen)
+    assert len(np.unique(seen)) == len(seen)
+    if test == "tension":
+        assert len(seen) == results["particle_count"]
+    scale = stage.GetPrimAtPath("/World/particles").GetAttribute("warpdem:displacementColorScale").Get()
+    assert scale > 0.0
+    instanced = 0
+    for prim in stage.GetPrimAtPath("/World/cracks").GetChildren():
+        if prim.IsA(UsdGeom.PointInstancer):
+            instanced += len(UsdGeom.PointInstancer(prim).GetPositionsAttr().Get())
+    if test == "tension":
+        assert instanced == len(results["cracks"]["step"])
+    states = stage.GetPrimAtPath("/World/states")
+    for state in states.GetChildren() if states.IsValid() else []:
+        vectors = state.GetChild("displacement_vectors")
+        assert vectors.GetAttribute("warpdem:vectorScale").Get() > 0.0
+    return stage

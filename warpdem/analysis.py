@@ -221,9 +221,7 @@ def quasi_static_check(series: dict, volume_m3: float, max_strain_step: float | 
         imbalance = float(np.sum(np.abs(top - bottom)) / mean_force)
         out["platen_imbalance"] = imbalance
         if imbalance > QUASI_STATIC_IMBALANCE:
-            out["failures"].append(
-                f"platen imbalance {imbalance:.2f} (at most {QUASI_STATIC_IMBALANCE:g})"
-            )
+            out["failures"].append(f"platen imbalance {imbalance:.2f} (at most {QUASI_STATIC_IMBALANCE:g})")
     out["ok"] = not out["failures"]
     return out
 

@@ -416,8 +416,10 @@ def _saved_run(path) -> dict:
             return {
                 "options": json.loads(run.attrs["options"]),
                 "meta": json.loads(run.attrs["meta"]),
-                "solver": {k: v.item() if hasattr(v, "item") else v
-                           for k, v in f["checkpoint/solver_options"].attrs.items()},  # fmt: skip
+                "solver": {
+                    k: v.item() if hasattr(v, "item") else v
+                    for k, v in f["checkpoint/solver_options"].attrs.items()
+                },  # fmt: skip
                 "steps_done": int(steps[-1]) - int(progress.get("start_step", 0)) if len(steps) else 0,
                 "particles": int(f["checkpoint/model/particle_phase"].shape[0]),
             }

@@ -1,22 +1,34 @@
 """USD stage of a loading test (``DIR/loading.usdc``), written from ``results.h5`` by ``warpdem report``.
 
-Stage layout (z up, metres; time code = displacement frame index, ``/World.warpdem:strain`` and
-``warpdem:step`` time-sampled)::
+Stage layout (z up, metres, ``framesPerSecond`` = ``timeCodesPerSecond`` = 12; time code = displacement
+frame index, ``/World.warpdem:strain`` and ``warpdem:step`` time-sampled)::
 
-    /World/particles/<phase>      Points, positions per frame. Tension: all particles; compression: the
-                                  cutaway half y >= centre (the paper shows a cut specimen). Variant set
-                                  "colouring" on /World/particles: "displacement" (default; axial u_z in
-                                  tension, radial u_r in compression, blue - white - red, symmetric about 0,
-                                  scaled per frame) or "phase".
-    /World/cracks                 PointInstancer: one flat disc per crack event at its position, its
-                                  axis along the event normal; prototypes tensile (red), shear (blue),
-                                  compressive (green); per frame, the cracks up to that frame's step.
-    /World/states/<state>/displacement_vectors   BasisCurves (linear segments x -> x + s u, s so that
-                                  the longest is 5 mm), visible only at that state's frame.
-    /World/states/<state>/force_chains           BasisCurves between particle centres for bond and
-                                  contact forces above the 80th percentile, width ∝ |F| (largest: one
-                                  mortar radius), red tension, blue compression; visible only at its frame.
+    /World/particles/<phase>      Points, positions and extent (``UsdGeom.Points.ComputeExtent``) per
+                                  frame; ``warpdem:particleIndex`` (int[]): the results.h5 particle index of
+                                  each point. Tension: all particles; compression: the cutaway half
+                                  y >= centre (the paper shows a cut specimen). Variant set "colouring" on
+                                  /World/particles: "phase" (default: frame 0 is the undeformed specimen,
+                                  which the displacement colouring shows all white) or "displacement"
+                                  (axial u_z in tension, radial u_r in compression, blue - white - red,
+                                  symmetric about 0, one scale for all frames: ``/World/particles.
+                                  warpdem:displacementColorScale`` [m], the largest 99th percentile of |u|
+                                  over the frames; larger values show in the end colours).
+    /World/cracks/frame_<k>       PointInstancer: one flat disc per crack event that appeared between
+                                  frames k-1 and k, at its position, its axis along the event normal;
+                                  invisible before frame k. Each crack is written once (rewriting the
+                                  whole list per frame was 38 % of the file). Prototypes in
+                                  /World/cracks/prototypes: tensile (orange), shear (purple), compressive
+                                  (green), colours apart from the displacement colouring's blue and red.
+    /World/states/<state>/displacement_vectors   BasisCurves (linear segments x -> x + s u; s, stored as
+                                  ``warpdem:vectorScale``, makes the longest 5 mm), visible only at that
+                                  state's frame.
+    /World/states/<state>/force_chains           BasisCurves between particle centres for the bond and
+                                  contact forces above the 80th percentile of their own sign (tension and
+                                  compression apart: a common cut left no tension chain in compression),
+                                  width ∝ |F| (largest: one mortar diameter), red tension, blue
+                                  compression; visible only at its frame.
 
+Every Boundable has an extent equal to ``ComputeExtent`` (widths included).
 ``<state>`` is crack_propagation, peak, triple_peak (those the run reached).
 """
 
@@ -30,7 +42,12 @@ import numpy as np
 from ..model import Phase
 from .usd import PHASE_COLORS
 
-MODE_RGB = {0: (0.84, 0.15, 0.16), 2: (0.12, 0.47, 0.71), 1: (0.17, 0.63, 0.17)}
+#: Crack discs: tensile orange, shear purple, compressive green (apart from the displacement colours).
+MODE_RGB = {0: (1.0, 0.55, 0.0), 2: (0.58, 0.25, 0.80), 1: (0.17, 0.63, 0.17)}
+#: Force chains: tension red, compression blue.
+FORCE_RGB = {1: (0.84, 0.15, 0.16), -1: (0.12, 0.47, 0.71)}
+#: Playback rate of the frames (framesPerSecond and timeCodesPerSecond).
+FRAMES_PER_SECOND = 12
 MODE_PROTOTYPE = {0: "tensile", 2: "shear", 1: "compressive"}
 
 
@@ -156,7 +173,8 @@ def write_loading_stage(out_dir, results: dict, states: dict, max_vectors: int =
     n_frames = len(frame_steps)
     stage.SetStartTimeCode(0)
     stage.SetEndTimeCode(max(n_frames - 1, 0))
-    stage.SetTimeCodesPerSecond(12)
+    stage.SetTimeCodesPerSecond(FRAMES_PER_SECOND)
+    stage.SetFramesPerSecond(FRAMES_PER_SECOND)
 
     particles = UsdGeom.Scope.Define(stage, "/World/particles").GetPrim()
     groups = []
@@ -165,9 +183,14 @@ def write_loading_stage(out_dir, results: dict, states: dict, max_vectors: int =
         if len(idx) == 0:
             continue
         prim = UsdGeom.Points.Define(stage, f"/World/particles/{p.name.lower()}")
-        prim.CreateWidthsAttr().Set(Vt.FloatArray.FromNumpy((2.0 * radius[idx]).astype(np.float32)))
+        widths = Vt.FloatArray.FromNumpy((2.0 * radius[idx]).astype(np.float32))
+        prim.CreateWidthsAttr().Set(widths)
+        index = prim.GetPrim().CreateAttribute(
+            "warpdem:particleIndex", Sdf.ValueTypeNames.IntArray, custom=True
+        )
+        index.Set(Vt.IntArray.FromNumpy(idx.astype(np.int32)))
         color = prim.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
-        groups.append((p, idx, prim, color))
+        groups.append((p, idx, prim, color, widths))
     vset = particles.GetVariantSets().AddVariantSet("colouring")
     for variant in ("phase", "displacement"):
         vset.AddVariant(variant)
@@ -182,29 +205,33 @@ def write_loading_stage(out_dir, results: dict, states: dict, max_vectors: int =
             code = Usd.TimeCode(k)
             strain_attr.Set(float(frame_strains[k]), code)
             step_attr.Set(int(frame_steps[k]), code)
-            for _, idx, prim, _ in groups:
-                pts = x[idx].astype(np.float32)
-                prim.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(pts), code)
-                lo, hi = pts.min(axis=0) - radius.max(), pts.max(axis=0) + radius.max()
-                prim.GetExtentAttr().Set(
-                    Vt.Vec3fArray([Gf.Vec3f(*lo.tolist()), Gf.Vec3f(*hi.tolist())]), code
-                )
-        vset.SetVariantSelection("phase")
-        with vset.GetVariantEditContext():
-            for p, idx, _, color in groups:
-                color.Set(Vt.Vec3fArray.FromNumpy(np.tile(np.float32(PHASE_COLORS[p]), (len(idx), 1))))
+            for _, idx, prim, _, widths in groups:
+                pts = Vt.Vec3fArray.FromNumpy(x[idx].astype(np.float32))
+                prim.GetPointsAttr().Set(pts, code)
+                # The extent of these points with their own widths (not the largest radius of any phase).
+                prim.GetExtentAttr().Set(UsdGeom.Points.ComputeExtent(pts, widths), code)
+        values = [displacement_component(results, all_x[k] - x0)[0] for k in range(n_frames)]
+        # One colour scale for every frame (rescaling per frame made each frame look equally deformed).
+        visible = spec & shown
+        limit = max((float(np.percentile(np.abs(v[visible]), 99.0)) for v in values if visible.any()),
+                    default=0.0)  # fmt: skip
+        scale_attr = particles.CreateAttribute("warpdem:displacementColorScale", Sdf.ValueTypeNames.Double,
+                                               custom=True)  # fmt: skip
+        scale_attr.Set(limit)
         vset.SetVariantSelection("displacement")
         with vset.GetVariantEditContext():
             for k in range(n_frames):
-                value, _ = displacement_component(results, all_x[k] - x0)
-                limit = float(np.max(np.abs(value[spec & shown]))) if np.any(spec & shown) else 0.0
-                colors = diverging_colors(value, limit)
-                for _, idx, _, color in groups:
+                colors = diverging_colors(values[k], limit)
+                for _, idx, _, color, _ in groups:
                     color.Set(Vt.Vec3fArray.FromNumpy(colors[idx]), Usd.TimeCode(k))
+        vset.SetVariantSelection("phase")
+        with vset.GetVariantEditContext():
+            for p, idx, _, color, _ in groups:
+                color.Set(Vt.Vec3fArray.FromNumpy(np.tile(np.float32(PHASE_COLORS[p]), (len(idx), 1))))
 
-        # Cracks.
+        # Cracks: one instancer per frame with the cracks new at that frame, each written once.
         cracks = results["cracks"]
-        inst = UsdGeom.PointInstancer.Define(stage, "/World/cracks")
+        UsdGeom.Xform.Define(stage, "/World/cracks")
         bond_radius = (
             float(np.median(radius[phase == Phase.MORTAR])) if np.any(phase == Phase.MORTAR) else 1e-3
         )
@@ -216,26 +243,41 @@ def write_loading_stage(out_dir, results: dict, states: dict, max_vectors: int =
             disc.CreateAxisAttr().Set(UsdGeom.Tokens.z)
             disc.CreateDisplayColorAttr().Set(Vt.Vec3fArray([Gf.Vec3f(*MODE_RGB[mode])]))
             targets.append(disc.GetPath())
-        inst.CreatePrototypesRel().SetTargets(targets)
+        # Prototypes are not drawn where they are defined, only through the instancers.
+        UsdGeom.Imageable(stage.GetPrimAtPath("/World/cracks/prototypes")).CreateVisibilityAttr(
+            UsdGeom.Tokens.invisible
+        )
         proto_of_mode = {0: 0, 2: 1, 1: 2}
         quats = _quat_z_to(cracks["normal"]) if len(cracks["mode"]) else np.zeros((0, 4))
+        previous_step = -np.inf
         for k in range(n_frames):
-            sel = np.nonzero(cracks["step"] <= frame_steps[k])[0]
+            sel = np.nonzero((cracks["step"] > previous_step) & (cracks["step"] <= frame_steps[k]))[0]
+            previous_step = frame_steps[k]
             if test == "compression":
                 sel = sel[cracks["position"][sel, 1] >= centre[1]]
-            code = Usd.TimeCode(k)
+            if len(sel) == 0:
+                continue
+            inst = UsdGeom.PointInstancer.Define(stage, f"/World/cracks/frame_{k}")
+            inst.CreatePrototypesRel().SetTargets(targets)
             inst.CreatePositionsAttr().Set(
-                Vt.Vec3fArray.FromNumpy(cracks["position"][sel].astype(np.float32)), code
+                Vt.Vec3fArray.FromNumpy(cracks["position"][sel].astype(np.float32))
             )
             inst.CreateOrientationsAttr().Set(
                 Vt.QuathArray(
                     [Gf.Quath(float(q[0]), float(q[1]), float(q[2]), float(q[3])) for q in quats[sel]]
-                ),
-                code,
+                )
             )
             inst.CreateProtoIndicesAttr().Set(
-                Vt.IntArray([proto_of_mode.get(int(m), 0) for m in cracks["mode"][sel]]), code
+                Vt.IntArray([proto_of_mode.get(int(m), 0) for m in cracks["mode"][sel]])
             )
+            inst.CreateExtentAttr().Set(
+                inst.ComputeExtentAtTime(Usd.TimeCode.Default(), Usd.TimeCode.Default())
+            )
+            if k > 0:
+                vis = inst.CreateVisibilityAttr()
+                vis.Set(UsdGeom.Tokens.invisible, Usd.TimeCode(0))
+                vis.Set(UsdGeom.Tokens.invisible, Usd.TimeCode(k - 1))
+                vis.Set(UsdGeom.Tokens.inherited, Usd.TimeCode(k))
 
         # Displacement vectors and force chains at the key states.
         bond_step = None
@@ -268,7 +310,10 @@ def write_loading_stage(out_dir, results: dict, states: dict, max_vectors: int =
             widths = np.full(len(idx), 0.15 * bond_radius)
             colors = diverging_colors(length, float(length.max(initial=1e-30)))
             path_vectors = f"/World/states/{name}/displacement_vectors"
-            _segments(stage, path_vectors, x[idx], x[idx] + scale * u[idx], widths, colors)
+            vectors = _segments(stage, path_vectors, x[idx], x[idx] + scale * u[idx], widths, colors)
+            vectors.GetPrim().CreateAttribute(
+                "warpdem:vectorScale", Sdf.ValueTypeNames.Double, custom=True
+            ).Set(scale)
             broken = np.zeros(0, bool)
             if "bonds" in model_group:
                 count = int(model_group["bonds"].attrs["count"])
@@ -279,11 +324,14 @@ def write_loading_stage(out_dir, results: dict, states: dict, max_vectors: int =
             keep = np.ones(len(force), bool)
             if test == "compression":
                 keep = (x[si, 1] >= centre[1]) & (x[sj, 1] >= centre[1])
-            if keep.any():
-                threshold = np.percentile(np.abs(force[keep]), 80.0)
-                keep &= np.abs(force) >= threshold
+            strong = np.zeros(len(force), bool)
+            for sign in (1, -1):  # each sign its own cut, so tension chains show in compression too
+                mine = keep & (np.sign(force) == sign)
+                if mine.any():
+                    strong |= mine & (np.abs(force) >= np.percentile(np.abs(force[mine]), 80.0))
+            keep = strong
             fmax = max(float(np.abs(force[keep]).max(initial=0.0)), 1e-30)
-            colors = np.where(force[keep][:, None] > 0, np.float32(MODE_RGB[0]), np.float32(MODE_RGB[2]))
+            colors = np.where(force[keep][:, None] > 0, np.float32(FORCE_RGB[1]), np.float32(FORCE_RGB[-1]))
             _segments(stage, f"/World/states/{name}/force_chains", x[si[keep]], x[sj[keep]],
                       2.0 * bond_radius * np.abs(force[keep]) / fmax, colors.astype(np.float32))  # fmt: skip
     stage.GetRootLayer().Save()
@@ -292,7 +340,7 @@ def write_loading_stage(out_dir, results: dict, states: dict, max_vectors: int =
 
 def _segments(stage, prim_path: str, a: np.ndarray, b: np.ndarray, widths: np.ndarray, colors: np.ndarray):
     """Linear BasisCurves, one two-point curve per segment a[k] -> b[k], with per-curve widths and colours."""
-    from pxr import Gf, UsdGeom, Vt
+    from pxr import UsdGeom, Vt
 
     curves = UsdGeom.BasisCurves.Define(stage, prim_path)
     curves.CreateTypeAttr().Set(UsdGeom.Tokens.linear)
@@ -307,6 +355,6 @@ def _segments(stage, prim_path: str, a: np.ndarray, b: np.ndarray, widths: np.nd
     color = curves.CreateDisplayColorPrimvar(UsdGeom.Tokens.uniform)
     color.Set(Vt.Vec3fArray.FromNumpy(np.asarray(colors, dtype=np.float32).reshape(n, 3)))
     if n:
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        curves.CreateExtentAttr().Set(Vt.Vec3fArray([Gf.Vec3f(*lo.tolist()), Gf.Vec3f(*hi.tolist())]))
+        # The points' bounds padded by half the widest curve, as ComputeExtent does (widths included).
+        curves.CreateExtentAttr().Set(UsdGeom.Curves.ComputeExtent(curves.GetPointsAttr().Get(), w.Get()))
     return curves
