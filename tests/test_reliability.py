@@ -574,3 +574,39 @@ def test_a_second_sigterm_leaves_the_last_good_file_and_exits_cleanly(specimen_f
         rows = len(f["series/step"])
         assert int(f["series/step"][-1]) >= seen and rows == len(f["series/strain"])
     assert not (out / "results.h5.tmp").exists()
+
+
+# -- warpdem verify's command line (weak test: it had none) -------------------------------------------
+@pytest.fixture
+def fake_cases(monkeypatch):
+    """Three cases with known outcomes in place of the real ones (which take minutes)."""
+    from warpdem import verification
+    from warpdem.verification.core import Check
+
+    def ok(device):
+        return [Check("ok", "x [m]", 1.0, 1.0, 0.0, 1e-9, True)]
+
+    def bad(device):
+        return [Check("bad", "y [s]", 1.0, 1.5, 0.5, 1e-2, False)]
+
+    def boom(device):
+        raise RuntimeError("kernel exploded")
+
+    monkeypatch.setattr(verification, "CASES", {"ok": ok, "bad": bad, "boom": boom})
+
+
+def test_verify_cli_exit_status_json_and_a_crashing_case(fake_cases, capsys):
+    from warpdem.cli import main
+
+    assert main(["verify", "--case", "ok"]) == 0
+    assert "1 of 1 checks passed" in capsys.readouterr().out
+    assert main(["verify", "--case", "ok", "--case", "bad"]) == 1
+    assert "1 of 2 checks passed; 1 FAILED" in capsys.readouterr().out
+    assert main(["verify", "--json"]) == 1
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [(r["case"], r["passed"]) for r in rows] == [("ok", True), ("bad", False), ("boom", False)]
+    assert rows[2]["error"] == "RuntimeError: kernel exploded"
+    assert main(["verify", "--case", "ok", "--case", "boom"]) == 1
+    assert "1 of 1 checks passed; 1 FAILED" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match=r"^error: warpdem verify: unknown case\(s\) \['nope'\]; known: ok"):
+        main(["verify", "--case", "nope"])

@@ -101,10 +101,9 @@ def cmd_verify(args) -> int:
         if not args.json:
             print(f"{'':<20} ({name}: {time.perf_counter() - start:.1f} s)", flush=True)
     if not args.json:
-        print(
-            f"\n{len(rows) - failed if failed <= len(rows) else 0} of {len(rows)} checks passed"
-            + (f"; {failed} FAILED" if failed else "")
-        )
+        # A crashed case counts as one failure without a row, so the passed rows are counted on their own.
+        passed = sum(1 for c in rows if c.passed)
+        print(f"\n{passed} of {len(rows)} checks passed" + (f"; {failed} FAILED" if failed else ""))
     return 1 if failed else 0
 
 
