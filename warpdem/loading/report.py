@@ -129,9 +129,12 @@ def text_summary(summary: dict) -> str:
             "n/a" if value is None or (isinstance(value, float) and not math.isfinite(value)) else fmt % value
         )
 
+    reason = summary["stop_reason"]
+    # "interrupted (SIGTERM)" and "not quasi-static: ..." already start with the status
+    status = reason if reason.startswith(summary["status"]) else f"{summary['status']} ({reason})"
     lines = [
         f"warpdem {summary['test']} test — {summary['preset'] or 'specimen file'} on {summary['device']}",
-        f"  status            {summary['status']} ({summary['stop_reason']})",
+        f"  status            {status}",
         f"  particles / bonds {summary['particles']} / {summary['bonds']}",
         f"  steps             {summary['steps']} (dt {f(summary['dt'], '%.3e')} s), wall "
         f"{summary['wall_seconds']:.1f} s, rate factor {summary['rate_factor']:g}",
