@@ -419,16 +419,17 @@ def test_a_run_too_fast_to_measure_is_refused(specimen_file, device, tmp_path):
 
 
 def test_the_measurement_interval_is_refined_to_bound_the_strain(specimen_file, device, tmp_path):
-    """Defect 1: x40 compression measured every 200 steps (the floor) = 3.8e-5 strain, above the bound
-    of 3e-5; the automatic interval now gives way to the bound, and every row moves the platens by at
-    most MAX_MEASURE_STRAIN (plus the 20-bit rounding of Δt)."""
+    """Defect 1: x40 compression with a mass scale of 4 (Δt x 2) measured every 200 steps (the floor),
+    9.5e-5 of platen strain, above the bound of 7.5e-5; the automatic interval now gives way to the
+    bound, and every row moves the platens by at most MAX_MEASURE_STRAIN (plus the 20-bit rounding
+    of Δt)."""
     from warpdem.loading import LoadingOptions, LoadingRun
     from warpdem.loading.run import MAX_MEASURE_STRAIN
     from warpdem.record import load_checkpoint
 
     model, state, _ = load_checkpoint(specimen_file, device)
-    run = LoadingRun(model, state, LoadingOptions(test="compression", rate_factor=40.0, max_steps=1000),
-                     tmp_path)  # fmt: skip
+    options = LoadingOptions(test="compression", rate_factor=40.0, mass_scale=4.0, max_steps=1000)
+    run = LoadingRun(model, state, options, tmp_path)
     run.run(progress=False)
     series, _ = run.arrays()
     every = run.measure_every()
@@ -551,9 +552,11 @@ def test_sigterm_stops_like_ctrl_c_and_a_busy_folder_is_refused(specimen_file, d
 
 
 def test_a_second_sigterm_leaves_the_last_good_file_and_exits_cleanly(specimen_file, device, tmp_path):
-    """Defect 7: two signals in a row (an impatient scheduler): the second aborts at once. Whatever it
-    interrupts (a block, the final write, the report), the exit is 130 with one line, results.h5 is a
-    complete file of the run and no .tmp is left."""
+    """Defect 7: two signals in a row (a scheduler's SIGTERM, then the user's Ctrl-C): the second aborts at
+    once. Whatever it interrupts (a block, the final write, the report), the exit is 130 with one line,
+    results.h5 is a complete file of the run and no .tmp is left. (Two signals of one kind that arrive
+    while the interpreter is inside one C call are delivered as one, and the run then simply stops at its
+    next measurement; two kinds are always two.)"""
     out = tmp_path / "twice"
     args = ["run", "tension", "--specimen", str(specimen_file), "--rate-factor", "40", "--max-steps",
             "20000", "--device", device, "--out", str(out), "--checkpoint-minutes", "0.005"]  # fmt: skip
@@ -563,13 +566,16 @@ def test_a_second_sigterm_leaves_the_last_good_file_and_exits_cleanly(specimen_f
         seen = _wait_for_rows(out / "results.h5", 3, proc)
         proc.send_signal(signal.SIGTERM)
         time.sleep(0.05)
-        proc.send_signal(signal.SIGTERM)
-        _, stderr = proc.communicate(timeout=300)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130, stderr[-2000:]
-    assert "Traceback" not in stderr and stderr.strip().splitlines()[-1].startswith("error: interrupted")
+    assert "Traceback" not in stderr, stderr[-2000:]
+    assert (
+        stderr.strip().splitlines()[-1] == f"error: interrupted; {out}/results.h5 is the last complete record"
+    )
     with h5py.File(out / "results.h5", "r") as f:
         rows = len(f["series/step"])
         assert int(f["series/step"][-1]) >= seen and rows == len(f["series/strain"])
@@ -610,3 +616,37 @@ def test_verify_cli_exit_status_json_and_a_crashing_case(fake_cases, capsys):
     assert "1 of 1 checks passed; 1 FAILED" in capsys.readouterr().out
     with pytest.raises(SystemExit, match=r"^error: warpdem verify: unknown case\(s\) \['nope'\]; known: ok"):
         main(["verify", "--case", "nope"])
+
+
+def test_the_readme_command_on_a_cpu_runs_the_reduced_test(specimen_file, tmp_path, monkeypatch, capsys):
+    """Weak test: `warpdem run compression --preset CA --out DIR`, the README's first command, never ran in
+    the suite. Without CUDA it runs the reduced test: the CA specimen built at scale 0.4 and loaded at
+    platen speed x 20. The build (minutes) is replaced by the small test specimen; the rest is the
+    command's own path, --device left out as in the README."""
+    from types import SimpleNamespace
+
+    import warpdem.specimen.build as build
+    from warpdem.cli import main
+    from warpdem.record import load_checkpoint
+
+    if wp.is_cuda_available():
+        pytest.skip("with CUDA the command runs the full test")
+    calls = {}
+
+    def small_build(preset, **kwargs):
+        calls.update(kwargs, preset=preset)
+        model, state, _ = load_checkpoint(specimen_file, "cpu")
+        return SimpleNamespace(model=model, state=state, summary={"particles": model.particle_count})
+
+    monkeypatch.setattr(build, "build_specimen", small_build)
+    out = tmp_path / "main_job"
+    assert main(["run", "compression", "--preset", "CA", "--out", str(out), "--max-steps", "200"]) == 0
+    assert (calls["preset"], calls["scale"], calls["seed"], calls["device"]) == ("CA", 0.4, 0, "cpu")
+    printed = capsys.readouterr().out
+    assert (
+        "No CUDA device: running a reduced compression test (specimen scale 0.4, platen speed x 20)"
+        in printed
+    )
+    summary = json.loads((out / "summary.json").read_text())
+    assert (summary["preset"], summary["scale"], summary["rate_factor"]) == ("CA", 0.4, 20.0)
+    assert summary["reached_peak"] is False and summary["experiment"] is None  # 200 steps: no peak yet

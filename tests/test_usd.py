@@ -256,3 +256,21 @@ def check_loading_stage(out_dir) -> Usd.Stage:
         vectors = state.GetChild("displacement_vectors")
         assert vectors.GetAttribute("warpdem:vectorScale").Get() > 0.0
     return stage
+
+
+def test_force_chains_keep_the_strongest_of_each_sign():
+    """Issue 20: in compression the compressive forces are the larger ones, so a common 80th-percentile
+    cut drew no tension chain; each sign now has its own cut (here 100 compressive forces of 1-100 N and
+    10 tensile ones of 0.1-1 N: numpy's 80th percentiles are 80.2 N and 0.82 N, so the 20 strongest
+    compressive and the 2 strongest tensile forces are drawn)."""
+    from warpdem.io.usd_loading import strongest_per_sign
+
+    force = np.concatenate([-np.arange(1.0, 101.0), 0.1 * np.arange(1.0, 11.0)])
+    kept = strongest_per_sign(force, np.ones(len(force), bool))
+    np.testing.assert_array_equal(
+        np.sort(force[kept]), np.concatenate([-np.arange(100.0, 80.0, -1.0), [0.9, 1.0]])
+    )
+    # only what ``keep`` allows is drawn
+    assert not np.any(strongest_per_sign(force, force < 0) & (force > 0))
+    # control: one common cut keeps no tensile force at all
+    assert not np.any(force[np.abs(force) >= np.percentile(np.abs(force), 80.0)] > 0)

@@ -72,6 +72,18 @@ def _quat_z_to(normals: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
+def strongest_per_sign(force: np.ndarray, keep: np.ndarray, percentile: float = 80.0) -> np.ndarray:
+    """The force chains drawn: among ``keep``, the forces at or above the ``percentile`` of |F| of their
+    own sign (tension > 0, compression < 0). One cut for both signs left no tension chain in a
+    compression test, where the compressive forces are the larger ones."""
+    strong = np.zeros(len(force), bool)
+    for sign in (1.0, -1.0):
+        mine = keep & (np.sign(force) == sign)
+        if mine.any():
+            strong |= mine & (np.abs(force) >= np.percentile(np.abs(force[mine]), percentile))
+    return strong
+
+
 def touching_pairs(x: np.ndarray, r: np.ndarray, body: np.ndarray) -> np.ndarray:
     """(k, 2) particle pairs of different bodies that overlap, by a uniform cell grid (numpy only)."""
     cell = 2.0 * float(r.max())
@@ -324,12 +336,7 @@ def write_loading_stage(out_dir, results: dict, states: dict, max_vectors: int =
             keep = np.ones(len(force), bool)
             if test == "compression":
                 keep = (x[si, 1] >= centre[1]) & (x[sj, 1] >= centre[1])
-            strong = np.zeros(len(force), bool)
-            for sign in (1, -1):  # each sign its own cut, so tension chains show in compression too
-                mine = keep & (np.sign(force) == sign)
-                if mine.any():
-                    strong |= mine & (np.abs(force) >= np.percentile(np.abs(force[mine]), 80.0))
-            keep = strong
+            keep = strongest_per_sign(force, keep)
             fmax = max(float(np.abs(force[keep]).max(initial=0.0)), 1e-30)
             colors = np.where(force[keep][:, None] > 0, np.float32(FORCE_RGB[1]), np.float32(FORCE_RGB[-1]))
             _segments(stage, f"/World/states/{name}/force_chains", x[si[keep]], x[sj[keep]],

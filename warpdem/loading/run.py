@@ -56,11 +56,12 @@ SERIES_COLUMNS = (
 MODE_COLUMNS = ("cracks_tensile", "cracks_compressive", "cracks_shear")  # event mode 0, 1, 2
 CLASS_COLUMNS = ("cracks_mortar", "cracks_itz", "cracks_wall")  # event contact_class 0, 1, 2
 RESULTS_FILE = "results.h5"
-#: The most strain between two measurements [-]: 1/50 of the CA peak strains (1.2e-4 tension, 1.5e-3
-#: compression), so the peak is placed within 2 % of its strain and the crack propagation point has at
-#: least 50 samples to be fitted on. The automatic interval (``measure_strain``, 1/25-1/60 of this) stays
-#: below it at the paper's rates; a high --rate-factor or --mass-scale used to give 2 to 8 samples in all.
-MAX_MEASURE_STRAIN = {"tension": 2.5e-6, "compression": 3.0e-5}
+#: The most strain between two measurements [-]: 1/20 of the CA peak strains (1.2e-4 tension, 1.5e-3
+#: compression). Near the peak the curve is flat, so samples 5 % of ε_p apart miss the peak stress by
+#: well under 1 % (a parabola: (2.5 %)^2) and place its strain within 2.5 %, and the crack propagation
+#: point gets 20 samples to be fitted on. The automatic interval (``measure_strain``) is 1/120-1/150 of
+#: this at the paper's rates; a high --rate-factor or --mass-scale used to give 2 to 8 samples in all.
+MAX_MEASURE_STRAIN = {"tension": 6.0e-6, "compression": 7.5e-5}
 #: The signals that stop a run at its next measurement (a second one aborts at once).
 STOP_SIGNALS = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
 
