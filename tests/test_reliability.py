@@ -650,3 +650,17 @@ def test_the_readme_command_on_a_cpu_runs_the_reduced_test(specimen_file, tmp_pa
     summary = json.loads((out / "summary.json").read_text())
     assert (summary["preset"], summary["scale"], summary["rate_factor"]) == ("CA", 0.4, 20.0)
     assert summary["reached_peak"] is False and summary["experiment"] is None  # 200 steps: no peak yet
+
+
+def test_report_on_a_foreign_or_broken_results_file_is_one_line(tmp_path):
+    from warpdem.cli import main
+
+    (tmp_path / "results.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(200))  # an HDF5 signature, no file
+    with pytest.raises(SystemExit, match=r"^error: warpdem report: .*results.h5"):
+        main(["report", str(tmp_path)])
+    with h5py.File(tmp_path / "results.h5", "w") as f:
+        f["x"] = np.zeros(2)
+    with pytest.raises(
+        SystemExit, match=r"^error: warpdem report: .* is not the results.h5 of a loading run"
+    ):
+        main(["report", str(tmp_path)])

@@ -463,11 +463,21 @@ def cmd_report(args) -> int:
     from pathlib import Path
 
     from warpdem.loading.report import text_summary, write_report
+    from warpdem.record import OutputError
 
     out = Path(args.dir)
     if not (out / "results.h5").exists():
         raise SystemExit(f"warpdem report: no results.h5 in {out}")
-    summary = write_report(out)
+    try:
+        summary = write_report(out)
+    except KeyError as exc:  # an HDF5 file named results.h5 that is not a loading run's
+        raise cli_checks.ValidationError(
+            f"{str(out / 'results.h5')!r} is not the results.h5 of a loading run (no {exc.args[0]!r})"
+        ) from None
+    except OSError as exc:  # truncated or not HDF5 (h5py names no file)
+        if isinstance(exc, OutputError) or exc.filename:  # a figure or the summary could not be written
+            raise
+        raise cli_checks.ValidationError(f"{str(out / 'results.h5')!r} cannot be read ({exc})") from None
     print(text_summary(summary))
     return 0
 
