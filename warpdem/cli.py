@@ -659,7 +659,10 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     _VERBOSE = bool(getattr(args, "verbose", False))
     debug = bool(getattr(args, "debug", False))
-    previous = signal.signal(signal.SIGTERM, _term_as_interrupt)
+    try:
+        previous = signal.signal(signal.SIGTERM, _term_as_interrupt)
+    except ValueError:  # main() called outside the main thread: signals stay as they are
+        previous = None
     try:
         if getattr(args, "device", "") is None:
             wp = _init_warp()
@@ -686,7 +689,8 @@ def main(argv=None) -> int:
             raise SystemExit(f"error: {exc.code}") from None
         raise
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":
