@@ -664,3 +664,34 @@ def test_report_on_a_foreign_or_broken_results_file_is_one_line(tmp_path):
         SystemExit, match=r"^error: warpdem report: .* is not the results.h5 of a loading run"
     ):
         main(["report", str(tmp_path)])
+
+
+def test_a_coarsely_sampled_run_ends_not_quasi_static_with_exit_3(specimen_file, device, tmp_path):
+    """Defect 1, the end-of-run guard on a real run: an interval fixed by hand (measure_every=2000, which
+    the automatic refinement leaves alone) strains the specimen by 1.9e-5 between samples at x40
+    tension, three times the bound. The run ends as "not quasi-static" with the reason, the summary
+    says so, and `warpdem run` would exit 3."""
+    from types import SimpleNamespace
+
+    from warpdem import cli
+    from warpdem.io.outdir import OutputLock
+    from warpdem.loading import LoadingOptions, LoadingRun
+    from warpdem.record import load_checkpoint
+
+    model, state, _ = load_checkpoint(specimen_file, device)
+    options = LoadingOptions(test="tension", rate_factor=40.0, measure_every=2000, max_steps=4000)
+    run = LoadingRun(model, state, options, tmp_path)
+    tmp_path.mkdir(exist_ok=True)
+    status = cli._finish_run(SimpleNamespace(test="tension"), run, tmp_path, OutputLock(tmp_path).acquire())
+    assert status == cli.EXIT_NOT_QUASI_STATIC
+    progress = run.progress
+    assert progress["status"] == "not quasi-static"
+    assert progress["stop_reason"].startswith("not quasi-static: strain between samples 1.9")
+    assert progress["stop_reason"].endswith("(at most 6.00e-06) (stopped at max_steps 4000)")
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "not quasi-static" and not summary["quasi_static"]["ok"]
+    # control arm: the same run at the automatic interval passes
+    model, state, _ = load_checkpoint(specimen_file, device)
+    fine = LoadingRun(model, state, LoadingOptions(test="tension", rate_factor=40.0, max_steps=4000),
+                      tmp_path / "fine")  # fmt: skip
+    assert fine.run(progress=False)["status"] == "finished"
