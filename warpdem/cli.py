@@ -472,7 +472,7 @@ def cmd_report(args) -> int:
         summary = write_report(out)
     except KeyError as exc:  # an HDF5 file named results.h5 that is not a loading run's
         raise cli_checks.ValidationError(
-            f"{str(out / 'results.h5')!r} is not the results.h5 of a loading run (no {exc.args[0]!r})"
+            f"{str(out / 'results.h5')!r} is not the results.h5 of a loading run ({exc.args[0]})"
         ) from None
     except OSError as exc:  # truncated or not HDF5 (h5py names no file)
         if isinstance(exc, OutputError) or exc.filename:  # a figure or the summary could not be written
