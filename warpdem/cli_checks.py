@@ -28,6 +28,16 @@ FULL_SCALE_PARTICLES = 46_000
 MIN_SPECIMEN_PARTICLES = 500
 
 
+def require_at_least(name: str, value, low) -> None:
+    """``value`` finite and >= ``low``; the message says "allowed: >= low" (NaN and inf refused)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValidationError(f"{name} = {value!r} is not a number") from None
+    if not (math.isfinite(v) and v >= low):
+        raise ValidationError(f"{name} = {value!r} is out of range; allowed: >= {low:g}")
+
+
 def check_seed(value, name: str = "--seed") -> None:
     require_range(name, value, 0, MAX_SEED)
 
@@ -84,8 +94,8 @@ def check_specimen(args) -> None:
         )
     check_scale(args.preset, args.scale)
     check_seed(args.seed)
-    require_range("--mortar-surplus", args.mortar_surplus, 1.0, 10.0)
-    require_range("--press-margin", args.press_margin, 0.0, 0.5)
+    require_at_least("--mortar-surplus", args.mortar_surplus, 1)
+    require_range("--press-margin", args.press_margin, 0, 0.5)
     check_positive("--bond-radius-multiplier", args.bond_radius_multiplier, high=100.0)
 
 
