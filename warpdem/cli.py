@@ -1,4 +1,4 @@
-"""The ``warpdem`` command line: ``warpdem verify``, ``warpdem demo``."""
+"""The ``warpdem`` command line: ``verify``, ``specimen``, ``run``, ``report``, ``ensemble``, ``demo``."""
 
 from __future__ import annotations
 
@@ -460,6 +460,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("dir", help="the test's output folder")
     p.set_defaults(func=cmd_report)
+
+    from warpdem.ensemble.cli import add_parser as add_ensemble_parser
+
+    add_ensemble_parser(sub)  # `warpdem ensemble` (docs/ensemble.md)
 
     p = sub.add_parser(
         "demo",

@@ -1,0 +1,250 @@
+"""``warpdem ensemble TEST --seeds 0-4 --preset CA ... --out DIR`` (registered by :mod:`warpdem.cli`)."""
+
+from __future__ import annotations
+
+import re
+import sys
+
+#: Grid parameters whose values are integers (the others are read as floats, or none/true/false).
+_INT_PARAMETERS = (
+    "max_steps",
+    "measure_every",
+    "template_seed",
+    "max_compaction_steps",
+    "max_rounds",
+    "locator_attempts",
+    "max_press_rounds",
+)
+
+
+def parse_grid(items: list[str]) -> dict:
+    """``["rate_factor=10,20", "scale=0.4,0.5"]`` -> {"rate_factor": (10.0, 20.0), "scale": (0.4, 0.5)}."""
+    from ..validation import ValidationError
+
+    grid = {}
+    for item in items or []:
+        m = re.fullmatch(r"([A-Za-z_][A-Za-z0-9_]*)=(.+)", item.strip())
+        if not m:
+            raise ValidationError(f"--grid {item!r}: allowed: NAME=V1,V2,... (e.g. rate_factor=10,20)")
+        name, values = m.group(1), []
+        for text in m.group(2).split(","):
+            text = text.strip()
+            low = text.lower()
+            if low in ("none", "true", "false"):
+                values.append({"none": None, "true": True, "false": False}[low])
+                continue
+            try:
+                values.append(int(text) if name in _INT_PARAMETERS else float(text))
+            except ValueError:
+                raise ValidationError(f"--grid {item!r}: {text!r} is not a number") from None
+        if name in grid:
+            raise ValidationError(f"--grid {name} is given twice; give its values once: {name}=V1,V2")
+        grid[name] = tuple(values)
+    return grid
+
+
+def add_parser(sub) -> None:
+    from ..cli import CPU_REDUCED_RATE, CPU_REDUCED_SCALE, RADIUS_MULTIPLIER_HELP
+
+    p = sub.add_parser(
+        "ensemble",
+        help="N specimen seeds (or a parameter grid) of a test: mean, sd, per-seed table, curves",
+        description="Run one uniaxial test on several specimen seeds (and optionally every point of a "
+        "parameter grid), each member in DIR/seed_<n> as `warpdem run` would (results.h5, summary.json, "
+        "figures; resumable), then print and write the per-member table and mean ± sd (ensemble.json, "
+        "ensemble.csv) and all stress-strain curves with their mean (ensemble_curves.png). Running the "
+        "same command again resumes: finished members are kept, interrupted ones continue. See "
+        "docs/ensemble.md.",
+    )
+    p.add_argument("test", choices=["tension", "compression"])
+    p.add_argument("--seeds", default="0-2", help="specimen seeds: 0-4, 0,2,5 or 0-2,7 (default 0-2)")
+    p.add_argument(
+        "--preset", choices=["CA", "CB"], required=True, help="the paper's group (mix and cylinder)"
+    )
+    p.add_argument(
+        "--grid",
+        action="append",
+        metavar="NAME=V1,V2",
+        help="also vary a build_specimen keyword or LoadingOptions field over these values (repeatable: "
+        "every combination runs for every seed), e.g. --grid rate_factor=10,20",
+    )
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=None,
+        help=f"container scale in (0, 1] (default 1; {CPU_REDUCED_SCALE} on this machine's CPU)",
+    )
+    p.add_argument(
+        "--rate-factor",
+        type=float,
+        default=None,
+        help=f"platen speed factor (default 1; {CPU_REDUCED_RATE:g} on this machine's CPU)",
+    )
+    p.add_argument("--fast", action="store_true", help="the fast setting of `warpdem run --fast`")
+    p.add_argument("--mass-scale", type=float, default=None, help="density scaling of all bodies, >= 1")
+    p.add_argument(
+        "--platen-layer-mass-scale",
+        type=float,
+        default=None,
+        help="tension: mass x this for the bodies bonded to the platens, >= 1",
+    )
+    p.add_argument("--bond-radius-multiplier", type=float, default=None, help=RADIUS_MULTIPLIER_HELP)
+    p.add_argument("--press-margin", type=float, default=None, help="as `warpdem specimen --press-margin`")
+    p.add_argument(
+        "--mortar-surplus", type=float, default=None, help="as `warpdem specimen --mortar-surplus`"
+    )
+    p.add_argument(
+        "--max-steps", type=int, default=None, help="stop each member after this many loading steps"
+    )
+    p.add_argument("--deterministic", action="store_true", help="fixed-order sums (bit-reproducible)")
+    p.add_argument(
+        "--device",
+        default="auto",
+        help="Warp device of the members: auto (CUDA where a member runs has it, else CPU), cpu, "
+        "cuda, cuda:N (default auto)",
+    )
+    p.add_argument(
+        "--checkpoint-minutes",
+        type=float,
+        default=3.0,
+        help="minutes between rewrites of each member's results.h5 (3)",
+    )
+    p.add_argument("--no-usd", action="store_true", help="skip the members' USD stages")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local member processes at a time (default: one per core on the CPU, 1 on CUDA)",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="submit the members to this Dask scheduler (e.g. tcp://host:8786; "
+        "pip install 'warpdem[cluster]'); DIR must be on a filesystem every worker sees",
+    )
+    p.add_argument("--retries", type=int, default=2, help="Dask: resubmissions of a failed member (2)")
+    p.add_argument("--out", required=True, help="the ensemble's folder")
+    p.set_defaults(func=cmd_ensemble)
+
+
+def _local_device(device: str) -> str:
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    if device == "auto":
+        return "cuda" if wp.is_cuda_available() else "cpu"
+    try:
+        return str(wp.get_device(device))
+    except Exception as exc:  # Warp raises RuntimeError/ValueError depending on the name
+        available = ", ".join(str(d) for d in wp.get_devices())
+        raise SystemExit(
+            f"warpdem ensemble: device '{device}' is not available ({exc}); available: {available}"
+        ) from None
+
+
+def spec_from_args(args):
+    """(spec, device): the :class:`~.spec.EnsembleSpec` of parsed ``warpdem ensemble`` arguments
+    (SystemExit with a one-line message on bad input). On this machine's CPU without --scale and
+    --rate-factor the members run the reduced test of ``warpdem run`` (CPU_REDUCED_SCALE,
+    CPU_REDUCED_RATE). ``device``: the members' device as resolved here (the spec's own, unresolved,
+    with --scheduler)."""
+    from ..cli import CPU_REDUCED_RATE, CPU_REDUCED_SCALE
+    from ..validation import ValidationError
+    from .spec import EnsembleSpec, parse_seeds
+
+    try:
+        seeds = parse_seeds(args.seeds)
+        grid = parse_grid(args.grid)
+    except ValidationError as exc:
+        raise SystemExit(f"warpdem ensemble: {exc}") from None
+    local = args.scheduler is None
+    device = _local_device(args.device) if local else args.device
+    if local and device == "cpu" and args.scale is None and args.rate_factor is None and "scale" not in grid:
+        if args.fast:
+            raise SystemExit(
+                "warpdem ensemble: --fast is the fast setting of the full test (hours on a CPU); "
+                "without CUDA give --scale too (e.g. --scale 0.4)"
+            )
+        args.scale, args.rate_factor = CPU_REDUCED_SCALE, CPU_REDUCED_RATE
+        print(
+            f"No CUDA device: the members run the reduced {args.test} test (specimen scale {args.scale}, "
+            f"platen speed x {args.rate_factor:g}), as `warpdem run` does on a CPU."
+        )
+    specimen = {"scale": 1.0 if args.scale is None else args.scale}
+    for name in ("bond_radius_multiplier", "press_margin", "mortar_surplus"):
+        if getattr(args, name) is not None:
+            specimen[name] = getattr(args, name)
+    loading = {}
+    for name in ("rate_factor", "mass_scale", "platen_layer_mass_scale", "max_steps"):
+        if getattr(args, name) is not None:
+            loading[name] = getattr(args, name)
+    if "scale" in grid:
+        specimen.pop("scale")
+    for name in grid:
+        loading.pop(name, None)
+    try:
+        spec = EnsembleSpec(
+            test=args.test,
+            preset=args.preset,
+            seeds=seeds,
+            grid=grid,
+            specimen=specimen,
+            loading=loading,
+            fast=args.fast,
+            device=args.device,
+            deterministic=args.deterministic,
+            checkpoint_minutes=args.checkpoint_minutes,
+            usd=not args.no_usd,
+            retries=args.retries,
+        )
+    except ValidationError as exc:
+        raise SystemExit(f"warpdem ensemble: {exc}") from None
+    return spec, device
+
+
+def cmd_ensemble(args) -> int:
+    from pathlib import Path
+
+    from ..validation import ValidationError
+    from .runner import run_ensemble
+
+    spec, device = spec_from_args(args)
+    local = args.scheduler is None
+    try:
+        n_members = len(spec.members())
+        if local and device.startswith("cuda") and (args.workers or 1) > 1:
+            print(
+                f"warpdem ensemble: {args.workers} members at once on one GPU: whether that beats one "
+                "after another has not been measured"
+            )
+        where = f"the Dask scheduler at {args.scheduler}" if not local else f"{device} on this machine"
+        print(
+            f"warpdem ensemble: {n_members} members ({len(spec.seeds)} seeds x {len(spec.points())} grid "
+            "points) "
+            f"of the {args.test} test on {where}, in {args.out}",
+            flush=True,
+        )
+        result = run_ensemble(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler)
+    except ValidationError as exc:
+        raise SystemExit(f"warpdem ensemble: {exc}") from None
+    except KeyboardInterrupt:
+        print(
+            f"warpdem ensemble: interrupted; run the same command again to resume the members in {args.out}",
+            file=sys.stderr,
+        )
+        return 130
+    print()
+    print(result.table())
+    out = Path(args.out)
+    print(
+        f"\n  table  : {out / 'ensemble.csv'}\n  stats  : {out / 'ensemble.json'}\n"
+        f"  curves : {out / 'ensemble_curves.png'}"
+    )
+    statuses = {m.status for m in result.members}
+    if statuses <= {"finished"}:
+        return 0
+    left = [f"{m.name} ({m.status})" for m in result.members if m.status != "finished"]
+    print(f"  not finished: {', '.join(left)}; running the same command again resumes them")
+    return 2 if statuses <= {"finished", "unstable"} else 1

@@ -1,0 +1,224 @@
+"""Run an ensemble's members on local processes or on a Dask distributed cluster, then aggregate.
+
+Local (default): ``workers`` member processes at a time (each one thread). Default: one per core when
+the members run on the CPU; one at a time on CUDA, because several specimens at once on one GPU has not
+been measured to be faster than one after another.
+
+Dask (``scheduler``: an address such as ``tcp://host:8786``, or a ``distributed.Client``): one task per
+member, submitted with ``pure=False`` (never deduplicated against an earlier submission) and
+``retries=spec.retries`` (a failed member process is submitted again). A member whose worker is lost is
+re-run by the scheduler on another worker (up to ``distributed.scheduler.allowed-failures`` times); in
+both cases the new attempt resumes from the member's last results.h5. The ensemble folder must be on a
+filesystem that every worker sees.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+from . import aggregate as agg
+from .member import MemberError, MemberResult, launch_member, result_of
+from .spec import EnsembleSpec, Member
+
+
+@dataclass
+class EnsembleResult:
+    """The members (in the spec's order) and each grid point's statistics; see :mod:`.aggregate`."""
+
+    spec: EnsembleSpec
+    out_dir: Path
+    members: list[MemberResult]
+    points: list[agg.PointStats]
+
+    def table(self) -> str:
+        return agg.table(self.members, self.points)
+
+    @property
+    def complete(self) -> bool:
+        """Every member finished."""
+        return all(m.status == "finished" for m in self.members)
+
+
+def _cpu_count() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def default_workers(spec: EnsembleSpec) -> int:
+    """One member per core on the CPU; one at a time on CUDA (several at once was not measured)."""
+    device = spec.device
+    if device == "auto":
+        import warp as wp
+
+        wp.config.quiet = True
+        wp.init()
+        device = "cuda" if wp.is_cuda_available() else "cpu"
+    return _cpu_count() if device == "cpu" else 1
+
+
+def _member_task(spec: EnsembleSpec, member: Member, root: str) -> MemberResult:
+    """The Dask task of one member (module docstring). Runs in a worker thread; the simulation runs in a
+    process of its own (:func:`~.member.launch_member`)."""
+    result = launch_member(spec, member, root)
+    if result.status == "interrupted":  # stopped by a signal on the worker's host: try again
+        raise MemberError(f"{member.folder} was interrupted on its worker")
+    return result
+
+
+def _run_local(spec, todo, root, workers, on_done):
+    results = {}
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="warpdem-member") as pool:
+        futures = {pool.submit(launch_member, spec, m, root): m for m in todo}
+        try:
+            for future in as_completed(futures):
+                m = futures[future]
+                try:
+                    results[m.folder] = future.result()
+                except MemberError as exc:
+                    results[m.folder] = result_of(m, root, error=str(exc))
+                on_done(results[m.folder])
+        except KeyboardInterrupt:
+            # The members got the Ctrl-C too: each writes its results.h5 and stops; wait for them.
+            print(
+                "warpdem ensemble: interrupted; waiting for the members to save their results.h5 ...",
+                file=sys.stderr,
+            )
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+    return results
+
+
+def _run_dask(spec, todo, root, scheduler, on_done):
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError:
+        raise ImportError(
+            "warpdem ensemble --scheduler needs Dask distributed: pip install 'warpdem[cluster]'"
+        ) from None
+    client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+    try:
+        futures = {}
+        for m in todo:
+            key = f"warpdem-member-{m.folder.replace('/', '-')}"
+            f = client.submit(_member_task, spec, m, str(root), key=key, pure=False, retries=spec.retries)
+            futures[f] = m
+        results = {}
+        for future in dask_completed(list(futures)):
+            m = futures[future]
+            try:
+                results[m.folder] = future.result()
+            except Exception as exc:  # MemberError after the retries, KilledWorker, ...
+                results[m.folder] = result_of(m, root, error=f"{type(exc).__name__}: {exc}")
+            on_done(results[m.folder])
+        return results
+    finally:
+        if client is not scheduler:
+            client.close()
+
+
+def run_ensemble(
+    spec: EnsembleSpec,
+    out_dir,
+    workers: int | None = None,
+    scheduler=None,
+    progress=None,
+    curves: bool = True,
+) -> EnsembleResult:
+    """Run (or resume) every member of ``spec`` in ``out_dir`` and aggregate them.
+
+    Finished members are not run again; interrupted or killed ones resume from their results.h5. Writes
+    ``ensemble.json``, ``ensemble.csv`` and ``ensemble_curves.png`` into ``out_dir``.
+
+    Args:
+        spec: the ensemble.
+        out_dir: its folder (members in ``out_dir/<member folder>``, see :class:`~.spec.Member`).
+        workers: local member processes at a time (>= 1); default :func:`default_workers`. Not with
+            ``scheduler``.
+        scheduler: a Dask scheduler address or ``distributed.Client``: submit the members there.
+        progress: ``progress(done, total, member_result)`` after each member; ``None``: print a line.
+        curves: read the members' curves for the mean curve and the figure.
+    """
+    from ..validation import ValidationError
+
+    if workers is not None and scheduler is not None:
+        raise ValidationError(
+            "workers applies to local runs; with a scheduler the cluster's workers run them"
+        )
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ValidationError(f"workers = {workers!r} is out of range; allowed: an integer >= 1")
+    root = Path(out_dir)
+    root.mkdir(parents=True, exist_ok=True)
+    members = spec.members()
+    total = len(members)
+    results: dict[str, MemberResult] = {}
+    todo = []
+    for m in members:
+        r = result_of(m, root)
+        if r.status in ("finished", "unstable"):
+            from .member import check_config, read_record
+
+            check_config(root / m.folder, read_record(root / m.folder), m)
+            results[m.folder] = r
+        else:
+            todo.append(m)
+    state = {"done": len(results)}
+
+    def on_done(result: MemberResult) -> None:
+        state["done"] += 1
+        if progress is not None:
+            progress(state["done"], total, result)
+        else:
+            _print_progress(state["done"], total, result)
+
+    if results and progress is None:
+        print(f"warpdem ensemble: {len(results)} of {total} members already done in {root}")
+    if todo:
+        if scheduler is not None:
+            results.update(_run_dask(spec, todo, root, scheduler, on_done))
+        else:
+            n = min(workers or default_workers(spec), len(todo))
+            results.update(_run_local(spec, todo, root, n, on_done))
+    ordered = [results[m.folder] for m in members]
+    points = agg.aggregate(ordered, curves=curves)
+    agg.write_json(root / "ensemble.json", spec.as_dict(), ordered, points)
+    agg.write_csv(root / "ensemble.csv", ordered)
+    if curves:
+        title = (
+            f"{spec.test}, {spec.as_dict()['preset'] if isinstance(spec.preset, str) else 'custom'}: "
+            f"{len(spec.seeds)} seeds"
+        )
+        agg.plot_curves(root / "ensemble_curves.png", ordered, points, title)
+    return EnsembleResult(spec, root, ordered, points)
+
+
+def _print_progress(done: int, total: int, r: MemberResult) -> None:
+    s = r.summary or {}
+    peak = s.get("peak_stress_mpa")
+    what = f"peak {peak:.3f} MPa" if isinstance(peak, float) else ""
+    resumed = [a.get("resumed_from_step") for a in r.attempts if a.get("resumed_from_step")]
+    extra = f", resumed from step {resumed[-1]}" if resumed else ""
+    error = f": {r.error}" if r.error else ""
+    print(f"[{done}/{total}] {r.name}: {r.status} {what}{extra}{error}", flush=True)
+
+
+def evaluate(
+    spec: EnsembleSpec, params: dict, out_dir, workers: int | None = None, scheduler=None, progress=None
+) -> agg.PointStats:
+    """The ensemble statistics of ``spec``'s seeds at one parameter point (for a calibration loop).
+
+    ``params`` are build_specimen keywords or LoadingOptions fields (as a grid's), replacing the spec's
+    own values; the members run in ``out_dir/<point folder>/seed_<n>`` (as a one-point grid), so
+    evaluating a point twice reuses its finished members. Returns that point's
+    :class:`~.aggregate.PointStats` (``metrics[name]["mean"|"sd"|"n"]``, the mean curve)."""
+    import dataclasses
+
+    point = dataclasses.replace(spec, grid={k: (v,) for k, v in params.items()})
+    result = run_ensemble(point, out_dir, workers=workers, scheduler=scheduler, progress=progress)
+    return result.points[0]

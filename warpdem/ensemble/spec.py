@@ -1,0 +1,279 @@
+"""What an ensemble is: :class:`EnsembleSpec` (one test, a preset, seeds and an optional parameter grid)
+and the :class:`Member` runs it expands into, each with its own folder and configuration."""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import itertools
+import json
+import math
+import re
+from dataclasses import dataclass, field
+
+from ..validation import ValidationError, require_range
+
+TESTS = ("tension", "compression")
+#: build_specimen keywords an ensemble sets itself (per member) and so may not be given in ``specimen``.
+_BUILD_RESERVED = ("preset", "seed", "device", "progress", "deterministic")
+#: Settings that do not change a member's result, so a member may be resumed with other values of them.
+_NOT_IDENTITY = ("device", "checkpoint_minutes", "usd", "retries")
+
+
+def _build_keywords() -> tuple[str, ...]:
+    from ..specimen.build import build_specimen
+
+    names = inspect.signature(build_specimen).parameters
+    return tuple(n for n in names if n not in _BUILD_RESERVED)
+
+
+def _loading_fields() -> tuple[str, ...]:
+    from ..loading.protocol import LoadingOptions
+
+    return tuple(f.name for f in dataclasses.fields(LoadingOptions) if f.name != "test")
+
+
+def preset_name(preset) -> str:
+    """``"CA"``/``"CB"``, or the repr of a (container, mix) pair: a stable text that names the preset in
+    member records (frozen dataclasses have a field-by-field repr)."""
+    return preset if isinstance(preset, str) else repr(tuple(preset))
+
+
+def _format_value(value) -> str:
+    if isinstance(value, bool) or value is None:
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def _folder_part(name: str, value) -> str:
+    """``rate_factor_20``: a grid coordinate as a folder-name part (letters, digits, ``._+-`` only)."""
+    return re.sub(r"[^A-Za-z0-9._+-]", "-", f"{name}_{_format_value(value)}")
+
+
+@dataclass(frozen=True)
+class Member:
+    """One run of an ensemble: a seed at one grid point.
+
+    Attributes:
+        seed: specimen seed.
+        params: the grid coordinates of this member ({} without a grid).
+        folder: its folder, relative to the ensemble's folder: ``seed_<n>``, or
+            ``<name>_<value>[__<name>_<value>...]/seed_<n>`` with a grid.
+        config: everything that makes its result (test, preset, seed, specimen and loading keywords,
+            deterministic), as JSON-able values: kept in the member's ``member.json`` so that a folder
+            is resumed only by the run it was started for.
+    """
+
+    seed: int
+    params: dict
+    folder: str
+    config: dict
+
+
+@dataclass
+class EnsembleSpec:
+    """N specimen seeds (optionally × a parameter grid) of one loading test.
+
+    Attributes:
+        test: ``"tension"`` or ``"compression"``.
+        preset: ``"CA"``/``"CB"``, or a ``(container, mix)`` pair as :func:`~warpdem.specimen.build.
+            build_specimen` takes (small test specimens).
+        seeds: specimen seeds, distinct integers >= 0.
+        grid: {parameter: values}: every combination of the values is run for every seed. A parameter is
+            a key of ``specimen`` (a build_specimen keyword, e.g. ``scale``, ``bond_radius_multiplier``)
+            or of ``loading`` (a LoadingOptions field, e.g. ``rate_factor``); its grid values replace
+            the base value.
+        specimen: build_specimen keywords of every member (``scale`` in (0, 1], ``bond_radius_multiplier``
+            > 0, ``press_margin``, ``mortar_surplus``, ``template_cache``, ...).
+        loading: LoadingOptions fields of every member (``rate_factor``, ``mass_scale``,
+            ``platen_layer_mass_scale``, ``max_steps``, ...), checked by LoadingOptions itself.
+        fast: add the test's ``FAST_SETTING`` (as ``warpdem run --fast``) to every member's LoadingOptions;
+            the fields it sets must not be given in ``loading`` or ``grid``.
+        device: Warp device of each member: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"`` (CUDA where
+            the member runs has it, else the CPU; resolved by the member, so a Dask worker picks its own).
+        deterministic: fixed-order sums in the specimen build and the run (bit-reproducible on a GPU).
+        checkpoint_minutes: wall minutes between rewrites of each member's results.h5 (> 0): what a
+            killed member loses at most.
+        usd: write each member's loading.usdc (needs usd-core; the slowest part of a small run's report).
+        retries: Dask only: times a member whose process failed is submitted again (>= 0). A member whose
+            worker died is re-run by the scheduler anyway (``distributed.scheduler.allowed-failures``).
+    """
+
+    test: str
+    preset: object = "CA"
+    seeds: tuple = (0,)
+    grid: dict = field(default_factory=dict)
+    specimen: dict = field(default_factory=dict)
+    loading: dict = field(default_factory=dict)
+    fast: bool = False
+    device: str = "auto"
+    deterministic: bool = False
+    checkpoint_minutes: float = 3.0
+    usd: bool = True
+    retries: int = 2
+
+    def __post_init__(self):
+        if self.test not in TESTS:
+            raise ValidationError(f"test = {self.test!r}; allowed: {', '.join(TESTS)}")
+        if isinstance(self.preset, str):
+            if self.preset not in ("CA", "CB"):
+                raise ValidationError(
+                    f"preset = {self.preset!r}; allowed: 'CA', 'CB' or a (container, mix) pair"
+                )
+        else:
+            try:
+                _, _ = self.preset
+            except (TypeError, ValueError):
+                raise ValidationError(
+                    f"preset = {self.preset!r}; allowed: 'CA', 'CB' or a (container, mix) pair"
+                ) from None
+            self.preset = tuple(self.preset)
+        seeds = tuple(self.seeds)
+        if not seeds:
+            raise ValidationError("seeds = () is empty; allowed: one or more integers >= 0")
+        for s in seeds:
+            if isinstance(s, bool) or not isinstance(s, int) or s < 0:
+                raise ValidationError(f"seeds: {s!r} is not an integer >= 0")
+        if len(set(seeds)) != len(seeds):
+            raise ValidationError(f"seeds = {seeds} repeats a seed; allowed: distinct integers >= 0")
+        self.seeds = seeds
+        self.specimen, self.loading = dict(self.specimen), dict(self.loading)
+        build, loading = _build_keywords(), _loading_fields()
+        for name in self.specimen:
+            if name not in build:
+                raise ValidationError(f"specimen: {name!r} is not a build_specimen keyword; allowed: {build}")
+        for name in self.loading:
+            if name not in loading:
+                raise ValidationError(f"loading: {name!r} is not a LoadingOptions field; allowed: {loading}")
+        if self.fast:
+            from ..loading.protocol import FAST_SETTING
+
+            for name, value in FAST_SETTING[self.test].items():
+                if name in self.loading or name in self.grid:
+                    raise ValidationError(
+                        f"fast = True sets {name} = {value:g} itself; give either fast or loading[{name!r}]"
+                    )
+        grid = {}
+        for name, values in dict(self.grid).items():
+            if name not in build and name not in loading:
+                raise ValidationError(
+                    f"grid: {name!r} is neither a build_specimen keyword nor a LoadingOptions field"
+                )
+            values = tuple(values) if isinstance(values, (list, tuple)) else (values,)
+            if not values or len(set(values)) != len(values):
+                raise ValidationError(f"grid[{name!r}] = {values}; allowed: one or more distinct values")
+            grid[name] = values
+        self.grid = grid
+        if self.device != "auto" and not (self.device == "cpu" or re.fullmatch(r"cuda(:\d+)?", self.device)):
+            raise ValidationError(f"device = {self.device!r}; allowed: 'auto', 'cpu', 'cuda' or 'cuda:N'")
+        require_range("checkpoint_minutes", self.checkpoint_minutes, 0.0, low_inclusive=False)
+        if isinstance(self.retries, bool) or not isinstance(self.retries, int) or self.retries < 0:
+            raise ValidationError(f"retries = {self.retries!r}; allowed: an integer >= 0")
+        # Every grid point must make valid options: fail here, once, not in every member.
+        for point in self.points():
+            self._check_point(point)
+
+    # -- expansion ------------------------------------------------------------------------------------
+    def points(self) -> list[dict]:
+        """The grid points, as {parameter: value} ([{}] without a grid), in the grid's order."""
+        names = list(self.grid)
+        return [dict(zip(names, combo, strict=True)) for combo in itertools.product(*self.grid.values())]
+
+    def split(self, point: dict) -> tuple[dict, dict]:
+        """(build_specimen keywords, LoadingOptions fields) at a grid point."""
+        build = _build_keywords()
+        specimen, loading = dict(self.specimen), dict(self.loading)
+        if self.fast:
+            from ..loading.protocol import FAST_SETTING
+
+            loading.update(FAST_SETTING[self.test])
+        for name, value in point.items():
+            (specimen if name in build else loading)[name] = value
+        return specimen, loading
+
+    def _check_point(self, point: dict) -> None:
+        from ..loading.protocol import LoadingOptions
+
+        specimen, loading = self.split(point)
+        where = f" (grid point {point})" if point else ""
+        checks = {
+            "scale": lambda v: require_range("scale", v, 0.0, 1.0, low_inclusive=False),
+            "bond_radius_multiplier": lambda v: (
+                v is None or require_range("bond_radius_multiplier", v, 0.0, low_inclusive=False)
+            ),
+            "press_margin": lambda v: require_range("press_margin", v, 0.0, 0.5),
+            "mortar_surplus": lambda v: require_range("mortar_surplus", v, 1.0),
+        }
+        try:
+            for name, check in checks.items():
+                if name in specimen:
+                    check(specimen[name])
+            LoadingOptions(test=self.test, **loading)
+        except (ValidationError, TypeError) as exc:
+            raise ValidationError(f"{exc}{where}") from None
+
+    def members(self) -> list[Member]:
+        """Every member: for each grid point, each seed."""
+        out = []
+        for point in self.points():
+            specimen, loading = self.split(point)
+            prefix = "__".join(_folder_part(n, v) for n, v in point.items())
+            for seed in self.seeds:
+                config = {
+                    "test": self.test,
+                    "preset": preset_name(self.preset),
+                    "seed": int(seed),
+                    "specimen": _jsonable(specimen),
+                    "loading": _jsonable(loading),
+                    "fast": bool(self.fast),
+                    "deterministic": bool(self.deterministic),
+                }
+                folder = f"{prefix}/seed_{seed}" if prefix else f"seed_{seed}"
+                out.append(Member(int(seed), dict(point), folder, config))
+        return out
+
+    def as_dict(self) -> dict:
+        """The spec as JSON-able values (for ensemble.json)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d["preset"] = preset_name(self.preset)
+        d["seeds"] = list(self.seeds)
+        d["grid"] = {k: list(v) for k, v in self.grid.items()}
+        return _jsonable(d)
+
+
+def _jsonable(value):
+    """Plain JSON values (floats that are whole stay floats: a config compares equal after a round trip)."""
+    return json.loads(json.dumps(value, default=_default, allow_nan=True))
+
+
+def _default(value):
+    import numpy as np
+
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        v = float(value)
+        return v if math.isfinite(v) else str(v)
+    return repr(value)
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``"0-4"``, ``"0,2,5"``, ``"0-2,7"`` -> the seeds, in that order (the CLI's ``--seeds``)."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+        if not m:
+            raise ValidationError(
+                f"--seeds = {text!r}: {part!r} is not a seed or range; allowed: e.g. 0-4, 0,2,5 or 0-2,7"
+            )
+        lo, hi = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
+        if hi < lo:
+            raise ValidationError(f"--seeds = {text!r}: range {part!r} runs backwards; allowed: LOW-HIGH")
+        seeds.extend(range(lo, hi + 1))
+    return tuple(seeds)
+
+
+__all__ = ["EnsembleSpec", "Member", "parse_seeds", "preset_name"]
