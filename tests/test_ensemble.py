@@ -1,0 +1,317 @@
+"""Ensembles (issue 18): the statistics against hand calculations, a local ensemble of two seeds end to end
+(and its resume), and the same ensemble on a real distributed.LocalCluster with a worker killed mid-run."""
+
+import json
+import math
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from warpdem.ensemble import EnsembleSpec, MemberResult, metric_stats, run_ensemble
+from warpdem.ensemble.aggregate import aggregate, mean_curve
+from warpdem.specimen.gradation import Cylinder, Mix, MixComponent
+from warpdem.validation import ValidationError
+
+MM = 1e-3
+#: About 780 particles (Φ20 × 20 mm, 10 % fine aggregate spheres, no clumps): a build takes ~6 s on one
+#: core and a tension test at x 40 reaches its peak in ~14,000 steps.
+TINY = (
+    Cylinder(0.02, 0.02),
+    Mix((MixComponent("fine aggregate", 4.75 * MM, 6 * MM, 10.0, "sphere", "sphere"),), mortar_percent=90.0),
+)
+
+
+def _spec(device, **kw):
+    """Two seeds of a short tension test on TINY. Deterministic, so that a killed and resumed member must
+    end bit-identical to one that ran through (on any device); 6,000 steps stop it before the peak, which
+    is enough for what these tests check (the statistics' maths is checked on its own below)."""
+    loading = {"rate_factor": 40.0, "max_steps": 6000}
+    options = dict(test="tension", preset=TINY, seeds=(0, 1), loading=loading, device=device,
+                   deterministic=True, usd=False)  # fmt: skip
+    options.update(kw)
+    return EnsembleSpec(**options)
+
+
+# -- statistics on fake members ------------------------------------------------------------------------------
+def _fake(seed, status="finished", **summary):
+    return MemberResult(seed=seed, params={}, folder=Path(f"/nowhere/seed_{seed}"), status=status,
+                        summary=summary)  # fmt: skip
+
+
+def test_mean_and_sd_of_fake_members_match_the_hand_calculation():
+    """Peaks 20, 22, 27 MPa: mean 23, sample sd sqrt((9 + 1 + 16) / 2) = sqrt(13); a member without a
+    residual (None: not reached) is left out of that metric only; an unstable member of all of them."""
+    members = [
+        _fake(0, peak_stress_mpa=20.0, residual_stress_2x_peak_mpa=10.0, cracks_tensile=100),
+        _fake(1, peak_stress_mpa=22.0, residual_stress_2x_peak_mpa=None, cracks_tensile=110),
+        _fake(2, peak_stress_mpa=27.0, residual_stress_2x_peak_mpa=13.0, cracks_tensile=150),
+        _fake(3, status="unstable", peak_stress_mpa=1000.0, residual_stress_2x_peak_mpa=1000.0),
+    ]
+    (point,) = aggregate(members, curves=False)
+    assert point.seeds == [0, 1, 2] and point.left_out == {3: "unstable"}
+    peak = point.metrics["peak_stress_mpa"]
+    assert peak["n"] == 3
+    assert peak["mean"] == pytest.approx(23.0, rel=1e-15)
+    assert peak["sd"] == pytest.approx(math.sqrt(13.0), rel=1e-15)
+    assert peak["rel_sd"] == pytest.approx(math.sqrt(13.0) / 23.0, rel=1e-15)
+    residual = point.metrics["residual_stress_2x_peak_mpa"]
+    assert residual["n"] == 2 and residual["mean"] == pytest.approx(11.5)
+    assert residual["sd"] == pytest.approx(math.sqrt(4.5))  # (1.5² + 1.5²) / 1
+    cracks = point.metrics["cracks_tensile"]
+    assert cracks["mean"] == pytest.approx(120.0) and cracks["sd"] == pytest.approx(math.sqrt(700.0))
+    assert point.metrics["peak_strain"]["n"] == 0 and point.metrics["peak_strain"]["mean"] is None
+    one = metric_stats([5.0])
+    assert one == {"mean": 5.0, "sd": None, "rel_sd": None, "n": 1}  # no sd from one seed
+
+
+def test_grid_points_are_aggregated_separately():
+    members = [
+        MemberResult(
+            0, {"rate_factor": 10.0}, Path("/a/seed_0"), "finished", summary={"peak_stress_mpa": 1.0}
+        ),
+        MemberResult(
+            1, {"rate_factor": 10.0}, Path("/a/seed_1"), "finished", summary={"peak_stress_mpa": 3.0}
+        ),
+        MemberResult(
+            0, {"rate_factor": 20.0}, Path("/b/seed_0"), "finished", summary={"peak_stress_mpa": 5.0}
+        ),
+    ]
+    a, b = aggregate(members, curves=False)
+    assert a.params == {"rate_factor": 10.0} and a.metrics["peak_stress_mpa"]["mean"] == 2.0
+    assert a.metrics["peak_stress_mpa"]["sd"] == pytest.approx(math.sqrt(2.0))
+    assert b.params == {"rate_factor": 20.0} and b.metrics["peak_stress_mpa"]["n"] == 1
+
+
+def test_mean_curve_of_two_linear_curves_sampled_differently():
+    """σ = 2 ε and σ = 4 ε on different strain samples, to strains 1.0 and 0.8: linear interpolation is
+    exact, so the mean is 3 ε and the sample sd sqrt(2) ε, on strains up to 0.8 (where both have data)."""
+    a = (np.linspace(0.0, 1.0, 11), 2.0 * np.linspace(0.0, 1.0, 11))
+    b = (np.linspace(0.0, 0.8, 7), 4.0 * np.linspace(0.0, 0.8, 7))
+    c = mean_curve([a, b])
+    strain = np.asarray(c["strain"])
+    assert strain[-1] == pytest.approx(0.8)
+    np.testing.assert_allclose(c["stress_mpa_mean"], 3.0 * strain, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(c["stress_mpa_sd"], math.sqrt(2.0) * strain, rtol=1e-12, atol=1e-12)
+
+
+# -- the spec and the CLI's arguments ------------------------------------------------------------
+def test_spec_expands_seeds_times_grid_into_member_folders():
+    spec = EnsembleSpec("compression", seeds=(3, 5), grid={"rate_factor": (10.0, 20.0), "scale": (0.3,)},
+                        specimen={"scale": 0.4})  # fmt: skip
+    members = spec.members()
+    assert [m.folder for m in members] == [
+        "rate_factor_10__scale_0.3/seed_3", "rate_factor_10__scale_0.3/seed_5",
+        "rate_factor_20__scale_0.3/seed_3", "rate_factor_20__scale_0.3/seed_5",
+    ]  # fmt: skip
+    assert members[2].config["loading"] == {"rate_factor": 20.0}
+    assert members[2].config["specimen"] == {"scale": 0.3}  # the grid value replaces the base one
+    assert [m.folder for m in EnsembleSpec("tension", seeds=(0, 1)).members()] == ["seed_0", "seed_1"]
+
+
+@pytest.mark.parametrize(
+    "kw, words",
+    [
+        ({"test": "shear"}, "test = 'shear'"),
+        ({"test": "tension", "preset": "CC"}, "preset = 'CC'"),
+        ({"test": "tension", "seeds": ()}, r"seeds = \(\) is empty"),
+        ({"test": "tension", "seeds": (1, 1)}, "repeats a seed"),
+        ({"test": "tension", "seeds": (-1,)}, "-1 is not an integer >= 0"),
+        ({"test": "tension", "grid": {"colour": (1, 2)}}, "'colour' is neither"),
+        ({"test": "tension", "specimen": {"rate_factor": 2.0}}, "not a build_specimen keyword"),
+        ({"test": "tension", "loading": {"rate_factor": 0.0}}, "rate_factor = 0.0 is out of range"),
+        ({"test": "tension", "grid": {"scale": (0.5, 1.5)}}, r"scale = 1.5 is out of range.*grid point"),
+        ({"test": "compression", "loading": {"platen_layer_mass_scale": 2.0}}, "applies to tension"),
+        ({"test": "compression", "fast": True, "loading": {"rate_factor": 4.0}}, "give either fast"),
+        ({"test": "tension", "device": "tpu"}, "device = 'tpu'"),
+        ({"test": "tension", "checkpoint_minutes": 0.0}, "checkpoint_minutes = 0.0 is out of range"),
+    ],
+)
+def test_spec_rejects_bad_input_with_a_named_message(kw, words):
+    with pytest.raises(ValidationError, match=words):
+        EnsembleSpec(**kw)
+
+
+def test_cli_arguments_make_the_spec(monkeypatch):
+    from warpdem.cli import build_parser
+    from warpdem.ensemble.cli import spec_from_args
+
+    args = build_parser().parse_args(
+        [
+            "ensemble",
+            "tension",
+            "--preset",
+            "CB",
+            "--seeds",
+            "0-2,7",
+            "--scale",
+            "0.5",
+            "--rate-factor",
+            "20",
+            "--grid",
+            "mass_scale=1,10",
+            "--fast",
+            "--device",
+            "cpu",
+            "--out",
+            "X",
+        ]  # fmt: skip
+    )
+    spec, device = spec_from_args(args)
+    assert device == "cpu" and spec.preset == "CB" and spec.seeds == (0, 1, 2, 7)
+    assert spec.grid == {"mass_scale": (1.0, 10.0)}
+    assert spec.specimen == {"scale": 0.5} and spec.loading == {"rate_factor": 20.0}
+    # --fast adds the test's fast setting to every member (tension: heavier platen-bonded bodies)
+    assert spec.members()[0].config["loading"] == {"rate_factor": 20.0, "platen_layer_mass_scale": 10.0,
+                                                   "mass_scale": 1.0}  # fmt: skip
+    # on this machine's CPU without --scale/--rate-factor: the reduced test of `warpdem run`
+    from warpdem.cli import CPU_REDUCED_RATE, CPU_REDUCED_SCALE
+
+    spec, _ = spec_from_args(build_parser().parse_args(["ensemble", "compression", "--preset", "CA",
+                                                        "--device", "cpu", "--out", "X"]))  # fmt: skip
+    assert spec.specimen["scale"] == CPU_REDUCED_SCALE and spec.loading["rate_factor"] == CPU_REDUCED_RATE
+    assert spec.seeds == (0, 1, 2)
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--seeds", "4-2"], "runs backwards"),
+        (["--seeds", "a"], "'a' is not a seed"),
+        (["--grid", "rate_factor"], "NAME=V1,V2"),
+        (["--grid", "rate_factor=x"], "'x' is not a number"),
+        (["--scale", "2"], "scale = 2.0 is out of range"),
+        (["--workers", "0"], "workers = 0 is out of range"),
+    ],
+)
+def test_cli_rejects_bad_input_with_a_named_message(argv, words, tmp_path):
+    from warpdem.cli import main
+
+    with pytest.raises(SystemExit, match=words):
+        main(["ensemble", "tension", "--preset", "CA", "--device", "cpu", "--scale", "0.4", *argv,
+              "--out", str(tmp_path / "e")])  # fmt: skip
+
+
+# -- real members --------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def local_ensemble(tmp_path_factory, device):
+    out = tmp_path_factory.mktemp("ensemble") / "local"
+    seen = []
+    result = run_ensemble(
+        _spec(device), out, workers=2, progress=lambda done, total, r: seen.append((done, total))
+    )
+    return result, out, seen
+
+
+def _series(folder):
+    with h5py.File(Path(folder) / "results.h5", "r") as f:
+        return {name: f["series"][name][...] for name in f["series"]}
+
+
+def test_local_ensemble_of_two_seeds_end_to_end(local_ensemble):
+    """Two seeds on two local processes: each member is a complete `warpdem run` folder, and the ensemble's
+    mean ± sd and table are those of the members' own summary.json files."""
+    result, out, seen = local_ensemble
+    assert sorted(seen) == [(1, 2), (2, 2)]  # progress: members done / total
+    assert result.complete and [m.seed for m in result.members] == [0, 1]
+    summaries = []
+    for m in result.members:
+        folder = out / f"seed_{m.seed}"
+        summary = json.loads((folder / "summary.json").read_text())
+        assert summary["seed"] == m.seed and summary["steps"] == 6000 and summary["test"] == "tension"
+        assert summary["stop_reason"] == "max_steps 6000"
+        for name in ("stress_strain.png", "cracks_vs_strain.png"):
+            assert (folder / name).stat().st_size > 10_000
+        record = json.loads((folder / "member.json").read_text())
+        assert record["status"] == "finished" and len(record["attempts"]) == 1
+        assert record["attempts"][0]["resumed_from_step"] is None
+        summaries.append(summary)
+    # two seeds make two specimens: a statistic with nothing to spread over would be no test
+    assert (
+        summaries[0]["particles"] != summaries[1]["particles"]
+        or summaries[0]["bonds"] != summaries[1]["bonds"]
+    )
+    peaks = [s["peak_stress_mpa"] for s in summaries]
+    (point,) = result.points
+    assert point.metrics["peak_stress_mpa"]["mean"] == pytest.approx(np.mean(peaks), rel=1e-12)
+    assert point.metrics["peak_stress_mpa"]["sd"] == pytest.approx(np.std(peaks, ddof=1), rel=1e-12)
+    assert point.metrics["peak_stress_mpa"]["sd"] > 0
+    saved = json.loads((out / "ensemble.json").read_text())
+    assert saved["points"][0]["metrics"]["peak_stress_mpa"]["mean"] == pytest.approx(np.mean(peaks))
+    assert [row["seed"] for row in saved["members"]] == [0, 1]
+    lines = (out / "ensemble.csv").read_text().splitlines()
+    assert len(lines) == 3 and lines[0].startswith("member,seed,status")
+    assert (out / "ensemble_curves.png").stat().st_size > 10_000
+    # the mean curve is the mean of the members' curves at its strains
+    grid = np.asarray(point.curve["strain"])
+    curves = [_series(out / f"seed_{s}") for s in (0, 1)]
+    expected = np.mean([np.interp(grid, c["strain"], c["stress"] / 1e6) for c in curves], axis=0)
+    np.testing.assert_allclose(point.curve["stress_mpa_mean"], expected, rtol=1e-9, atol=1e-9)
+    assert "mean (2 seeds)" in result.table()
+
+
+def test_a_finished_ensemble_is_not_run_again(local_ensemble, device):
+    """The same ensemble in the same folder: nothing runs (no new attempt), the same statistics."""
+    result, out, _ = local_ensemble
+    again = run_ensemble(_spec(device), out, workers=2, progress=lambda *a: pytest.fail("a member ran again"))
+    for m in again.members:
+        assert len(json.loads((out / f"seed_{m.seed}" / "member.json").read_text())["attempts"]) == 1
+    assert again.points[0].metrics == result.points[0].metrics
+    # the folder of a member belongs to its configuration
+    from warpdem.ensemble import MemberError
+
+    with pytest.raises(MemberError, match="holds a run of"):
+        run_ensemble(_spec(device, loading={"rate_factor": 20.0, "max_steps": 6000}), out, workers=1)
+
+
+def test_dask_local_cluster_runs_the_ensemble_and_a_killed_worker_s_member_resumes(
+    local_ensemble, device, tmp_path
+):
+    """The ensemble on a real LocalCluster (2 worker processes, 1 thread each). The worker process that
+    runs seed 0 is killed (SIGKILL) once the member has written its first results.h5; the scheduler runs
+    the member again on a worker, the new attempt resumes from that results.h5 and ends bit-identical to
+    the local ensemble's seed 0, which ran through."""
+    distributed = pytest.importorskip("distributed")
+    out = tmp_path / "dask"
+    spec = _spec(device, checkpoint_minutes=0.01)  # a results.h5 every 0.6 s
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=40)  # fmt: skip
+    with cluster, distributed.Client(cluster) as client:
+        worker_pids = set(client.run(os.getpid).values())
+        box = {}
+
+        def run():
+            box["result"] = run_ensemble(spec, out, scheduler=client, progress=lambda *a: None)
+
+        thread = threading.Thread(target=run)
+        thread.start()
+        member, killed = out / "seed_0", None
+        deadline = time.time() + 120
+        while time.time() < deadline and thread.is_alive():
+            record = member / "member.json"
+            if (member / "results.h5").exists() and record.exists():
+                attempt = json.loads(record.read_text())["attempts"][-1]
+                killed = attempt["launcher_pid"]
+                break
+            time.sleep(0.05)
+        assert killed in worker_pids, "the member did not run in a worker process"
+        os.kill(killed, signal.SIGKILL)
+        thread.join(timeout=240)
+        assert not thread.is_alive(), "the ensemble did not complete"
+    result = box["result"]
+    assert result.complete
+    attempts = json.loads((member / "member.json").read_text())["attempts"]
+    assert len(attempts) >= 2
+    assert attempts[0]["launcher_pid"] == killed and "ended" not in attempts[0]  # killed mid-run
+    assert attempts[-1]["status"] == "finished" and attempts[-1]["resumed_from_step"] > 0
+    local, local_out, _ = local_ensemble
+    for seed in (0, 1):
+        a, b = _series(local_out / f"seed_{seed}"), _series(out / f"seed_{seed}")
+        for name in a:
+            np.testing.assert_array_equal(a[name], b[name], err_msg=f"seed {seed}: {name}")
+    assert result.points[0].metrics == local.points[0].metrics
