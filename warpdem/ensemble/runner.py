@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import sys
+import uuid
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -106,7 +107,8 @@ def _run_dask(spec, todo, root, scheduler, on_done):
     try:
         futures = {}
         for m in todo:
-            key = f"warpdem-member-{m.folder.replace('/', '-')}"
+            # A readable key, unique per submission: Dask treats equal keys as one task.
+            key = f"warpdem-member-{m.folder.replace('/', '-')}-{uuid.uuid4().hex[:8]}"
             f = client.submit(_member_task, spec, m, str(root), key=key, pure=False, retries=spec.retries)
             futures[f] = m
         results = {}
