@@ -147,7 +147,7 @@ def table(members: list[MemberResult], points: list[PointStats]) -> str:
             s = m.summary or {}
             row = f"{m.name:<28} {m.status:<11}" + "".join(f" {_fmt(n, s.get(n)):>12}" for n in names)
             wall = s.get("wall_seconds")
-            lines.append(row + f" {wall if wall is None else round(wall, 1)!s:>8}")
+            lines.append(row + f" {'n/a' if wall is None else f'{wall:.1f}':>8}")
         label = ", ".join(f"{k}={v}" for k, v in point.params.items())
         n = len(point.seeds)
         lines.append(
@@ -211,12 +211,15 @@ def plot_curves(path: Path, members: list[MemberResult], points: list[PointStats
     for i, point in enumerate(points):
         color = "k" if len(points) == 1 else colors[i % len(colors)]
         label = ", ".join(f"{k}={v}" for k, v in point.params.items())
+        first = True
         for m in members:
             if m.params != point.params or m.seed not in point.seeds:
                 continue
             curve = read_curve(m.folder)
             if curve is not None:
-                ax.plot(1e3 * curve[0], curve[1], color=color, lw=0.7, alpha=0.35)
+                ax.plot(1e3 * curve[0], curve[1], color=color, lw=0.7, alpha=0.35,
+                        label="each seed" if first and len(points) == 1 else None)  # fmt: skip
+                first = False
         c = point.curve
         if c is not None:
             eps = 1e3 * np.asarray(c["strain"])

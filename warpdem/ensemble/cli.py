@@ -208,6 +208,7 @@ def cmd_ensemble(args) -> int:
     from pathlib import Path
 
     from ..validation import ValidationError
+    from .member import MemberError
     from .runner import run_ensemble
 
     spec, device = spec_from_args(args)
@@ -227,7 +228,7 @@ def cmd_ensemble(args) -> int:
             flush=True,
         )
         result = run_ensemble(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler)
-    except ValidationError as exc:
+    except (ValidationError, MemberError) as exc:
         raise SystemExit(f"warpdem ensemble: {exc}") from None
     except KeyboardInterrupt:
         print(

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import aggregate as agg
-from .member import MemberError, MemberResult, launch_member, result_of
+from .member import FINAL, MemberError, MemberResult, check_config, launch_member, read_record, result_of
 from .spec import EnsembleSpec, Member
 
 
@@ -162,11 +162,10 @@ def run_ensemble(
     results: dict[str, MemberResult] = {}
     todo = []
     for m in members:
+        # Before anything runs: a folder that holds another configuration's run stops the ensemble.
+        check_config(root / m.folder, read_record(root / m.folder), m)
         r = result_of(m, root)
-        if r.status in ("finished", "unstable"):
-            from .member import check_config, read_record
-
-            check_config(root / m.folder, read_record(root / m.folder), m)
+        if r.status in FINAL:
             results[m.folder] = r
         else:
             todo.append(m)
