@@ -29,9 +29,9 @@ TINY = (
 
 def _spec(device, **kw):
     """Two seeds of a short tension test on TINY. Deterministic, so that a killed and resumed member must
-    end bit-identical to one that ran through (on any device); 6,000 steps stop it before the peak, which
+    end bit-identical to one that ran through (on any device); 4,000 steps stop it before the peak, which
     is enough for what these tests check (the statistics' maths is checked on its own below)."""
-    loading = {"rate_factor": 40.0, "max_steps": 6000}
+    loading = {"rate_factor": 40.0, "max_steps": 4000}
     options = dict(test="tension", preset=TINY, seeds=(0, 1), loading=loading, device=device,
                    deterministic=True, usd=False)  # fmt: skip
     options.update(kw)
@@ -223,8 +223,8 @@ def test_local_ensemble_of_two_seeds_end_to_end(local_ensemble):
     for m in result.members:
         folder = out / f"seed_{m.seed}"
         summary = json.loads((folder / "summary.json").read_text())
-        assert summary["seed"] == m.seed and summary["steps"] == 6000 and summary["test"] == "tension"
-        assert summary["stop_reason"] == "max_steps 6000"
+        assert summary["seed"] == m.seed and summary["steps"] == 4000 and summary["test"] == "tension"
+        assert summary["stop_reason"] == "max_steps 4000"
         for name in ("stress_strain.png", "cracks_vs_strain.png"):
             assert (folder / name).stat().st_size > 10_000
         record = json.loads((folder / "member.json").read_text())
@@ -266,7 +266,7 @@ def test_a_finished_ensemble_is_not_run_again(local_ensemble, device):
     from warpdem.ensemble import MemberError
 
     with pytest.raises(MemberError, match="holds a run of"):
-        run_ensemble(_spec(device, loading={"rate_factor": 20.0, "max_steps": 6000}), out, workers=1)
+        run_ensemble(_spec(device, loading={"rate_factor": 20.0, "max_steps": 4000}), out, workers=1)
 
 
 def test_dask_local_cluster_runs_the_ensemble_and_a_killed_worker_s_member_resumes(
@@ -315,3 +315,39 @@ def test_dask_local_cluster_runs_the_ensemble_and_a_killed_worker_s_member_resum
         for name in a:
             np.testing.assert_array_equal(a[name], b[name], err_msg=f"seed {seed}: {name}")
     assert result.points[0].metrics == local.points[0].metrics
+
+
+def test_an_interrupted_local_member_resumes_to_the_same_results(local_ensemble, device, tmp_path):
+    """Ctrl-C reaching a member (SIGINT to its process, after its first results.h5): it stops at the next
+    measurement with status ``interrupted`` and the ensemble says it is incomplete; the same ensemble again
+    resumes it from its results.h5 to the series of the member that ran through."""
+    out = tmp_path / "interrupted"
+    spec = _spec(device, seeds=(0,), checkpoint_minutes=0.01)
+    box = {}
+
+    def run():
+        box["result"] = run_ensemble(spec, out, workers=1, progress=lambda *a: None)
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    member = out / "seed_0"
+    deadline, pid = time.time() + 120, None
+    while time.time() < deadline and thread.is_alive():
+        if (member / "results.h5").exists() and (member / "member.json").exists():
+            pid = json.loads((member / "member.json").read_text())["attempts"][-1]["pid"]
+            break
+        time.sleep(0.05)
+    assert pid is not None, "the member ended before it could be interrupted"
+    os.kill(pid, signal.SIGINT)
+    thread.join(timeout=120)
+    first = box["result"]
+    assert not first.complete and first.members[0].status == "interrupted"
+    assert first.points[0].seeds == [] and first.points[0].left_out == {0: "interrupted"}
+    again = run_ensemble(spec, out, workers=1, progress=lambda *a: None)
+    assert again.complete
+    attempts = json.loads((member / "member.json").read_text())["attempts"]
+    assert [a["status"] for a in attempts] == ["interrupted", "finished"]
+    assert attempts[1]["resumed_from_step"] > 0
+    a, b = _series(local_ensemble[1] / "seed_0"), _series(member)
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
