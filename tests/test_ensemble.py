@@ -317,11 +317,14 @@ def test_dask_local_cluster_runs_the_ensemble_and_a_killed_worker_s_member_resum
     assert result.points[0].metrics == local.points[0].metrics
 
 
-def test_an_interrupted_local_member_resumes_to_the_same_results(local_ensemble, device, tmp_path):
+def test_an_interrupted_local_member_resumes_to_the_same_results(
+    local_ensemble, device, tmp_path, monkeypatch
+):
     """Ctrl-C reaching a member (SIGINT to its process, after its first results.h5): it stops at the next
     measurement with status ``interrupted`` and the ensemble says it is incomplete; the same ensemble again
     resumes it from its results.h5 to the series of the member that ran through."""
-    out = tmp_path / "interrupted"
+    monkeypatch.chdir(tmp_path)
+    out = Path("interrupted")  # relative, as a user types it
     spec = _spec(device, seeds=(0,), checkpoint_minutes=0.01)
     box = {}
 

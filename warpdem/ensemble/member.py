@@ -277,7 +277,7 @@ def launch_member(spec: EnsembleSpec, member: Member, root) -> MemberResult:
     """Run one member to its end in a new process (or return at once if it is finished); return what it
     left. Raises :class:`MemberError` if the process failed, crashed or was killed (not on Ctrl-C: an
     interrupted member comes back with status ``interrupted``)."""
-    root = Path(root)
+    root = Path(root).resolve()  # the member process gets it as text, and must not depend on a cwd
     folder = root / member.folder
     record = read_record(folder)
     check_config(folder, record, member)
@@ -295,7 +295,6 @@ def launch_member(spec: EnsembleSpec, member: Member, root) -> MemberResult:
             stdout=log,
             stderr=subprocess.STDOUT,
             env=_child_env(),
-            cwd=str(folder),
         )
         try:
             proc.communicate(payload)

@@ -155,7 +155,8 @@ def run_ensemble(
         )
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ValidationError(f"workers = {workers!r} is out of range; allowed: an integer >= 1")
-    root = Path(out_dir)
+    # Absolute: the members (and Dask workers, which must see the same path) get it as text.
+    root = Path(out_dir).resolve()
     root.mkdir(parents=True, exist_ok=True)
     members = spec.members()
     total = len(members)
