@@ -197,6 +197,33 @@ def test_cli_rejects_bad_input_with_a_named_message(argv, words, tmp_path):
               "--out", str(tmp_path / "e")])  # fmt: skip
 
 
+def test_evaluate_runs_the_seeds_at_one_parameter_point(monkeypatch, tmp_path):
+    """evaluate(spec, params): the spec's seeds as a one-point grid at params (replacing the spec's own
+    value and grid), in out_dir/<point folder>/seed_<n>; it returns that point's statistics."""
+    import warpdem.ensemble.runner as runner
+
+    seen = {}
+
+    def fake_run(spec, out_dir, **kw):
+        seen["members"] = spec.members()
+        return runner.EnsembleResult(spec, Path(out_dir), [], ["the point"])
+
+    monkeypatch.setattr(runner, "run_ensemble", fake_run)
+    spec = EnsembleSpec(
+        "tension", seeds=(0, 4), loading={"rate_factor": 20.0}, grid={"mass_scale": (1.0, 4.0)}
+    )
+    assert (
+        runner.evaluate(spec, {"rate_factor": 10.0, "bond_radius_multiplier": 1.5}, tmp_path) == "the point"
+    )
+    members = seen["members"]
+    assert [m.folder for m in members] == [
+        "rate_factor_10__bond_radius_multiplier_1.5/seed_0",
+        "rate_factor_10__bond_radius_multiplier_1.5/seed_4",
+    ]
+    assert members[0].config["loading"] == {"rate_factor": 10.0}
+    assert members[0].config["specimen"] == {"bond_radius_multiplier": 1.5}
+
+
 # -- real members --------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def local_ensemble(tmp_path_factory, device):
@@ -286,7 +313,10 @@ def test_dask_local_cluster_runs_the_ensemble_and_a_killed_worker_s_member_resum
         box = {}
 
         def run():
-            box["result"] = run_ensemble(spec, out, scheduler=client, progress=lambda *a: None)
+            # the address, as `--scheduler ADDRESS` gives it (run_ensemble opens its own client)
+            box["result"] = run_ensemble(
+                spec, out, scheduler=cluster.scheduler_address, progress=lambda *a: None
+            )
 
         thread = threading.Thread(target=run)
         thread.start()
