@@ -248,4 +248,6 @@ def cmd_ensemble(args) -> int:
         return 0
     left = [f"{m.name} ({m.status})" for m in result.members if m.status != "finished"]
     print(f"  not finished: {', '.join(left)}; running the same command again resumes them")
+    if "interrupted" in statuses:
+        return 130  # as `warpdem run` after Ctrl-C
     return 2 if statuses <= {"finished", "unstable"} else 1
