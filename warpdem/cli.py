@@ -1,4 +1,4 @@
-"""The ``warpdem`` command line: ``verify``, ``specimen``, ``run``, ``report``, ``demo``.
+"""The ``warpdem`` command line: ``verify``, ``specimen``, ``run``, ``report``, ``ensemble``, ``demo``.
 
 Errors: every bad option (:mod:`warpdem.cli_checks`), unreadable input file, unwritable output and
 Ctrl-C outside a run's measurement loop ends the command with one line ``error: ...`` on stderr and a
@@ -627,6 +627,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("dir", help="the test's output folder")
     p.set_defaults(func=cmd_report)
+
+    from warpdem.ensemble.cli import add_parser as add_ensemble_parser
+
+    add_ensemble_parser(sub)  # `warpdem ensemble` (docs/ensemble.md)
 
     p = sub.add_parser(
         "demo",
