@@ -263,13 +263,17 @@ def test_local_ensemble_of_two_seeds_end_to_end(local_ensemble):
         summaries[0]["particles"] != summaries[1]["particles"]
         or summaries[0]["bonds"] != summaries[1]["bonds"]
     )
-    peaks = [s["peak_stress_mpa"] for s in summaries]
+    # 4,000 steps stop these runs before their peak (reached_peak false, peak null): the largest stress
+    # so far is what they have, and the peak's statistics count no member
+    assert not any(s["reached_peak"] for s in summaries)
+    peaks = [s["max_stress_mpa"] for s in summaries]
     (point,) = result.points
-    assert point.metrics["peak_stress_mpa"]["mean"] == pytest.approx(np.mean(peaks), rel=1e-12)
-    assert point.metrics["peak_stress_mpa"]["sd"] == pytest.approx(np.std(peaks, ddof=1), rel=1e-12)
-    assert point.metrics["peak_stress_mpa"]["sd"] > 0
+    assert point.metrics["peak_stress_mpa"]["n"] == 0 and point.metrics["peak_stress_mpa"]["mean"] is None
+    assert point.metrics["max_stress_mpa"]["mean"] == pytest.approx(np.mean(peaks), rel=1e-12)
+    assert point.metrics["max_stress_mpa"]["sd"] == pytest.approx(np.std(peaks, ddof=1), rel=1e-12)
+    assert point.metrics["max_stress_mpa"]["sd"] > 0
     saved = json.loads((out / "ensemble.json").read_text())
-    assert saved["points"][0]["metrics"]["peak_stress_mpa"]["mean"] == pytest.approx(np.mean(peaks))
+    assert saved["points"][0]["metrics"]["max_stress_mpa"]["mean"] == pytest.approx(np.mean(peaks))
     assert [row["seed"] for row in saved["members"]] == [0, 1]
     lines = (out / "ensemble.csv").read_text().splitlines()
     assert len(lines) == 3 and lines[0].startswith("member,seed,status")

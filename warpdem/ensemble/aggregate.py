@@ -19,6 +19,8 @@ from .member import MemberResult
 METRICS = {
     "peak_stress_mpa": "peak MPa",
     "peak_strain": "peak strain",
+    # the largest stress a run reached, also when it stopped before its peak (reached_peak false)
+    "max_stress_mpa": "max MPa",
     "crack_propagation_stress_mpa": "CP MPa",
     "crack_propagation_ratio": "CP ratio",
     "residual_stress_2x_peak_mpa": "res. 2x MPa",
