@@ -71,7 +71,7 @@ class Solver:
         energy = self.forces.energy
         self.integrator = Integrator(model, features, options.damping, sums, self.neighbours, energy)
         self.timestep = TimestepEstimator(
-            model, options.safety, options.dt_max, self._binder, self.forces, self.integrator
+            model, options.safety, options.dt_max, self._binder, self.forces, self.integrator, options.damping
         )
         self.health = HealthCheck(model, features, options.ke_jump_factor, self.integrator)
         self.blocks = BlockRunner(
@@ -82,6 +82,7 @@ class Solver:
         #: (step, intact, residual, broken) after every block; the failures of every single step
         #: follow from crack_events()["step"].
         self.bond_history: list[tuple[int, int, int, int]] = []
+        self._frequency_step = -1  # step of the last omega_max estimate (timestep="frequency")
 
     # -- running --------------------------------------------------------------------------------------
     def prepare(self, state: State) -> None:
@@ -109,7 +110,7 @@ class Solver:
         if self.options.dt is not None:
             state.dt.fill_(self.options.dt)
         elif float(state.dt.numpy()[0]) <= 0.0:
-            self.timestep.estimate(state)
+            self._estimate_on_host(state) if self._by_frequency else self.timestep.estimate(state)
 
     def advance(self, state: State, steps: int, callback: Callable[[State, int], None] | None = None) -> None:
         """Advance ``state`` by ``steps`` steps in place.
@@ -131,6 +132,11 @@ class Solver:
             # whatever the calls were (bit-identical resume).
             n = min(steps - done, block - step % block)
             estimate = self.options.dt is None and step % block == 0
+            if estimate and self._by_frequency:
+                # On the host between blocks, at fixed steps (a resumed run re-estimates at the same ones).
+                estimate = False
+                if step % self.options.frequency_every == 0 and step != self._frequency_step:
+                    self._estimate_on_host(state)
             report = self.blocks.run_block(state, n, estimate)
             if self.features.bonds:
                 self.bond_history.append((report.step, *report.bond_counts))
@@ -139,6 +145,14 @@ class Solver:
             done += n
             if callback is not None:
                 callback(state, done)
+
+    @property
+    def _by_frequency(self) -> bool:
+        return self.options.dt is None and self.options.timestep == "frequency"
+
+    def _estimate_on_host(self, state: State) -> None:
+        self.timestep.estimate_frequency(state)
+        self._frequency_step = state.step
 
     # -- what other parts of warpdem bind to ----------------------------------------------------------
     def bindings(self, state: State) -> Bindings:

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import dataclasses
 
-from ..validation import require_range
+from ..validation import ValidationError, require_range
 
 #: The automatic timestep is rounded down to this many significant bits, so that it does not depend on the
 #: order of the atomic stiffness sums behind it (kernels/bodies.py, apply_timestep), and the atomic and
 #: deterministic modes step with the same dt.
 DT_ROUND_BITS = 20
+
+#: Allowed values of :attr:`SolverOptions.timestep`.
+TIMESTEP_RULES = ("conservative", "frequency")
 
 #: Largest relative error that rounding may cause in the travel of a prescribed-velocity body (a kinematic
 #: body or a moving wall). Its position advances by v dt each step, and each addition rounds to the float64
@@ -33,8 +36,15 @@ class SolverOptions:
     """Options of :class:`~warpdem.solver.Solver` (validated; see the field notes for units and ranges).
 
     Attributes:
-        dt: fixed timestep [s]; ``None`` selects the automatic step of docs/spec.md §6.
-        safety: safety factor f of the automatic step, in (0, 1].
+        dt: fixed timestep [s]; ``None`` selects the automatic step (``timestep``).
+        timestep: how the automatic step is set: ``"conservative"`` (docs/spec.md §6: f x min over bodies
+            of sqrt(m / K_t), sqrt(I / K_r), on the device every block) or ``"frequency"`` (``safety`` x
+            the leap-frog limit 2 / (sqrt(1 + damping) omega_max) of the linearised system,
+            :mod:`warpdem.frequency`, on the host every ``frequency_every`` steps; docs/stability.md).
+        safety: safety factor of the automatic step, in (0, 1] (f of the conservative bound, or the
+            fraction of the critical step).
+        frequency_every: steps between two estimates of omega_max (``timestep="frequency"``), a multiple
+            of ``steps_per_block``; the step stays fixed in between.
         dt_max: largest automatic step [s] (also the step of a scene with nothing to estimate from).
         damping: local damping constant gamma of Eq. 34-35, in [0, 1); 0 switches damping code off.
         skin: Verlet skin [m] added to contact distances when listing candidate pairs; ``None``:
@@ -51,7 +61,9 @@ class SolverOptions:
     """
 
     dt: float | None = None
+    timestep: str = "conservative"
     safety: float = 0.5
+    frequency_every: int = 20_000
     dt_max: float = 1.0e-3
     damping: float = 0.08
     skin: float | None = None
@@ -64,7 +76,15 @@ class SolverOptions:
     def __post_init__(self):
         if self.dt is not None:
             require_range("dt [s]", self.dt, low=0.0, low_inclusive=False)
+        if self.timestep not in TIMESTEP_RULES:
+            raise ValidationError(f"timestep = {self.timestep!r} is not one of {', '.join(TIMESTEP_RULES)}")
         require_range("safety", self.safety, low=0.0, high=1.0, low_inclusive=False)
+        require_range("frequency_every", self.frequency_every, low=self.steps_per_block)
+        if self.frequency_every % self.steps_per_block:
+            raise ValidationError(
+                f"frequency_every = {self.frequency_every} is not a multiple of steps_per_block = "
+                f"{self.steps_per_block}; allowed: k x steps_per_block"
+            )
         require_range("dt_max [s]", self.dt_max, low=0.0, low_inclusive=False)
         require_range("damping", self.damping, low=0.0, high=1.0, high_inclusive=False)
         if self.skin is not None:

@@ -1,5 +1,7 @@
-"""The automatic timestep (docs/spec.md §6): dt = safety x min over free bodies of sqrt(m / K_t) and
-sqrt(I / K_r), from the stiffness of every contact and bond a body has now, on the device."""
+"""The automatic timestep. Conservative (docs/spec.md §6): dt = safety x min over free bodies of
+sqrt(m / K_t) and sqrt(I / K_r), from the stiffness of every contact and bond a body has now, on the
+device. Frequency: dt = safety x 2 / (sqrt(1 + damping) omega_max), omega_max of the linearised system
+(warpdem.frequency, on the host)."""
 
 from __future__ import annotations
 
@@ -21,9 +23,12 @@ class TimestepEstimator:
     """
 
     def __init__(self, model: Model, safety: float, dt_max: float, binder: Binder, forces: ForcePipeline,
-                 integrator: Integrator):  # fmt: skip
+                 integrator: Integrator, damping: float = 0.0):  # fmt: skip
         self.model = model
         self.safety = safety
+        self.damping = damping
+        #: the last :class:`warpdem.frequency.FrequencyEstimate` (``timestep="frequency"``), else None
+        self.last_frequency = None
         self.dt_max = dt_max
         self.binder = binder
         self.forces = forces
@@ -56,3 +61,13 @@ class TimestepEstimator:
         wp.launch(kb.critical_timestep, m.body_count, [bound.statics, *sums, self.dt_min], device=dev)
         rule = [self.dt_min, self.safety, self.dt_max, DT_ROUND_BITS, state.dt]
         wp.launch(kb.apply_timestep, 1, rule, device=dev)
+
+    def estimate_frequency(self, state: State) -> None:
+        """dt = safety x the critical step of the linearised system at ``state`` (host: reads the state)."""
+        from ..frequency import estimate_frequency
+
+        wp.synchronize_device(self.device)
+        self.last_frequency = estimate = estimate_frequency(self.model, state, damping=self.damping)
+        self.dt_min.fill_(estimate.critical_dt)
+        rule = [self.dt_min, self.safety, self.dt_max, DT_ROUND_BITS, state.dt]
+        wp.launch(self.integrator.kernels.apply_timestep, 1, rule, device=self.device)
