@@ -273,8 +273,8 @@ class BlockRunner:
         with the module's default (256) is another build (measured: every module compiled twice on the
         CPU, once for nothing).
         """
-        kernel_sets = (self.integrator.kernels, self.forces.contact_kernels, self.neighbours.grid_kernels,
-                       self.forces.bond_kernels)  # fmt: skip
+        kernel_sets = (self.integrator.kernels, self.forces.contact_kernels, self.forces.gather_kernels,
+                       self.neighbours.grid_kernels, self.forces.bond_kernels)  # fmt: skip
         block_dim = 1 if self.device.is_cpu else None
         for kernels in kernel_sets:
             if kernels is not None:

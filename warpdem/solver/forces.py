@@ -4,7 +4,7 @@ deterministic mode the fixed-order gathers that replace the atomic sums.
 Fast path: each force kernel adds into the body accumulators (:class:`~.bindings.BodySums`) with
 atomics (a crowded body's into its spread partial sums). Deterministic path: per-pair and per-bond
 results are stored and gathered per particle (row, then column, in index order), and with clumps per
-fixed chunk of a body's pebbles, then per body of several chunks (kernels/contacts.py).
+fixed chunk of a body's pebbles, then per body of several chunks (kernels/gathers.py).
 """
 
 from __future__ import annotations
@@ -12,8 +12,9 @@ from __future__ import annotations
 import warp as wp
 
 from warpdem.kernels.bonds import make_bond_kernels
-from warpdem.kernels.contacts import body_gather_chunks, make_contact_kernels
+from warpdem.kernels.contacts import make_contact_kernels
 from warpdem.kernels.features import Features
+from warpdem.kernels.gathers import body_gather_chunks, make_gather_kernels
 
 from ..events import CrackEventBuffer
 from ..model import Model, State
@@ -23,7 +24,7 @@ from .neighbours import NeighbourList
 
 class _BodyGatherChunks:
     """Deterministic mode with clumps: the fixed chunks of the pebble -> body reduction
-    (kernels/contacts.py, body_gather_chunks), their partial sums and the per-particle sums."""
+    (kernels/gathers.py, body_gather_chunks), their partial sums and the per-particle sums."""
 
     def __init__(self, model: Model):
         dev = model.device
@@ -65,6 +66,7 @@ class ForcePipeline:
         self.device = dev = model.device
         self.contact_kernels = make_contact_kernels(features)
         self.bond_kernels = make_bond_kernels(features) if features.bonds else None
+        self.gather_kernels = make_gather_kernels(features) if features.deterministic else None
         #: kinetic, contact, gravity energy [J] of the last step (track_energy).
         self.energy = wp.zeros(4, dtype=wp.float64, device=dev)
         det = features.deterministic
@@ -147,7 +149,7 @@ class ForcePipeline:
         else:
             bond_rows = [self.absent.int32] * 3
         wp.launch(
-            self.contact_kernels.gather_particle_forces,
+            self.gather_kernels.gather_particle_forces,
             self.model.particle_count,
             [bound.pairs, nl.column_offsets, nl.column_pairs, self.pair_force, self.pair_torque_i,
              self.pair_torque_j, bound.bodies, self.particle_force, self.particle_torque, *bond_rows,
@@ -168,7 +170,7 @@ class ForcePipeline:
         """Deterministic with clumps: pebble -> body in fixed chunks, then the chunk sums of bodies above
         one chunk in order."""
         c = self.chunks
-        kc = self.contact_kernels
+        kc = self.gather_kernels
         wp.launch(
             kc.gather_chunk_forces,
             c.count,
