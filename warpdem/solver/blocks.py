@@ -14,7 +14,6 @@ estimator, health check's kinetic-energy sum); a step is their named calls (:met
 from __future__ import annotations
 
 import warnings
-from types import SimpleNamespace
 
 import warp as wp
 
@@ -27,6 +26,7 @@ from .forces import ForcePipeline
 from .health import HealthCheck
 from .integrator import Integrator
 from .neighbours import NeighbourList
+from .report import BlockReport
 from .timestep import TimestepEstimator
 
 
@@ -99,7 +99,7 @@ class BlockRunner:
         self.neighbours.boundary_fraction = 0.25 if self._use_graph else 0.5
 
     # -- one block ------------------------------------------------------------------------------------
-    def run_block(self, state: State, n: int, estimate: bool) -> SimpleNamespace:
+    def run_block(self, state: State, n: int, estimate: bool) -> BlockReport:
         """Run ``n`` steps (re-estimating dt first if ``estimate``), redoing the block from its snapshot
         until no buffer overflowed; returns the block report."""
         self.stats["blocks"] += 1
@@ -133,7 +133,7 @@ class BlockRunner:
             events.drain(report.event_count)
         return report
 
-    def _launch_graph(self, state: State, n: int, estimate: bool) -> SimpleNamespace | None:
+    def _launch_graph(self, state: State, n: int, estimate: bool) -> BlockReport | None:
         """The block as a graph launch (captured on first use); None if the device refused it."""
         key = (self.binder(state).key, self.forces.events.struct.bond.ptr, n, estimate)
         graph = self._graphs.get(key)
@@ -181,7 +181,7 @@ class BlockRunner:
         self._graphs.clear()
 
     # -- the block report -----------------------------------------------------------------------------
-    def _read_block_report(self, state: State) -> SimpleNamespace:
+    def _read_block_report(self, state: State) -> BlockReport:
         """What the host checks after a block, in one device read (kernels/report.py): stage 0 records
         what the steps left, then the boundary rebuild check, the bond counts and the kinetic-energy sum
         run, stage 1 records them, and the report comes back."""
@@ -205,21 +205,7 @@ class BlockRunner:
             self.forces.count_bonds(self.binder(state))
         self.health.sum_kinetic_energy(self.binder(state))
         wp.launch(block_report.fill_block_report, 1, [1, *args], device=self.device)
-        r = self._report.numpy()
-        bond_counts = (block_report.BONDS_INTACT, block_report.BONDS_RESIDUAL, block_report.BONDS_BROKEN)
-        return SimpleNamespace(
-            pair_overflow=bool(r[block_report.PAIR_OVERFLOW]),
-            event_count=int(r[block_report.EVENT_COUNT]),
-            event_overflow=bool(r[block_report.EVENT_OVERFLOW]),
-            bad_step=int(r[block_report.BAD_STEP]),
-            bad_body=int(r[block_report.BAD_BODY]),
-            step=int(r[block_report.STEP]),
-            rebuild_in_block=bool(r[block_report.REBUILD_IN_BLOCK]),
-            rebuild_next=bool(r[block_report.REBUILD_NEXT]),
-            bond_counts=tuple(int(r[k]) for k in bond_counts),
-            dt=float(r[block_report.DT]),
-            kinetic=float(r[block_report.KINETIC]),
-        )
+        return BlockReport.from_array(self._report.numpy())
 
     # -- graphs ---------------------------------------------------------------------------------------
     def _capturing(self) -> bool:
@@ -228,7 +214,7 @@ class BlockRunner:
             return self.device.captures.get(self.device.stream) is not None
         return wp._src.context._get_apic_capture_for_device(self.device) is not None
 
-    def _launch_without_conditional(self, state: State, graph, n: int, estimate: bool) -> SimpleNamespace:
+    def _launch_without_conditional(self, state: State, graph, n: int, estimate: bool) -> BlockReport:
         """Graph mode for devices that refuse the rebuild inside a conditional node: the host rebuilds
         between blocks, and a block whose particles left their skin is redone without the graph.
 

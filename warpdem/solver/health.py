@@ -4,7 +4,6 @@ prescribed motions too small for float64 to resolve; and the fixed-order kinetic
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import warp as wp
@@ -17,6 +16,7 @@ from ..model import Model, State
 from .bindings import Bindings
 from .integrator import Integrator
 from .options import MOTION_ROUNDING_TOLERANCE, SimulationError
+from .report import BlockReport
 
 
 class HealthCheck:
@@ -59,7 +59,7 @@ class HealthCheck:
         with wp.ScopedDevice(self.device):  # Warp's reduction runs on the current device, not the array's
             wp.utils.array_sum(self.kinetic_per_body, out=self.kinetic)
 
-    def check_block(self, state: State, n: int, report: SimpleNamespace) -> None:
+    def check_block(self, state: State, n: int, report: BlockReport) -> None:
         """Stop with a clear error if the block went unstable (from the block report: no device read)."""
         if report.bad_step >= 0:
             self.raise_unstable(
