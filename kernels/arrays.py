@@ -122,3 +122,24 @@ class SkinCheck:
     x_at_build: wp.array(dtype=wp.vec3d)  # particle centres at the last rebuild [m]
     half_skin: wp.float64  # [m]
     rebuild: wp.array(dtype=wp.int32)  # [1]
+
+
+@wp.struct
+class ItemResults:
+    """Deterministic mode: what each pair (or bond) adds, stored per item for the fixed-order gathers
+    (kernels/gathers.py) instead of being added atomically. Empty arrays in the atomic mode."""
+
+    force: wp.array(dtype=wp.vec3d)  # force on particle j (-force on i) [N]
+    torque_i: wp.array(dtype=wp.vec3d)  # torque on i's body [N m]
+    torque_j: wp.array(dtype=wp.vec3d)  # torque on j's body [N m]
+
+
+@wp.struct
+class ParticleSums:
+    """Deterministic mode with clumps: each particle's gathered pair and bond sum, and its wall sum, which
+    the chunked pebble -> body gather adds up. Empty arrays otherwise."""
+
+    force: wp.array(dtype=wp.vec3d)  # [N]
+    torque: wp.array(dtype=wp.vec3d)  # [N m]
+    wall_force: wp.array(dtype=wp.vec3d)  # [N]
+    wall_torque: wp.array(dtype=wp.vec3d)  # [N m]

@@ -16,7 +16,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
-from .arrays import BodyArrays, ParticleArrays
+from .arrays import BodyArrays, Clock, ItemResults, ParticleArrays
 from .enums import BondStatus, FailureMode
 from .features import Features, specialised
 from .geometry import apply_pair_action, apply_pair_action_spread, failed_bond_overlap, pair_geometry
@@ -131,21 +131,17 @@ def make_bond_kernels(features: Features, module: str) -> SimpleNamespace:
         bonds: BondArrays,
         particles: ParticleArrays,
         bodies: BodyArrays,
-        dt_array: wp.array(dtype=wp.float64),
-        clock_time: wp.array(dtype=wp.float64),
-        clock_step: wp.array(dtype=wp.int64),
+        clock: Clock,
         events: CrackEvents,
-        bond_force: wp.array(dtype=wp.vec3d),
-        bond_torque_i: wp.array(dtype=wp.vec3d),
-        bond_torque_j: wp.array(dtype=wp.vec3d),
+        bond_results: ItemResults,
     ):
         """Advance one bond: forces and moments (intact or residual), failure test, crack event."""
         b = wp.tid()
         status = bonds.status[b]
         if wp.static(deterministic):
-            bond_force[b] = wp.vec3d(ZERO, ZERO, ZERO)
-            bond_torque_i[b] = wp.vec3d(ZERO, ZERO, ZERO)
-            bond_torque_j[b] = wp.vec3d(ZERO, ZERO, ZERO)
+            bond_results.force[b] = wp.vec3d(ZERO, ZERO, ZERO)
+            bond_results.torque_i[b] = wp.vec3d(ZERO, ZERO, ZERO)
+            bond_results.torque_j[b] = wp.vec3d(ZERO, ZERO, ZERO)
         if status == BOND_BROKEN:
             return
         i = bonds.i[b]
@@ -158,7 +154,7 @@ def make_bond_kernels(features: Features, module: str) -> SimpleNamespace:
             bj = particles.body[j]
         xbi = bodies.q[bi]
         xbj = bodies.q[bj]
-        dt = dt_array[0]
+        dt = clock.dt[0]
         v_rel = point_velocity(bodies.v[bj], bodies.w[bj], xbj, c) - point_velocity(
             bodies.v[bi], bodies.w[bi], xbi, c
         )
@@ -201,8 +197,8 @@ def make_bond_kernels(features: Features, module: str) -> SimpleNamespace:
                 k = wp.atomic_add(events.count, 0, 1)
                 if k < events.bond.shape[0]:
                     events.bond[k] = b
-                    events.step[k] = clock_step[0]
-                    events.time[k] = clock_time[0]
+                    events.step[k] = clock.step[0]
+                    events.time[k] = clock.time[0]
                     events.position[k] = c
                     events.normal[k] = n
                     events.mode[k] = mode
@@ -270,9 +266,9 @@ def make_bond_kernels(features: Features, module: str) -> SimpleNamespace:
         torque_j = wp.cross(c - xbj, force_on_j) + moment_on_j
         torque_i = -wp.cross(c - xbi, force_on_j) - moment_on_j
         if wp.static(deterministic):
-            bond_force[b] = force_on_j
-            bond_torque_i[b] = torque_i
-            bond_torque_j[b] = torque_j
+            bond_results.force[b] = force_on_j
+            bond_results.torque_i[b] = torque_i
+            bond_results.torque_j[b] = torque_j
         elif wp.static(spread):
             apply_pair_action_spread(bodies, bi, bj, force_on_j, torque_i, torque_j, b)
         else:

@@ -17,7 +17,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
-from .arrays import BodyArrays, PairArrays, ParticleArrays, WallArrays
+from .arrays import BodyArrays, ItemResults, PairArrays, ParticleArrays, ParticleSums, WallArrays
 from .bonds import BOND_BROKEN, BOND_INTACT
 from .features import Features, specialised
 from .gathers import BODY_GATHER_CHUNK, body_gather_chunks  # noqa: F401 (re-exported)
@@ -77,9 +77,7 @@ def make_contact_kernels(features: Features, module: str) -> SimpleNamespace:
         bodies: BodyArrays,
         dt_array: wp.array(dtype=wp.float64),
         energy: wp.array(dtype=wp.float64),
-        pair_force: wp.array(dtype=wp.vec3d),
-        pair_torque_i: wp.array(dtype=wp.vec3d),
-        pair_torque_j: wp.array(dtype=wp.vec3d),
+        pair_results: ItemResults,
         bond_status: wp.array(dtype=wp.int32),
         bond_overlap0: wp.array(dtype=wp.float64),
         contact_offset_weight: wp.float64,
@@ -97,9 +95,9 @@ def make_contact_kernels(features: Features, module: str) -> SimpleNamespace:
         if t >= pairs.offsets[pairs.particle_count]:
             return
         if wp.static(deterministic):
-            pair_force[t] = wp.vec3d(ZERO, ZERO, ZERO)
-            pair_torque_i[t] = wp.vec3d(ZERO, ZERO, ZERO)
-            pair_torque_j[t] = wp.vec3d(ZERO, ZERO, ZERO)
+            pair_results.force[t] = wp.vec3d(ZERO, ZERO, ZERO)
+            pair_results.torque_i[t] = wp.vec3d(ZERO, ZERO, ZERO)
+            pair_results.torque_j[t] = wp.vec3d(ZERO, ZERO, ZERO)
         i = pairs.i[t]
         j = pairs.j[t]
         if wp.static(bonds_on):
@@ -132,9 +130,9 @@ def make_contact_kernels(features: Features, module: str) -> SimpleNamespace:
         pairs.shear[t] = shear
         force_on_j = normal_force * n + shear
         if wp.static(deterministic):
-            pair_force[t] = force_on_j
-            pair_torque_i[t] = -wp.cross(c - xbi, force_on_j)
-            pair_torque_j[t] = wp.cross(c - xbj, force_on_j)
+            pair_results.force[t] = force_on_j
+            pair_results.torque_i[t] = -wp.cross(c - xbi, force_on_j)
+            pair_results.torque_j[t] = wp.cross(c - xbj, force_on_j)
         elif wp.static(spread):
             apply_pair_action_spread(
                 bodies, bi, bj, force_on_j, -wp.cross(c - xbi, force_on_j), wp.cross(c - xbj, force_on_j), t
@@ -152,8 +150,7 @@ def make_contact_kernels(features: Features, module: str) -> SimpleNamespace:
         bodies: BodyArrays,
         dt_array: wp.array(dtype=wp.float64),
         energy: wp.array(dtype=wp.float64),
-        particle_wall_force: wp.array(dtype=wp.vec3d),
-        particle_wall_torque: wp.array(dtype=wp.vec3d),
+        particle_sums: ParticleSums,
     ):
         """Linear contact of one particle with every wall (walls are few: a loop, not a search).
 
@@ -166,8 +163,8 @@ def make_contact_kernels(features: Features, module: str) -> SimpleNamespace:
             if wp.static(deterministic and clumps):
                 # The gather reads every particle's slot: clear it, or a block redone after a buffer
                 # overflow would keep the wall force of its failed attempt (bit-identical resume).
-                particle_wall_force[p] = wp.vec3d(ZERO, ZERO, ZERO)
-                particle_wall_torque[p] = wp.vec3d(ZERO, ZERO, ZERO)
+                particle_sums.wall_force[p] = wp.vec3d(ZERO, ZERO, ZERO)
+                particle_sums.wall_torque[p] = wp.vec3d(ZERO, ZERO, ZERO)
             return  # farther than the skin from every wall at the last rebuild: cannot touch one yet
         x = particles.x[p]
         r = particles.radius[p]
@@ -196,8 +193,8 @@ def make_contact_kernels(features: Features, module: str) -> SimpleNamespace:
             if wp.static(track_energy):
                 wp.atomic_add(energy, 1, elastic_energy(normal_force, overlap, shear, ks))
         if wp.static(deterministic and clumps):
-            particle_wall_force[p] = total_force
-            particle_wall_torque[p] = total_torque
+            particle_sums.wall_force[p] = total_force
+            particle_sums.wall_torque[p] = total_torque
         elif wp.static(deterministic):
             bodies.force[b] = bodies.force[b] + total_force
             bodies.torque[b] = bodies.torque[b] + total_torque

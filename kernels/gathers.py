@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from .arrays import BodyArrays, PairArrays
+from .arrays import BodyArrays, ItemResults, PairArrays, ParticleSums
 from .features import Features, specialised
 from .laws import ZERO
 
@@ -67,18 +67,13 @@ def make_gather_kernels(features: Features, module: str) -> SimpleNamespace:
         pairs: PairArrays,
         column_offsets: wp.array(dtype=wp.int32),
         column_pairs: wp.array(dtype=wp.int32),
-        pair_force: wp.array(dtype=wp.vec3d),
-        pair_torque_i: wp.array(dtype=wp.vec3d),
-        pair_torque_j: wp.array(dtype=wp.vec3d),
-        bodies: BodyArrays,
-        particle_force: wp.array(dtype=wp.vec3d),
-        particle_torque: wp.array(dtype=wp.vec3d),
+        pair_results: ItemResults,
         bond_row_offsets: wp.array(dtype=wp.int32),
         bond_column_offsets: wp.array(dtype=wp.int32),
         bond_column: wp.array(dtype=wp.int32),
-        bond_force: wp.array(dtype=wp.vec3d),
-        bond_torque_i: wp.array(dtype=wp.vec3d),
-        bond_torque_j: wp.array(dtype=wp.vec3d),
+        bond_results: ItemResults,
+        bodies: BodyArrays,
+        particle_sums: ParticleSums,
     ):
         """Deterministic sum of a particle's pair (and bond) forces: its row (it is i) then its column
         (it is j), each in index order. Without clumps the particle is its body and owns its entry."""
@@ -87,22 +82,22 @@ def make_gather_kernels(features: Features, module: str) -> SimpleNamespace:
         torque = wp.vec3d(ZERO, ZERO, ZERO)
         if wp.static(bonds_on):
             for k in range(bond_row_offsets[p], bond_row_offsets[p + 1]):
-                force = force - bond_force[k]
-                torque = torque + bond_torque_i[k]
+                force = force - bond_results.force[k]
+                torque = torque + bond_results.torque_i[k]
             for m in range(bond_column_offsets[p], bond_column_offsets[p + 1]):
                 k = bond_column[m]
-                force = force + bond_force[k]
-                torque = torque + bond_torque_j[k]
+                force = force + bond_results.force[k]
+                torque = torque + bond_results.torque_j[k]
         for t in range(pairs.offsets[p], pairs.offsets[p + 1]):
-            force = force - pair_force[t]
-            torque = torque + pair_torque_i[t]
+            force = force - pair_results.force[t]
+            torque = torque + pair_results.torque_i[t]
         for k in range(column_offsets[p], column_offsets[p + 1]):
             t = column_pairs[k]
-            force = force + pair_force[t]
-            torque = torque + pair_torque_j[t]
+            force = force + pair_results.force[t]
+            torque = torque + pair_results.torque_j[t]
         if wp.static(clumps):
-            particle_force[p] = force
-            particle_torque[p] = torque
+            particle_sums.force[p] = force
+            particle_sums.torque[p] = torque
         else:
             bodies.force[p] = bodies.force[p] + force
             bodies.torque[p] = bodies.torque[p] + torque
@@ -113,36 +108,30 @@ def make_gather_kernels(features: Features, module: str) -> SimpleNamespace:
         count: int,
         force: wp.vec3d,
         torque: wp.vec3d,
-        particle_force: wp.array(dtype=wp.vec3d),
-        particle_torque: wp.array(dtype=wp.vec3d),
-        particle_wall_force: wp.array(dtype=wp.vec3d),
-        particle_wall_torque: wp.array(dtype=wp.vec3d),
+        particle_sums: ParticleSums,
     ):
         """(force [N], torque [N m]) plus the pair, bond (and wall) sums of pebbles start .. start +
         count - 1, added in pebble order."""
         for p in range(start, start + count):
-            force = force + particle_force[p]
-            torque = torque + particle_torque[p]
+            force = force + particle_sums.force[p]
+            torque = torque + particle_sums.torque[p]
             if wp.static(walls_on):
-                force = force + particle_wall_force[p]
-                torque = torque + particle_wall_torque[p]
+                force = force + particle_sums.wall_force[p]
+                torque = torque + particle_sums.wall_torque[p]
         return force, torque
 
     def gather_chunk_forces(
         chunk_particle_start: wp.array(dtype=wp.int32),
         chunk_particle_count: wp.array(dtype=wp.int32),
         chunk_body: wp.array(dtype=wp.int32),
-        particle_force: wp.array(dtype=wp.vec3d),
-        particle_torque: wp.array(dtype=wp.vec3d),
-        particle_wall_force: wp.array(dtype=wp.vec3d),
-        particle_wall_torque: wp.array(dtype=wp.vec3d),
+        particle_sums: ParticleSums,
         chunk_force: wp.array(dtype=wp.vec3d),
         chunk_torque: wp.array(dtype=wp.vec3d),
         bodies: BodyArrays,
     ):
         """Deterministic pebble -> clump reduction, first pass: one thread per chunk of a body's pebbles
         (:func:`body_gather_chunks`). A body's only chunk adds to the body's force itself, in the order
-        of the former one-thread-per-body sum (body force first, then pebble by pebble); a chunk of a
+        of a one-thread-per-body sum (body force first, then pebble by pebble); a chunk of a
         larger body stores its sum for :func:`gather_split_body_forces`."""
         c = wp.tid()
         b = chunk_body[c]
@@ -151,16 +140,8 @@ def make_gather_kernels(features: Features, module: str) -> SimpleNamespace:
         if b >= 0:
             force = bodies.force[b]
             torque = bodies.torque[b]
-        force, torque = sum_pebble_forces(
-            chunk_particle_start[c],
-            chunk_particle_count[c],
-            force,
-            torque,
-            particle_force,
-            particle_torque,
-            particle_wall_force,
-            particle_wall_torque,
-        )
+        start = chunk_particle_start[c]
+        force, torque = sum_pebble_forces(start, chunk_particle_count[c], force, torque, particle_sums)
         if b >= 0:
             bodies.force[b] = force
             bodies.torque[b] = torque

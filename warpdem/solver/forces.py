@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import warp as wp
 
+from warpdem.kernels.arrays import ItemResults, ParticleSums
 from warpdem.kernels.bonds import make_bond_kernels
 from warpdem.kernels.contacts import make_contact_kernels
 from warpdem.kernels.features import Features
@@ -24,7 +25,7 @@ from .neighbours import NeighbourList
 
 class _BodyGatherChunks:
     """Deterministic mode with clumps: the fixed chunks of the pebble -> body reduction
-    (kernels/gathers.py, body_gather_chunks), their partial sums and the per-particle sums."""
+    (kernels/gathers.py, body_gather_chunks) and their partial sums."""
 
     def __init__(self, model: Model):
         dev = model.device
@@ -34,11 +35,6 @@ class _BodyGatherChunks:
             # The split-body arrays are empty when no body exceeds one chunk: one unused entry then.
             return wp.array(values if values.size else [0], dtype=wp.int32, device=dev)
 
-        n = model.particle_count
-        self.particle_force = wp.zeros(n, dtype=wp.vec3d, device=dev)
-        self.particle_torque = wp.zeros(n, dtype=wp.vec3d, device=dev)
-        self.particle_wall_force = wp.zeros(n, dtype=wp.vec3d, device=dev)
-        self.particle_wall_torque = wp.zeros(n, dtype=wp.vec3d, device=dev)
         self.count = int(chunks.chunk_body.size)
         self.particle_start = upload(chunks.chunk_particle_start)
         self.particle_count = upload(chunks.chunk_particle_count)
@@ -72,30 +68,32 @@ class ForcePipeline:
         det = features.deterministic
         bonds = model.bonds
         self._pair_capacity = 0
-        self.pair_force = self.pair_torque_i = self.pair_torque_j = absent.vec3
-        per_bond = det and features.bonds
-        self.bond_force = wp.zeros(bonds.count, dtype=wp.vec3d, device=dev) if per_bond else absent.vec3
-        self.bond_torque_i = wp.zeros(bonds.count, dtype=wp.vec3d, device=dev) if per_bond else absent.vec3
-        self.bond_torque_j = wp.zeros(bonds.count, dtype=wp.vec3d, device=dev) if per_bond else absent.vec3
+        self.pair_results = self._item_results(0)
+        self.bond_results = self._item_results(bonds.count if det and features.bonds else 0)
         self.chunks = _BodyGatherChunks(model) if det and features.clumps else None
-        chunks = self.chunks
-        self.particle_force = chunks.particle_force if chunks else absent.vec3
-        self.particle_torque = chunks.particle_torque if chunks else absent.vec3
-        self.particle_wall_force = chunks.particle_wall_force if chunks else absent.vec3
-        self.particle_wall_torque = chunks.particle_wall_torque if chunks else absent.vec3
+        self.particle_sums = ParticleSums()
+        per_particle = model.particle_count if self.chunks is not None else 0
+        for name in ("force", "torque", "wall_force", "wall_torque"):
+            value = wp.zeros(per_particle, dtype=wp.vec3d, device=dev) if per_particle else absent.vec3
+            setattr(self.particle_sums, name, value)
         self._contact_offset_weight = bonds.bond_model.contact_offset_weight if bonds is not None else 0.0
         #: Bond failures: one block's on the device, all drained ones on the host.
         self.events = CrackEventBuffer(dev, max(256, bonds.count // 100) if bonds is not None else 1)
         self.bond_count_sums = wp.zeros(3, dtype=wp.int32, device=dev)
 
+    def _item_results(self, count: int) -> ItemResults:
+        """Per-item results for ``count`` pairs or bonds (the empty stand-ins for 0)."""
+        results = ItemResults()
+        for name in ("force", "torque_i", "torque_j"):
+            value = wp.zeros(count, dtype=wp.vec3d, device=self.device) if count else self.absent.vec3
+            setattr(results, name, value)
+        return results
+
     def fit_pairs(self, state: State) -> None:
         """Deterministic mode: per-pair results sized like the state's pair buffers."""
         if self.features.deterministic and self._pair_capacity != state.pair_capacity:
-            cap = state.pair_capacity
-            self.pair_force = wp.zeros(cap, dtype=wp.vec3d, device=self.device)
-            self.pair_torque_i = wp.zeros(cap, dtype=wp.vec3d, device=self.device)
-            self.pair_torque_j = wp.zeros(cap, dtype=wp.vec3d, device=self.device)
-            self._pair_capacity = cap
+            self.pair_results = self._item_results(state.pair_capacity)
+            self._pair_capacity = state.pair_capacity
 
     # -- the step -------------------------------------------------------------------------------------
     def apply(self, state: State, bound: Bindings) -> None:
@@ -121,22 +119,19 @@ class ForcePipeline:
 
     def pair_contacts(self, state: State, bound: Bindings) -> None:
         status, overlap0 = self.pair_bond_arrays(state)
-        per_pair = [self.pair_force, self.pair_torque_i, self.pair_torque_j]
         wp.launch(
             self.contact_kernels.pair_contact_forces,
             state.pair_capacity,
-            [bound.pairs, bound.particles, bound.bodies, state.dt, self.energy, *per_pair, status, overlap0,
-             self._contact_offset_weight],
+            [bound.pairs, bound.particles, bound.bodies, state.dt, self.energy, self.pair_results, status,
+             overlap0, self._contact_offset_weight],
             device=self.device,
         )  # fmt: skip
 
     def bond_forces(self, state: State, bound: Bindings) -> None:
-        clock = [state.dt, state.clock_time, state.clock_step]
-        per_bond = [self.bond_force, self.bond_torque_i, self.bond_torque_j]
         wp.launch(
             self.bond_kernels.update_bonds,
             self.model.bonds.count,
-            [bound.bonds, bound.particles, bound.bodies, *clock, self.events.struct, *per_bond],
+            [bound.bonds, bound.particles, bound.bodies, bound.clock, self.events.struct, self.bond_results],
             device=self.device,
         )
 
@@ -151,18 +146,16 @@ class ForcePipeline:
         wp.launch(
             self.gather_kernels.gather_particle_forces,
             self.model.particle_count,
-            [bound.pairs, nl.column_offsets, nl.column_pairs, self.pair_force, self.pair_torque_i,
-             self.pair_torque_j, bound.bodies, self.particle_force, self.particle_torque, *bond_rows,
-             self.bond_force, self.bond_torque_i, self.bond_torque_j],
+            [bound.pairs, nl.column_offsets, nl.column_pairs, self.pair_results, *bond_rows,
+             self.bond_results, bound.bodies, self.particle_sums],
             device=self.device,
         )  # fmt: skip
 
     def wall_contacts(self, state: State, bound: Bindings) -> None:
-        per_particle = [self.particle_wall_force, self.particle_wall_torque]
         wp.launch(
             self.contact_kernels.wall_contact_forces,
             self.model.particle_count,
-            [bound.walls, bound.particles, bound.bodies, state.dt, self.energy, *per_particle],
+            [bound.walls, bound.particles, bound.bodies, state.dt, self.energy, self.particle_sums],
             device=self.device,
         )
 
@@ -174,8 +167,8 @@ class ForcePipeline:
         wp.launch(
             kc.gather_chunk_forces,
             c.count,
-            [c.particle_start, c.particle_count, c.body, c.particle_force, c.particle_torque,
-             c.particle_wall_force, c.particle_wall_torque, c.force, c.torque, bound.bodies],
+            [c.particle_start, c.particle_count, c.body, self.particle_sums, c.force, c.torque,
+             bound.bodies],
             device=self.device,
         )  # fmt: skip
         if c.split_body_count:
