@@ -65,3 +65,20 @@ def test_bindings_follow_the_state_arrays(device):
     grown = solver.bindings(state)
     assert grown is not first and grown.pairs.j.ptr == state.pair_j.ptr
     assert grown.bonds is None  # no bonds in this scene
+
+
+def test_a_solver_refuses_a_bond_list_changed_after_it_was_made(device):
+    """The solver sizes per-bond buffers and the event buffer for the bond list it was made with; a
+    bond list replaced by add_bonds must not be stepped with them."""
+    from warpdem.bond_params import BOND_CA
+    from warpdem.bonds import add_bonds, install_bonds
+
+    model, state = _loose_spheres(device)
+    pairs = candidate_pairs(model, state, 0.3e-3)
+    install_bonds(model, state, BOND_CA, pairs=pairs[:5])
+    solver = Solver(model, damping=0.0, dt=1e-8)
+    solver.advance(state, 1)
+    add_bonds(model, state, pairs[5:7])
+    with pytest.raises(RuntimeError, match="bonds changed after this Solver was made"):
+        solver.advance(state, 1)
+    Solver(model, damping=0.0, dt=1e-8).advance(state, 1)  # a new solver takes the new list

@@ -79,6 +79,8 @@ class Solver:
             self.health, True if options.use_graph is None else bool(options.use_graph),
             graph_support or DEFAULT_GRAPH_SUPPORT,
         )  # fmt: skip
+        # The parts are sized for this bond list (per-bond results, the event buffer, the kernels).
+        self._bonds = model.bonds
         #: (step, intact, residual, broken) after every block; the failures of every single step
         #: follow from crack_events()["step"].
         self.bond_history: list[tuple[int, int, int, int]] = []
@@ -86,8 +88,11 @@ class Solver:
     # -- running --------------------------------------------------------------------------------------
     def prepare(self, state: State) -> None:
         """Build the neighbour list (unless the state carries a valid one) and set the timestep."""
-        if self.features.bonds != (self.model.bonds is not None):
-            raise RuntimeError("the model's bonds changed after this Solver was made: make a new Solver")
+        if self.model.bonds is not self._bonds:
+            raise RuntimeError(
+                "the model's bonds changed after this Solver was made (install_bonds / add_bonds): "
+                "make a new Solver"
+            )
         if self.model.bonds is not None and not hasattr(state, "bond_status"):
             state.add_bond_arrays()
         nl = self.neighbours
