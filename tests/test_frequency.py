@@ -182,3 +182,47 @@ def test_no_free_connection_is_refused(device):
         estimate_frequency(model, model.state())
     with pytest.raises(ValueError, match="damping"):
         estimate_frequency(model, model.state(), damping=1.5)
+
+
+def test_solver_frequency_timestep_sets_the_step_from_omega_max_and_resumes_identically(device):
+    """SolverOptions(timestep="frequency"): dt = safety x the critical step (rounded to DT_ROUND_BITS),
+    re-estimated on the host at fixed steps, so a run continued by a fresh Solver from the state at an
+    intermediate step ends bit-identical to one run straight through; the lattice stays bounded at
+    safety 0.9 (0.9 x the limit)."""
+    from warpdem import Solver
+    from warpdem.solver import SolverOptions
+
+    options = SolverOptions(timestep="frequency", safety=0.9, frequency_every=200, steps_per_block=100)
+
+    def make():
+        return bench_stability.bonded_lattice(device, 3, seed=2, bond=ELASTIC_BOND)
+
+    model, state = make()
+    solver = Solver(model, options)
+    solver.prepare(state)
+    critical = estimate_frequency(model, state, damping=options.damping).critical_dt
+    assert float(state.dt.numpy()[0]) == pytest.approx(0.9 * critical, rel=2.0**-19)
+    calls = []
+    original = solver.timestep.estimate_frequency
+    solver.timestep.estimate_frequency = lambda s: (calls.append(s.step), original(s))
+    energies = bench_stability.kinetic_series(solver, state, 4000)
+    assert calls == list(range(200, 4001, 200))[:-1]  # every 200 steps, not at the start (prepare did it)
+    assert np.all(np.isfinite(energies)) and energies[-400:].max() <= 10 * energies[0]
+    # straight through against stopped at step 300 and continued by a fresh Solver
+    model_a, state_a = make()
+    Solver(model_a, options).advance(state_a, 700)
+    model_b, state_b = make()
+    Solver(model_b, options).advance(state_b, 300)
+    Solver(model_b, options).advance(state_b, 400)
+    for name in ("body_q", "body_v", "body_w", "dt"):
+        assert np.array_equal(getattr(state_a, name).numpy(), getattr(state_b, name).numpy()), name
+
+
+def test_solver_timestep_options_are_checked():
+    from warpdem.solver import SolverOptions
+    from warpdem.validation import ValidationError
+
+    with pytest.raises(ValidationError, match="timestep = 'sharp' is not one of conservative, frequency"):
+        SolverOptions(timestep="sharp")
+    with pytest.raises(ValidationError, match="frequency_every = 150 is not a multiple of steps_per_block"):
+        SolverOptions(timestep="frequency", frequency_every=150)

@@ -15,6 +15,7 @@ import sys
 import time
 
 from . import cli_checks
+from .solver.options import TIMESTEP_RULES
 
 #: Set by main(): Warp's own lines ("Module ... load on device 'cpu' took ... ms") only with --verbose.
 _VERBOSE = False
@@ -299,7 +300,11 @@ def _new_run(args, out, wp, device, options, lock) -> int:
         meta.update(preset=args.preset, specimen_summary=result.summary)
     meta["group"] = meta.get("preset")
     meta["platen_speed"] = options.speed
-    solver_options = SolverOptions(deterministic=bool(args.deterministic))
+    solver_options = SolverOptions(
+        deterministic=bool(args.deterministic),
+        timestep=args.timestep or "conservative",
+        safety=0.5 if args.timestep_safety is None else args.timestep_safety,
+    )
     try:
         run = LoadingRun(model, state, options, out, solver_options, meta,
                          checkpoint_seconds=60.0 * args.checkpoint_minutes)  # fmt: skip
@@ -598,6 +603,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--deterministic", action="store_true", default=None, help="fixed-order sums (bit-reproducible)"
     )
+    p.add_argument(
+        "--timestep", choices=TIMESTEP_RULES, default=None,
+        help="conservative (default: the per-body bound of docs/spec.md §6) or frequency (a fraction of the "
+        "critical step from omega_max, docs/stability.md; not yet validated for accuracy)",
+    )  # fmt: skip
+    p.add_argument(
+        "--timestep-safety", type=float, default=None,
+        help="safety factor of the timestep rule, in (0, 1] (default 0.5)",
+    )  # fmt: skip
     p.add_argument(
         "--mass-scale",
         type=float,

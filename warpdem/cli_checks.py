@@ -111,6 +111,8 @@ def check_run(args) -> None:
     check_positive("--mass-scale", args.mass_scale, 1.0, inclusive=True)
     check_positive("--platen-layer-mass-scale", args.platen_layer_mass_scale, 1.0, inclusive=True)
     check_positive("--bond-radius-multiplier", args.bond_radius_multiplier, high=100.0)
+    if getattr(args, "timestep_safety", None) is not None:
+        require_range("--timestep-safety", args.timestep_safety, 0.0, 1.0, low_inclusive=False)
     if args.max_steps is not None:
         require_range("--max-steps", args.max_steps, 1, MAX_STEPS)
     require_range("--checkpoint-minutes", args.checkpoint_minutes, 0.0, MAX_CHECKPOINT_MINUTES,
@@ -132,6 +134,8 @@ RESUME_FIXED = {
     "mass_scale": ("--mass-scale", "options", "mass_scale"),
     "platen_layer_mass_scale": ("--platen-layer-mass-scale", "options", "platen_layer_mass_scale"),
     "deterministic": ("--deterministic", "solver", "deterministic"),
+    "timestep": ("--timestep", "solver", "timestep"),
+    "timestep_safety": ("--timestep-safety", "solver", "safety"),
     "preset": ("--preset", "meta", "preset"),
     "specimen": ("--specimen", "meta", "specimen"),
     "scale": ("--scale", "meta", "scale"),
