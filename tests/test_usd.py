@@ -274,3 +274,71 @@ def test_force_chains_keep_the_strongest_of_each_sign():
     assert not np.any(strongest_per_sign(force, force < 0) & (force > 0))
     # control: one common cut keeps no tensile force at all
     assert not np.any(force[np.abs(force) >= np.percentile(np.abs(force), 80.0)] > 0)
+
+
+def check_stage_in_metres(path, model, state, phases=None) -> Usd.Stage:
+    """A one-frame stage of ``model`` at ``state`` (the specimen pictures): the stage checks, metres
+    (metersPerUnit 1, as the loading and demo stages, so that stages opened together line up), every
+    particle of ``phases`` (None: all) once with its warpdem:particleIndex, at its position and with its
+    diameter in metres."""
+    stage = check_stage(path)
+    assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0
+    assert stage.GetRootLayer().customLayerData["length_unit_m"] == 1.0
+    phase = model.particle_phase.numpy()
+    x = state.particle_x.numpy()
+    radius = model.particle_radius.numpy()
+    wanted = set(Phase) if phases is None else set(phases)
+    seen = []
+    for p in Phase:
+        prim = stage.GetPrimAtPath(f"/World/particles/{p.name.lower()}")
+        if p not in wanted or not np.any(phase == int(p)):
+            assert not prim.IsValid(), p
+            continue
+        idx = np.asarray(prim.GetAttribute("warpdem:particleIndex").Get())
+        np.testing.assert_array_equal(idx, np.flatnonzero(phase == int(p)))
+        points = UsdGeom.Points(prim)
+        np.testing.assert_array_equal(np.asarray(points.GetPointsAttr().Get(0)), x[idx].astype(np.float32))
+        widths = np.asarray(points.GetWidthsAttr().Get())
+        np.testing.assert_array_equal(widths, (2 * radius[idx]).astype(np.float32))
+        seen.append(idx)
+    assert seen, "no particles drawn"
+    seen = np.concatenate(seen)
+    assert len(np.unique(seen)) == len(seen)
+    return stage
+
+
+def test_specimen_picture_stages_are_in_metres(tmp_path):
+    """Issue 20: the specimen pictures' stages were in millimetres while the loading and demo stages are
+    in metres; both (all phases, aggregates + platens) now pass the stage checks in metres."""
+    from warpdem.specimen.pictures import write_specimen_pictures
+
+    model = make_model()
+    state = model.state()
+    out = write_specimen_pictures(model, state, tmp_path / "scene", "scene")
+    assert out["note"] == "" and out["profile"] is None  # no bonds: no axial profile
+    check_stage_in_metres(out["usd"], model, state)
+    check_stage_in_metres(out["usd_aggregates"], model, state, {Phase.AGGREGATE, Phase.PLATEN})
+    # control: a millimetre stage of the same scene fails the metre check
+    with UsdWriter(tmp_path / "mm.usdc", model, meters_per_unit=1e-3) as usd:
+        usd.write_frame(state)
+    with pytest.raises(AssertionError):
+        check_stage_in_metres(tmp_path / "mm.usdc", model, state)
+
+
+def test_demo_writes_a_binary_stage_unless_asked_for_text(tmp_path):
+    """Issue 20: the demo wrote .usda, 3.6x larger than the same stage as .usdc; .usdc is the default
+    now and ``usd="demo.usda"`` still gives text. A 20-body pour of 2 frames (a few seconds)."""
+    from warpdem.demo import run_demo
+
+    for name in ("demo.usdc", "demo.usda"):
+        kwargs = {} if name == "demo.usdc" else {"usd": name}
+        summary = run_demo(device="cpu", out_dir=str(tmp_path / name), bodies=20, frames=2,
+                           simulated_time=2e-3, **kwargs)  # fmt: skip
+        path = tmp_path / name / name
+        assert summary["usd"] == str(path) and path.is_file()
+        stage = check_stage(path)
+        assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0 and stage.GetEndTimeCode() == 2
+    assert (tmp_path / "demo.usdc" / "demo.usdc").read_bytes()[:8] == b"PXR-USDC"  # a crate file
+    assert (tmp_path / "demo.usda" / "demo.usda").read_bytes()[:5] == b"#usda"
+    with pytest.raises(ValueError, match="usd = 'demo.abc'"):
+        run_demo(device="cpu", out_dir=str(tmp_path / "x"), bodies=20, usd="demo.abc")

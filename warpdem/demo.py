@@ -6,7 +6,8 @@ would take ~40x more steps for the same pour). The concrete tests live in ``warp
 
 ``warpdem demo`` runs it and writes, in the output folder:
 
-* ``demo.usda`` — time-sampled particles by phase (open with usdview, Omniverse or Blender);
+* ``demo.usdc`` — time-sampled particles by phase (open with usdview, Omniverse or Blender); a binary
+  crate, 3.6x smaller than the same stage as text (``usd="demo.usda"`` writes text);
 * ``demo.h5`` — an HDF5 checkpoint of Model + State at the end (``warpdem.record.load_checkpoint``);
 * ``demo.json`` — what ran: device, bodies, particles, steps, timestep, wall time, final contacts.
 """
@@ -27,16 +28,19 @@ def run_demo(
     frames: int = 40,
     seed: int = 1,
     simulated_time: float = 0.1,
+    usd: str = "demo.usdc",
 ) -> dict:
     """Pour a column of spheres and clumps and record it.
 
     Args:
         device: Warp device (default: CUDA if present, else CPU).
-        out_dir: folder for ``demo.usda``, ``demo.h5`` and ``demo.json`` (created).
+        out_dir: folder for the USD stage, ``demo.h5`` and ``demo.json`` (created).
         bodies: number of bodies (default: 2000 on the CPU, 40000 on CUDA).
         frames: USD frames written, evenly spaced in time, >= 1.
         seed: random seed of the scene.
         simulated_time: [s] of pouring to simulate.
+        usd: the USD stage's file name in ``out_dir`` (or a path); its suffix picks the format:
+            ``.usdc`` or ``.usd`` (binary crate, the default) or ``.usda`` (text).
 
     Returns:
         The summary written to ``demo.json``.
@@ -50,6 +54,8 @@ def run_demo(
 
     if frames < 1:
         raise ValueError(f"frames = {frames}; allowed: >= 1")
+    if Path(usd).suffix.lower() not in (".usdc", ".usd", ".usda"):
+        raise ValueError(f"usd = {usd!r}; allowed: a file name ending in .usdc, .usd or .usda")
     device = device or ("cuda" if wp.is_cuda_available() else "cpu")
     is_cuda = wp.get_device(device).is_cuda
     bodies = bodies or (40_000 if is_cuda else 2_000)
@@ -63,15 +69,16 @@ def run_demo(
     solver = Solver(model)
     solver.prepare(state)
     block = solver.options.steps_per_block
-    usd_path = out / "demo.usda"
+    usd_path = out / usd  # an absolute ``usd`` replaces ``out`` (pathlib's join)
     frame_interval = simulated_time / frames
-    with UsdWriter(usd_path, model) as usd, tqdm(total=frames, unit="frame", desc=f"demo on {device}") as bar:
-        usd.write_frame(state)
+    bar = tqdm(total=frames, unit="frame", desc=f"demo on {device}")
+    with UsdWriter(usd_path, model) as writer, bar:
+        writer.write_frame(state)
         for frame in range(1, frames + 1):
             # Blocks until the frame's time; the step shrinks as contacts form, so count time, not steps.
             while state.time < frame * frame_interval:
                 solver.advance(state, block)
-            usd.write_frame(state)
+            writer.write_frame(state)
             bar.update(1)
     total_steps = state.step
     h5_path = out / "demo.h5"

@@ -4,7 +4,9 @@ the aggregates + platens only (the paper's Fig. 3).
 
 ``write_specimen_pictures(model, state, stem)`` writes ``<stem>_slice.png``, ``<stem>_profile.png``,
 ``<stem>.usdc`` and ``<stem>_aggregates.usdc`` (the USD files need usd-core; without it they are skipped
-and the function says so in its return value).
+and the function says so in its return value). The USD stages are in metres (metersPerUnit 1), as every
+other stage warpdem writes (demo, loading tests), so that stages opened together line up; the PNGs are
+labelled in millimetres.
 """
 
 from __future__ import annotations
@@ -45,8 +47,10 @@ def plot_mid_plane_slice(model: Model, state: State, path, title: str = "") -> P
     width = 1e3 * (x[:, 0].max() - x[:, 0].min())
     fig, ax = plt.subplots(figsize=(2.0 + 6.0 * width / max(height, 1e-9), 8.0))
     ax.add_collection(PatchCollection(circles, facecolors=colours, edgecolors="none"))
-    ax.set_xlim(1e3 * (x[cut, 0] - r[cut]).min(), 1e3 * (x[cut, 0] + r[cut]).max())
-    ax.set_ylim(1e3 * (x[cut, 2] - r[cut]).min(), 1e3 * (x[cut, 2] + r[cut]).max())
+    # The cut particles' bounds; a scene that the plane misses (a few loose spheres) gets all particles'.
+    shown = cut if np.any(cut) else np.ones_like(cut)
+    ax.set_xlim(1e3 * (x[shown, 0] - r[shown]).min(), 1e3 * (x[shown, 0] + r[shown]).max())
+    ax.set_ylim(1e3 * (x[shown, 2] - r[shown]).min(), 1e3 * (x[shown, 2] + r[shown]).max())
     ax.set_aspect("equal")
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("z (mm)")
@@ -91,7 +95,9 @@ def write_specimen_pictures(model: Model, state: State, stem, title: str = "", p
             ("usd_aggregates", "_aggregates.usdc", (Phase.AGGREGATE, Phase.PLATEN)),
         ):
             path = stem.with_name(stem.name + suffix)
-            with UsdWriter(path, model, meters_per_unit=1e-3, phases=phases) as usd:
+            # Metres like the loading test's stage of the same specimen: a viewer composing the two (or
+            # a script reading points) would otherwise meet a factor 1000 between them.
+            with UsdWriter(path, model, meters_per_unit=1.0, phases=phases) as usd:
                 usd.write_frame(state)
             out[key] = path
         out["note"] = ""
