@@ -139,7 +139,12 @@ def _head_on_impact(device: str):
 def case_impact_duration(device: str = "cpu") -> list[Check]:
     """Linear contact, no damping: contact time = pi sqrt(m*/k) (half a period of the contact spring)."""
     duration, _, expected = _head_on_impact(device)
-    return [check_close("impact-duration", "contact time [s]", expected, duration, 1e-2)]
+    # The method's error: semi-implicit Euler runs a linear spring at (2/dt) asin(w dt / 2) instead of
+    # w, a relative period error of (w dt)^2 / 24 = (pi/400)^2 / 24 = 2.57e-6 at dt = T_c/400 (measured
+    # 2026-12-17, CPU: 2.5702e-6; 1.028e-5 at T_c/200, x4 as second order). Twice that leading term:
+    # a contact one step too long (1/400 = 2.5e-3) or a stiffness off by 1e-4 fails.
+    tolerance = 2.0 * (math.pi / 400.0) ** 2 / 24.0
+    return [check_close("impact-duration", "contact time [s]", expected, duration, tolerance)]
 
 
 def case_impact_restitution(device: str = "cpu") -> list[Check]:
@@ -365,15 +370,19 @@ def case_local_damping(device: str = "cpu") -> list[Check]:
             peaks.append(b - 0.125 * (a - c) ** 2 / (a - 2 * b + c))  # parabolic peak value
     ratios = np.array(peaks[1:]) / np.array(peaks[:-1])
     expected = (1 - gamma) / (1 + gamma)
+    # The method's error: the time stepping at 400 steps per period and the damping's switch of sign at
+    # a step rather than at the turning point. Measured (2026-12-17, CPU): mean 2.45e-6, worst cycle
+    # 8.03e-6 at 400 steps; 2.16e-5 and 6.84e-5 at 200 (x8.8: it falls as dt^3). About 4x the measured
+    # errors, below the 200-step ones: gamma off by 1 % (a ratio error of 1.6e-3) fails.
     return [
         check_true(name, "at least three cycles observed", len(ratios) >= 3, len(ratios)),
-        check_close(name, "amplitude ratio per cycle (mean)", expected, float(np.mean(ratios)), 5e-3),
+        check_close(name, "amplitude ratio per cycle (mean)", expected, float(np.mean(ratios)), 1e-5),
         check_close(
             name,
             "amplitude ratio per cycle (worst)",
             expected,
             float(ratios[np.argmax(np.abs(ratios - expected))]),
-            1e-2,
+            3e-5,
         ),
     ]
 
