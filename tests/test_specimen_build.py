@@ -86,7 +86,13 @@ def test_small_specimen_builds(small):
     assert abs(s["diameter_mm"] - 30.0) < 0.5
     vf = s["volume_fraction_percent"]
     assert set(vf) == {"aggregate_1", "fine_aggregate", "mortar_solid"}
-    assert 3.0 < vf["aggregate_1"] < 14.0
+    # The stone count is the target's rounded to whole stones (gradation.locator_count: N = floor(x +
+    # 1/2)) and the diameters are stratified, so the fraction misses the 8 % target by at most half a
+    # stone's share plus the stratified draw's spread (one sd: sqrt(N) 3 d^2 w / sqrt(12) over N d^3 with
+    # stratum width w = 2 mm / N, 0.6 % of the total for N = 10; 2 % is 3 sd). Measured (2026-12-17,
+    # CPU): 8.415 % from 10 stones of 0.84 % each (x = 9.51 rounded up: 0.49 of a stone).
+    stone = vf["aggregate_1"] / s["clumps"]
+    assert abs(vf["aggregate_1"] - 8.0) <= 0.5 * stone + 0.02 * 8.0
     assert vf["mortar_solid"] > 20.0
     # bonds with their classes
     classes = s["bond_classes"]
@@ -117,6 +123,13 @@ def test_small_specimen_axial_profile_and_pictures(small, tmp_path):
     out = write_specimen_pictures(res.model, res.state, tmp_path / "small", "small", profile)
     for key in ("slice", "profile"):
         assert out[key].stat().st_size > 10_000, key  # a drawn PNG, not an empty figure
+    pytest.importorskip("pxr")
+    from test_usd import check_stage_in_metres
+
+    phase = res.model.particle_phase.numpy()
+    for key, phases in (("usd", None), ("usd_aggregates", {Phase.AGGREGATE, Phase.PLATEN})):
+        check_stage_in_metres(out[key], res.model, res.state, phases)
+    assert np.count_nonzero(phase == Phase.AGGREGATE) > 0  # so the aggregates' stage has stones
 
 
 def test_small_specimen_pressed_and_bonded_within_tolerance(small):
@@ -195,8 +208,10 @@ def test_specimen_cli_rejects_bad_arguments(tmp_path):
 
 def test_small_specimen_deterministic_build_is_reproducible(device, tmp_path):
     """With ``deterministic`` the packing sums in a fixed order, so two builds of one seed are the same to
-    the bit on any device. (Run with WARPDEM_TEST_DEVICE=cuda, this is what atomics break: two GPU builds
-    without the flag differ, docs/validation.md.)"""
+    the bit on any device. Run with WARPDEM_TEST_DEVICE=cuda, this is what atomics break: two GPU builds
+    without the flag differ (docs/validation.md). On the CPU Warp's atomics run in a fixed sequential
+    order, so two builds without the flag would pass too: there this test shows only that a seeded
+    build is repeatable (nothing unseeded, no dependence on timing or thread count)."""
     tiny = (Cylinder(0.022, 0.022), SMALL_MIX)  # 1,000 particles: two builds in ~35 s on the 2-core CPU
     first, second = (
         build_specimen(
@@ -210,3 +225,35 @@ def test_small_specimen_deterministic_build_is_reproducible(device, tmp_path):
     for name in ("i", "j", "radius", "tensile", "overlap0"):
         a, b = (getattr(r.model.bonds, name).numpy() for r in (first, second))
         assert np.array_equal(a, b), name
+
+
+def test_specimen_cli_builds_the_smallest_allowed_specimen(tmp_path, capsys):
+    """``warpdem specimen``'s success path at the smallest scale the CLI allows (CA at d_max / 72 mm =
+    0.2222: Φ16 x 35 mm, 737 particles; 29 s build, 37 s in all on the shared 2-core CPU, 2026-12-17):
+    exit 0, a specimen file that loads with the summary's counts, the pictures, both USD stages in metres
+    matching the saved state, and the output lock released."""
+    import json
+
+    from warpdem.cli import main
+    from warpdem.cli_checks import minimum_scale
+    from warpdem.io.outdir import OutputLock
+    from warpdem.record import load_checkpoint
+
+    floor = minimum_scale("CA")
+    out = tmp_path / "ca.h5"
+    args = ["specimen", "--preset", "CA", "--scale", repr(floor), "--seed", "0", "--device", "cpu"]
+    assert main([*args, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert f"specimen CA (scale {floor}, seed 0) on cpu: {summary['particles']} particles" in printed
+    model, state, _ = load_checkpoint(out, device="cpu")
+    assert model.particle_count == summary["particles"] and model.bonds.count == summary["bonds"] > 0
+    assert abs(summary["diameter_mm"] - 72.0 * floor) < 2.0  # the container's 16 mm, a pebble's spill
+    for name in ("ca_slice.png", "ca_profile.png"):
+        assert (tmp_path / name).stat().st_size > 10_000, name
+    pytest.importorskip("pxr")
+    from test_usd import check_stage_in_metres
+
+    check_stage_in_metres(tmp_path / "ca.usdc", model, state)
+    check_stage_in_metres(tmp_path / "ca_aggregates.usdc", model, state, {Phase.AGGREGATE, Phase.PLATEN})
+    OutputLock(tmp_path, name=".ca.h5.lock").acquire().release()  # free again: no run holds it
