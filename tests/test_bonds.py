@@ -61,21 +61,43 @@ def test_bonded_pairs_are_not_linear_contacts_until_broken(device):
     assert np.all(state.pair_shear.numpy()[: state.pair_count][held] == 0.0)
 
 
+def _nudge(array, body: int = 0) -> None:
+    """Move one body up by 1e-15 m (a float64 warp array of vec3d, in place): ~4,000 ulp of its
+    millimetre coordinate, so no step can round it away, and the scale of the rounding differences of
+    force sums taken in another order. One body only: the same shift of every body is a translation,
+    which the physics ignores. (A velocity nudged as much changes the velocities, not the positions.)"""
+    values = array.numpy()
+    values[body, 2] += 1.0e-15
+    array.assign(values)
+
+
 def test_deterministic_bond_sums_agree_and_repeat(device):
+    """Deterministic runs repeat bit for bit and agree with the atomic path to rounding. The repeat is
+    what deterministic mode buys on CUDA; on the CPU Warp's atomics are sequential, so the atomic path
+    would repeat too and the repeat shows only that a run is repeatable. The control arm (one body 1e-15 m
+    away, the size of reordered sums' rounding) shows that the bit comparison sees such a change."""
     runs = {}
-    for deterministic in (False, True, True):
+    for deterministic, nudge in ((False, False), (True, False), (True, False), (True, True)):
         model, state = _bonded_block(device, speed=0.2)
+        if nudge:
+            _nudge(state.body_q)
         Solver(model, damping=0.0, deterministic=deterministic).advance(state, 300)
-        runs.setdefault(deterministic, []).append((state.body_q.numpy(), state.bond_status.numpy()))
-    ((fast_q, fast_status),) = runs[False]
-    (q1, s1), (q2, s2) = runs[True]
+        runs.setdefault((deterministic, nudge), []).append((state.body_q.numpy(), state.bond_status.numpy()))
+    ((fast_q, fast_status),) = runs[False, False]
+    (q1, s1), (q2, s2) = runs[True, False]
+    ((nudged_q, _),) = runs[True, True]
     np.testing.assert_array_equal(q1, q2)
     np.testing.assert_array_equal(s1, s2)
     np.testing.assert_array_equal(s1, fast_status)
     np.testing.assert_allclose(q1, fast_q, rtol=0, atol=1e-12)
+    assert not np.array_equal(q1, nudged_q)  # control arm
 
 
 def test_checkpoint_with_bonds_resumes_bit_identically(device, tmp_path):
+    """A run resumed from a checkpoint ends with the bits of the uninterrupted run: every field the step
+    reads is saved exactly (float64, bond and shear history). This is about the checkpoint, not about
+    deterministic mode (on the CPU both modes repeat). Control arm: the same checkpoint with one bonded
+    body 1e-15 m away (far less than a float32 round trip of any field would change) ends elsewhere."""
     model, state = _bonded_block(device, speed=0.2)
     solver = Solver(model, damping=0.0)
     solver.advance(state, 200)
@@ -90,6 +112,12 @@ def test_checkpoint_with_bonds_resumes_bit_identically(device, tmp_path):
         np.testing.assert_array_equal(
             getattr(state2, name).numpy(), getattr(state, name).numpy(), err_msg=name
         )
+    model3, state3, options = load_checkpoint(path, device=device)
+    held = state3.bond_status.numpy() == 0  # a body still bonded: a free one would move alone
+    _nudge(state3.body_q, int(model3.bonds.i.numpy()[held][0]))
+    Solver(model3, **options).advance(state3, 200)
+    for name in ("body_q", "body_v"):
+        assert not np.array_equal(getattr(state3, name).numpy(), getattr(state, name).numpy()), name
 
 
 def test_crack_event_buffer_grows_and_the_block_is_redone(device):

@@ -58,10 +58,22 @@ def test_chunked_gather_matches_the_atomic_sums_and_repeats_bit_for_bit(device):
         assert np.abs(fast).max() > 0  # contacts act
         # The same contact forces summed in another order: rounding alone (~1e-16 per addition).
         np.testing.assert_allclose(fixed, fast, rtol=0.0, atol=1e-12 * np.abs(fast).max())
+    # Repeats bit for bit. On CUDA this is the chunked gather's purpose (atomic sums in thread order
+    # differ from run to run); on the CPU Warp's atomics are sequential, so the atomic path would repeat
+    # too and this part shows only that a run is repeatable. The third run starts with the slab 1e-15 m
+    # away (rounding-sized): the comparison must see such a difference after 200 steps.
     runs = []
-    for _ in range(2):
+    for nudge in (False, False, True):
         state = model.state()
+        if nudge:
+            # The slab up by 1e-15 m (test_engine._nudge says why that size; one body: no translation).
+            q = state.body_q.numpy()
+            q[int(np.argmax(model.body_particle_count.numpy())), 2] += 1.0e-15
+            state.body_q.assign(q)
         Solver(model, dt=2e-7, deterministic=True).advance(state, 200)
         runs.append((state.body_q.numpy(), state.body_v.numpy(), state.body_force.numpy()))
-    for a, b in zip(*runs, strict=True):
+    for a, b in zip(runs[0], runs[1], strict=True):
         np.testing.assert_array_equal(a, b)
+    # Control arm on the motion (the forces at step 200 are the weights alone: the slab has bounced off).
+    for a, b in zip(runs[0][:2], runs[2][:2], strict=True):
+        assert not np.array_equal(a, b)

@@ -261,15 +261,35 @@ def test_deterministic_sums_agree_with_the_atomic_path(device):
     assert np.abs(results[True][1]).max() > 0  # something moved
 
 
+def _nudge(array, body: int = 0) -> None:
+    """Move one body up by 1e-15 m (a float64 warp array of vec3d, in place): 600-4,500 ulp of a 1-10 mm
+    coordinate, so no step can round it away, and 1e-8 of a 1e-7 m contact overlap, the scale of the
+    rounding differences of sums taken in another order (they grow to 7e-10 of the largest value in
+    test_engine's pile). One body only: the same shift of every body is a translation, which the
+    physics ignores; along z: the contacts under gravity are near vertical."""
+    values = array.numpy()
+    values[body, 2] += 1.0e-15
+    array.assign(values)
+
+
 def test_deterministic_runs_are_bit_identical(device):
+    """Two deterministic runs of one pile end bit-identical. On CUDA this is what the fixed summation
+    order buys (atomic sums in thread order differ by rounding from run to run). On the CPU Warp's
+    atomics run in a fixed sequential order, so deterministic=False would pass the repeat too: there the
+    test shows only that a run is repeatable. The control arm, valid on both, shows the comparison can
+    fail: a start 1e-15 m away (a reordered sum's rounding, see _nudge) ends with other bits."""
     model = _small_pile(device)
     runs = []
-    for _ in range(2):
+    for nudge in (False, False, True):
         state = model.state()
+        if nudge:
+            _nudge(state.body_q)
         Solver(model, deterministic=True).advance(state, 300)
         runs.append((state.body_q.numpy(), state.body_v.numpy(), state.pair_shear.numpy()))
-    for a, b in zip(*runs, strict=True):
+    for a, b in zip(runs[0], runs[1], strict=True):
         np.testing.assert_array_equal(a, b)
+    # control: a rounding-sized difference at the start is not lost in 300 steps
+    assert not np.array_equal(runs[0][0], runs[2][0]) and not np.array_equal(runs[0][1], runs[2][1])
 
 
 def test_host_decided_rebuilds_match_the_conditional_graph(device):
