@@ -7,7 +7,9 @@ would take ~40x more steps for the same pour). The concrete tests live in ``warp
 ``warpdem demo`` runs it and writes, in the output folder:
 
 * ``demo.usdc`` — time-sampled particles by phase (open with usdview, Omniverse or Blender); a binary
-  crate, 3.6x smaller than the same stage as text (``usd="demo.usda"`` writes text);
+  crate, 3.5x smaller than the same stage as text (measured 2026-12-17 on the default CPU scene, 2,849
+  particles, 41 frames of made-up motion: 1.4 MB against 5.1 MB);
+  ``usd="demo.usda"`` writes text;
 * ``demo.h5`` — an HDF5 checkpoint of Model + State at the end (``warpdem.record.load_checkpoint``);
 * ``demo.json`` — what ran: device, bodies, particles, steps, timestep, wall time, final contacts.
 """
