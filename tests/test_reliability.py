@@ -695,3 +695,12 @@ def test_a_coarsely_sampled_run_ends_not_quasi_static_with_exit_3(specimen_file,
     fine = LoadingRun(model, state, LoadingOptions(test="tension", rate_factor=40.0, max_steps=4000),
                       tmp_path / "fine")  # fmt: skip
     assert fine.run(progress=False)["status"] == "finished"
+
+
+@pytest.mark.parametrize("bodies", [1, 5, 12, 13])
+def test_demo_scene_of_few_bodies_has_them_all(bodies):
+    """`warpdem demo --bodies N` allows N >= 1; a cylinder of fewer than 13 bodies had no site inside its
+    wall (ZeroDivisionError)."""
+    from warpdem.scenes import granular_column
+
+    assert granular_column(bodies).body_count == bodies

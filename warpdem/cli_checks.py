@@ -68,8 +68,9 @@ def check_scale(preset: str, scale, name: str = "--scale") -> None:
     require_range(name, scale, 0.0, 1.0, low_inclusive=False)
     floor = minimum_scale(preset)
     if scale < floor:
+        shown = math.ceil(floor * 1e4) / 1e4  # rounded up: the printed floor itself is accepted
         raise ValidationError(
-            f"{name} = {scale!r} is out of range for --preset {preset}; allowed: [{floor:.3f}, 1] (the "
+            f"{name} = {scale!r} is out of range for --preset {preset}; allowed: [{shown:g}, 1] (the "
             f"cylinder must be at least as wide as the largest aggregate, {_d_max_mm(preset):g} mm; "
             f"smaller specimens are not concrete)"
         )

@@ -64,7 +64,9 @@ def granular_column(
     r = MORTAR_RADIUS
     spacing = 2.0 * r * spacing_factor
     cylinder_share = math.pi / 4 if container == "cylinder" else 1.0
-    side = max(2, int(math.ceil((bodies / (2.0 * cylinder_share)) ** (1.0 / 3.0))))
+    # A cylinder keeps the sites inside its wall: a 2 x 2 grid would keep none, so it needs at least 3 x 3.
+    side_min = 3 if container == "cylinder" else 2
+    side = max(side_min, int(math.ceil((bodies / (2.0 * cylinder_share)) ** (1.0 / 3.0))))
     width = side * spacing
     ii, jj = np.meshgrid(np.arange(side), np.arange(side), indexing="ij")
     xy = np.stack([ii.ravel(), jj.ravel()], 1) * spacing - 0.5 * width + 0.5 * spacing
