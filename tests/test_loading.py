@@ -256,8 +256,10 @@ def test_the_automatic_measurement_interval_follows_the_strain(specimen_file, de
 
 
 def test_an_interrupted_run_resumes_to_the_same_results(specimen_file, device, tmp_path):
-    """Deterministic mode: a run stopped by Ctrl-C (simulated after 6 measurements) and resumed from its
-    results.h5 ends bit-identical to a run that was never interrupted."""
+    """A run stopped by Ctrl-C (simulated after 6 measurements) and resumed from its results.h5 ends
+    bit-identical to a run that was never interrupted. This tests the resume (the state, counters and
+    schedules it restores). Deterministic mode is what makes it hold on CUDA; on the CPU atomics are
+    sequential, so there it would hold without it too (tests/test_deterministic.py has the control arms)."""
     from warpdem.loading import LoadingOptions, LoadingRun
     from warpdem.solver import SolverOptions
 
@@ -413,8 +415,9 @@ def test_elastic_block_modulus_matches_the_bond_chain_hand_calculation(device, t
 
 
 def test_a_killed_run_resumes_to_the_same_results(specimen_file, device, tmp_path):
-    """`kill -9` in the middle of a deterministic run, then `--resume`: the same series and cracks as a
-    run that was never killed (results.h5 is rewritten atomically every 0.3 s here)."""
+    """`kill -9` in the middle of a run, then `--resume`: the same series and cracks as a run that was
+    never killed (results.h5 is rewritten atomically every 0.3 s here), and it resumed rather than
+    restarted. --deterministic makes this hold on CUDA; on the CPU it tests the resume alone."""
     import os
     import signal
     import subprocess
