@@ -6,7 +6,8 @@
 # and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
 #   steps (STEPS, in order): CA specimen (timed) -> CUDA tests (with two deterministic builds of a small
-#          specimen) -> omega_max of the CA specimen in both tests -> kernel
+#          specimen) -> omega_max of the CA specimen in both tests -> both tests at the paper's rate with
+#          the frequency timestep (safety 0.5) -> kernel
 #          profile of both loading tests, deterministic cost, blocks of 500, engine scene -> 1M-particle cube
 #          (warm-up on a 30 mm cube first; target <= 300 s) -> accuracy
 #          sweep (stops at 1.3 x the peak strain; the runs that choose --fast first) -> CA specimen built
@@ -75,7 +76,7 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 }
 
 # STEPS: the queue in order (default: what the sixth session left).
-for step in ${STEPS:-specimen_CA pytest omega profile large sweep specimen_CAdet scaling scaling10m specimen_CB specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA pytest omega freq_compression freq_tension profile large sweep specimen_CAdet scaling scaling10m specimen_CB specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -119,6 +120,10 @@ for step in ${STEPS:-specimen_CA pytest omega profile large sweep specimen_CAdet
       ;;
     compression|tension) loading $step $step || { pack; exit 0; } ;;
     fast_compression) loading $step compression --fast || { pack; exit 0; } ;;
+    # the frequency timestep at full scale and the paper's rate (docs/accuracy-vs-cost.md): against the
+    # conservative runs of docs/results (ca_compression_l16_h100_summary.json, ca_tension_l16_h100_summary.json)
+    freq_compression) loading $step compression --timestep frequency --timestep-safety 0.5 || { pack; exit 0; } ;;
+    freq_tension) loading $step tension --timestep frequency --timestep-safety 0.5 || { pack; exit 0; } ;;
     fast_tension) loading $step tension --fast || { pack; exit 0; } ;;
     pytest)
       [ "$(left)" -gt 110 ] || continue
