@@ -226,3 +226,44 @@ def test_solver_timestep_options_are_checked():
         SolverOptions(timestep="sharp")
     with pytest.raises(ValidationError, match="frequency_every = 150 is not a multiple of steps_per_block"):
         SolverOptions(timestep="frequency", frequency_every=150)
+
+
+def _lattice_run(device, options, safety_override=None, steps=1000):
+    from warpdem import Solver
+
+    model, state = bench_stability.bonded_lattice(device, 3, seed=2, bond=ELASTIC_BOND)
+    solver = Solver(model, options)
+    if safety_override is not None:
+        solver.timestep.safety = safety_override  # past the option's range on purpose: an overestimate
+    solver.advance(state, steps)
+    return solver, state
+
+
+@pytest.mark.parametrize(
+    "timestep, overestimate, recovered",
+    [
+        # frequency rule at 1.6x the critical step: one halving gives 0.8 of it, which is stable
+        ("frequency", 1.6, 0.8),
+        # conservative rule at f = 5 (the lattice's limit is f = 2.34, stability.md): 5 -> 2.5 -> 1.25
+        ("conservative", 5.0, 1.25),
+    ],
+)
+def test_an_unstable_block_is_redone_at_half_the_step(device, timestep, overestimate, recovered):
+    """A deliberately overestimated automatic step: the block that blows up is redone from its snapshot at
+    half the step (as often as needed, up to SolverOptions.recover), and the run then ends bit-identical to
+    one stepped at the recovered safety factor from the start (the halving is exact in binary, and the
+    redo starts from the block's first state)."""
+    from warpdem.solver import SimulationError, SolverOptions
+
+    options = SolverOptions(timestep=timestep, frequency_every=200)
+    with pytest.warns(UserWarning, match="redone at half the step"):
+        solver, state = _lattice_run(device, options, overestimate)
+    assert len(solver.recovery.records) == round(math.log2(overestimate / recovered))
+    assert solver.recovery.records[0]["step"] == 0 and "unstable" in solver.recovery.records[0]["reason"]
+    reference, state_ref = _lattice_run(device, options, recovered)
+    assert not reference.recovery.records
+    for name in ("body_q", "body_v", "body_w", "dt"):
+        assert np.array_equal(getattr(state, name).numpy(), getattr(state_ref, name).numpy()), name
+    # without recoveries the same overestimate stops the run
+    with pytest.raises(SimulationError, match="unstable"):
+        _lattice_run(device, dataclasses.replace(options, recover=0), overestimate)

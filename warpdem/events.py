@@ -73,6 +73,14 @@ class CrackEventBuffer:
             order = np.lexsort((chunk["bond"], chunk["step"]))
             self._chunks.append({name: values[order] for name, values in chunk.items()})
 
+    def chunk_count(self) -> int:
+        """Blocks of events drained so far (a mark for :meth:`discard_after`)."""
+        return len(self._chunks)
+
+    def discard_after(self, chunks: int) -> None:
+        """Forget the events drained after the mark ``chunks`` (a block that is redone)."""
+        del self._chunks[chunks:]
+
     def _copy_to_host(self, count: int) -> dict:
         """The first ``count`` rows of every field as numpy arrays. On a GPU the 13 copies are queued
         into pinned host buffers and waited for once: a block after the peak has failures in nearly

@@ -97,6 +97,9 @@ def summarise(results: dict) -> dict:
         "warpdem_version": results["warpdem_version"],
         # where the wall time went (LoadingRun._add_time): seconds by phase, solver counters
         "timing": progress.get("timing", {}),
+        # unstable blocks redone at half the step (warpdem.solver.recovery): step, dt before and after
+        "timestep_recoveries": len(progress.get("recoveries", [])),
+        "recoveries": progress.get("recoveries", []),
     }
     return summary
 
@@ -157,6 +160,11 @@ def text_summary(summary: dict) -> str:
                  f"{'peak' if summary.get('reached_peak', True) else 'end'}")  # fmt: skip
         verdict = "yes" if q["ok"] else "NO: " + "; ".join(q["failures"])
         lines.append(f"  quasi-static      {verdict} ({facts})")
+    recoveries = summary.get("recoveries") or []
+    if recoveries:
+        steps = ", ".join(str(r["step"]) for r in recoveries)
+        lines.append(f"  recoveries        {len(recoveries)} unstable blocks redone at half the step "
+                     f"(at steps {steps}; dt now {recoveries[-1]['new_dt']:.4g} s)")  # fmt: skip
     t = summary.get("timing") or {}
     if "advance_seconds" in t:
         lines.append(

@@ -321,6 +321,8 @@ class LoadingRun:
             timing[name] = self._counter_base.get(name, 0) + int(value)
         # The pair buffer's size (one pair-kernel thread per slot): it grows as broken bonds become contacts.
         timing["pair_capacity"] = int(self.state.pair_capacity)
+        # Unstable blocks redone at half the step, those of the processes before a resume included.
+        self.progress["recoveries"] = [dict(r) for r in self.solver.recovery.records]
 
     def _on_interrupt(self, signum, frame):
         if self._interrupted:
@@ -495,6 +497,8 @@ class LoadingRun:
             if not k.endswith("_seconds") and k != "pair_capacity"
         }
         run.gauge.load_state_dict(gauge)
+        # The step rule goes on at the safety factor its recoveries left (bit-identical resume).
+        run.solver.recovery.restore(progress.get("recoveries", []))
         return run
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import warnings
 
+import numpy as np
 import warp as wp
 
 from warpdem.kernels import report as block_report
@@ -321,6 +322,15 @@ class BlockRunner:
         # have stopped there.
         self.integrator.first_bad.fill_(NO_BAD_BODY)
         self._take_snapshot(state)
+
+    def block_start_is_finite(self) -> bool:
+        """Whether the last block started from finite positions and velocities (a device read)."""
+        snap = self._snapshot
+        return all(np.isfinite(getattr(snap, name).numpy()).all() for name in ("body_q", "body_v", "body_w"))
+
+    def restore_block(self, state: State) -> None:
+        """Put back the state the last block started from (to redo it, e.g. at a smaller step)."""
+        self._restore(state)
 
     def forget_graphs(self) -> None:
         """Drop the captured graphs (the state's buffers were reallocated)."""

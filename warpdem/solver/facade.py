@@ -36,7 +36,8 @@ from .forces import ForcePipeline
 from .health import HealthCheck
 from .integrator import Integrator
 from .neighbours import NeighbourList
-from .options import SolverOptions
+from .options import SimulationError, SolverOptions
+from .recovery import Recovery
 from .timestep import TimestepEstimator
 
 
@@ -81,6 +82,9 @@ class Solver:
         )  # fmt: skip
         # The parts are sized for this bond list (per-bond results, the event buffer, the kernels).
         self._bonds = model.bonds
+        limit = 0 if options.dt is not None else options.recover
+        events = self.forces.events if features.bonds else None
+        self.recovery = Recovery(limit, self.blocks, self.health, self.timestep, events)
         #: (step, intact, residual, broken) after every block; the failures of every single step
         #: follow from crack_events()["step"].
         self.bond_history: list[tuple[int, int, int, int]] = []
@@ -142,10 +146,16 @@ class Solver:
                 estimate = False
                 if step % self.options.frequency_every == 0 and step != self._frequency_step:
                     self._estimate_on_host(state)
+            self.recovery.before_block()
             report = self.blocks.run_block(state, n, estimate)
+            try:
+                self.health.check_block(state, n, report)
+            except SimulationError as exc:
+                if not self.recovery.recover(state, report, n, exc):
+                    raise
+                continue  # the same block again, from its start, at half the step
             if self.features.bonds:
                 self.bond_history.append((report.step, *report.bond_counts))
-            self.health.check_block(state, n, report)
             step += n
             done += n
             if callback is not None:

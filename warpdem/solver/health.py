@@ -50,6 +50,15 @@ class HealthCheck:
             self._kinematic_v = wp.empty(count, dtype=wp.vec3d, device=dev)
         self._motion_checked_dt = None  # dt at the last prescribed-motion resolution check
 
+    @property
+    def kinetic_previous(self) -> float | None:
+        """The last block's kinetic energy [J] (the jump check's reference), None before the first block."""
+        return self._kinetic_previous
+
+    @kinetic_previous.setter
+    def kinetic_previous(self, value: float | None) -> None:
+        self._kinetic_previous = value
+
     def sum_kinetic_energy(self, bound: Bindings) -> None:
         """Launch the kinetic-energy sum [J] into ``self.kinetic`` (no read): a fixed-order sum (the same
         on every run, also on a GPU), not an atomic one."""

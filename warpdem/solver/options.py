@@ -58,6 +58,9 @@ class SolverOptions:
             (from a level above a floor, see :meth:`warpdem.solver.health.HealthCheck.check_block`).
         deterministic: sum contact forces in a fixed order instead of with atomics, so that two runs
             (and a run resumed from a checkpoint) are bit-identical on CUDA as well as on the CPU.
+        recover: how many times a block that goes unstable at an automatic step is redone from its
+            snapshot at half the step (:mod:`warpdem.solver.recovery`), >= 0; 0 stops at the first
+            instability. A fixed ``dt`` is never changed.
     """
 
     dt: float | None = None
@@ -72,6 +75,7 @@ class SolverOptions:
     use_graph: bool | None = None
     ke_jump_factor: float = 1.0e3
     deterministic: bool = False
+    recover: int = 3
 
     def __post_init__(self):
         if self.dt is not None:
@@ -90,4 +94,5 @@ class SolverOptions:
         if self.skin is not None:
             require_range("skin [m]", self.skin, low=0.0, low_inclusive=False)
         require_range("steps_per_block", self.steps_per_block, low=1)
+        require_range("recover", self.recover, low=0)
         require_range("ke_jump_factor", self.ke_jump_factor, low=1.0, low_inclusive=False)
