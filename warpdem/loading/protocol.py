@@ -6,6 +6,10 @@ and how it is measured while loading.
   bond (defaults 100 and 10, so it never breaks); the platens move apart, 0.25 mm/s each.
 * Compression: no platen bonds; the platen pebbles get friction μ_w = 0.15 (pair friction is the
   smaller of the two, MODEL.md §4.1); the platens move together, 2.5 mm/s each.
+* Shear (the mortar short-beam test, :mod:`warpdem.specimen.mortar`): as compression, with the supports
+  (one rigid body) as the bottom platen and the loading plate as the top one; the "stress" is the
+  mean plate reaction over the two sheared sections, P / (2 b h) (b, h: the beam's width and height), so
+  its peak is the cohesion c, and the "strain" is the plates' relative displacement over the height.
 
 Measurement (every ``measure_every`` steps; :class:`PlatenGauge`):
 
@@ -36,13 +40,14 @@ from ..bonds import add_bonds, bond_struct, find_bond_pairs
 from ..model import Model, Phase, State
 from ..validation import ValidationError, require_range
 
-TESTS = ("tension", "compression")
-#: Platen speeds of the paper [m/s], each platen (MODEL.md §7).
-DEFAULT_PLATEN_SPEED = {"tension": 2.5e-4, "compression": 2.5e-3}
+TESTS = ("tension", "compression", "shear")
+#: Platen speeds of the paper [m/s], each platen (MODEL.md §7). The short-beam shear test (mortar, see
+#: warpdem.specimen.mortar) has no speed in the paper: **[choice]** the compression test's.
+DEFAULT_PLATEN_SPEED = {"tension": 2.5e-4, "compression": 2.5e-3, "shear": 2.5e-3}
 #: Strain caps that stop a run whose peak never shows (well beyond the paper's 3 x peak strain).
-DEFAULT_MAX_STRAIN = {"tension": 5.0e-3, "compression": 2.0e-2}
+DEFAULT_MAX_STRAIN = {"tension": 5.0e-3, "compression": 2.0e-2, "shear": 2.0e-2}
 #: Strain between measurements when LoadingOptions.measure_every is automatic (see there).
-DEFAULT_MEASURE_STRAIN = {"tension": 5.0e-8, "compression": 5.0e-7}
+DEFAULT_MEASURE_STRAIN = {"tension": 5.0e-8, "compression": 5.0e-7, "shear": 5.0e-7}
 #: The automatic interval never measures more often than this (steps): what the fixed default was.
 MIN_MEASURE_EVERY = 200
 
@@ -71,7 +76,7 @@ class LoadingOptions:
     """Options of a uniaxial test (SI units).
 
     Attributes:
-        test: ``"tension"`` or ``"compression"``.
+        test: ``"tension"``, ``"compression"`` or ``"shear"`` (the mortar short-beam test).
         platen_speed: speed of each platen [m/s]; ``None``: the paper's (0.25 mm/s tension, 2.5 mm/s
             compression).
         rate_factor: multiplies the platen speed (quick runs), > 0.
@@ -209,6 +214,16 @@ def cross_section(model: Model, state: State) -> float:
     return float(min(math.pi * r_max**2, np.prod(hi - lo)))
 
 
+def sheared_sections(model: Model, state: State) -> float:
+    """Area [m^2] of the two sheared sections of the short-beam shear test: 2 x width (y extent) x height
+    (z extent) of the specimen (non-platen particles)."""
+    phase = model.particle_phase.numpy()
+    x = state.particle_x.numpy()[phase != Phase.PLATEN]
+    r = model.particle_radius.numpy()[phase != Phase.PLATEN]
+    extent = (x[:, 1:] + r[:, None]).max(axis=0) - (x[:, 1:] - r[:, None]).min(axis=0)
+    return float(2.0 * extent[0] * extent[1])
+
+
 def _platen_pairs(model: Model, state: State, gap: float) -> np.ndarray:
     """(k, 2) platen–specimen particle pairs whose gap is <= ``gap`` [m]."""
     phase = model.particle_phase.numpy()
@@ -272,6 +287,9 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
             status[classes == int(ContactClass.WALL)] = int(BOND_BROKEN)
             state.bond_status.assign(status)
             platen_contacts = model.bonds.count - before
+    area = cross_section(model, state)
+    if options.test == "shear":
+        area = sheared_sections(model, state)
     if options.mass_scale != 1.0:
         scale_masses(model, state, options.mass_scale)
     layer = np.zeros(0, dtype=np.int64)
@@ -282,7 +300,9 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
     v = state.body_v.numpy()
     v[bottom] = (0.0, 0.0, -sign * options.speed)
     v[top] = (0.0, 0.0, sign * options.speed)
-    if options.initial_velocity_field:
+    # Shear: uniform straining between the plates is not the beam's deformation (its mid-span moves
+    # against its ends), so the bodies start at rest.
+    if options.initial_velocity_field and options.test != "shear":
         z = state.body_q.numpy()[:, 2]
         z_bottom, z_top = z[bottom], z[top]
         free = (model.body_flags.numpy() & int(BODY_KINEMATIC)) == 0
@@ -291,7 +311,7 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
     return {
         "platen_bottom": bottom,
         "platen_top": top,
-        "area_m2": cross_section(model, state),
+        "area_m2": area,
         "platen_bonds": wall_bonds,
         "platen_bonds_added": added,
         "platen_contacts_preset": platen_contacts,

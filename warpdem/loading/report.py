@@ -88,6 +88,12 @@ def summarise(results: dict) -> dict:
         # where the wall time went (LoadingRun._add_time): seconds by phase, solver counters
         "timing": progress.get("timing", {}),
     }
+    mortar = results["meta"].get("mortar")
+    if mortar:  # a mortar test (warpdem.loading.mortar): its measured target and the error of the peak
+        from .mortar import mortar_result
+
+        summary["mortar"] = mortar_result(summary, mortar["group"], mortar["test"])
+        summary["calibration"] = results["meta"].get("calibration")
     return summary
 
 
@@ -192,7 +198,8 @@ def plot_stress_strain(results: dict, summary: dict, path: Path) -> None:
         ax.plot(1e3 * summary["peak_strain"], summary["peak_stress_mpa"], "^", color="#d62728",
                 label=f"peak {summary['peak_stress_mpa']:.2f} MPa")  # fmt: skip
     ax.set_xlabel("axial strain (‰)")
-    ax.set_ylabel(f"axial {'tensile' if summary['test'] == 'tension' else 'compressive'} stress (MPa)")
+    kind = {"tension": "axial tensile", "shear": "shear (P / 2bh)"}.get(summary["test"], "axial compressive")
+    ax.set_ylabel(f"{kind} stress (MPa)")
     ax.set_title(f"{summary['test']} — {summary['preset'] or 'specimen'} (rate × {summary['rate_factor']:g})")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)

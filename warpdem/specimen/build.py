@@ -450,6 +450,7 @@ def build_specimen(
     press_margin: float = 0.03,
     bond_gap_tolerance: float | None = None,
     bond_radius_multiplier: float | None = None,
+    calibration=None,
     height_tolerance: float = 0.15e-3,
     max_press_rounds: int = 3,
     deterministic: bool = False,
@@ -468,7 +469,9 @@ def build_specimen(
         group: material group (``"CA"``/``"CB"``: mortar, aggregate and bond model of
             :data:`~warpdem.bond_params.GROUP_PRESETS`); default the preset's, else ``"CA"``.
         template_seed: seed of the clump templates.
-        install: install bonds; platens: add the two platens; platen_bonds: bond platen contacts too.
+        install: install bonds; platens: add the two platens (True: :func:`add_platens`; or a function with
+            its signature, e.g. :func:`warpdem.specimen.mortar.shear_plates`); platen_bonds: bond platen
+            contacts too.
         mortar_packing, mortar_surplus, lattice_spacing, compaction_*, settle_tolerance,
         max_compaction_steps, max_rounds, press_speed (lid speed / sqrt(g H); 0: no lid), press_margin:
         packing controls (module docstring).
@@ -479,6 +482,9 @@ def build_specimen(
         bond_radius_multiplier: λ̄ of the installed bonds (R̄ = λ̄ sqrt(R_A R_B)), > 0; default the group's
             calibrated value :data:`~warpdem.bond_params.CALIBRATED_RADIUS_MULTIPLIER` (a deviation
             from Eq. 1, see docs/validation.md); 1 gives the paper's bond radius.
+        calibration: a :class:`~warpdem.calibration.Calibration`, a preset name or a calibration file
+            (docs/calibration.md): its λ̄ and bond strength factors replace the defaults; its group is the
+            default ``group``. Not together with ``bond_radius_multiplier``.
         deterministic: pack with the solver's fixed-order sums (:class:`~warpdem.solver.SolverOptions`),
             so that a GPU build is the same from run to run for one seed. Without it a GPU build's
             contact sums (atomics) add in a varying order and two builds of one seed differ. CPU builds
@@ -507,7 +513,19 @@ def build_specimen(
             ) from None
         if not isinstance(container0, (Cylinder, Prism)) or not isinstance(mix, Mix):
             raise ValidationError(f"preset = {preset!r}; allowed: (Cylinder | Prism, Mix)")
-        group = group or "CA"
+        if calibration is None:
+            group = group or "CA"
+    if calibration is not None:
+        from ..calibration import load_calibration
+
+        calibration = load_calibration(calibration)
+        if bond_radius_multiplier is not None:
+            raise ValidationError(
+                f"bond_radius_multiplier = {bond_radius_multiplier!r} with calibration {calibration.name!r}; "
+                "allowed: one of the two (the calibration sets λ̄)"
+            )
+        bond_radius_multiplier = calibration.bond_radius_multiplier
+        group = group or calibration.group
     if group not in GROUP_PRESETS:
         raise ValidationError(f"group = {group!r}; allowed: {sorted(GROUP_PRESETS)}")
     require_range("scale", scale, 0.0, low_inclusive=False)
@@ -521,6 +539,8 @@ def build_specimen(
         bond_radius_multiplier = CALIBRATED_RADIUS_MULTIPLIER[group]
     require_range("bond_radius_multiplier", bond_radius_multiplier, 0.0, low_inclusive=False)
     bond_model = dataclasses.replace(bond_model, radius_multiplier=float(bond_radius_multiplier))
+    if calibration is not None:
+        bond_model = calibration.apply(bond_model)
     rng = np.random.default_rng([int(seed), 7])
     wp.init()
     dev = wp.get_device(device)
@@ -724,9 +744,10 @@ def build_specimen(
     if platens:
         # The platens take the places of floor and lid: the end particles lie on them with the overlaps
         # of the packing (the loading tests make those contacts stress-free, see docs/loading.md).
-        platen_ids = add_platens(b, container, 0.0, top if lid_z is None else lid_z, m_id)
-        n_platen = 2 * len(b.templates[-1].radii)
+        make_platens = platens if callable(platens) else add_platens
+        platen_ids = make_platens(b, container, 0.0, top if lid_z is None else lid_z, m_id)
     model = b.finalize(dev)
+    n_platen = int(np.count_nonzero(model.particle_phase.numpy() == Phase.PLATEN))
     state = model.state()
     t0 = stage("final model", t0)
 
@@ -842,6 +863,7 @@ def build_specimen(
         stage_seconds=stage_seconds,
         group=group,
         scale=float(scale),
+        calibration=None if calibration is None else calibration.name,
     )
     # Bond capacity of cross-sections and solid fraction of slabs along z, the ends (10 % of the height
     # each) against the interior (docs/specimen.md, "Axial profile"); after generation_seconds, which

@@ -1,0 +1,231 @@
+"""The mortar tests (issue 17): mortar-only specimens, the elastic modulus of the cube and the prism
+against the bond network's affine estimate, the statics of the short-beam shear set-up on an elastic
+beam, and an end-to-end CPU run through the CLI.
+
+Small specimens (scale 0.3: a 12 mm cube, a 12 x 12 x 48 mm prism, a 36 x 12 x 12 mm beam) keep each
+run within a minute on one CPU core.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from warpdem.bond_params import ContactClass
+from warpdem.calibration import Calibration
+from warpdem.loading import LoadingOptions, LoadingRun
+from warpdem.model import Phase
+from warpdem.specimen.elasticity import affine_stiffness, isotropic_affine_moduli
+from warpdem.specimen.mortar import MORTAR_TESTS, ShearPlates, build_mortar_specimen, mortar_container
+from warpdem.validation import ValidationError
+
+SCALE = 0.3
+#: Bonds 20 x stronger than the mortar's: the elastic tests stay far from any bond failure.
+ELASTIC = Calibration("elastic", "CA", 1.6, {"tensile": 20.0, "compressive": 20.0, "cohesion": 20.0})
+
+
+def _small_strain_modulus(series, fraction=0.3):
+    """Least-squares slope of stress against strain over the last (1 - fraction) of the loading (the
+    first part holds the start-up transient of the platens)."""
+    strain, stress = series["strain"], series["stress"]
+    sel = strain >= fraction * strain.max()
+    return float(np.polyfit(strain[sel], stress[sel], 1)[0])
+
+
+def test_mortar_containers_and_bad_names():
+    assert (MORTAR_TESTS["compression"].length, MORTAR_TESTS["compression"].height) == (0.04, 0.04)
+    assert (MORTAR_TESTS["tension"].width, MORTAR_TESTS["tension"].height) == (0.04, 0.16)
+    assert (MORTAR_TESTS["shear"].length, MORTAR_TESTS["shear"].height) == (0.12, 0.04)
+    assert mortar_container("tension", 0.5).height == pytest.approx(0.08)
+    with pytest.raises(ValidationError, match="test"):
+        mortar_container("bending")
+    with pytest.raises(ValidationError, match="mortar"):
+        build_mortar_specimen("compression", "MC")
+    with pytest.raises(ValidationError, match="gap"):
+        ShearPlates(gap=-1e-3)
+
+
+def test_shear_plate_layout_at_full_size():
+    geo = ShearPlates().geometry(MORTAR_TESTS["shear"])
+    assert geo["load_width_m"] == pytest.approx(0.040)
+    assert geo["gap_m"] == pytest.approx(0.002)
+    assert geo["support_width_m"] == pytest.approx(0.038)
+    assert geo["support_x_m"] == pytest.approx((0.022, 0.060))
+    assert geo["sheared_section_m2"] == pytest.approx(0.04 * 0.04)
+    with pytest.raises(ValidationError, match="supports"):
+        ShearPlates(load_width=0.1, gap=0.01).geometry(MORTAR_TESTS["shear"])
+
+
+@pytest.fixture(scope="module")
+def prism_tension(tmp_path_factory):
+    """An elastic 12 x 12 x 48 mm prism pulled to a strain of ~5e-5 between glued platens."""
+    result = build_mortar_specimen("tension", "MA", scale=SCALE, seed=1, calibration=ELASTIC)
+    network = affine_stiffness(result.model, result.state)
+    options = LoadingOptions(test="tension", rate_factor=20.0, max_steps=6000)
+    run = LoadingRun(result.model, result.state, options, tmp_path_factory.mktemp("prism"))
+    run.run(progress=False)
+    series, _ = run.arrays()
+    return result, network, series
+
+
+def test_mortar_specimen_is_mortar_only(prism_tension):
+    result, _, _ = prism_tension
+    s = result.summary
+    phase = result.model.particle_phase.numpy()
+    assert s["clumps"] == 0 and s["fine_aggregates"] == 0
+    assert set(np.unique(phase)) == {int(Phase.MORTAR), int(Phase.PLATEN)}
+    np.testing.assert_allclose(result.model.particle_radius.numpy()[phase == Phase.MORTAR], 1.33e-3)
+    # The packing rule of the concrete's mortar: 0.50 x 1.08 of the space (none trimmed beyond 3 %);
+    # measured 53.7 % here. Height within the builder's 0.15 mm tolerance plus a sphere's jitter.
+    assert 50.0 < s["volume_fraction_percent"]["mortar_solid"] < 58.0
+    assert abs(s["height_mm"] - 48.0) < 0.5
+    # Every specimen bond is mortar-mortar (no ITZ without aggregate).
+    classes = result.model.bonds.contact_class.numpy()
+    assert set(np.unique(classes)) <= {int(ContactClass.MORTAR), int(ContactClass.WALL)}
+
+
+def test_prism_modulus_against_the_bond_network(prism_tension):
+    """Small-strain modulus of the glued prism against the affine estimate of its bond network.
+
+    The affine field over-estimates the stiffness of a disordered network (the particles relax
+    non-affinely), and glued ends lie between uniaxial stress (E_z) and uniaxial strain (M_zz): the
+    measured modulus must be below M_zz (rigorous). Measured (seed 1, 395 spheres, 6.0 bonds per
+    sphere): E = 14.5 GPa against E_z = 44.0 and M_zz = 45.5 GPa, a ratio of 0.33; the same at rate
+    factor 5 (14.7 GPa: the value is quasi-static, unbalanced-force ratio 0.008). A network near six
+    contacts per sphere relaxes far from the affine field, and no closed form gives that relaxation, so
+    the lower bound 0.25 E_z only catches a broken gauge or area (a factor of 2 or more); the upper
+    bound catches a bond stiffness law (k̄_n = E/L, Eq. 20) or a strain gauge that is too stiff.
+    Against the mortar's Table-5 modulus (20.4 GPa, which Eq. 20 puts into the bonds) the specimen has
+    0.71 of it: docs/calibration.md.
+    """
+    _, network, series = prism_tension
+    assert series["cracks_total"][-1] == 0  # elastic
+    assert series["strain"].max() > 1e-5
+    e = _small_strain_modulus(series)
+    ratio = e / network["E_z"]
+    print(f"prism: E = {e / 1e9:.2f} GPa, affine E_z = {network['E_z'] / 1e9:.2f}, M_zz = "
+          f"{network['M_zz'] / 1e9:.2f} GPa, ratio {ratio:.3f}")  # fmt: skip
+    assert 0.25 * network["E_z"] < e < network["M_zz"]
+    # The fabric of the packing is nearly isotropic: the isotropic formula of A and B is within 10 % of
+    # the full tensor's E_z (measured 3 %).
+    iso = isotropic_affine_moduli(network["A"], network["B"])
+    assert iso["E"] == pytest.approx(network["E_z"], rel=0.10)
+
+
+def test_cube_modulus_against_the_bond_network(tmp_path):
+    """A 20 mm cube (scale 0.5: a 12 mm cube has too few spheres per edge to pack) in compression
+    between capped frictional platens: the prism's bounds. Measured (seed 2): E = 14.66 GPa against
+    E_z = 32.2 and M_zz = 33.2 GPa, linear from the first measurement (capping seats the ends), and
+    within 1 % of the prism's 14.5 GPa, which is the same mortar under other end conditions: the test
+    asks for 15 %."""
+    result = build_mortar_specimen("compression", "MA", scale=0.5, seed=2, calibration=ELASTIC)
+    network = affine_stiffness(result.model, result.state)
+    run = LoadingRun(result.model, result.state, LoadingOptions(test="compression", rate_factor=20.0,
+                                                                max_steps=6000), tmp_path)  # fmt: skip
+    run.run(progress=False)
+    series, _ = run.arrays()
+    assert series["cracks_total"][-1] == 0
+    e = _small_strain_modulus(series)
+    print(f"cube: E = {e / 1e9:.2f} GPa, affine E_z = {network['E_z'] / 1e9:.2f}, M_zz = "
+          f"{network['M_zz'] / 1e9:.2f} GPa")  # fmt: skip
+    assert 0.25 * network["E_z"] < e < network["M_zz"]
+    assert e == pytest.approx(14.5e9, rel=0.15)  # the prism's modulus (test above)
+
+
+def _section_shear(model, state, x_cut: float) -> float:
+    """Vertical force [N] that the particles with x > x_cut exert, through the intact bonds crossing the
+    plane x = x_cut, on those with x < x_cut (bond normal force from the elongation, Eq. 22, plus the
+    stored shear force)."""
+    b = model.bonds
+    i, j = b.i.numpy(), b.j.numpy()
+    x = state.particle_x.numpy()
+    phase = model.particle_phase.numpy()
+    intact = state.bond_status.numpy() == 0
+    spec = (phase[i] != Phase.PLATEN) & (phase[j] != Phase.PLATEN)
+    crossing = intact & spec & ((x[i, 0] < x_cut) != (x[j, 0] < x_cut))
+    i, j = i[crossing], j[crossing]
+    r = model.particle_radius.numpy()
+    d = x[j] - x[i]
+    dist = np.linalg.norm(d, axis=1)
+    n = d / dist[:, None]
+    area = np.pi * b.radius.numpy()[crossing] ** 2
+    fn = b.kn.numpy()[crossing] * area * (b.overlap0.numpy()[crossing] - (r[i] + r[j] - dist))
+    force_on_j = -fn[:, None] * n + state.bond_shear.numpy()[crossing]
+    # Force on the left member: -force_on_j if j is on the right, force_on_j if j is on the left.
+    left_is_j = x[j, 0] < x_cut
+    on_left = np.where(left_is_j[:, None], force_on_j, -force_on_j)
+    return float(on_left[:, 2].sum())
+
+
+def test_shear_setup_statics_on_an_elastic_beam(tmp_path):
+    """Short-beam set-up on an elastic beam (bonds 20 x stronger): the loading plate's reaction P is
+    carried half by each support, so the shear force on each sheared section (mid-gap) is P/2, and by
+    symmetry zero at mid-span. The DEM beam is random, so it is symmetric only on average, and a few
+    dozen bonds cross a 12 x 12 mm section: measured (seed 0, P = 1435 N) 0.503 P and 0.496 P on the two
+    sections and 0.028 P at mid-span. Tolerances: 0.08 P on the sections, 0.1 P at mid-span (a support
+    carrying the whole load, or a section force from a wrong bond force sign, misses by 0.5 P)."""
+    plates = ShearPlates()
+    result = build_mortar_specimen("shear", "MA", scale=SCALE, seed=0, calibration=ELASTIC, plates=plates)
+    geo = result.summary["shear_plates"]
+    options = LoadingOptions(test="shear", rate_factor=5.0, max_steps=5000)
+    run = LoadingRun(result.model, result.state, options, tmp_path)
+    run.run(progress=False)
+    series, _ = run.arrays()
+    assert series["cracks_total"][-1] == 0
+    # P from the top plate's reaction: "stress" is P / (2 b h).
+    area = run.specimen["area_m2"]
+    assert area == pytest.approx(2 * geo["sheared_section_m2"], rel=0.05)
+    p_top = series["stress_top"][-1] * area
+    p_bottom = series["stress_bottom"][-1] * area
+    assert p_top > 0
+    assert p_bottom == pytest.approx(p_top, rel=0.05)  # the supports together carry the load
+    x_gap = geo["load_plate_x_m"][1] + 0.5 * geo["gap_m"]
+    v_left = _section_shear(result.model, run.state, -x_gap)
+    v_right = _section_shear(result.model, run.state, x_gap)
+    v_mid = _section_shear(result.model, run.state, 0.0)
+    print(f"P = {p_top:.1f} N; V(-gap) = {v_left / p_top:+.3f} P, V(+gap) = {v_right / p_top:+.3f} P, "
+          f"V(0) = {v_mid / p_top:+.3f} P")  # fmt: skip
+    # The left part is pushed up by its support: the right part pulls it down by P/2, and vice versa.
+    assert -v_left == pytest.approx(0.5 * p_top, abs=0.08 * p_top)
+    assert v_right == pytest.approx(0.5 * p_top, abs=0.08 * p_top)
+    assert abs(v_mid) < 0.1 * p_top
+
+
+def test_cli_mortar_shear_end_to_end(tmp_path):
+    """``warpdem run mortar-shear`` on a small beam to failure: the report files, a cohesion with the
+    target beside it, and a failure (cracks, a stress drop) before the strain cap."""
+    from warpdem.cli import main
+
+    out = tmp_path / "shear"
+    code = main(["run", "mortar-shear", "--mortar", "MA", "--scale", "0.3", "--rate-factor", "40",
+                 "--seed", "3", "--device", "cpu", "--out", str(out)])  # fmt: skip
+    assert code == 0
+    for name in ("results.h5", "summary.json", "stress_strain.png", "cracks_vs_strain.png"):
+        assert (out / name).exists(), name
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["test"] == "shear" and summary["status"] == "finished"
+    assert summary["stop_reason"] == "3 x peak strain"
+    m = summary["mortar"]
+    assert m["quantity"] == "c" and m["target_mpa"] == 9.73
+    assert m["model_mpa"] == pytest.approx(summary["peak_stress_mpa"]) and m["model_mpa"] > 0.3
+    assert summary["cracks_total"] > 0
+    assert summary["residual_stress_2x_peak_mpa"] < summary["peak_stress_mpa"]
+    assert math.isfinite(m["rel_error"])
+
+
+def test_cli_mortar_argument_errors(tmp_path, capsys):
+    from warpdem.cli import main
+
+    with pytest.raises(SystemExit, match="needs --mortar"):
+        main(["run", "mortar-tension", "--device", "cpu", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="--preset applies to the concrete tests"):
+        main(["run", "mortar-tension", "--mortar", "MA", "--preset", "CA", "--device", "cpu",
+              "--out", str(tmp_path)])  # fmt: skip
+    with pytest.raises(SystemExit, match="--calibration"):
+        main(["run", "mortar-tension", "--mortar", "MA", "--calibration", "nope", "--device", "cpu",
+              "--out", str(tmp_path)])  # fmt: skip
+    with pytest.raises(SystemExit, match="--mortar applies to the mortar tests"):
+        main(
+            ["run", "tension", "--mortar", "MA", "--preset", "CA", "--device", "cpu", "--out", str(tmp_path)]
+        )

@@ -1,0 +1,121 @@
+"""The mortar tests (MODEL.md §7, "Mortar tests"; docs/calibration.md): build a mortar-only specimen
+(:mod:`warpdem.specimen.mortar`), load it with :class:`~warpdem.loading.run.LoadingRun` and write the
+report, like the concrete tests (results.h5, summary.json, figures, USD, resume).
+
+* ``mortar-compression``: 40 mm cube between frictional platens (μ_w = 0.15), the compression protocol;
+* ``mortar-tension``: 40 x 40 x 160 mm prism, glued platens, the tension protocol;
+* ``mortar-shear``: 120 x 40 x 40 mm short beam on two supports, loaded at mid-span (the ``shear``
+  protocol); the summary's peak stress is the cohesion c = P_max / (2 b h).
+
+:func:`run_mortar_test` is the library entry (the CLI and the calibrator use it).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from ..specimen.mortar import MORTAR_TARGETS_MPA, build_mortar_specimen
+from .protocol import FAST_SETTING, LoadingOptions
+from .run import RESULTS_FILE, LoadingRun
+
+__all__ = ["MORTAR_TEST_NAMES", "CPU_MORTAR_RATE", "run_mortar_test", "mortar_result"]
+
+#: CLI test name -> protocol test.
+MORTAR_TEST_NAMES = {
+    "mortar-compression": "compression",
+    "mortar-tension": "tension",
+    "mortar-shear": "shear",
+}
+#: Platen speed factor a CPU run uses by default, per test (docs/calibration.md, "Rate factor": its
+#: measured effect on the peak).
+CPU_MORTAR_RATE = {"compression": 20.0, "tension": 40.0, "shear": 20.0}
+
+
+def mortar_result(summary: dict, mortar: str, test: str) -> dict:
+    """The ``mortar`` block of a summary: the measured target and the relative error of the peak."""
+    target = MORTAR_TARGETS_MPA[mortar][test]
+    peak = summary.get("peak_stress_mpa")
+    ok = peak is not None and math.isfinite(peak)
+    return {
+        "group": mortar,
+        "test": test,
+        "quantity": {"tension": "sigma_t", "compression": "sigma_c", "shear": "c"}[test],
+        "target_mpa": target,
+        "model_mpa": peak if ok else None,
+        "rel_error": (peak - target) / target if ok else None,
+    }
+
+
+def run_mortar_test(
+    test: str,
+    mortar: str = "MA",
+    out_dir=None,
+    *,
+    scale: float = 1.0,
+    seed: int = 0,
+    calibration=None,
+    rate_factor: float | None = None,
+    device="cpu",
+    max_steps: int | None = None,
+    progress: bool = False,
+    report: bool = True,
+    checkpoint_seconds: float = 180.0,
+    plates=None,
+    meta: dict | None = None,
+    **options,
+) -> dict:
+    """Build and run one mortar test; returns its summary (``report``: also the figures and USD).
+
+    Args:
+        test: ``"compression"``, ``"tension"`` or ``"shear"`` (or the CLI names ``mortar-...``).
+        mortar: ``"MA"`` / ``"MB"``. scale: factor on the specimen's dimensions. seed: specimen seed.
+        calibration: calibration object, preset name or file (``None``: build_specimen's defaults).
+        rate_factor: platen speed factor; ``None``: :data:`CPU_MORTAR_RATE` on a CPU, 1 on CUDA.
+        out_dir: folder of results.h5 etc. (required).
+        plates: :class:`~warpdem.specimen.mortar.ShearPlates` of the shear test.
+        options: more :class:`LoadingOptions` fields. Tension defaults to ``platen_layer_mass_scale`` 10
+            (:data:`~warpdem.loading.protocol.FAST_SETTING`).
+    """
+    import json
+
+    from .report import summarise, write_report
+    from .run import read_results
+
+    test = MORTAR_TEST_NAMES.get(test, test)
+    if out_dir is None:
+        raise ValueError("run_mortar_test: out_dir is required")
+    if rate_factor is None:
+        rate_factor = 1.0 if str(device).startswith("cuda") else CPU_MORTAR_RATE[test]
+    result = build_mortar_specimen(test, mortar, scale=scale, seed=seed, device=device,
+                                   calibration=calibration, progress=progress, plates=plates)  # fmt: skip
+    if test == "tension":
+        # The glued platens' 10x stiffer bonds set Δt; the project's fast setting restores it (a 0.7-1 %
+        # effect on the concrete's tension peak, FAST_SETTING).
+        options.setdefault("platen_layer_mass_scale", FAST_SETTING["tension"]["platen_layer_mass_scale"])
+    opts = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=max_steps, **options)
+    info = dict(meta or {})
+    info.update(
+        preset=f"mortar {mortar}",
+        group=mortar,
+        scale=scale,
+        seed=seed,
+        platen_speed=opts.speed,
+        calibration=result.summary.get("calibration"),
+        specimen_summary=result.summary,
+        mortar={"group": mortar, "test": test},
+    )
+    run = LoadingRun(
+        result.model, result.state, opts, out_dir, meta=info, checkpoint_seconds=checkpoint_seconds
+    )
+    run.run(progress=progress)
+    if report:
+        summary = write_report(Path(out_dir))
+    else:
+        summary = summarise(read_results(out_dir))
+        (Path(out_dir) / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    return summary
+
+
+def results_path(out_dir) -> Path:
+    return Path(out_dir) / RESULTS_FILE

@@ -1,0 +1,262 @@
+"""Mortar-only specimens of the paper's mortar tests (MODEL.md §7, "Mortar tests"; docs/calibration.md).
+
+The specimens are built by :func:`~warpdem.specimen.build.build_specimen` with a mix that has no
+aggregate at all (one empty sphere component, 100 % mortar), so the 2.66 mm mortar spheres are packed,
+compacted, pressed and bonded by exactly the rules of the concrete's mortar (docs/specimen.md):
+
+* ``compression``: 40 x 40 x 40 mm cube, platens on the two z faces
+  (:func:`~warpdem.specimen.platens.add_platens`);
+* ``tension``: 40 x 40 x 160 mm prism, 160 mm along z (the load), platens on the z faces;
+* ``shear``: the short-beam direct shear test (Mörsch), 120 x 40 x 40 mm (length x, width y, height z),
+  with :func:`shear_plates`: two support plates under the ends and one loading plate on top at
+  mid-span, all rigid kinematic clumps of platen pebbles.
+
+Shear plates **[choice]** (MODEL.md leaves them open): the loading plate is ``load_width`` wide (default
+40 mm, a third of the beam) and centred; each support runs from ``gap`` beyond the loading plate's edge
+to the beam's end (default gap 2 mm, so each support is 38 mm wide). The beam shears on the two vertical
+sections through the gaps, each b x h = 40 x 40 mm²; the cohesion is c = P_max / (2 b h).
+Plate edges are the pebble silhouettes: the outermost pebble centre lies one pebble radius inside.
+
+End capping **[choice]** (compression and shear): the ball-wall platens are a lattice of 0.9 mm pebbles,
+and an end face packed flat against the compaction floor or lid touches that lattice only above pebble
+centres: a sphere between pebbles sits up to 0.14 mm off it. Measured on a 20 mm cube: the platens had
+to close in by 1.4 % strain (0.14 mm each) before the last end spheres touched, with 2-10 contacts per
+end until then, so the "peak" of such a test is the crushing of a few end spheres. The top face is rougher:
+the packing settles under gravity after the lid's press, and the ten highest spheres of a 20 mm cube
+stand 0.48 mm apart in height. A laboratory caps or grinds the faces of a compression specimen for the
+same reason. :func:`cap_platens` does the equivalent: each platen pebble moves towards the specimen (at
+most ``depth``, 0.6 mm) until it touches the nearest end sphere, so the rigid platen's face follows the
+specimen's end face. Tension needs no
+capping: its glued platens bond every pair within 0.665 mm (docs/loading.md).
+
+Mortar groups: ``MA`` is the mortar of concrete Group CA (its materials and strengths in
+:data:`~warpdem.bond_params.GROUP_PRESETS`), ``MB`` that of CB.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model import Phase
+from ..validation import ValidationError, require_range
+from .gradation import Mix, MixComponent, Prism
+from .platens import PLATEN_MAX_OVERLAP, PLATEN_PEBBLE_RADIUS, platen_pebbles
+
+__all__ = [
+    "CAPPING_DEPTH",
+    "cap_platens",
+    "MORTAR_GROUPS",
+    "MORTAR_MIX",
+    "MORTAR_TARGETS_MPA",
+    "MORTAR_TESTS",
+    "ShearPlates",
+    "build_mortar_specimen",
+    "mortar_container",
+    "shear_plates",
+]
+
+#: Mortar group -> concrete group whose mortar it is (materials, base bond strengths).
+MORTAR_GROUPS = {"MA": "CA", "MB": "CB"}
+#: Measured mortar strengths [MPa] (MODEL.md §7): tensile σ_t, compressive σ_c, cohesion c.
+MORTAR_TARGETS_MPA = {
+    "MA": {"tension": 3.02, "compression": 31.3, "shear": 9.73},
+    "MB": {"tension": 4.17, "compression": 52.2, "shear": 16.7},
+}
+#: Test -> container at full size [m]: Prism(length x, width y, height z); z is the load axis.
+MORTAR_TESTS = {
+    "compression": Prism(0.040, 0.040, 0.040),
+    "tension": Prism(0.040, 0.040, 0.160),
+    "shear": Prism(0.120, 0.040, 0.040),
+}
+#: Largest move [m] of a platen pebble towards the specimen by :func:`cap_platens`.
+CAPPING_DEPTH = 0.6e-3
+#: No aggregate: one sphere component of 0 % (a Mix needs one) and 100 % mortar.
+MORTAR_MIX = Mix((MixComponent("no aggregate", 4.75e-3, 8.0e-3, 0.0, "sphere"),), mortar_percent=100.0)
+
+
+def mortar_container(test: str, scale: float = 1.0) -> Prism:
+    """The container of ``test`` with every dimension times ``scale`` (> 0)."""
+    if test not in MORTAR_TESTS:
+        raise ValidationError(f"test = {test!r}; allowed: {', '.join(MORTAR_TESTS)}")
+    require_range("scale", scale, 0.0, low_inclusive=False)
+    c = MORTAR_TESTS[test]
+    return Prism(c.length * scale, c.width * scale, c.height * scale)
+
+
+class ShearPlates:
+    """The plates of the short-beam shear test, as a ``platens`` function of ``build_specimen``.
+
+    Args:
+        load_width: width [m] of the upper loading plate (along the beam), centred at mid-span; ``None``:
+            a third of the beam's length (40 mm at full size).
+        gap: clear distance [m] along the beam between the loading plate's edge and each support's inner
+            edge, >= 0; ``None``: 2 mm x (beam length / 120 mm).
+        pebble_radius, max_overlap: platen pebbles (:func:`~warpdem.specimen.platens.platen_pebbles`).
+
+    Calling it adds two kinematic PLATEN clumps (bottom: both supports in one rigid body; top: the loading
+    plate) and returns their builder indices, so the loading code sees the usual two platens.
+    """
+
+    def __init__(self, load_width=None, gap=None, pebble_radius=PLATEN_PEBBLE_RADIUS,
+                 max_overlap=PLATEN_MAX_OVERLAP):  # fmt: skip
+        if load_width is not None:
+            require_range("load_width [m]", load_width, 0.0, low_inclusive=False)
+        if gap is not None:
+            require_range("gap [m]", gap, 0.0)
+        self.load_width, self.gap = load_width, gap
+        self.pebble_radius, self.max_overlap = float(pebble_radius), float(max_overlap)
+        self.layout: dict = {}
+
+    def geometry(self, container: Prism) -> dict:
+        """Plate edges along x [m]: loading plate [-a, a], supports [a + gap, L/2] and mirror."""
+        length = float(container.length)
+        load = length / 3.0 if self.load_width is None else float(self.load_width)
+        gap = 2.0e-3 * length / 0.120 if self.gap is None else float(self.gap)
+        a = 0.5 * load
+        support = 0.5 * length - a - gap
+        if support <= 2.0 * self.pebble_radius:
+            raise ValidationError(
+                f"shear plates: load_width = {load:g} m and gap = {gap:g} m leave supports {support:g} m "
+                f"wide; allowed: load_width + 2 gap < beam length {length:g} m - 4 pebble radii"
+            )
+        return {
+            "beam_length_m": length,
+            "load_width_m": load,
+            "gap_m": gap,
+            "support_width_m": support,
+            "load_plate_x_m": (-a, a),
+            "support_x_m": (a + gap, 0.5 * length),
+            "sheared_section_m2": float(container.width) * float(container.height),
+        }
+
+    def _patch(self, x0: float, x1: float, half_width: float, z: float) -> np.ndarray:
+        r = self.pebble_radius
+        pts = platen_pebbles((0.5 * (x1 - x0) - r, half_width), z, r, self.max_overlap, margin=0.0)
+        pts[:, 0] += 0.5 * (x0 + x1)
+        return pts
+
+    def __call__(self, builder, container, z_bottom: float, z_top: float, material: int) -> tuple[int, int]:
+        if not isinstance(container, Prism):
+            raise ValidationError(f"shear plates: container = {container!r}; allowed: a Prism (the beam)")
+        geo = self.geometry(container)
+        self.layout = geo
+        r = self.pebble_radius
+        half_w = 0.5 * float(container.width)
+        s0, s1 = geo["support_x_m"]
+        bottom = np.vstack([self._patch(s0, s1, half_w, 0.0), self._patch(-s1, -s0, half_w, 0.0)])
+        top = self._patch(*geo["load_plate_x_m"], half_w, 0.0)
+        density = builder.materials[material].density
+        ids = []
+        for pts, z in ((bottom, float(z_bottom) - r), (top, float(z_top) + r)):
+            tid = builder.add_clump_template(pts, np.full(len(pts), r), name="shear plate")
+            com = builder.templates[tid].mass_properties(1.0, density).center_of_mass
+            ids.append(
+                builder.add_clump(
+                    tid, np.array([0.0, 0.0, z]) + com, material, phase=Phase.PLATEN, kinematic=True
+                )
+            )
+        return ids[0], ids[1]
+
+
+def cap_platens(model, state, depth: float = CAPPING_DEPTH) -> dict:
+    """Move each platen pebble along z towards the specimen until it touches the nearest specimen particle,
+    if that is at most ``depth`` [m] away (module docstring, "End capping"). Changes ``model.particle_offset``
+    and ``state.particle_x`` of the PLATEN particles in place; call before the loading protocol.
+
+    Returns: {"moved": pebbles moved, "mean_shift_m", "max_shift_m"} over both platens.
+    """
+    from ..rotations import quat_rotate
+
+    require_range("depth [m]", depth, 0.0)
+    phase = model.particle_phase.numpy()
+    body = model.particle_body.numpy()
+    x = state.particle_x.numpy()
+    r = model.particle_radius.numpy()
+    offset = model.particle_offset.numpy()
+    rot = state.body_rot.numpy()
+    spec = np.flatnonzero(phase != Phase.PLATEN)
+    zc = 0.5 * (x[spec, 2].min() + x[spec, 2].max())
+    shifts = []
+    for b in np.unique(body[phase == Phase.PLATEN]):
+        peb = np.flatnonzero(body == b)
+        up = 1.0 if x[peb, 2].mean() < zc else -1.0  # towards the specimen
+        reach = r[peb].max() + r[spec].max() + depth
+        near = spec[np.abs(x[spec, 2] - x[peb, 2].mean()) < reach + r[spec].max()]
+        if len(near) == 0:
+            continue
+        dh2 = (x[peb, None, 0] - x[None, near, 0]) ** 2 + (x[peb, None, 1] - x[None, near, 1]) ** 2
+        touch2 = (r[peb, None] + r[None, near]) ** 2
+        dz = np.sqrt(np.maximum(touch2 - dh2, 0.0))
+        # Distance the pebble can travel along +-z before touching particle q (inf if never).
+        travel = np.where(dh2 < touch2, up * (x[None, near, 2] - x[peb, None, 2]) - dz, np.inf)
+        move = travel.min(axis=1)
+        move = np.where((move > 0.0) & (move <= depth), move, 0.0)
+        world = np.zeros((len(peb), 3))
+        world[:, 2] = up * move
+        conj = rot[b] * np.array([-1.0, -1.0, -1.0, 1.0])
+        offset[peb] += quat_rotate(np.broadcast_to(conj, (len(peb), 4)), world)
+        x[peb] += world
+        shifts.append(move[move > 0.0])
+    model.particle_offset.assign(offset)
+    state.particle_x.assign(x)
+    moved = np.concatenate(shifts) if shifts else np.zeros(0)
+    return {
+        "moved": int(len(moved)),
+        "mean_shift_m": float(moved.mean()) if len(moved) else 0.0,
+        "max_shift_m": float(moved.max()) if len(moved) else 0.0,
+    }
+
+
+def shear_plates(builder, container, z_bottom, z_top, material) -> tuple[int, int]:
+    """:class:`ShearPlates` with the default widths (40 mm loading plate, 2 mm gaps at full size)."""
+    return ShearPlates()(builder, container, z_bottom, z_top, material)
+
+
+def build_mortar_specimen(
+    test: str,
+    mortar: str = "MA",
+    scale: float = 1.0,
+    seed: int = 0,
+    device="cpu",
+    calibration=None,
+    progress: bool = False,
+    plates: ShearPlates | None = None,
+    capping: bool = True,
+    capping_depth: float = CAPPING_DEPTH,
+    **build_options,
+):
+    """A bonded mortar-only specimen of ``test`` (``"compression"``, ``"tension"``, ``"shear"``).
+
+    Args:
+        mortar: ``"MA"`` or ``"MB"`` (materials and base strengths of group CA / CB).
+        scale: factor on every dimension of the specimen (particle size unchanged), > 0.
+        seed: packing and bond-variation seed.
+        calibration: a calibration (object, preset name or file) for the bonds; ``None``: the group's
+            defaults of ``build_specimen`` (λ̄ = CALIBRATED_RADIUS_MULTIPLIER, strengths as Table 4).
+        plates: the shear test's :class:`ShearPlates` (default widths if ``None``).
+        capping: compression and shear: :func:`cap_platens` with ``capping_depth`` [m] (module docstring).
+        build_options: passed to :func:`~warpdem.specimen.build.build_specimen`.
+
+    Returns:
+        the :class:`~warpdem.specimen.build.SpecimenResult`; its summary gains ``mortar``, ``mortar_test``
+        and, for the shear test, ``shear_plates`` (the plate layout).
+    """
+    from .build import build_specimen
+
+    if mortar not in MORTAR_GROUPS:
+        raise ValidationError(f"mortar = {mortar!r}; allowed: {', '.join(MORTAR_GROUPS)}")
+    container = mortar_container(test, scale)
+    platens = True
+    if test == "shear":
+        platens = plates if plates is not None else ShearPlates()
+    result = build_specimen(
+        (container, MORTAR_MIX), seed=seed, device=device, progress=progress, group=MORTAR_GROUPS[mortar],
+        calibration=calibration, platens=platens, **build_options,
+    )  # fmt: skip
+    result.summary["mortar_group"] = mortar
+    result.summary["mortar_test"] = test
+    if capping and test != "tension":
+        result.summary["capping"] = cap_platens(result.model, result.state, capping_depth)
+    if test == "shear":
+        result.summary["shear_plates"] = platens.layout
+    return result
