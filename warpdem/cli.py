@@ -1,4 +1,5 @@
-"""The ``warpdem`` command line: ``warpdem verify``, ``warpdem demo``."""
+"""The ``warpdem`` command line: ``warpdem verify``, ``warpdem demo``, ``specimen``, ``run``, ``report``,
+``calibrate`` (the mortar tests and the calibrator live in :mod:`warpdem.cli_mortar`)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ import argparse
 import json
 import sys
 import time
+
+from warpdem.cli_mortar import CALIBRATION_HELP, add_calibrate_parser
 
 
 def _init_warp(quiet: bool = True):
@@ -139,11 +142,18 @@ def cmd_specimen(args) -> int:
 
     out.parent.mkdir(parents=True, exist_ok=True)
     _check_radius_multiplier(args)
+    from warpdem.cli_mortar import check_calibration
+
+    calibration = check_calibration(args.calibration, "specimen")
+    if calibration is not None and args.bond_radius_multiplier is not None:
+        raise SystemExit("warpdem specimen: give --calibration or --bond-radius-multiplier, not both")
     result = build_specimen(args.preset, scale=args.scale, seed=args.seed, device=device, progress=True,
-                            bond_radius_multiplier=args.bond_radius_multiplier,
+                            bond_radius_multiplier=args.bond_radius_multiplier, calibration=calibration,
                             deterministic=args.deterministic, press_margin=args.press_margin,
                             mortar_surplus=args.mortar_surplus)  # fmt: skip
     extra = {"preset": args.preset, "scale": args.scale, "seed": args.seed}
+    if calibration is not None:
+        extra["calibration"] = calibration.name
     save_checkpoint(out, result.model, result.state, extra_attrs=extra)
     summary_path = out.with_suffix(".json")
     summary_path.write_text(json.dumps(result.summary, indent=2, default=float))
@@ -192,6 +202,12 @@ def cmd_run(args) -> int:
     from warpdem.loading.report import text_summary, write_report
     from warpdem.solver import SolverOptions
 
+    if args.test.startswith("mortar-"):
+        from warpdem.cli_mortar import cmd_run_mortar
+
+        return cmd_run_mortar(args, wp, device)
+    if args.mortar is not None:
+        raise SystemExit(f"warpdem run: --mortar applies to the mortar tests, not {args.test}")
     if args.resume and args.fast:
         raise SystemExit(
             "warpdem run: --fast applies to a new run; --resume continues with the run's own settings"
@@ -209,6 +225,11 @@ def cmd_run(args) -> int:
     else:
         if (args.specimen is None) == (args.preset is None):
             raise SystemExit("warpdem run: give exactly one of --preset CA|CB and --specimen FILE.h5")
+        if args.specimen is not None and args.calibration is not None:
+            raise SystemExit(
+                "warpdem run: --calibration applies to --preset only (a --specimen file keeps the bonds it "
+                "was built with)"
+            )
         if args.specimen is not None and args.bond_radius_multiplier is not None:
             raise SystemExit(
                 "warpdem run: --bond-radius-multiplier applies to --preset only (a --specimen file keeps "
@@ -279,6 +300,11 @@ def cmd_run(args) -> int:
             from warpdem.specimen.build import build_specimen
 
             _check_radius_multiplier(args)
+            from warpdem.cli_mortar import check_calibration
+
+            calibration = check_calibration(args.calibration, "run")
+            if calibration is not None and args.bond_radius_multiplier is not None:
+                raise SystemExit("warpdem run: give --calibration or --bond-radius-multiplier, not both")
             result = build_specimen(
                 args.preset,
                 scale=args.scale,
@@ -286,6 +312,7 @@ def cmd_run(args) -> int:
                 device=device,
                 progress=True,
                 bond_radius_multiplier=args.bond_radius_multiplier,
+                calibration=calibration,
             )
             model, state = result.model, result.state
             meta.update(preset=args.preset, specimen_summary=result.summary)
@@ -375,6 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--bond-radius-multiplier", type=float, default=None, help=RADIUS_MULTIPLIER_HELP)
+    p.add_argument("--calibration", default=None, metavar="FILE|NAME", help=CALIBRATION_HELP)
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
     p.add_argument(
         "--deterministic", action="store_true",
@@ -405,7 +433,12 @@ def build_parser() -> argparse.ArgumentParser:
         "results.h5, summary.json, PNG figures and a USD stage into --out. Ctrl-C stops at the next "
         "measurement and keeps everything; --resume continues.",
     )
-    p.add_argument("test", choices=["tension", "compression"])
+    p.add_argument(
+        "test", choices=["tension", "compression", "mortar-compression", "mortar-tension", "mortar-shear"]
+    )
+    p.add_argument("--mortar", choices=["MA", "MB"], default=None,
+                   help="mortar group of a mortar-* test (docs/calibration.md)")  # fmt: skip
+    p.add_argument("--calibration", default=None, metavar="FILE|NAME", help=CALIBRATION_HELP)
     p.add_argument("--preset", choices=["CA", "CB"], default=None, help="build this group's specimen")
     p.add_argument(
         "--scale",
@@ -452,6 +485,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--checkpoint-minutes", type=float, default=3.0, help="minutes between rewrites of results.h5 (3)"
     )
     p.set_defaults(func=cmd_run)
+
+    add_calibrate_parser(sub)
 
     p = sub.add_parser(
         "report",

@@ -1,0 +1,138 @@
+"""Calibration files (warpdem.calibration): schema, validation, presets, and what a calibration does to
+the bonds; the calibrator's pieces that need no simulation (residuals, objective, prior Jacobian)."""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from warpdem.bond_params import BOND_CA, BOND_CB, CALIBRATED_RADIUS_MULTIPLIER
+from warpdem.calibrate import TESTS, CalibrationSetup, _prior_jacobian, objective, residuals
+from warpdem.calibration import SCHEMA, Calibration, load_calibration, preset_names, save_calibration
+from warpdem.validation import ValidationError
+
+
+def test_concrete_ca_preset_is_todays_fit():
+    cal = load_calibration("concrete-CA")
+    assert cal.group == "CA"
+    assert cal.bond_radius_multiplier == CALIBRATED_RADIUS_MULTIPLIER["CA"] == 1.6
+    assert cal.strength_factors == {"tensile": 1.0, "compressive": 1.0, "cohesion": 1.0}
+    bm = cal.bond_model()
+    # λ̄ only: the strengths are the mortar's, one to one (Table 4).
+    assert (bm.tensile_strength, bm.compressive_strength, bm.cohesion) == (3.02e6, 31.3e6, 9.73e6)
+    assert bm.radius_multiplier == 1.6
+
+
+@pytest.mark.parametrize("name, group", [("MA", "CA"), ("MB", "CB")])
+def test_mortar_presets_ship_and_validate(name, group):
+    assert name in preset_names()
+    cal = load_calibration(name)
+    assert cal.name == name and cal.group == group
+    info = cal.to_dict()
+    assert info["schema"] == SCHEMA
+    # Provenance the calibrator writes: what it was fitted on, with which seeds, and how well.
+    for key in ("fitted_on", "seeds", "residuals", "targets_mpa", "results_mpa"):
+        assert key in info, key
+
+
+def test_apply_scales_exactly_the_strengths_and_radius():
+    cal = Calibration("x", "CB", 1.3, {"tensile": 2.0, "compressive": 0.5, "cohesion": 1.5})
+    bm = cal.apply(BOND_CB)
+    assert bm.radius_multiplier == 1.3
+    assert bm.tensile_strength == pytest.approx(2.0 * 4.17e6, rel=1e-15)
+    assert bm.compressive_strength == pytest.approx(0.5 * 52.2e6, rel=1e-15)
+    assert bm.cohesion == pytest.approx(1.5 * 16.7e6, rel=1e-15)
+    # E, nu and every option stay the group's.
+    same = dataclasses.replace(
+        bm, radius_multiplier=1.0, tensile_strength=4.17e6, compressive_strength=52.2e6, cohesion=16.7e6
+    )
+    assert same == BOND_CB
+
+
+def test_round_trip_through_a_file(tmp_path):
+    cal = Calibration("mine", "CA", 1.45, {"cohesion": 1.2}, {"fitted_on": "a test", "seeds": [3, 4]})
+    path = save_calibration(cal, tmp_path / "c.json")
+    back = load_calibration(path)
+    assert back == cal
+    assert back.strength_factors["tensile"] == 1.0  # a missing factor is 1
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"schema": "warpdem.calibration/0"}, "schema"),
+        ({"group": "CC"}, "group"),
+        ({"bond_radius_multiplier": 0.0}, "bond_radius_multiplier"),
+        ({"bond_radius_multiplier": "big"}, "bond_radius_multiplier"),
+        ({"strength_factors": {"tensile": -1.0}}, "strength_factors.tensile"),
+        ({"strength_factors": {"bending": 2.0}}, "bending"),
+        ({"strength_factors": [1, 2]}, "strength_factors"),
+    ],
+)
+def test_bad_file_names_the_field(tmp_path, change, message):
+    data = {"schema": SCHEMA, "name": "bad", "group": "CA", "bond_radius_multiplier": 1.6}
+    data.update(change)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValidationError, match=message):
+        load_calibration(path)
+
+
+def test_missing_field_unknown_name_and_bad_json(tmp_path):
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps({"schema": SCHEMA, "name": "x", "group": "CA"}))
+    with pytest.raises(ValidationError, match="bond_radius_multiplier"):
+        load_calibration(path)
+    with pytest.raises(ValidationError, match="no such file or preset"):
+        load_calibration("no-such-calibration")
+    path.write_text("{not json")
+    with pytest.raises(ValidationError, match="not valid JSON"):
+        load_calibration(path)
+
+
+def test_residuals_objective_and_scatter():
+    setup = CalibrationSetup(mortar="MA")
+    t = setup.targets  # 3.02, 31.3, 9.73
+    per_seed = [
+        {"seed": 0, "tension": t[0] * 1.1, "compression": t[1] * 0.5, "shear": t[2]},
+        {"seed": 1, "tension": t[0] * 0.9, "compression": t[1] * 0.5, "shear": t[2]},
+    ]
+    res = residuals(per_seed, t)
+    # mean 1.0 x target in tension: r = 0; compression: ln 0.5.
+    np.testing.assert_allclose(res["r"], [0.0, math.log(0.5), 0.0], atol=1e-12)
+    # sample std / mean of (1.1, 0.9) = 0.1 sqrt(2) / 1.
+    assert res["scatter"][0] == pytest.approx(0.1 * math.sqrt(2.0), rel=1e-12)
+    assert objective(res["r"]) == pytest.approx(math.log(0.5) ** 2 / 3.0, rel=1e-12)
+    # A run without a peak (NaN) counts as a huge miss, not as a perfect one.
+    per_seed[0]["shear"] = float("nan")
+    assert residuals(per_seed, t)["r"][2] < -1.0
+
+
+def test_prior_jacobian():
+    jac = _prior_jacobian(("bond_radius_multiplier", "tensile", "compressive", "cohesion"))
+    assert TESTS == ("tension", "compression", "shear")
+    np.testing.assert_array_equal(jac[:, 0], [2.0, 2.0, 2.0])  # strength ∝ bond area ∝ λ̄²
+    np.testing.assert_array_equal(jac[:, 1:], np.eye(3))
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"mortar": "MC"}, "mortar"),
+        ({"scale": 0.0}, "scale"),
+        ({"seeds": ()}, "seeds"),
+        ({"params": ("tensile", "bending")}, "params"),
+        ({"rate_factor": -1.0}, "rate_factor"),
+    ],
+)
+def test_bad_setup(kwargs, message):
+    with pytest.raises(ValidationError, match=message):
+        CalibrationSetup(**kwargs)
+
+
+def test_bond_ca_keeps_the_papers_radius():
+    """The presets do not change BOND_CA itself (λ̄ = 1: MODEL.md §10's worked numbers)."""
+    load_calibration("concrete-CA").bond_model()
+    assert BOND_CA.radius_multiplier == 1.0
