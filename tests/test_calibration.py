@@ -105,9 +105,10 @@ def test_residuals_objective_and_scatter():
     # sample std / mean of (1.1, 0.9) = 0.1 sqrt(2) / 1.
     assert res["scatter"][0] == pytest.approx(0.1 * math.sqrt(2.0), rel=1e-12)
     assert objective(res["r"]) == pytest.approx(math.log(0.5) ** 2 / 3.0, rel=1e-12)
-    # A run without a peak (NaN) counts as a huge miss, not as a perfect one.
+    # A run without a peak (NaN) counts as a peak of 1e-3 MPa, a miss, not as a perfect one: with one of
+    # the two seeds missing, the mean halves.
     per_seed[0]["shear"] = float("nan")
-    assert residuals(per_seed, t)["r"][2] < -1.0
+    assert residuals(per_seed, t)["r"][2] == pytest.approx(math.log((1e-3 + t[2]) / 2 / t[2]), rel=1e-12)
 
 
 def test_prior_jacobian():

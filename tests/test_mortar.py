@@ -229,3 +229,36 @@ def test_cli_mortar_argument_errors(tmp_path, capsys):
         main(
             ["run", "tension", "--mortar", "MA", "--preset", "CA", "--device", "cpu", "--out", str(tmp_path)]
         )
+
+
+def test_interrupted_shear_test_resumes_to_the_same_results(tmp_path):
+    """The shear protocol's state (capped plate offsets in the model, the sheared-section area in the
+    run record) survives a Ctrl-C and --resume: deterministic mode ends bit-identical to an
+    uninterrupted run."""
+    from warpdem.solver import SolverOptions
+
+    options = LoadingOptions(test="shear", rate_factor=40.0, max_steps=3000)
+    solver_options = SolverOptions(deterministic=True)
+    runs = {}
+    for name in ("whole", "part"):
+        result = build_mortar_specimen("shear", "MA", scale=SCALE, seed=4)
+        runs[name] = LoadingRun(result.model, result.state, options, tmp_path / name, solver_options)
+    runs["whole"].run(progress=False)
+    part = runs["part"]
+    measure = part._measure
+
+    def measure_then_interrupt():
+        row = measure()
+        if len(part.series["step"]) == 6:
+            part._on_interrupt(None, None)
+        return row
+
+    part._measure = measure_then_interrupt
+    assert part.run(progress=False)["status"] == "interrupted"
+    resumed = LoadingRun.resume(tmp_path / "part")
+    assert resumed.specimen["area_m2"] == runs["whole"].specimen["area_m2"]
+    assert resumed.run(progress=False)["status"] == "finished"
+    a, _ = runs["whole"].arrays()
+    b, _ = resumed.arrays()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)

@@ -213,7 +213,7 @@ def calibrate(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     start = load_calibration(start if start is not None else "concrete-CA")
-    start = Calibration(setup.mortar, setup.mortar and {"MA": "CA", "MB": "CB"}[setup.mortar],
+    start = Calibration(setup.mortar, MORTAR_GROUPS[setup.mortar],
                         start.bond_radius_multiplier, dict(start.strength_factors))  # fmt: skip
     targets = setup.targets
     params = setup.params
@@ -222,6 +222,33 @@ def calibrate(
     history: list = []
     history_file = out / "history.jsonl"
     history_file.write_text("")
+
+    def write_best():
+        """calibration.json of the best evaluation so far and the convergence plot (after every
+        evaluation, so a calibration cut short keeps its best fit)."""
+        best = min(history, key=lambda e: e["objective"])
+        best_cal = _with(start, params, np.asarray(best["x"]), setup.mortar)
+        info = {
+            "fitted_on": f"warpdem calibrate --mortar {setup.mortar}: mortar tension, compression and "
+            f"short-beam shear at scale {setup.scale:g}, platen speed x {setup.rate_factor:g}, "
+            f"device {setup.device}",
+            "fitted_params": list(params),
+            "method": method,
+            "evaluations": len(history),
+            "targets_mpa": dict(zip(TESTS, targets.tolist(), strict=True)),
+            "results_mpa": best["mean_mpa"],
+            "residuals": best["residuals"],
+            "seed_scatter": best["scatter"],
+            "objective": best["objective"],
+            "seeds": list(setup.seeds),
+            "scale": setup.scale,
+            "rate_factor": setup.rate_factor,
+            "date": time.strftime("%Y-%m-%d", time.gmtime()),
+        }
+        best_cal = dataclasses.replace(best_cal, info=info)
+        cal_file = save_calibration(best_cal, out / "calibration.json")
+        plot_convergence(history, out / "convergence.png", setup)
+        return best_cal, cal_file
 
     def run_at(x, note: str) -> dict:
         k = len(history)
@@ -246,6 +273,7 @@ def calibrate(
         history.append(entry)
         with history_file.open("a") as f:
             f.write(json.dumps(entry) + "\n")
+        write_best()
         if progress:
             miss = ", ".join(f"{t} {m:.2f} MPa ({100 * (math.exp(r) - 1):+.0f} %)"
                              for t, m, r in zip(TESTS, res["mean_mpa"], res["r"], strict=True))  # fmt: skip
@@ -282,26 +310,8 @@ def calibrate(
                  options={"maxfev": max(iterations, 1) + len(params) + 1,
                           "initial_simplex": simplex})  # fmt: skip
         best = min(history, key=lambda e: e["objective"])
-    best_cal = _with(start, params, np.asarray(best["x"]), setup.mortar)
-    info = {
-        "fitted_on": f"warpdem calibrate --mortar {setup.mortar}: mortar tension, compression and short-beam "
-        f"shear at scale {setup.scale:g}, platen speed x {setup.rate_factor:g}, device {setup.device}",
-        "fitted_params": list(params),
-        "method": method,
-        "evaluations": len(history),
-        "targets_mpa": dict(zip(TESTS, targets.tolist(), strict=True)),
-        "results_mpa": best["mean_mpa"],
-        "residuals": best["residuals"],
-        "seed_scatter": best["scatter"],
-        "objective": best["objective"],
-        "seeds": list(setup.seeds),
-        "scale": setup.scale,
-        "rate_factor": setup.rate_factor,
-        "date": time.strftime("%Y-%m-%d", time.gmtime()),
-    }
-    best_cal = dataclasses.replace(best_cal, info=info)
-    cal_file = save_calibration(best_cal, out / "calibration.json")
-    plot_file = plot_convergence(history, out / "convergence.png", setup)
+    best_cal, cal_file = write_best()
+    plot_file = out / "convergence.png"
     return {"history": history, "best": best, "calibration": best_cal, "calibration_file": cal_file,
             "history_file": history_file, "plot_file": plot_file, "setup": setup}  # fmt: skip
 
