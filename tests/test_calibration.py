@@ -137,3 +137,41 @@ def test_bond_ca_keeps_the_papers_radius():
     """The presets do not change BOND_CA itself (λ̄ = 1: MODEL.md §10's worked numbers)."""
     load_calibration("concrete-CA").bond_model()
     assert BOND_CA.radius_multiplier == 1.0
+
+
+def test_a_calibration_reaches_the_installed_bonds():
+    """build_specimen(calibration=...) installs bonds with the calibration's λ̄ and strengths (mean of the
+    3 % random variation: within 1.5 % for ~200 bonds, 5 standard errors)."""
+    from warpdem.bond_params import ContactClass
+    from warpdem.specimen.mortar import build_mortar_specimen
+
+    cal = Calibration("t", "CA", 1.3, {"tensile": 2.0, "compressive": 0.5, "cohesion": 1.5})
+    result = build_mortar_specimen("compression", "MA", scale=0.3, seed=0, calibration=cal)
+    assert result.summary["calibration"] == "t"
+    bonds = result.model.bonds
+    mortar = bonds.contact_class.numpy() == int(ContactClass.MORTAR)
+    assert mortar.sum() > 100
+    np.testing.assert_allclose(bonds.radius.numpy()[mortar], 1.3 * 1.33e-3, rtol=1e-12)
+    for name, value in (("tensile", 2.0 * 3.02e6), ("compressive", 0.5 * 31.3e6), ("cohesion", 1.5 * 9.73e6)):
+        assert getattr(bonds, name).numpy()[mortar].mean() == pytest.approx(value, rel=0.015), name
+    with pytest.raises(ValidationError, match="bond_radius_multiplier"):
+        build_mortar_specimen("compression", "MA", scale=0.3, calibration=cal, bond_radius_multiplier=1.0)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["specimen", "--preset", "CA", "--calibration", "nope", "--out", "x.h5"], "no such file or preset"),
+        (["specimen", "--preset", "CA", "--calibration", "concrete-CA", "--bond-radius-multiplier", "1",
+          "--out", "x.h5"], "not both"),  # fmt: skip
+        (["run", "compression", "--preset", "CA", "--calibration", "concrete-CA", "--bond-radius-multiplier",
+          "1", "--out", "o"], "not both"),  # fmt: skip
+        (["run", "compression", "--specimen", "s.h5", "--calibration", "MA", "--out", "o"], "--preset only"),
+    ],
+)
+def test_cli_calibration_errors(tmp_path, monkeypatch, argv, message):
+    from warpdem.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit, match=message):
+        main(argv + ["--device", "cpu"])

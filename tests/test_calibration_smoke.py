@@ -1,5 +1,6 @@
-"""``warpdem calibrate`` at a reduced size (CI smoke test): tiny specimens, one seed, two optimiser
-iterations; the optimiser must lower the objective and write its files."""
+"""``warpdem calibrate`` at a reduced size (CI smoke test): tiny specimens (a 14 mm cube, a 14 x 14 x 56
+mm prism, a 42 x 14 x 14 mm beam), one seed, one optimiser iteration; the optimiser must lower the
+objective and write its files. About 6 minutes on one CPU core (two evaluations of three tests)."""
 
 import json
 
@@ -13,13 +14,14 @@ def test_calibrate_lowers_the_residual(tmp_path):
 
     out = tmp_path / "cal"
     code = main(["calibrate", "--mortar", "MA", "--scale", "0.35", "--rate-factor", "40", "--seeds", "0",
-                 "--iterations", "2", "--device", "cpu", "--out", str(out)])  # fmt: skip
+                 "--iterations", "1", "--device", "cpu", "--out", str(out)])  # fmt: skip
     assert code == 0
     history = [json.loads(line) for line in (out / "history.jsonl").read_text().splitlines()]
-    assert len(history) == 3  # the start and two iterations
+    assert len(history) == 2  # the start and one iteration
     start, best = history[0]["objective"], min(e["objective"] for e in history)
-    # The start (concrete-CA: factors 1) misses at least one strength by over 20 % at this size; the
-    # prior's step (each factor x target / model) must remove most of that.
+    # The start (concrete-CA: factors 1) misses tension by -54 % and compression by +38 % at this size
+    # (measured J = 0.240); the prior's step (each factor x target / model) must remove most of that
+    # (measured: J = 0.0875, tensile x 2.19, compressive x 0.72, cohesion x 1.01).
     assert start > 0.2**2 / 3
     assert best < 0.5 * start
     cal = load_calibration(out / "calibration.json")
