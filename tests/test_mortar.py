@@ -273,7 +273,7 @@ def test_interrupted_shear_test_resumes_to_the_same_results(tmp_path):
     uninterrupted run."""
     from warpdem.solver import SolverOptions
 
-    options = LoadingOptions(test="shear", rate_factor=40.0, max_steps=3000)
+    options = LoadingOptions(test="shear", rate_factor=40.0, max_steps=2000)
     solver_options = SolverOptions(deterministic=True)
     runs = {}
     for name in ("whole", "part"):

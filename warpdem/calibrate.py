@@ -322,9 +322,10 @@ def plot_convergence(history: list, path, setup: CalibrationSetup) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     k = np.arange(len(history))
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9.5, 3.8))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10.5, 4.0))
     obj = [e["objective"] for e in history]
     ax1.semilogy(k, obj, "o-", color="k", label="J (each evaluation)")
     ax1.semilogy(k, np.minimum.accumulate(obj), "--", color="#d62728", label="best so far")
@@ -333,12 +334,16 @@ def plot_convergence(history: list, path, setup: CalibrationSetup) -> Path:
     ax1.grid(alpha=0.3, which="both")
     ax1.legend(fontsize=8)
     for t, c in zip(TESTS, ("#d62728", "#2ca02c", "#1f77b4"), strict=True):
-        miss = [100.0 * (math.exp(e["residuals"][t]) - 1.0) for e in history]
-        err = [100.0 * e["scatter"][t] for e in history]
+        ratio = np.array([math.exp(e["residuals"][t]) for e in history])
+        miss = 100.0 * (ratio - 1.0)
+        err = 100.0 * ratio * np.array([e["scatter"][t] for e in history])  # std over seeds, same units
         ax2.errorbar(k, miss, yerr=err, fmt="o-", color=c, capsize=3, label=t)
     ax2.axhline(0.0, color="k", lw=0.8)
     ax2.set_xlabel("evaluation")
-    ax2.set_ylabel("mean peak vs measured (%), bars: seed scatter")
+    ax2.set_ylabel("model vs measured (%)")
+    ax2.set_title("mean over seeds; bars: ± std over seeds", fontsize=9)
+    for ax in (ax1, ax2):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax2.grid(alpha=0.3)
     ax2.legend(fontsize=8)
     fig.suptitle(f"warpdem calibrate --mortar {setup.mortar} (scale {setup.scale:g}, rate x "
