@@ -95,6 +95,8 @@ class CalibrationSetup:
         if bad or not self.params or len(set(self.params)) != len(self.params):
             raise ValidationError(f"params = {self.params!r}; allowed: distinct names of {list(PARAM_NAMES)}")
         require_range("workers", self.workers, 1)
+        if self.max_steps is not None:
+            require_range("max_steps", self.max_steps, 1)
         require_range("stop_strain_factor", self.stop_strain_factor, 1.0, low_inclusive=False)
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
         object.__setattr__(self, "params", tuple(self.params))

@@ -102,7 +102,7 @@ def cmd_calibrate(args) -> int:
         setup = CalibrationSetup(
             mortar=args.mortar, scale=args.scale, rate_factor=args.rate_factor,
             seeds=tuple(args.seeds), params=tuple(args.params.split(",")), device=args.device,
-            workers=args.workers,
+            workers=args.workers, max_steps=args.max_steps,
         )  # fmt: skip
         start = check_calibration(args.start, "calibrate")
         fit = calibrate(setup, out_dir=Path(args.out), iterations=args.iterations, start=start,
@@ -146,6 +146,9 @@ def add_calibrate_parser(sub) -> None:
                    help="optimiser (docs/calibration.md; default broyden)")  # fmt: skip
     p.add_argument("--start", default=None, help="calibration to start from (default concrete-CA)")
     p.add_argument("--workers", type=int, default=1, help="local processes for the runs (default 1)")
+    p.add_argument("--max-steps", type=int, default=None,
+                   help="cap on the loading steps of each run (a run that has not peaked by then reports its "
+                   "largest stress; default: no cap)")  # fmt: skip
     p.add_argument("--device", default="cpu", help="Warp device (default cpu)")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_calibrate)

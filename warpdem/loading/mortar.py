@@ -29,7 +29,7 @@ MORTAR_TEST_NAMES = {
 }
 #: Platen speed factor a CPU run uses by default, per test (docs/calibration.md, "Rate factor": its
 #: measured effect on the peak).
-CPU_MORTAR_RATE = {"compression": 20.0, "tension": 40.0, "shear": 20.0}
+CPU_MORTAR_RATE = {"compression": 20.0, "tension": 20.0, "shear": 20.0}
 
 
 def mortar_result(summary: dict, mortar: str, test: str) -> dict:
