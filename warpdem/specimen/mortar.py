@@ -17,7 +17,7 @@ to the beam's end (default gap 2 mm, so each support is 38 mm wide). The beam sh
 sections through the gaps, each b x h = 40 x 40 mm²; the cohesion is c = P_max / (2 b h).
 Plate edges are the pebble silhouettes: the outermost pebble centre lies one pebble radius inside.
 
-End capping **[choice]** (compression and shear): the ball-wall platens are a lattice of 0.9 mm pebbles,
+End capping **[choice]** (all three tests): the ball-wall platens are a lattice of 0.9 mm pebbles,
 and an end face packed flat against the compaction floor or lid touches that lattice only above pebble
 centres: a sphere between pebbles sits up to 0.14 mm off it. Measured on a 20 mm cube: the platens had
 to close in by 1.4 % strain (0.14 mm each) before the last end spheres touched, with 2-10 contacts per
@@ -26,8 +26,10 @@ the packing settles under gravity after the lid's press, and the ten highest sph
 stand 0.48 mm apart in height. A laboratory caps or grinds the faces of a compression specimen for the
 same reason. :func:`cap_platens` does the equivalent: each platen pebble moves towards the specimen (at
 most ``depth``, 0.6 mm) until it touches the nearest end sphere, so the rigid platen's face follows the
-specimen's end face. Tension needs no
-capping: its glued platens bond every pair within 0.665 mm (docs/loading.md).
+specimen's end face. Tension is capped too: its glue bonds every
+platen pair within 0.665 mm (docs/loading.md), which the rough top face exceeds (measured on the
+14 x 14 x 56 mm prisms: 23-38 glued pairs at the top against 170 at the bottom uncapped, and the
+prism broke at the top glue; MB's prisms had none at the top).
 
 Mortar groups: ``MA`` is the mortar of concrete Group CA (its materials and strengths in
 :data:`~warpdem.bond_params.GROUP_PRESETS`), ``MB`` that of CB.
@@ -234,7 +236,7 @@ def build_mortar_specimen(
         calibration: a calibration (object, preset name or file) for the bonds; ``None``: the group's
             defaults of ``build_specimen`` (λ̄ = CALIBRATED_RADIUS_MULTIPLIER, strengths as Table 4).
         plates: the shear test's :class:`ShearPlates` (default widths if ``None``).
-        capping: compression and shear: :func:`cap_platens` with ``capping_depth`` [m] (module docstring).
+        capping: :func:`cap_platens` with ``capping_depth`` [m] (module docstring).
         build_options: passed to :func:`~warpdem.specimen.build.build_specimen`.
 
     Returns:
@@ -255,7 +257,7 @@ def build_mortar_specimen(
     )  # fmt: skip
     result.summary["mortar_group"] = mortar
     result.summary["mortar_test"] = test
-    if capping and test != "tension":
+    if capping:
         result.summary["capping"] = cap_platens(result.model, result.state, capping_depth)
     if test == "shear":
         result.summary["shear_plates"] = platens.layout
