@@ -71,7 +71,7 @@ MORTAR_TESTS = {
     "shear": Prism(0.120, 0.040, 0.040),
 }
 #: Largest move [m] of a platen pebble towards the specimen by :func:`cap_platens`.
-CAPPING_DEPTH = 0.6e-3
+CAPPING_DEPTH = 1.33e-3
 #: No aggregate: one sphere component of 0 % (a Mix needs one) and 100 % mortar.
 MORTAR_MIX = Mix((MixComponent("no aggregate", 4.75e-3, 8.0e-3, 0.0, "sphere"),), mortar_percent=100.0)
 
@@ -161,11 +161,14 @@ class ShearPlates:
 
 
 def cap_platens(model, state, depth: float = CAPPING_DEPTH) -> dict:
-    """Move each platen pebble along z towards the specimen until it touches the nearest specimen particle,
-    if that is at most ``depth`` [m] away (module docstring, "End capping"). Changes ``model.particle_offset``
-    and ``state.particle_x`` of the PLATEN particles in place; call before the loading protocol.
+    """Seat each platen on the specimen (move it rigidly along z until its face reaches the outermost
+    specimen particle), then move each platen pebble along z towards the specimen until it touches the
+    nearest specimen particle, if that is at most ``depth`` [m] away (module docstring, "End capping").
+    Changes ``state.body_q`` of the platens and ``model.particle_offset`` and ``state.particle_x`` of the
+    PLATEN particles in place; call before the loading protocol.
 
-    Returns: {"moved": pebbles moved, "mean_shift_m", "max_shift_m"} over both platens.
+    Returns: {"seated_m": rigid move of each platen [m], "moved": pebbles moved, "mean_shift_m",
+    "max_shift_m"}.
     """
     from ..rotations import quat_rotate
 
@@ -179,9 +182,22 @@ def cap_platens(model, state, depth: float = CAPPING_DEPTH) -> dict:
     spec = np.flatnonzero(phase != Phase.PLATEN)
     zc = 0.5 * (x[spec, 2].min() + x[spec, 2].max())
     shifts = []
+    seat = {}
+    body_q = state.body_q.numpy()
     for b in np.unique(body[phase == Phase.PLATEN]):
         peb = np.flatnonzero(body == b)
         up = 1.0 if x[peb, 2].mean() < zc else -1.0  # towards the specimen
+        # First the whole platen: the builder leaves the top one where the lid stopped, and the packing
+        # settles away from the lid under gravity (measured: more than 1.2 mm on a 56 mm prism). Move it
+        # until its face reaches the specimen's outermost particle.
+        if up > 0:
+            gap = float((x[spec, 2] - r[spec]).min() - (x[peb, 2] + r[peb]).max())
+        else:
+            gap = float((x[peb, 2] - r[peb]).min() - (x[spec, 2] + r[spec]).max())
+        gap = max(gap, 0.0)
+        body_q[b, 2] += up * gap
+        x[peb, 2] += up * gap
+        seat[int(b)] = gap
         reach = r[peb].max() + r[spec].max() + depth
         near = spec[np.abs(x[spec, 2] - x[peb, 2].mean()) < reach + r[spec].max()]
         if len(near) == 0:
@@ -201,8 +217,10 @@ def cap_platens(model, state, depth: float = CAPPING_DEPTH) -> dict:
         shifts.append(move[move > 0.0])
     model.particle_offset.assign(offset)
     state.particle_x.assign(x)
+    state.body_q.assign(body_q)
     moved = np.concatenate(shifts) if shifts else np.zeros(0)
     return {
+        "seated_m": list(seat.values()),
         "moved": int(len(moved)),
         "mean_shift_m": float(moved.mean()) if len(moved) else 0.0,
         "max_shift_m": float(moved.max()) if len(moved) else 0.0,
