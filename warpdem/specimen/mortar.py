@@ -17,19 +17,15 @@ to the beam's end (default gap 2 mm, so each support is 38 mm wide). The beam sh
 sections through the gaps, each b x h = 40 x 40 mm²; the cohesion is c = P_max / (2 b h).
 Plate edges are the pebble silhouettes: the outermost pebble centre lies one pebble radius inside.
 
-End capping **[choice]** (all three tests): the ball-wall platens are a lattice of 0.9 mm pebbles,
-and an end face packed flat against the compaction floor or lid touches that lattice only above pebble
-centres: a sphere between pebbles sits up to 0.14 mm off it. Measured on a 20 mm cube: the platens had
-to close in by 1.4 % strain (0.14 mm each) before the last end spheres touched, with 2-10 contacts per
-end until then, so the "peak" of such a test is the crushing of a few end spheres. The top face is rougher:
-the packing settles under gravity after the lid's press, and the ten highest spheres of a 20 mm cube
-stand 0.48 mm apart in height. A laboratory caps or grinds the faces of a compression specimen for the
-same reason. :func:`cap_platens` does the equivalent: each platen pebble moves towards the specimen (at
-most ``depth``, 0.6 mm) until it touches the nearest end sphere, so the rigid platen's face follows the
-specimen's end face. Tension is capped too: its glue bonds every
-platen pair within 0.665 mm (docs/loading.md), which the rough top face exceeds (measured on the
-14 x 14 x 56 mm prisms: 23-38 glued pairs at the top against 170 at the bottom uncapped, and the
-prism broke at the top glue; MB's prisms had none at the top).
+End capping **[choice]** (all three tests): the ball-wall platens are a lattice of 0.9 mm pebbles. The
+builder leaves the top platen where the compaction lid stopped, and the packing settles away from the
+lid (0.79 mm on a 56 mm MB prism: its tension glue, reaching 0.665 mm, found no pair at the top); and a
+face packed flat touches the lattice only above pebble centres (a 20 mm cube uncapped had 2-10
+contacts per end until the platens had closed in by 1.4 % strain, so its "peak" was the crushing of a
+few end spheres). A laboratory caps or grinds the faces for the same reason. :func:`cap_platens` seats
+each platen rigidly on the outermost end particle, then moves each pebble towards the specimen (at most
+``depth``, one mortar radius) until it touches the nearest end sphere, so the rigid platen's face
+follows the specimen's end face (docs/calibration.md).
 
 Mortar groups: ``MA`` is the mortar of concrete Group CA (its materials and strengths in
 :data:`~warpdem.bond_params.GROUP_PRESETS`), ``MB`` that of CB.
