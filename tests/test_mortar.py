@@ -89,8 +89,8 @@ def test_prism_modulus_against_the_bond_network(prism_tension):
 
     The affine field over-estimates the stiffness of a disordered network (the particles relax
     non-affinely), and glued ends lie between uniaxial stress (E_z) and uniaxial strain (M_zz): the
-    measured modulus must be below M_zz (rigorous). Measured (seed 1, 395 spheres, 6.0 bonds per
-    sphere): E = 14.5 GPa against E_z = 44.0 and M_zz = 45.5 GPa, a ratio of 0.33; the same at rate
+    measured modulus must be below M_zz (rigorous). Measured (seed 1, 395 spheres, 6.0 bonded
+    neighbours per sphere): E = 14.5 GPa against E_z = 44.0 and M_zz = 45.5 GPa, a ratio of 0.33; the same at rate
     factor 5 (14.7 GPa: the value is quasi-static, unbalanced-force ratio 0.008). A network near six
     contacts per sphere relaxes far from the affine field, and no closed form gives that relaxation, so
     the lower bound 0.25 E_z only catches a broken gauge or area (a factor of 2 or more); the upper
