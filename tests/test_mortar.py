@@ -242,7 +242,10 @@ def test_cli_mortar_shear_end_to_end(tmp_path):
     assert m["quantity"] == "c" and m["target_mpa"] == 9.73
     assert m["model_mpa"] == pytest.approx(summary["peak_stress_mpa"]) and m["model_mpa"] > 0.3
     assert summary["cracks_total"] > 0
-    assert summary["residual_stress_2x_peak_mpa"] < summary["peak_stress_mpa"]
+    # Failed: the stress at the end is below the peak (the run stops past it, at 3 x its strain or the cap).
+    from warpdem.loading import read_results
+
+    assert read_results(out)["series"]["stress"][-1] / 1e6 < 0.9 * summary["peak_stress_mpa"]
     assert math.isfinite(m["rel_error"])
 
 
