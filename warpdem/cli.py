@@ -1,4 +1,5 @@
-"""The ``warpdem`` command line: ``verify``, ``specimen``, ``run``, ``report``, ``ensemble``, ``demo``.
+"""The ``warpdem`` command line: ``verify``, ``specimen``, ``run``, ``report``, ``ensemble``, ``calibrate``,
+``demo`` (the mortar tests and the calibrator live in :mod:`warpdem.cli_mortar`).
 
 Errors: every bad option (:mod:`warpdem.cli_checks`), unreadable input file, unwritable output and
 Ctrl-C outside a run's measurement loop ends the command with one line ``error: ...`` on stderr and a
@@ -15,6 +16,7 @@ import sys
 import time
 
 from . import cli_checks
+from .cli_mortar import CALIBRATION_HELP, add_calibrate_parser
 from .solver.options import TIMESTEP_RULES
 
 #: Set by main(): Warp's own lines ("Module ... load on device 'cpu' took ... ms") only with --verbose.
@@ -148,14 +150,20 @@ def cmd_specimen(args) -> int:
 def _build_specimen_file(args, out) -> int:
     wp = _init_warp()
     device = _check_device(wp, args.device)
+    from warpdem.cli_mortar import check_calibration
     from warpdem.record import save_checkpoint
     from warpdem.specimen.build import build_specimen
 
+    calibration = check_calibration(args.calibration, "specimen")
+    if calibration is not None and args.bond_radius_multiplier is not None:
+        raise SystemExit("warpdem specimen: give --calibration or --bond-radius-multiplier, not both")
     result = build_specimen(args.preset, scale=args.scale, seed=args.seed, device=device, progress=True,
-                            bond_radius_multiplier=args.bond_radius_multiplier,
+                            bond_radius_multiplier=args.bond_radius_multiplier, calibration=calibration,
                             deterministic=args.deterministic, press_margin=args.press_margin,
                             mortar_surplus=args.mortar_surplus)  # fmt: skip
     extra = {"preset": args.preset, "scale": args.scale, "seed": args.seed}
+    if calibration is not None:
+        extra["calibration"] = calibration.name
     save_checkpoint(out, result.model, result.state, extra_attrs=extra)
     summary_path = out.with_suffix(".json")
     summary_path.write_text(json.dumps(result.summary, indent=2, default=float))
@@ -201,6 +209,13 @@ def cmd_run(args) -> int:
 
     cli_checks.check_run(args)
     out = Path(args.out)
+    if args.test.startswith("mortar-"):
+        from warpdem.cli_mortar import cmd_run_mortar
+
+        wp = _init_warp()
+        return cmd_run_mortar(args, wp, _check_device(wp, args.device))
+    if args.mortar is not None:
+        raise SystemExit(f"warpdem run: --mortar applies to the mortar tests, not {args.test}")
     if args.resume and args.fast:
         raise SystemExit(
             "warpdem run: --fast applies to a new run; --resume continues with the run's own settings"
@@ -213,6 +228,11 @@ def cmd_run(args) -> int:
         raise SystemExit(
             "warpdem run: --bond-radius-multiplier applies to --preset only (a --specimen file keeps "
             "the bonds it was built with)"
+        )
+    if args.specimen is not None and args.calibration is not None:
+        raise SystemExit(
+            "warpdem run: --calibration applies to --preset only (a --specimen file keeps the bonds it "
+            "was built with)"
         )
     particles = _check_specimen_file(args.specimen) if args.specimen is not None else None
     wp = _init_warp()
@@ -286,8 +306,12 @@ def _new_run(args, out, wp, device, options, lock) -> int:
         meta.update(specimen=str(args.specimen), preset=info.get("preset"), scale=info.get("scale"),
                     seed=info.get("seed"))  # fmt: skip
     else:
+        from warpdem.cli_mortar import check_calibration
         from warpdem.specimen.build import build_specimen
 
+        calibration = check_calibration(args.calibration, "run")
+        if calibration is not None and args.bond_radius_multiplier is not None:
+            raise SystemExit("warpdem run: give --calibration or --bond-radius-multiplier, not both")
         result = build_specimen(
             args.preset,
             scale=args.scale,
@@ -295,6 +319,7 @@ def _new_run(args, out, wp, device, options, lock) -> int:
             device=device,
             progress=True,
             bond_radius_multiplier=args.bond_radius_multiplier,
+            calibration=calibration,
         )
         model, state = result.model, result.state
         meta.update(preset=args.preset, specimen_summary=result.summary)
@@ -536,6 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--seed", type=int, default=0, help=f"random seed in [0, {cli_checks.MAX_SEED}] (default 0)"
     )
     p.add_argument("--bond-radius-multiplier", type=float, default=None, help=RADIUS_MULTIPLIER_HELP)
+    p.add_argument("--calibration", default=None, metavar="FILE|NAME", help=CALIBRATION_HELP)
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
     p.add_argument(
         "--deterministic", action="store_true",
@@ -566,7 +592,12 @@ def build_parser() -> argparse.ArgumentParser:
         "results.h5, summary.json, PNG figures and a USD stage into --out. Ctrl-C stops at the next "
         "measurement and keeps everything; --resume continues.",
     )
-    p.add_argument("test", choices=["tension", "compression"])
+    p.add_argument(
+        "test", choices=["tension", "compression", "mortar-compression", "mortar-tension", "mortar-shear"]
+    )
+    p.add_argument("--mortar", choices=["MA", "MB"], default=None,
+                   help="mortar group of a mortar-* test (docs/calibration.md)")  # fmt: skip
+    p.add_argument("--calibration", default=None, metavar="FILE|NAME", help=CALIBRATION_HELP)
     p.add_argument("--preset", choices=["CA", "CB"], default=None, help="build this group's specimen")
     p.add_argument(
         "--scale",
@@ -645,6 +676,7 @@ def build_parser() -> argparse.ArgumentParser:
     from warpdem.ensemble.cli import add_parser as add_ensemble_parser
 
     add_ensemble_parser(sub)  # `warpdem ensemble` (docs/ensemble.md)
+    add_calibrate_parser(sub)  # `warpdem calibrate` (docs/calibration.md)
 
     p = sub.add_parser(
         "demo",

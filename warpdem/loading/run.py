@@ -61,7 +61,9 @@ RESULTS_FILE = "results.h5"
 #: well under 1 % (a parabola: (2.5 %)^2) and place its strain within 2.5 %, and the crack propagation
 #: point gets 20 samples to be fitted on. The automatic interval (``measure_strain``) is 1/120-1/150 of
 #: this at the paper's rates; a high --rate-factor or --mass-scale used to give 2 to 8 samples in all.
-MAX_MEASURE_STRAIN = {"tension": 6.0e-6, "compression": 7.5e-5}
+MAX_MEASURE_STRAIN = {"tension": 6.0e-6, "compression": 7.5e-5,
+                      # the mortar short-beam test (plate displacement / height): as compression
+                      "shear": 7.5e-5}  # fmt: skip
 #: The signals that stop a run at its next measurement (a second one aborts at once).
 STOP_SIGNALS = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
 
