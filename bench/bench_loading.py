@@ -18,7 +18,7 @@ import tempfile
 import time
 
 import warp as wp
-from benchlib import common_fields, kernel_profile
+from benchlib import common_fields, kernel_profile, specimen_for
 
 
 def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate_factor: float,
@@ -84,15 +84,8 @@ def main() -> None:
     wp.config.quiet = True
     wp.init()
     device = args.device or ("cuda" if wp.is_cuda_available() else "cpu")
-    from warpdem.record import load_checkpoint
-    from warpdem.specimen.build import build_specimen
-
     for test in args.test or ["tension"]:
-        if args.specimen:
-            model, state, _ = load_checkpoint(args.specimen, device)
-        else:
-            result = build_specimen("CA", scale=args.scale, device=device, progress=False)
-            model, state = result.model, result.state
+        model, state, _ = specimen_for(args.specimen, device, scale=args.scale)
         line = run_case(model, state, device, test, args.steps, args.warmup, args.rate_factor, args.profile,
                         args.deterministic, args.steps_per_block, args.measure_every)  # fmt: skip
         line["specimen"] = args.specimen or f"CA scale {args.scale}"

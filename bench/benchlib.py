@@ -97,3 +97,16 @@ def kernel_profile(solver, state, steps: int) -> dict:
     finally:
         solver.use_graph = graphs
     return dict(sorted(((k, round(v, 2)) for k, v in totals.items()), key=lambda kv: -kv[1]))
+
+
+def specimen_for(path, device, preset: str = "CA", scale: float = 1.0, seed: int = 0):
+    """(model, state, label) of a specimen file ``path``, or of the preset built at ``scale`` and ``seed``
+    when ``path`` is None: each benchmark case starts from a fresh copy."""
+    from warpdem.record import load_checkpoint
+    from warpdem.specimen.build import build_specimen
+
+    if path:
+        model, state, _ = load_checkpoint(path, device)
+        return model, state, str(path)
+    result = build_specimen(preset, scale=scale, seed=seed, device=device, progress=False)
+    return result.model, result.state, f"{preset} scale {scale} seed {seed}"

@@ -26,6 +26,7 @@ import time
 
 import numpy as np
 import warp as wp
+from benchlib import specimen_for
 
 
 def _line(run, test: str) -> dict:
@@ -94,19 +95,10 @@ def main() -> None:
     wp.config.quiet = True
     wp.init()
     device = args.device or ("cuda" if wp.is_cuda_available() else "cpu")
-    from warpdem.record import load_checkpoint
-    from warpdem.specimen.build import build_specimen
-
     for test in args.test or ["compression"]:
-        if args.specimen:
-            model, state, _ = load_checkpoint(args.specimen, device)
-        else:
-            result = build_specimen(
-                args.preset, scale=args.scale, seed=args.seed, device=device, progress=False
-            )
-            model, state = result.model, result.state
+        model, state, label = specimen_for(args.specimen, device, args.preset, args.scale, args.seed)
         for line in estimate_case(model, state, test, args.steps, args.rate_factor, args.track):
-            line["specimen"] = args.specimen or f"{args.preset} scale {args.scale} seed {args.seed}"
+            line["specimen"] = label
             line["rate_factor"] = args.rate_factor
             print(json.dumps(line), flush=True)
 

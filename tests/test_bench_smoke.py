@@ -62,6 +62,12 @@ def test_loading_bench_and_accuracy_sweep_smoke(tmp_path):
     profile = line["kernel_us_per_step"]
     assert any("update_bonds" in k for k in profile) and any("pair_contact_forces" in k for k in profile)
     assert 0 < max(profile.values()) < 3 * line["us_per_step"]
+    # omega_max of the same specimen in its tension set-up: the critical step lies above the automatic one
+    # (the automatic rule is a bound), and the mode's shares add up
+    (omega,) = _run("omega_max.py", "--device", "cpu", "--specimen", str(path), "--test", "tension",
+                    "--steps", "100")  # fmt: skip
+    assert omega["bench"] == "omega-max-tension" and omega["critical_over_auto"] > 1.0
+    assert omega["specimen"] == str(path) and 0.0 < omega["top_bodies"][0]["share"] <= 1.0
     jsonl = tmp_path / "sweep.jsonl"
     lines = _run("accuracy_sweep.py", "--specimen", str(path), "--device", "cpu", "--test", "tension",
                  "--reference-rate", "40", "--quick", "--jsonl", str(jsonl))  # fmt: skip

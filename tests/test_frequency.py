@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 from warpdem import MORTAR_CA, ModelBuilder, Phase
-from warpdem.bond_params import BOND_CA
 from warpdem.bonds import install_bonds
 from warpdem.frequency import assemble_stiffness, describe_mode, estimate_frequency
 from warpdem.rotations import quat_to_matrix
@@ -29,16 +28,8 @@ import stability as bench_stability  # noqa: E402  (bench/stability.py: the latt
 
 R = 1.33e-3  # m
 GAMMA = 0.08
-ELASTIC_BOND = dataclasses.replace(
-    BOND_CA,
-    tensile_strength=1e15,
-    compressive_strength=1e15,
-    cohesion=1e15,
-    strength_cv=0.0,
-    modulus_cv=0.0,
-    bond_radius="geometric",
-    radius_multiplier=1.0,
-)
+#: bonds that never fail, without random variation (bench/stability.py's, shared with its lattice)
+ELASTIC_BOND = bench_stability.ELASTIC_BOND
 
 
 def _random_rotation(seed):
