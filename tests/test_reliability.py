@@ -295,7 +295,7 @@ def test_ctrl_c_during_the_build_is_one_line(tmp_path, monkeypatch, capsys):
         (["--seed", "-1"], r"--seed = -1 is out of range; allowed: \[0, 2147483646\]"),
         (["--seed", "99999999999999999999"], r"--seed = 99999999999999999999"),
         (["--scale", "nan"], r"--scale = nan"),
-        (["--scale", "0.05"], r"--scale = 0\.05 is out of range for --preset CA; allowed: \[0\.222, 1\]"),
+        (["--scale", "0.05"], r"--scale = 0\.05 is out of range for --preset CA; allowed: \[0\.2223, 1\]"),
         (["--scale", "0.1"], r"--scale = 0\.1 is out of range"),
         (["--scale", "1e-9"], r"--scale = 1e-09 is out of range"),
         (["--resume", "--overwrite"], r"--resume and --overwrite exclude each other"),
@@ -322,7 +322,7 @@ def test_specimen_scale_floor_and_debug_traceback(tmp_path, monkeypatch):
 
     monkeypatch.setattr(build, "build_specimen", _no_build)
     argv = ["specimen", "--preset", "CB", "--scale", "0.2", "--out", str(tmp_path / "cb.h5")]
-    with pytest.raises(SystemExit, match=r"allowed: \[0\.222, 1\] \(the cylinder must be at least as wide"):
+    with pytest.raises(SystemExit, match=r"allowed: \[0\.2223, 1\] \(the cylinder must be at least as wide"):
         main(argv)
     with pytest.raises(ValidationError, match="--scale = 0.2"):
         main([*argv, "--debug"])

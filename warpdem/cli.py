@@ -16,6 +16,7 @@ import sys
 import time
 
 from . import cli_checks
+from .cli_checks import CPU_REDUCED_RATE, CPU_REDUCED_SCALE, RADIUS_MULTIPLIER_HELP
 from .cli_mortar import CALIBRATION_HELP, add_calibrate_parser
 from .solver.options import TIMESTEP_RULES
 
@@ -124,10 +125,6 @@ def cmd_demo(args) -> int:
     return 0
 
 
-RADIUS_MULTIPLIER_HELP = (
-    "bond radius multiplier λ̄ (R̄ = λ̄ sqrt(R_A R_B)); default the calibrated "
-    "warpdem.bond_params.CALIBRATED_RADIUS_MULTIPLIER; 1 = the paper's Eq. 1 (docs/validation.md)"
-)
 
 
 def cmd_specimen(args) -> int:
@@ -197,8 +194,6 @@ def _build_specimen_file(args, out) -> int:
 
 
 #: The reduced test a CPU-only machine runs by default (README's main job): minutes instead of days.
-CPU_REDUCED_SCALE = 0.4
-CPU_REDUCED_RATE = 20.0
 
 
 def cmd_run(args) -> int:

@@ -13,6 +13,14 @@ import os
 
 from .validation import ValidationError, require_range
 
+#: The reduced test a machine without CUDA runs by default (`warpdem run --preset`, `warpdem ensemble`).
+CPU_REDUCED_SCALE = 0.4
+CPU_REDUCED_RATE = 20.0
+RADIUS_MULTIPLIER_HELP = (
+    "bond radius multiplier λ̄ (R̄ = λ̄ sqrt(R_A R_B)); default the calibrated "
+    "warpdem.bond_params.CALIBRATED_RADIUS_MULTIPLIER; 1 = the paper's Eq. 1 (docs/validation.md)"
+)
+
 #: Seeds are stored as 64-bit HDF5 attributes and the bond variation uses seed + 1: [0, 2^31 - 2] keeps
 #: every use exact on every platform.
 MAX_SEED = 2**31 - 2

@@ -44,7 +44,7 @@ def parse_grid(items: list[str]) -> dict:
 
 
 def add_parser(sub) -> None:
-    from ..cli import CPU_REDUCED_RATE, CPU_REDUCED_SCALE, RADIUS_MULTIPLIER_HELP
+    from ..cli_checks import CPU_REDUCED_RATE, CPU_REDUCED_SCALE, RADIUS_MULTIPLIER_HELP
 
     p = sub.add_parser(
         "ensemble",
@@ -150,7 +150,7 @@ def spec_from_args(args):
     --rate-factor the members run the reduced test of ``warpdem run`` (CPU_REDUCED_SCALE,
     CPU_REDUCED_RATE). ``device``: the members' device as resolved here (the spec's own, unresolved,
     with --scheduler)."""
-    from ..cli import CPU_REDUCED_RATE, CPU_REDUCED_SCALE
+    from ..cli_checks import CPU_REDUCED_RATE, CPU_REDUCED_SCALE
     from ..validation import ValidationError
     from .spec import EnsembleSpec, parse_seeds
 

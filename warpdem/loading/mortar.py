@@ -12,10 +12,9 @@ report, like the concrete tests (results.h5, summary.json, figures, USD, resume)
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
-from ..specimen.mortar import MORTAR_TARGETS_MPA, build_mortar_specimen
+from ..specimen.mortar import build_mortar_specimen, mortar_result
 from .protocol import FAST_SETTING, LoadingOptions
 from .run import RESULTS_FILE, LoadingRun
 
@@ -32,19 +31,8 @@ MORTAR_TEST_NAMES = {
 CPU_MORTAR_RATE = {"compression": 20.0, "tension": 20.0, "shear": 20.0}
 
 
-def mortar_result(summary: dict, mortar: str, test: str) -> dict:
-    """The ``mortar`` block of a summary: the measured target and the relative error of the peak."""
-    target = MORTAR_TARGETS_MPA[mortar][test]
-    peak = summary.get("peak_stress_mpa")
-    ok = peak is not None and math.isfinite(peak)
-    return {
-        "group": mortar,
-        "test": test,
-        "quantity": {"tension": "sigma_t", "compression": "sigma_c", "shear": "c"}[test],
-        "target_mpa": target,
-        "model_mpa": peak if ok else None,
-        "rel_error": (peak - target) / target if ok else None,
-    }
+#: The quasi-static guard's strain bound per mortar test [-] (see run_mortar_test).
+MORTAR_MAX_MEASURE_STRAIN = {"compression": 1.5e-4, "tension": 4.3e-6, "shear": 1.5e-4}
 
 
 def run_mortar_test(
@@ -93,6 +81,10 @@ def run_mortar_test(
         # The glued platens' 10x stiffer bonds set Δt; the project's fast setting restores it (a 0.7-1 %
         # effect on the concrete's tension peak, FAST_SETTING).
         options.setdefault("platen_layer_mass_scale", FAST_SETTING["tension"]["platen_layer_mass_scale"])
+    # The guard's bound is 1/20 of the peak strain, and the mortar specimens' peaks are not the CA
+    # concrete's (cube 3.0e-3 to 6.2e-3, prism 8.6e-5 to 9.8e-5, beam 3.5e-3 to 4.2e-3 measured,
+    # docs/results/mortar_rate_cpu.jsonl): 1/20 of the smallest of each.
+    options.setdefault("max_measure_strain", MORTAR_MAX_MEASURE_STRAIN[test])
     opts = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=max_steps, **options)
     info = dict(meta or {})
     info.update(

@@ -101,6 +101,9 @@ class LoadingOptions:
             costs 1.4-2 ms on an H100 (platen contacts, crack drain, sums): at the paper's rate every 200
             steps made it 12 % of a tension run, and sampling 9,000 points before the peak adds nothing to
             it. Measuring never changes the trajectory (blocks end at the same steps), only the sampling.
+        max_measure_strain: the most strain between two measurements (the quasi-static guard's bound,
+            warpdem.loading.run.MAX_MEASURE_STRAIN); ``None``: the bound of the test, 1/20 of the CA
+            concrete's peak strain. A specimen with another peak strain (the mortar tests) sets its own.
         initial_velocity_field: start every free body with the axial velocity of uniform straining
             between the platens, v_z = v (2 (z - z_bottom) / (z_top - z_bottom) - 1) in the sense of the
             test, instead of at rest **[choice]**. Platens that jump from rest to their speed send a
@@ -134,6 +137,7 @@ class LoadingOptions:
     max_steps: int | None = None
     measure_every: int | None = None
     measure_strain: float | None = None
+    max_measure_strain: float | None = None
     initial_velocity_field: bool = True
     mass_scale: float = 1.0
     platen_layer_mass_scale: float = 1.0
@@ -160,6 +164,8 @@ class LoadingOptions:
             require_range("measure_every", self.measure_every, 1)
         if self.measure_strain is not None:
             require_range("measure_strain", self.measure_strain, 0.0, low_inclusive=False)
+        if self.max_measure_strain is not None:
+            require_range("max_measure_strain", self.max_measure_strain, 0.0, low_inclusive=False)
         require_range("mass_scale", self.mass_scale, 1.0)
         require_range("platen_layer_mass_scale", self.platen_layer_mass_scale, 1.0)
         if self.test != "tension" and self.platen_layer_mass_scale != 1.0:

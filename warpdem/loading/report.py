@@ -25,7 +25,7 @@ import numpy as np
 from ..analysis import analyse, displacement_component, quasi_static_check
 from ..bond_params import EXPERIMENT_CA
 from ..model import Phase
-from .run import MAX_MEASURE_STRAIN, read_frame, read_results
+from .run import max_measure_strain, read_frame, read_results
 
 SUMMARY_KEYS = (
     "test", "preset", "device", "particles", "bonds", "steps", "dt", "wall_seconds", "peak_stress_mpa",
@@ -52,7 +52,7 @@ def summarise(results: dict) -> dict:
     floor, drop = progress.get("peak_floor", 0.0), results["options"].get("peak_drop", 0.9)
     analysis = analyse(series, test, experiment_for(results), peak_floor=floor, peak_drop=drop)
     volume = results["specimen"]["area_m2"] * results.get("h0", math.nan)
-    quasi_static = quasi_static_check(series, volume, MAX_MEASURE_STRAIN[test], floor, drop)
+    quasi_static = quasi_static_check(series, volume, max_measure_strain(results["options"]), floor, drop)
     last = {k: (float(v[-1]) if len(v) else 0.0) for k, v in series.items()}
     states = key_states(results, analysis)
     summary = {
@@ -103,7 +103,7 @@ def summarise(results: dict) -> dict:
     }
     mortar = results["meta"].get("mortar")
     if mortar:  # a mortar test (warpdem.loading.mortar): its measured target and the error of the peak
-        from .mortar import mortar_result
+        from ..specimen.mortar import mortar_result
 
         summary["mortar"] = mortar_result(summary, mortar["group"], mortar["test"])
         summary["calibration"] = results["meta"].get("calibration")

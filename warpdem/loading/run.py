@@ -62,8 +62,17 @@ RESULTS_FILE = "results.h5"
 #: point gets 20 samples to be fitted on. The automatic interval (``measure_strain``) is 1/120-1/150 of
 #: this at the paper's rates; a high --rate-factor or --mass-scale used to give 2 to 8 samples in all.
 MAX_MEASURE_STRAIN = {"tension": 6.0e-6, "compression": 7.5e-5,
-                      # the mortar short-beam test (plate displacement / height): as compression
-                      "shear": 7.5e-5}  # fmt: skip
+                      # the mortar short-beam test (plate displacement / height): 1/20 of its peak, 3.5e-3 to
+                      # 4.2e-3 measured (docs/results/mortar_rate_cpu.jsonl)
+                      "shear": 1.5e-4}  # fmt: skip
+
+
+def max_measure_strain(options) -> float:
+    """The quasi-static guard's bound on the strain between measurements of a run with ``options``
+    (a LoadingOptions, or its dict as results.h5 keeps it)."""
+    get = options.get if isinstance(options, dict) else lambda k, d=None: getattr(options, k, d)
+    own = get("max_measure_strain", None)
+    return MAX_MEASURE_STRAIN[get("test")] if own is None else float(own)
 #: The signals that stop a run at its next measurement (a second one aborts at once).
 STOP_SIGNALS = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
 
@@ -220,7 +229,7 @@ class LoadingRun:
         """:func:`warpdem.analysis.quasi_static_check` of the series so far."""
         series, _ = self.arrays()
         volume = float(self.specimen["area_m2"]) * float(self.gauge.h0 or 0.0)
-        return quasi_static_check(series, volume, MAX_MEASURE_STRAIN[self.options.test], self.peak_floor,
+        return quasi_static_check(series, volume, max_measure_strain(self.options), self.peak_floor,
                                   self.options.peak_drop)  # fmt: skip
 
     def _judge(self) -> None:
@@ -260,7 +269,7 @@ class LoadingRun:
                         "timestep; call it after run() has started"
                     )
                 strain_per_step = 2.0 * self.options.speed / self.gauge.h0 * dt
-                bound = MAX_MEASURE_STRAIN[self.options.test] / strain_per_step  # steps
+                bound = max_measure_strain(self.options) / strain_per_step  # steps
                 every = max(self.options.strain_per_measurement / strain_per_step, MIN_MEASURE_EVERY)
                 every = block * math.ceil(every / block)
                 if every > bound:
@@ -276,7 +285,7 @@ class LoadingRun:
 
     def _require_block_fits(self, strain_per_step: float) -> None:
         block = self.solver_options.steps_per_block
-        limit = MAX_MEASURE_STRAIN[self.options.test]
+        limit = max_measure_strain(self.options)
         if block * strain_per_step > limit:
             raise NotQuasiStatic(
                 f"not quasi-static: one solver block ({block} steps) strains the specimen by "
@@ -295,7 +304,7 @@ class LoadingRun:
         if self.options.measure_every is not None:
             return every
         strain_per_step = self._strain_per_step()
-        limit = MAX_MEASURE_STRAIN[self.options.test]
+        limit = max_measure_strain(self.options)
         if every * strain_per_step <= limit:
             return every
         self._require_block_fits(strain_per_step)

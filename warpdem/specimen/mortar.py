@@ -33,6 +33,8 @@ Mortar groups: ``MA`` is the mortar of concrete Group CA (its materials and stre
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..model import Phase
@@ -276,3 +278,19 @@ def build_mortar_specimen(
     if test == "shear":
         result.summary["shear_plates"] = platens.layout
     return result
+
+
+def mortar_result(summary: dict, mortar: str, test: str) -> dict:
+    """The ``mortar`` block of a loading summary: the measured target and the relative error of the peak
+    (here, beside the targets, so that the report needs nothing of the loading's mortar runner)."""
+    target = MORTAR_TARGETS_MPA[mortar][test]
+    peak = summary.get("peak_stress_mpa")
+    ok = peak is not None and math.isfinite(peak)
+    return {
+        "group": mortar,
+        "test": test,
+        "quantity": {"tension": "sigma_t", "compression": "sigma_c", "shear": "c"}[test],
+        "target_mpa": target,
+        "model_mpa": peak if ok else None,
+        "rel_error": (peak - target) / target if ok else None,
+    }
