@@ -297,3 +297,19 @@ def test_interrupted_shear_test_resumes_to_the_same_results(tmp_path):
     b, _ = resumed.arrays()
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_cli_mortar_tests_check_and_lock_their_output_folder(tmp_path):
+    """``run mortar-*`` checks --out before anything is built (a file in its place: one line naming
+    --out) and refuses a folder another run holds, as the concrete tests do."""
+    from warpdem.cli import main
+    from warpdem.io.outdir import OutputLock
+
+    blocked = tmp_path / "a_file"
+    blocked.write_text("not a folder")
+    with pytest.raises(SystemExit, match="--out"):
+        main(["run", "mortar-shear", "--mortar", "MA", "--device", "cpu", "--out", str(blocked)])
+    held = tmp_path / "held"
+    held.mkdir()
+    with OutputLock(held), pytest.raises(SystemExit, match="lock|in use|another"):
+        main(["run", "mortar-shear", "--mortar", "MA", "--device", "cpu", "--out", str(held)])

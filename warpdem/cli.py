@@ -205,10 +205,7 @@ def cmd_run(args) -> int:
     cli_checks.check_run(args)
     out = Path(args.out)
     if args.test.startswith("mortar-"):
-        from warpdem.cli_mortar import cmd_run_mortar
-
-        wp = _init_warp()
-        return cmd_run_mortar(args, wp, _check_device(wp, args.device))
+        return _run_mortar(args, out)
     if args.mortar is not None:
         raise SystemExit(f"warpdem run: --mortar applies to the mortar tests, not {args.test}")
     if args.resume and args.fast:
@@ -376,6 +373,29 @@ def _check_specimen_file(path) -> int:
             f"{cli_checks.MIN_SPECIMEN_PARTICLES} (a smaller specimen is not concrete)"
         )
     return particles
+
+
+#: Particles of the largest mortar specimen (the 40 x 40 x 160 mm prism: about 15,600), for the space check.
+MORTAR_MAX_PARTICLES = 20_000
+
+
+def _run_mortar(args, out) -> int:
+    """``run mortar-*`` with the same output safety as the concrete tests: --out checked writable and roomy
+    before anything is built, locked while the run holds it, --overwrite moving the old run aside at once."""
+    from warpdem.cli_mortar import cmd_run_mortar
+    from warpdem.io.outdir import OutputLock, check_writable, move_aside, required_bytes
+
+    check_writable(out, required_bytes(MORTAR_MAX_PARTICLES))
+    lock = OutputLock(out).acquire()
+    try:
+        if args.overwrite and not args.resume:
+            aside = move_aside(out)
+            if aside is not None:
+                print(f"--overwrite: the previous run in {out} is moved to {aside}")
+        wp = _init_warp()
+        return cmd_run_mortar(args, wp, _check_device(wp, args.device))
+    finally:
+        lock.release()
 
 
 def _resume_run(args, out) -> int:
