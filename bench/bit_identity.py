@@ -23,10 +23,8 @@ import warp as wp
 
 wp.config.quiet = True
 
-from warpdem import MORTAR_CA, ModelBuilder, Phase, Solver  # noqa: E402
-from warpdem.bond_params import BOND_CA  # noqa: E402
-from warpdem.bonds import install_bonds  # noqa: E402
-from warpdem.scenes import granular_column  # noqa: E402
+from warpdem import Solver  # noqa: E402
+from warpdem.scenes import bonded_lattice_block, granular_column  # noqa: E402
 
 R = 1.33e-3
 MM = 1e-3
@@ -51,19 +49,7 @@ def save(tag, state, solver=None):
 
 
 def bonded_block(side=5, speed=0.3, seed=0):
-    grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3)
-    positions = (grid + 0.5) * 2.0 * R
-    rng = np.random.default_rng(seed)
-    builder = ModelBuilder()
-    mortar = builder.add_material(MORTAR_CA)
-    phases = np.full(len(positions), Phase.MORTAR)
-    phases[[0, len(positions) // 2]] = Phase.FINE_AGGREGATE
-    for p, v, phase in zip(positions, rng.normal(0, speed, positions.shape), phases, strict=True):
-        builder.add_sphere(p, R, mortar, velocity=v, phase=int(phase))
-    model = builder.finalize("cpu")
-    state = model.state()
-    install_bonds(model, state, BOND_CA, seed=seed)
-    return model, state
+    return bonded_lattice_block("cpu", side=side, speed=speed, seed=seed, radius=R)
 
 
 t0 = time.time()

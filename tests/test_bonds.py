@@ -5,30 +5,18 @@ import dataclasses
 import numpy as np
 import pytest
 
-from warpdem import MORTAR_CA, ModelBuilder, Phase, Solver
+from warpdem import MORTAR_CA, ModelBuilder, Solver
 from warpdem.bond_params import BOND_CA, ContactClass
 from warpdem.bonds import install_bonds
 from warpdem.record import load_checkpoint, save_checkpoint
+from warpdem.scenes import bonded_lattice_block
 
 R = 1.33e-3
 
 
 def _bonded_block(device, side=5, speed=0.05, seed=0):
-    """A touching cubic lattice of mortar spheres with two aggregate ones, all touching pairs bonded,
-    random velocities large enough to break some bonds within a few hundred steps."""
-    grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3)
-    positions = (grid + 0.5) * 2.0 * R
-    rng = np.random.default_rng(seed)
-    builder = ModelBuilder()
-    mortar = builder.add_material(MORTAR_CA)
-    phases = np.full(len(positions), Phase.MORTAR)
-    phases[[0, len(positions) // 2]] = Phase.FINE_AGGREGATE
-    for p, v, phase in zip(positions, rng.normal(0, speed, positions.shape), phases, strict=True):
-        builder.add_sphere(p, R, mortar, velocity=v, phase=int(phase))
-    model = builder.finalize(device)
-    state = model.state()
-    install_bonds(model, state, BOND_CA, seed=seed)
-    return model, state
+    """A touching bonded lattice of mortar spheres with two aggregate ones (warpdem.scenes)."""
+    return bonded_lattice_block(device, side=side, speed=speed, seed=seed, radius=R)
 
 
 def test_install_bonds_all_touching_pairs_with_classes(device):

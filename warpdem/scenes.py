@@ -160,3 +160,26 @@ def landing_needle(device, pebbles: int, radius: float = 0.5e-3, gravity: float 
     )
     builder.add_plane((0, 0, 0), (0, 0, 1), basalt)
     return builder.finalize(device), body
+
+
+def bonded_lattice_block(device, side: int = 5, speed: float = 0.05, seed: int = 0, radius: float = 1.33e-3):
+    """A touching cubic lattice of ``side``^3 CA mortar spheres of ``radius`` [m], two of them fine
+    aggregate (so that ITZ bonds exist), every touching pair bonded (BOND_CA, seeded variation), with
+    random velocities of sd ``speed`` [m/s] large enough to break bonds within a few hundred steps
+    (tests of the bond law and its bookkeeping, and the bit-identity script). Returns (model, state)."""
+    from .bond_params import BOND_CA
+    from .bonds import install_bonds
+
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    positions = (grid + 0.5) * 2.0 * radius
+    rng = np.random.default_rng(seed)
+    builder = ModelBuilder()
+    mortar = builder.add_material(MORTAR_CA)
+    phases = np.full(len(positions), Phase.MORTAR)
+    phases[[0, len(positions) // 2]] = Phase.FINE_AGGREGATE
+    for p, v, phase in zip(positions, rng.normal(0, speed, positions.shape), phases, strict=True):
+        builder.add_sphere(p, radius, mortar, velocity=v, phase=int(phase))
+    model = builder.finalize(device)
+    state = model.state()
+    install_bonds(model, state, BOND_CA, seed=seed)
+    return model, state
