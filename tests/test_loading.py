@@ -255,6 +255,19 @@ def test_the_automatic_measurement_interval_follows_the_strain(specimen_file, de
     assert run.progress["measure_every"] == every  # kept for a resume
 
 
+def interrupt_after_measurements(run, count: int) -> None:
+    """Make ``run`` behave as if Ctrl-C came right after its ``count``-th measurement."""
+    measure = run._measure
+
+    def measure_then_interrupt():
+        row = measure()
+        if len(run.series["step"]) == count:
+            run._on_interrupt(None, None)
+        return row
+
+    run._measure = measure_then_interrupt
+
+
 def test_an_interrupted_run_resumes_to_the_same_results(specimen_file, device, tmp_path):
     """A run stopped by Ctrl-C (simulated after 6 measurements) and resumed from its results.h5 ends
     bit-identical to a run that was never interrupted. This tests the resume (the state, counters and
@@ -271,15 +284,7 @@ def test_an_interrupted_run_resumes_to_the_same_results(specimen_file, device, t
 
     model, state = _load(specimen_file, device)
     part = LoadingRun(model, state, options, tmp_path / "part", solver_options)
-    measure = part._measure
-
-    def measure_then_interrupt():
-        row = measure()
-        if len(part.series["step"]) == 6:
-            part._on_interrupt(None, None)
-        return row
-
-    part._measure = measure_then_interrupt
+    interrupt_after_measurements(part, 6)
     assert part.run(progress=False)["status"] == "interrupted"
     resumed = LoadingRun.resume(tmp_path / "part", device=device)
     assert resumed.state.step == 5 * whole.measure_every()

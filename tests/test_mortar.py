@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from test_loading import interrupt_after_measurements
 
 from warpdem.bond_params import ContactClass
 from warpdem.calibration import Calibration
@@ -280,15 +281,7 @@ def test_interrupted_shear_test_resumes_to_the_same_results(tmp_path):
         runs[name] = LoadingRun(result.model, result.state, options, tmp_path / name, solver_options)
     runs["whole"].run(progress=False)
     part = runs["part"]
-    measure = part._measure
-
-    def measure_then_interrupt():
-        row = measure()
-        if len(part.series["step"]) == 6:
-            part._on_interrupt(None, None)
-        return row
-
-    part._measure = measure_then_interrupt
+    interrupt_after_measurements(part, 6)
     assert part.run(progress=False)["status"] == "interrupted"
     resumed = LoadingRun.resume(tmp_path / "part")
     assert resumed.specimen["area_m2"] == runs["whole"].specimen["area_m2"]
