@@ -118,8 +118,11 @@ class Solver:
         self.blocks.rebuild_pending = None
         if self.options.dt is not None:
             state.dt.fill_(self.options.dt)
-        elif float(state.dt.numpy()[0]) <= 0.0:
-            self._estimate_on_host(state) if self._by_frequency else self.timestep.estimate(state)
+        elif float(state.dt.numpy()[0]) <= 0.0:  # a fresh state; a loaded one keeps its step
+            if self._by_frequency:
+                self._estimate_on_host(state)
+            else:
+                self.timestep.estimate(state)
 
     def advance(self, state: State, steps: int, callback: Callable[[State, int], None] | None = None) -> None:
         """Advance ``state`` by ``steps`` steps in place.
