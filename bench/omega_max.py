@@ -5,7 +5,10 @@ warpdem.loading as a run would be, stepped ``--steps`` steps, and then warpdem.f
 omega_max of the linearised system. One JSON line per test: device, sizes, the automatic dt, the
 critical dt 2 / (sqrt(1 + gamma) omega_max), their ratio (how far the automatic step sits below the
 limit), the share of the mode in rotations, the top bodies (phase, clump, mass, share) and the cost of
-the estimate [s]. Each top body says whether it is bonded to or touches a platen.
+the host estimate [s]. Each top body says whether it is bonded to or touches a platen. Beside it, the
+device estimate that ``--timestep frequency`` uses (warpdem/solver/spectrum.py): its omega_max relative to
+the host's, its stiffness products, reads and cost [s] (the first line starts it cold, later ones warm
+from the previous line's mode).
 
     python bench/omega_max.py --scale 0.3 --test tension --test compression      # builds a CA specimen
     python bench/omega_max.py --specimen ca.h5 --test tension
@@ -29,7 +32,7 @@ import warp as wp
 from benchlib import specimen_for
 
 
-def _line(run, test: str) -> dict:
+def _line(run, test: str, spectrum) -> dict:
     from warpdem.frequency import describe_mode, estimate_frequency
 
     damping = run.solver_options.damping
@@ -37,6 +40,10 @@ def _line(run, test: str) -> dict:
     start = time.perf_counter()
     estimate = estimate_frequency(run.model, run.state, damping=damping)
     seconds = time.perf_counter() - start
+    wp.synchronize_device(run.model.device)
+    start = time.perf_counter()
+    device_estimate = spectrum.estimate(run.state, run.solver.bindings(run.state), damping)
+    device_seconds = time.perf_counter() - start
     flags = run.model.body_flags.numpy()
     status = run.state.bond_status.numpy()
     return {
@@ -60,6 +67,11 @@ def _line(run, test: str) -> dict:
         "rotation_share": estimate.rotation_share,
         "top_bodies": describe_mode(run.model, run.state, estimate, count=5),
         "estimate_s": seconds,
+        "device_omega_over_host": device_estimate.omega_max / estimate.omega_max,
+        "device_products": device_estimate.products,
+        "device_reads": device_estimate.reads,
+        "device_warm": device_estimate.warm,
+        "device_estimate_s": device_seconds,
     }
 
 
@@ -67,15 +79,17 @@ def estimate_case(model, state, test: str, steps: int, rate_factor: float, track
     """Yield one line after ``steps`` loading steps, then (``track`` > 0) every ``track`` steps to the
     run's stop rule."""
     from warpdem.loading import LoadingOptions, LoadingRun
+    from warpdem.solver.spectrum import DeviceSpectrum
 
     options = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=steps)
     run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="omega_max_"), checkpoint_seconds=1e9)
     run.run(progress=False)
-    yield _line(run, test)
+    spectrum = DeviceSpectrum(model)
+    yield _line(run, test, spectrum)
     while track > 0 and run.progress["stop_reason"].startswith("max_steps"):
         run.options = dataclasses.replace(options, max_steps=run.options.max_steps + track)
         run.run(progress=False)
-        yield _line(run, test)
+        yield _line(run, test, spectrum)
 
 
 def main() -> None:

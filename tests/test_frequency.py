@@ -258,3 +258,84 @@ def test_an_unstable_block_is_redone_at_half_the_step(device, timestep, overesti
     # without recoveries the same overestimate stops the run
     with pytest.raises(SimulationError, match="unstable"):
         _lattice_run(device, dataclasses.replace(options, recover=0), overestimate)
+
+
+def _mixed_scene(device):
+    """Every term of the stiffness at once: two clumps in random orientations and loose spheres packed
+    with overlaps on a plane inside a cylinder, a kinematic sphere, bonds on some touching pairs and
+    linear contacts on the others."""
+    from warpdem import Solver
+    from warpdem.solver import SolverOptions
+
+    rng = np.random.default_rng(7)
+    builder = ModelBuilder()
+    mortar = builder.add_material(MORTAR_CA)
+    template = builder.add_clump_template([(-R, 0, 0), (R, 0, 0), (0, R, 0)], [R, R, 0.8 * R], name="tri")
+    builder.add_clump(template, (0, 0, 0.9 * R), mortar, orientation=_random_rotation(3)[0])
+    builder.add_clump(template, (3.4 * R, 0.5 * R, 1.2 * R), mortar, orientation=_random_rotation(4)[0])
+    for k in range(8):
+        position = (rng.uniform(-3, 5) * R, rng.uniform(-3, 3) * R, rng.uniform(0.9, 3) * R)
+        builder.add_sphere(position, R * rng.uniform(0.8, 1.2), mortar, phase=Phase.MORTAR, kinematic=k == 0)
+    builder.add_plane((0, 0, 0), (0, 0, 1), mortar)
+    builder.add_cylinder((R, 0, 0), (0, 0, 1), 4.2 * R, mortar)
+    model = builder.finalize(device)
+    state = model.state()
+    x, radius, body = state.particle_x.numpy(), model.particle_radius.numpy(), model.particle_body.numpy()
+    i, j = np.triu_indices(len(x), 1)
+    touching = (np.linalg.norm(x[j] - x[i], axis=1) < 1.05 * (radius[i] + radius[j])) & (body[i] != body[j])
+    pairs = np.stack([i[touching], j[touching]], 1)[::2]  # every other touching pair is bonded
+    install_bonds(model, state, ELASTIC_BOND, pairs=pairs)
+    solver = Solver(model, SolverOptions(dt=1e-9))
+    solver.prepare(state)  # the neighbour list both estimates read
+    return model, state, solver
+
+
+def test_device_stiffness_product_matches_the_host_assembly(device):
+    """The matrix-free product of solver/spectrum.py against the host's assembled COO matrix on random
+    vectors: the same operator term by term (bonds, contacts, walls, clumps, a kinematic body), so they
+    agree to rounding (measured: 3e-16 of the largest entry)."""
+    import warp as wp
+
+    from warpdem.solver.spectrum import DeviceSpectrum
+
+    model, state, solver = _mixed_scene(device)
+    host = assemble_stiffness(model, state)
+    assert host.bonds and host.contacts and host.wall_contacts  # every term is present
+    spectrum = DeviceSpectrum(model)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        v = rng.standard_normal((model.body_count, 6))
+        v[model.body_flags.numpy() & 1 == 1] = 0.0
+        out = wp.zeros(2 * model.body_count, dtype=wp.vec3d, device=device)
+        vector = wp.array(v.reshape(-1, 3), dtype=wp.vec3d, device=device)
+        spectrum.apply(state, solver.bindings(state), vector, out)
+        expected = host.scaled_matvec(v[host.free_bodies].ravel()).reshape(-1, 6)
+        got = out.numpy().reshape(-1, 6)
+        scale = np.abs(expected).max()
+        np.testing.assert_allclose(got[host.free_bodies], expected, rtol=0, atol=1e-12 * scale)
+        assert not got[model.body_flags.numpy() & 1 == 1].any()
+
+
+def test_device_lanczos_matches_the_host_estimate_and_warm_starts(device):
+    """The 6x6x6 lattice (1080 DOF: the 40-vector basis restarts) against the host's dense eigenvalue
+    (measured: 8e-13 relative; the iteration stops at a Ritz residual of 1e-6, whose eigenvalue error is
+    its square over the gap); a second estimate warm-started from the first mode takes one check."""
+    from warpdem import Solver
+    from warpdem.solver import SolverOptions
+    from warpdem.solver.spectrum import DeviceSpectrum
+
+    model, state = bench_stability.bonded_lattice(device, 6, seed=3, bond=ELASTIC_BOND)
+    solver = Solver(model, SolverOptions(dt=1e-9))
+    solver.prepare(state)
+    spectrum = DeviceSpectrum(model)
+    cold = spectrum.estimate(state, solver.bindings(state), GAMMA)
+    assert cold.products > spectrum.basis_size and not cold.warm  # it restarted at least once
+    assert cold.omega_max == pytest.approx(bench_stability.lattice_omega_max(model, state), rel=1e-9)
+    assert cold.critical_dt == pytest.approx(2.0 / (math.sqrt(1 + GAMMA) * cold.omega_max), rel=1e-15)
+    warm = spectrum.estimate(state, solver.bindings(state), GAMMA)
+    assert warm.warm and warm.reads == 1 and warm.products == spectrum.check_every
+    assert warm.omega_max == pytest.approx(cold.omega_max, rel=1e-12)
+    host = estimate_frequency(model, state)
+    share = np.zeros(model.body_count)
+    share[host.free_bodies] = host.body_share
+    np.testing.assert_allclose(spectrum.body_share(), share, atol=1e-5)  # the same mode

@@ -120,7 +120,7 @@ class Solver:
             state.dt.fill_(self.options.dt)
         elif float(state.dt.numpy()[0]) <= 0.0:  # a fresh state; a loaded one keeps its step
             if self._by_frequency:
-                self._estimate_on_host(state)
+                self._estimate_frequency(state)
             else:
                 self.timestep.estimate(state)
 
@@ -145,10 +145,10 @@ class Solver:
             n = min(steps - done, block - step % block)
             estimate = self.options.dt is None and step % block == 0
             if estimate and self._by_frequency:
-                # On the host between blocks, at fixed steps (a resumed run re-estimates at the same ones).
+                # Between blocks, at fixed steps (a resumed run re-estimates at the same ones).
                 estimate = False
                 if step % self.options.frequency_every == 0 and step != self._frequency_step:
-                    self._estimate_on_host(state)
+                    self._estimate_frequency(state)
             self.recovery.before_block()
             report = self.blocks.run_block(state, n, estimate)
             try:
@@ -168,7 +168,7 @@ class Solver:
     def _by_frequency(self) -> bool:
         return self.options.dt is None and self.options.timestep == "frequency"
 
-    def _estimate_on_host(self, state: State) -> None:
+    def _estimate_frequency(self, state: State) -> None:
         self.timestep.estimate_frequency(state)
         self._frequency_step = state.step
 

@@ -40,7 +40,8 @@ class SolverOptions:
         timestep: how the automatic step is set: ``"conservative"`` (docs/spec.md §6: f x min over bodies
             of sqrt(m / K_t), sqrt(I / K_r), on the device every block) or ``"frequency"`` (``safety`` x
             the leap-frog limit 2 / (sqrt(1 + damping) omega_max) of the linearised system,
-            :mod:`warpdem.frequency`, on the host every ``frequency_every`` steps; docs/stability.md).
+            a Lanczos iteration on the device every ``frequency_every`` steps, solver/spectrum.py;
+            docs/stability.md).
         safety: safety factor of the automatic step, in (0, 1] (f of the conservative bound, or the
             fraction of the critical step).
         frequency_every: steps between two estimates of omega_max (``timestep="frequency"``), a multiple

@@ -1,7 +1,7 @@
 """The automatic timestep. Conservative (docs/spec.md §6): dt = safety x min over free bodies of
 sqrt(m / K_t) and sqrt(I / K_r), from the stiffness of every contact and bond a body has now, on the
 device. Frequency: dt = safety x 2 / (sqrt(1 + damping) omega_max), omega_max of the linearised system
-(warpdem.frequency, on the host)."""
+(a Lanczos iteration on the device, solver/spectrum.py)."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from .bindings import Binder
 from .forces import ForcePipeline
 from .integrator import Integrator
 from .options import DT_ROUND_BITS
+from .spectrum import DeviceSpectrum
 
 
 class TimestepEstimator:
@@ -27,8 +28,8 @@ class TimestepEstimator:
         self.model = model
         self.safety = safety
         self.damping = damping
-        #: the last :class:`warpdem.frequency.FrequencyEstimate` (``timestep="frequency"``), else None
-        self.last_frequency = None
+        #: the omega_max estimator (``timestep="frequency"``), made at its first use
+        self.spectrum: DeviceSpectrum | None = None
         self.dt_max = dt_max
         self.binder = binder
         self.forces = forces
@@ -62,12 +63,17 @@ class TimestepEstimator:
         rule = [self.dt_min, self.safety, self.dt_max, DT_ROUND_BITS, state.dt]
         wp.launch(kb.apply_timestep, 1, rule, device=dev)
 
-    def estimate_frequency(self, state: State) -> None:
-        """dt = safety x the critical step of the linearised system at ``state`` (host: reads the state)."""
-        from ..frequency import estimate_frequency
+    @property
+    def last_frequency(self):
+        """The last :class:`~warpdem.solver.spectrum.SpectrumEstimate` (``timestep="frequency"``), or None."""
+        return None if self.spectrum is None else self.spectrum.last
 
-        wp.synchronize_device(self.device)
-        self.last_frequency = estimate = estimate_frequency(self.model, state, damping=self.damping)
+    def estimate_frequency(self, state: State) -> None:
+        """dt = safety x the critical step of the linearised system at ``state``, warm-started from the
+        previous estimate's mode (a few small reads of the Lanczos coefficients)."""
+        if self.spectrum is None:
+            self.spectrum = DeviceSpectrum(self.model)
+        estimate = self.spectrum.estimate(state, self.binder(state), self.damping)
         self.dt_min.fill_(estimate.critical_dt)
         rule = [self.dt_min, self.safety, self.dt_max, DT_ROUND_BITS, state.dt]
         wp.launch(self.integrator.kernels.apply_timestep, 1, rule, device=self.device)
