@@ -6,7 +6,7 @@
 # and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
 #   steps (STEPS, in order): CA specimen (timed) -> CUDA tests (with two deterministic builds of a small
-#          specimen) -> omega_max of the CA specimen in both tests -> both tests at the paper's rate with
+#          specimen) -> Warp's deterministic mode against the gathers -> omega_max (host and device estimates) of the CA specimen in both tests -> both tests at the paper's rate with
 #          the frequency timestep (safety 0.5) -> kernel
 #          profile of both loading tests, deterministic cost, blocks of 500, engine scene -> 1M-particle cube
 #          (warm-up on a 30 mm cube first; target <= 300 s) -> accuracy
@@ -76,7 +76,7 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 }
 
 # STEPS: the queue in order (default: what the sixth session left).
-for step in ${STEPS:-specimen_CA pytest omega freq_compression freq_tension profile large sweep specimen_CAdet scaling scaling10m specimen_CB specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA pytest warpdet omega freq_compression freq_tension profile large sweep specimen_CAdet scaling scaling10m specimen_CB specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -125,6 +125,17 @@ for step in ${STEPS:-specimen_CA pytest omega freq_compression freq_tension prof
     freq_compression) loading $step compression --timestep frequency --timestep-safety 0.5 || { pack; exit 0; } ;;
     freq_tension) loading $step tension --timestep frequency --timestep-safety 0.5 || { pack; exit 0; } ;;
     fast_tension) loading $step tension --fast || { pack; exit 0; } ;;
+    warpdet)
+      # Warp's own deterministic mode against the hand-written gathers and the atomic default (issue 16
+      # §2): run-to-run identity and cost per step, each mode in its own process.
+      [ "$(left)" -gt 150 ] || continue
+      echo "== Warp deterministic mode vs gathers vs atomic (CA compression, 2 x 5000 steps each)"
+      (cd bench && timeout $(( $(left) - 20 )) python warp_deterministic.py --device cuda --specimen "$work/CA.h5" \
+        --test compression --steps 5000 --warmup 500 > "$ret/warp_deterministic_cuda.jsonl" 2>"$work/warpdet.err")
+      mark warpdet
+      cut -c1-400 "$ret/warp_deterministic_cuda.jsonl"; tail -c 600 "$work/warpdet.err"
+      pack
+      ;;
     pytest)
       [ "$(left)" -gt 110 ] || continue
       echo "== pytest on cuda (loading, checkpoints, engine, deterministic)"
