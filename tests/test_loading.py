@@ -3,6 +3,7 @@ after an interruption, and the report files."""
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -417,6 +418,53 @@ def test_elastic_block_modulus_matches_the_bond_chain_hand_calculation(device, t
     assert slope == pytest.approx(expected, rel=0.02)
     ratio = series["strain"][-1] / series["strain_platen"][-1]
     assert ratio == pytest.approx((m - 0.9) / (m - 0.8), rel=2e-3)
+
+
+def test_rigid_glue_moves_the_end_layers_with_the_platens_and_sums_their_reactions(device, tmp_path):
+    """The elastic column block with rigid glue (LoadingOptions.platen_glue): the end layer of each column
+    moves exactly with its platen, so the m − 1 bonds between the glued layers take all of the elongation
+    of the gauge length H₀ = 2 R m: E = n² k H₀ / (A (m − 1)). The slope matches within 0.5 % (measured
+    +0.008 % at x1), which the spring glue's (m − 0.9) would miss by 1.4 %; the reaction must include
+    the glued bodies' forces (without them the platens carry nothing), and no platen bond is added."""
+    from warpdem.loading import LoadingOptions, LoadingRun
+
+    n, m = 3, 8
+    model, state, bond_model, r = _elastic_column_block(device, n, m)
+    options = LoadingOptions(test="tension", max_steps=6000, platen_bond_gap=1e-8, platen_glue="rigid")
+    run = LoadingRun(model, state, options, tmp_path)
+    bottom, top = run.specimen["platen_bottom"], run.specimen["platen_top"]
+    q0 = state.body_q.numpy().copy()
+    run.run(progress=False)
+    series, cracks = run.arrays()
+    assert len(cracks["bond"]) == 0
+    assert run.specimen["glued_bodies"] == 2 * n * n and run.specimen["platen_bonds_added"] == 0
+    moved = state.body_q.numpy() - q0
+    glued = np.flatnonzero(model.body_flags.numpy() & 1)
+    glued = glued[~np.isin(glued, (bottom, top))]
+    assert len(glued) == 2 * n * n
+    end = np.where(q0[glued, 2] > q0[:, 2].mean(), top, bottom)
+    np.testing.assert_allclose(moved[glued], moved[end], rtol=0, atol=1e-15)  # rigidly with the platen
+    np.testing.assert_array_equal(series["strain"], series["strain_platen"])
+    k = bond_model.stiffness(r, r)[0] * bond_model.geometry(r, r).area
+    area = (2 * r * n) ** 2
+    expected = n * n * k * (2 * r * m) / (area * (m - 1))
+    slope = np.polyfit(series["strain"][2:], series["stress"][2:], 1)[0]
+    assert slope == pytest.approx(expected, rel=0.005)
+
+
+@pytest.mark.parametrize(
+    "options, words",
+    [
+        (dict(test="compression", platen_glue="rigid"), "platen_glue = 'rigid' applies to tension"),
+        (dict(test="tension", platen_glue="glued"), "platen_glue = 'glued'; allowed: spring, rigid"),
+        (dict(test="tension", platen_glue="rigid", platen_layer_mass_scale=10.0), "needs platen_glue"),
+    ],
+)
+def test_platen_glue_options_are_checked(options, words):
+    from warpdem.loading import LoadingOptions
+
+    with pytest.raises(ValidationError, match=re.escape(words)):
+        LoadingOptions(**options)
 
 
 def test_a_killed_run_resumes_to_the_same_results(specimen_file, device, tmp_path):

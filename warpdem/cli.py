@@ -18,6 +18,7 @@ import time
 from . import cli_checks
 from .cli_checks import CPU_REDUCED_RATE, CPU_REDUCED_SCALE, RADIUS_MULTIPLIER_HELP
 from .cli_mortar import CALIBRATION_HELP, add_calibrate_parser
+from .loading.protocol import PLATEN_GLUES
 from .solver.options import TIMESTEP_RULES
 
 #: Set by main(): Warp's own lines ("Module ... load on device 'cpu' took ... ms") only with --verbose.
@@ -262,8 +263,12 @@ def cmd_run(args) -> int:
     layer_scale = 1.0 if args.platen_layer_mass_scale is None else args.platen_layer_mass_scale
     if args.test != "tension" and args.platen_layer_mass_scale is not None:
         raise SystemExit("warpdem run: --platen-layer-mass-scale applies to tension (bonded platens) only")
+    if args.test != "tension" and args.platen_glue is not None:
+        raise SystemExit("warpdem run: --platen-glue applies to tension (glued platens) only")
+    glue = args.platen_glue or "spring"
     options = LoadingOptions(test=args.test, rate_factor=args.rate_factor, max_steps=args.max_steps,
-                             mass_scale=mass_scale, platen_layer_mass_scale=layer_scale)  # fmt: skip
+                             mass_scale=mass_scale, platen_layer_mass_scale=layer_scale,
+                             platen_glue=glue)  # fmt: skip
     if particles is None:
         particles = cli_checks.estimated_particles(args.scale)
     # Before anything is built: the folder must take the results, and no other run may be using it.
@@ -645,6 +650,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="tension: mass x this for the bodies bonded to the platens, >= 1 (their stiff bonds set Δt; "
         "default 1)",
     )
+    p.add_argument(
+        "--platen-glue", choices=PLATEN_GLUES, default=None,
+        help="tension: spring (default: stiff platen bonds) or rigid (the glued bodies move with the "
+        "platens; docs/accuracy-vs-cost.md)",
+    )  # fmt: skip
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
     p.add_argument(
         "--deterministic", action="store_true", default=None, help="fixed-order sums (bit-reproducible)"

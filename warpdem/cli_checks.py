@@ -142,6 +142,7 @@ RESUME_FIXED = {
     "rate_factor": ("--rate-factor", "options", "rate_factor"),
     "mass_scale": ("--mass-scale", "options", "mass_scale"),
     "platen_layer_mass_scale": ("--platen-layer-mass-scale", "options", "platen_layer_mass_scale"),
+    "platen_glue": ("--platen-glue", "options", "platen_glue"),
     "deterministic": ("--deterministic", "solver", "deterministic"),
     "timestep": ("--timestep", "solver", "timestep"),
     "timestep_safety": ("--timestep-safety", "solver", "safety"),

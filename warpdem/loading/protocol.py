@@ -1,9 +1,12 @@
 """Uniaxial tension and compression protocols (docs/spec.md §7): what is done to a specimen before loading,
 and how it is measured while loading.
 
-* Tension: every platen–specimen pair within ``platen_bond_gap`` is bonded with a WALL-class bond
-  ``platen_strength_factor`` times stronger and ``platen_stiffness_factor`` times stiffer than a mortar
-  bond (defaults 100 and 10, so it never breaks); the platens move apart, 0.25 mm/s each.
+* Tension: the platens are glued on. With ``platen_glue="spring"`` every platen–specimen pair within
+  ``platen_bond_gap`` is bonded with a WALL-class bond ``platen_strength_factor`` times stronger and
+  ``platen_stiffness_factor`` times stiffer than a mortar bond (defaults 100 and 10, so it never breaks).
+  With ``platen_glue="rigid"`` (its limit) the specimen bodies of those pairs move with their platen as
+  kinematic bodies instead, and each platen's reaction is the sum of the forces on it and on the bodies
+  glued to it. The platens move apart, 0.25 mm/s each.
 * Compression: no platen bonds; the platen pebbles get friction μ_w = 0.15 (pair friction is the
   smaller of the two, docs/spec.md §4.1); the platens move together, 2.5 mm/s each.
 * Shear (the mortar short-beam test, :mod:`warpdem.specimen.mortar`): as compression, with the supports
@@ -42,6 +45,8 @@ from ..model import Model, Phase, State
 from ..validation import ValidationError, require_range
 
 TESTS = ("tension", "compression", "shear")
+#: How the tension test's platens hold the specimen (LoadingOptions.platen_glue).
+PLATEN_GLUES = ("spring", "rigid")
 #: Platen speeds of the paper [m/s], each platen (docs/spec.md §7). The short-beam shear test (mortar, see
 #: warpdem.specimen.mortar) has no speed in the paper: **[choice]** the compression test's.
 DEFAULT_PLATEN_SPEED = {"tension": 2.5e-4, "compression": 2.5e-3, "shear": 2.5e-3}
@@ -82,7 +87,13 @@ class LoadingOptions:
             compression).
         rate_factor: multiplies the platen speed (quick runs), > 0.
         platen_friction: friction coefficient of the platen pebbles (compression), >= 0.
-        platen_strength_factor, platen_stiffness_factor: platen bonds (tension) against mortar bonds.
+        platen_strength_factor, platen_stiffness_factor: platen bonds (tension, spring glue) against mortar
+            bonds.
+        platen_glue: tension only: ``"spring"``, the glue as platen bonds (above), or ``"rigid"``, its limit:
+            the specimen bodies within ``platen_bond_gap`` of a platen move with it (kinematic), so no
+            stiff glue bond sets the timestep (issue 19 §3: with the frequency timestep a mortar sphere
+            glued to a platen sets omega_max, 2.7x the compression test's; docs/accuracy-vs-cost.md
+            compares the two).
         platen_bond_gap: platen–specimen pairs within this gap [m] are bonded (tension). Default 0.665 mm,
             a quarter of a mortar diameter: the rough end face of a packed specimen touches a flat platen
             at few points (Φ30 mm test specimen: 7 particles within 0.0665 mm of the top platen, 74
@@ -130,6 +141,7 @@ class LoadingOptions:
     platen_strength_factor: float = 100.0
     platen_stiffness_factor: float = 10.0
     platen_bond_gap: float | None = 0.665e-3
+    platen_glue: str = "spring"
     stop_strain_factor: float = 3.0
     peak_drop: float = 0.9
     peak_floor_fraction: float = 0.1
@@ -153,6 +165,13 @@ class LoadingOptions:
         require_range("platen_stiffness_factor", self.platen_stiffness_factor, 0.0, low_inclusive=False)
         if self.platen_bond_gap is not None:
             require_range("platen_bond_gap [m]", self.platen_bond_gap, 0.0)
+        if self.platen_glue not in PLATEN_GLUES:
+            raise ValidationError(f"platen_glue = {self.platen_glue!r}; allowed: {', '.join(PLATEN_GLUES)}")
+        if self.platen_glue != "spring" and self.test != "tension":
+            raise ValidationError(
+                f"platen_glue = {self.platen_glue!r} applies to tension (glued platens) only; allowed for "
+                f"{self.test}: 'spring' (the default, unused)"
+            )
         require_range("stop_strain_factor", self.stop_strain_factor, 1.0, low_inclusive=False)
         require_range("peak_drop", self.peak_drop, 0.0, 1.0, low_inclusive=False, high_inclusive=False)
         require_range("peak_floor_fraction", self.peak_floor_fraction, 0.0)
@@ -172,6 +191,11 @@ class LoadingOptions:
             raise ValidationError(
                 f"platen_layer_mass_scale = {self.platen_layer_mass_scale:g} applies to tension (bonded "
                 "platens) only; allowed for compression: 1"
+            )
+        if self.platen_glue == "rigid" and self.platen_layer_mass_scale != 1.0:
+            raise ValidationError(
+                f"platen_layer_mass_scale = {self.platen_layer_mass_scale:g} needs platen_glue = 'spring' "
+                "(with rigid glue the layer moves with the platens); allowed with 'rigid': 1"
             )
 
     @property
@@ -252,8 +276,13 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
     wall_bonds = int(np.count_nonzero(classes == int(ContactClass.WALL)))
     added = 0
     platen_contacts = 0
+    glued = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
     phase = model.particle_phase.numpy()
-    if options.test == "tension":
+    if options.test == "tension" and options.platen_glue == "rigid":
+        gap = options.platen_bond_gap
+        gap = model.bonds.bond_model.bond_gap_tolerance if gap is None else gap
+        glued = glue_rigidly(model, state, _platen_pairs(model, state, max(gap, 1e-12)), bottom, top)
+    elif options.test == "tension":
         bm = dataclasses.replace(
             model.bonds.bond_model,
             wall_strength_factor=options.platen_strength_factor,
@@ -307,6 +336,8 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
     v = state.body_v.numpy()
     v[bottom] = (0.0, 0.0, -sign * options.speed)
     v[top] = (0.0, 0.0, sign * options.speed)
+    v[glued[0]] = v[bottom]
+    v[glued[1]] = v[top]
     # Shear: uniform straining between the plates is not the beam's deformation (its mid-span moves
     # against its ends), so the bodies start at rest.
     if options.initial_velocity_field and options.test != "shear":
@@ -325,7 +356,44 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
         "mass_scale": options.mass_scale,
         "platen_layer_mass_scale": options.platen_layer_mass_scale,
         "platen_layer_bodies": int(len(layer)),
+        "platen_glue": options.platen_glue if options.test == "tension" else "none",
+        "glued_bodies": int(len(glued[0]) + len(glued[1])),
     }
+
+
+def glue_rigidly(model: Model, state: State, pairs: np.ndarray, bottom: int, top: int) -> tuple:
+    """The rigid limit of glued platens: the free bodies of the specimen particles in ``pairs``
+    (platen–specimen particle pairs) become kinematic, at rest and without rotation (the caller gives
+    them their platen's velocity). Returns the sorted body indices glued to the bottom and to the top
+    platen. A body within reach of both platens is refused (the specimen would be one rigid piece)."""
+    if len(pairs) == 0:
+        raise ValidationError(
+            "tension: no platen-specimen pair within platen_bond_gap; allowed: a gap that reaches the "
+            "specimen's end particles"
+        )
+    body = model.particle_body.numpy()
+    phase = model.particle_phase.numpy()
+    a, b = body[pairs[:, 0]], body[pairs[:, 1]]
+    on_platen_a = phase[pairs[:, 0]] == Phase.PLATEN
+    specimen = np.where(on_platen_a, b, a)
+    platen = np.where(on_platen_a, a, b)
+    groups = (np.unique(specimen[platen == bottom]), np.unique(specimen[platen == top]))
+    both = np.intersect1d(*groups)
+    if len(both):
+        raise ValidationError(f"tension: bodies {both[:5].tolist()} reach both platens (platen_bond_gap)")
+    bodies = np.concatenate(groups)
+    flags = model.body_flags.numpy()
+    flags[bodies] |= int(BODY_KINEMATIC)
+    model.body_flags.assign(flags)
+    for name in ("body_inv_mass", "body_inv_inertia"):
+        values = getattr(model, name).numpy()
+        values[bodies] = 0.0
+        getattr(model, name).assign(values)
+    for name in ("body_v", "body_w", "body_momentum"):
+        values = getattr(state, name).numpy()
+        values[bodies] = 0.0
+        getattr(state, name).assign(values)
+    return groups
 
 
 def platen_layer(model: Model, bottom: int, top: int) -> np.ndarray:
@@ -364,6 +432,10 @@ class PlatenGauge:
     heights that differ by a few tenths of a millimetre, so the plain mean over the current contacts jumps
     whenever one comes or goes: measured 2.7e-4 strain on the first step of a compression test). An end
     with no persisting contact does not move.
+
+    With rigid glue (LoadingOptions.platen_glue) every kinematic body besides the two platens is glued to
+    the nearer one: each end's reaction is the sum of the forces on its platen and its glued bodies, and
+    the strain is the platens' (a rigid glue has no compliance to exclude).
     """
 
     def __init__(self, model: Model, test: str, bottom: int, top: int, area: float):
@@ -380,9 +452,15 @@ class PlatenGauge:
         self._free_bodies = int(np.count_nonzero((model.body_flags.numpy() & int(BODY_KINEMATIC)) == 0))
         self._rows = None
         self._row_count = wp.zeros(1, dtype=wp.int32, device=dev)
-        self._platen_index = wp.array([bottom, top], dtype=wp.int32, device=dev)
-        self._platen_q = wp.zeros(2, dtype=wp.vec3d, device=dev)
-        self._platen_force = wp.zeros(2, dtype=wp.vec3d, device=dev)
+        # The platens, then the bodies glued rigidly to them (the other kinematic bodies), nearer end first.
+        kinematic = np.flatnonzero(model.body_flags.numpy() & int(BODY_KINEMATIC))
+        self._glued_bodies = kinematic[~np.isin(kinematic, (bottom, top))]
+        self.glued = len(self._glued_bodies) > 0
+        self._group_end = None  # per row: 0 bottom, 1 top (from the positions at the first measurement)
+        rows = np.concatenate([[bottom, top], self._glued_bodies]).astype(np.int32)
+        self._platen_index = wp.array(rows, dtype=wp.int32, device=dev)
+        self._platen_q = wp.zeros(len(rows), dtype=wp.vec3d, device=dev)
+        self._platen_force = wp.zeros(len(rows), dtype=wp.vec3d, device=dev)
         offsets = model.particle_offset.numpy()
         radius = model.particle_radius.numpy()
         body = model.particle_body.numpy()
@@ -451,14 +529,18 @@ class PlatenGauge:
     def measure(self, solver, state: State) -> dict:
         """One row of the measurement series (floats; see the module docstring)."""
         contacts = self._contacts(solver, state)
-        # The two platens' rows only (positions and force sums), not every body's.
+        # The platens' rows (and their glued bodies') only, positions and force sums, not every body's.
         wp.launch(
             gather_body_rows,
-            2,
+            self._platen_index.shape[0],
             [self._platen_index, state.body_q, state.body_force, self._platen_q, self._platen_force],
             device=self.model.device,
         )
         q, force = self._platen_q.numpy(), self._platen_force.numpy()
+        if self._group_end is None:
+            z = q[:, 2]
+            nearer_top = np.abs(z[2:] - z[1]) < np.abs(z[2:] - z[0])
+            self._group_end = np.concatenate([[0, 1], nearer_top]).astype(int)
         faces = (q[0][2] + self.face_offset[0], q[1][2] + self.face_offset[1])
         height_platen = float(faces[1] - faces[0])
         if self.h0 is None:
@@ -471,8 +553,12 @@ class PlatenGauge:
                 self.end_shift[k] += float(np.mean(z[now_idx] - old_z[old_idx]))
             self.previous[k] = contacts[k]
         height = self.h0 + self.end_shift[1] - self.end_shift[0]
+        if self.glued:
+            height = height_platen
         sign = 1.0 if self.test == "tension" else -1.0
-        f_bottom, f_top = float(force[0][2]), float(force[1][2])
+        # in a fixed order (the host's), so that the sums do not depend on the device
+        f_bottom = float(np.sum(force[self._group_end == 0, 2]))
+        f_top = float(np.sum(force[self._group_end == 1, 2]))
         # Tension: the specimen pulls the top platen down (F_top < 0) and the bottom one up.
         stress_top, stress_bottom = -sign * f_top / self.area, sign * f_bottom / self.area
         wp.launch(
