@@ -48,6 +48,20 @@ def test_crack_propagation_point_needs_cracks_and_samples():
         crack_propagation_point(strain, np.zeros(10))
 
 
+def test_crack_band_finds_the_slab_where_the_cracks_gather():
+    from warpdem.analysis import crack_band
+
+    rng = np.random.default_rng(1)
+    # 60 events on a plane at 0.87 of the height of a 0.1 m specimen, 40 spread evenly
+    z = np.concatenate([0.02 + 0.087 + rng.normal(0, 1e-3, 60), 0.02 + rng.uniform(0, 0.1, 40)])
+    band = crack_band(z, 0.02, 0.12)
+    assert band["height_fraction"] == pytest.approx(0.85)  # the slab [0.8, 0.9)
+    assert 0.6 <= band["share"] <= 0.7  # the plane's 60 and about 4 of the spread 40
+    even = crack_band(np.linspace(0.0, 1.0, 1000, endpoint=False) + 5e-4, 0.0, 1.0)
+    assert even["share"] == pytest.approx(0.1)
+    assert math.isnan(crack_band([], 0.0, 1.0)["share"])
+
+
 def test_peak_and_residual_stress_on_a_piecewise_linear_curve():
     strain = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0]) * 1e-4
     stress = np.array([0.0, 2.0, 3.0, 2.0, 1.0, 0.5]) * 1e6

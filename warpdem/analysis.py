@@ -228,6 +228,19 @@ def quasi_static_check(series: dict, volume_m3: float, max_strain_step: float | 
     return out
 
 
+def crack_band(crack_z, z_low: float, z_high: float, slabs: int = 10) -> dict:
+    """Where along the axis the cracks gather: the specimen's height [z_low, z_high] [m] cut into
+    ``slabs`` equal slabs, the one holding the most crack events. Returns ``height_fraction`` (its centre,
+    0 at the bottom end, 1 at the top) and ``share`` (its fraction of all events; 1 / slabs if they are
+    spread evenly), NaN without cracks. A tension specimen that fails on one plane shows a large share."""
+    z = np.asarray(crack_z, dtype=float)
+    if z.size == 0 or not z_high > z_low:
+        return {"height_fraction": math.nan, "share": math.nan}
+    counts, _ = np.histogram(np.clip((z - z_low) / (z_high - z_low), 0.0, 1.0), bins=slabs, range=(0.0, 1.0))
+    k = int(np.argmax(counts))
+    return {"height_fraction": (k + 0.5) / slabs, "share": float(counts[k] / z.size)}
+
+
 def analyse(series: dict, test: str, experiment: CompressionExperiment | None = None,
             peak_floor: float = 0.0, peak_drop: float = 0.9) -> dict:  # fmt: skip
     """The summary numbers of a test from its measurement series (keys ``strain``, ``stress`` [Pa],

@@ -6,7 +6,8 @@ Files written into DIR:
 * ``summary.json`` — keys of :data:`SUMMARY_KEYS` (issue 5), plus ``status``, ``stop_reason``,
   ``reached_peak`` (without a peak, the peak, crack propagation, residual and experiment keys are null
   and ``max_stress_mpa`` is the largest stress so far), ``quasi_static`` (the guard's numbers,
-  :func:`warpdem.analysis.quasi_static_check`), ``strain_at_states`` and the rest of the analysis;
+  :func:`warpdem.analysis.quasi_static_check`), ``strain_at_states``, ``crack_band`` (where along the axis
+  the cracks gather, :func:`warpdem.analysis.crack_band`), ``platen_glue`` and the rest of the analysis;
 * ``stress_strain.png`` (the paper's Fig. 13: with the experiment and Eq. 37 for compression of CA),
   ``cracks_vs_strain.png`` (Fig. 11), ``crack_maps.png`` (projections at crack propagation, peak and
   3 x peak strain, Fig. 10/12), ``displacement_slices.png`` (axial displacement in tension, radial in
@@ -22,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis import analyse, displacement_component, quasi_static_check
+from ..analysis import analyse, crack_band, displacement_component, quasi_static_check
 from ..bond_params import EXPERIMENT_CA
 from ..model import Phase
 from .run import max_measure_strain, read_frame, read_results
@@ -100,6 +101,8 @@ def summarise(results: dict) -> dict:
         # unstable blocks redone at half the step (warpdem.solver.recovery): step, dt before and after
         "timestep_recoveries": len(progress.get("recoveries", [])),
         "recoveries": progress.get("recoveries", []),
+        "platen_glue": results["specimen"].get("platen_glue", "spring" if test == "tension" else "none"),
+        "crack_band": _crack_band(results),
     }
     mortar = results["meta"].get("mortar")
     if mortar:  # a mortar test (warpdem.loading.mortar): its measured target and the error of the peak
@@ -108,6 +111,15 @@ def summarise(results: dict) -> dict:
         summary["mortar"] = mortar_result(summary, mortar["group"], mortar["test"])
         summary["calibration"] = results["meta"].get("calibration")
     return summary
+
+
+def _crack_band(results: dict) -> dict:
+    """analysis.crack_band over the specimen's height (its particle centres at the start, platens left
+    out)."""
+    specimen = results["particle_phase"] != int(Phase.PLATEN)
+    z = results["x_start"][specimen, 2]
+    position = results["cracks"].get("position", np.zeros((0, 3)))
+    return crack_band(np.asarray(position).reshape(-1, 3)[:, 2], float(z.min()), float(z.max()))
 
 
 def key_states(results: dict, analysis: dict) -> dict:
