@@ -76,7 +76,7 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 }
 
 # STEPS: the queue in order (default: what the sixth session left).
-for step in ${STEPS:-specimen_CA pytest warpdet omega freq_compression freq_tension profile large sweep specimen_CAdet scaling scaling10m specimen_CB specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA pytest warpdet omega freq_compression rigid_tension freq_tension profile large sweep specimen_CAdet scaling scaling10m specimen_CB specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -124,6 +124,8 @@ for step in ${STEPS:-specimen_CA pytest warpdet omega freq_compression freq_tens
     # conservative runs of docs/results (ca_compression_l16_h100_summary.json, ca_tension_l16_h100_summary.json)
     freq_compression) loading $step compression --timestep frequency --timestep-safety 0.5 || { pack; exit 0; } ;;
     freq_tension) loading $step tension --timestep frequency --timestep-safety 0.5 || { pack; exit 0; } ;;
+    # rigid platen glue (docs/loading.md): the glue bonds no longer set the step (issue 19 §3 and targets)
+    rigid_tension) loading $step tension --timestep frequency --timestep-safety 0.5 --platen-glue rigid || { pack; exit 0; } ;;
     fast_tension) loading $step tension --fast || { pack; exit 0; } ;;
     warpdet)
       # Warp's own deterministic mode against the hand-written gathers and the atomic default (issue 16
