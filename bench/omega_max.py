@@ -75,13 +75,15 @@ def _line(run, test: str, spectrum) -> dict:
     }
 
 
-def estimate_case(model, state, test: str, steps: int, rate_factor: float, track: int = 0):
+def estimate_case(model, state, test: str, steps: int, rate_factor: float, track: int = 0,
+                  platen_glue: str = "spring"):
     """Yield one line after ``steps`` loading steps, then (``track`` > 0) every ``track`` steps to the
     run's stop rule."""
     from warpdem.loading import LoadingOptions, LoadingRun
     from warpdem.solver.spectrum import DeviceSpectrum
 
-    options = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=steps)
+    glue = {"platen_glue": platen_glue} if test == "tension" else {}
+    options = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=steps, **glue)
     run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="omega_max_"), checkpoint_seconds=1e9)
     run.run(progress=False)
     spectrum = DeviceSpectrum(model)
@@ -105,14 +107,17 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200, help="loading steps before the estimate")
     parser.add_argument("--rate-factor", type=float, default=1.0)
     parser.add_argument("--track", type=int, default=0, help="estimate every N steps to the stop rule")
+    parser.add_argument("--platen-glue", choices=("spring", "rigid"), default="spring", help="tension's glue")
     args = parser.parse_args()
     wp.config.quiet = True
     wp.init()
     device = args.device or ("cuda" if wp.is_cuda_available() else "cpu")
     for test in args.test or ["compression"]:
         model, state, label = specimen_for(args.specimen, device, args.preset, args.scale, args.seed)
-        for line in estimate_case(model, state, test, args.steps, args.rate_factor, args.track):
+        cases = estimate_case(model, state, test, args.steps, args.rate_factor, args.track, args.platen_glue)
+        for line in cases:
             line["specimen"] = label
+            line["platen_glue"] = args.platen_glue if test == "tension" else None
             line["rate_factor"] = args.rate_factor
             print(json.dumps(line), flush=True)
 
