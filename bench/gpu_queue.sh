@@ -76,7 +76,7 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
 }
 
 # STEPS: the queue in order (default: what the sixth session left).
-for step in ${STEPS:-specimen_CA pytest warpdet omega freq_compression rigid_tension freq_tension profile large sweep specimen_CAdet scaling scaling10m specimen_CB specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA pytest warpdet omega freq_compression rigid_tension freq_tension concurrent profile large sweep specimen_CAdet scaling scaling10m specimen_CB specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -136,6 +136,16 @@ for step in ${STEPS:-specimen_CA pytest warpdet omega freq_compression rigid_ten
         --test compression --steps 5000 --warmup 500 > "$ret/warp_deterministic_cuda.jsonl" 2>"$work/warpdet.err")
       mark warpdet
       cut -c1-400 "$ret/warp_deterministic_cuda.jsonl"; tail -c 600 "$work/warpdet.err"
+      pack
+      ;;
+    concurrent)
+      # several ensemble members at once on one GPU against one after another (issue 18 §2)
+      [ "$(left)" -gt 150 ] || continue
+      echo "== 4 tension runs at once vs one after another (CA, 100,000 steps each)"
+      (cd bench && timeout $(( $(left) - 20 )) python concurrent_runs.py --device cuda --specimen "$work/CA.h5" \
+        --runs 4 --steps 100000 --warmup 1000 > "$ret/concurrent_runs_cuda.jsonl" 2>"$work/concurrent.err")
+      mark concurrent
+      cut -c1-400 "$ret/concurrent_runs_cuda.jsonl"; tail -c 400 "$work/concurrent.err"
       pack
       ;;
     pytest)
