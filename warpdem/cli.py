@@ -662,8 +662,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--timestep", choices=TIMESTEP_RULES, default=None,
         help="conservative (default: the per-body bound of docs/spec.md §6) or frequency (a fraction of the "
-        "critical step from omega_max, docs/stability.md; 2.5x fewer steps, but at safety 0.5 the compression "
-        "peak strain is 11 %% lower: docs/accuracy-vs-cost.md)",
+        "critical step from omega_max, docs/stability.md; 2.5x fewer steps, but at safety 0.5 the "
+        "compression peak strain is 11 %% lower: docs/accuracy-vs-cost.md)",
     )  # fmt: skip
     p.add_argument(
         "--timestep-safety", type=float, default=None,
