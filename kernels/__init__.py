@@ -7,7 +7,8 @@ Imported as ``warpdem.kernels`` (``warpdem/kernels`` is a symlink to this folder
 * :mod:`.bodies` — forces reset, integration (leap-frog, Euler's equations for clumps),
   local damping, pebble positions, timestep estimate, blow-up checks.
 * :mod:`.grid` — hash-grid candidate pairs with a Verlet skin, shear history carried across rebuilds.
-* :mod:`.contacts` — linear contact with Coulomb slip for particle pairs and particle–wall pairs.
+* :mod:`.contact_law` — the contact law (linear, Coulomb slip), shared by pair, wall and bond contacts.
+* :mod:`.contacts` — the pair and wall contact kernels that apply it, and their stiffness sums.
 
 Kernels that depend on the scene are built by factories (``make_*_kernels(features)``) that close over
 the feature flags with ``wp.static``: a scene without clumps compiles no clump code. Each feature set

@@ -17,6 +17,7 @@ from types import SimpleNamespace
 import warp as wp
 
 from .arrays import BodyArrays, Clock, ItemResults, ParticleArrays
+from .contact_law import contact_normal_force, pair_stiffnesses
 from .enums import BondStatus, FailureMode
 from .features import Features, specialised
 from .geometry import apply_pair_action, apply_pair_action_spread, failed_bond_overlap, pair_geometry
@@ -26,7 +27,6 @@ from .laws import (
     lever_rotational_stiffness,
     point_velocity,
     rotate_shear_onto_plane,
-    series_stiffness,
 )
 
 BOND_INTACT = wp.constant(int(BondStatus.INTACT))
@@ -237,8 +237,8 @@ def make_bond_kernels(features: Features, module: str) -> SimpleNamespace:
                 # Closed into compression: the linear contact of §4.1 carries it (no tension).
                 contact_overlap = failed_bond_overlap(overlap, bonds.overlap0[b], bonds.contact_offset_weight)
                 if contact_overlap > ZERO:
-                    k_contact = series_stiffness(particles.kn[i], particles.kn[j])
-                    normal_force = -k_contact * contact_overlap
+                    k_contact, ks_contact = pair_stiffnesses(particles, i, j)
+                    normal_force = -contact_normal_force(k_contact, contact_overlap)
             # Secant stiffness for bending (Eq. 11) and the same reduction for twisting [choice].
             secant = wp.abs(force_at_max) / (area * bonds.opening_max[b])
             bending = bending - (secant * inertia * dt) * bend_rate

@@ -1,4 +1,6 @@
-"""Linear contact with series stiffness and Coulomb slip (docs/spec.md §4.1, Eq. 2-7 and 18-19).
+"""Pair and wall contacts (docs/spec.md §4.1): the kernels that apply the contact law
+(kernels/contact_law.py) to every candidate pair and every particle near a wall, and the stiffness sums
+of the timestep estimate.
 
 One thread per candidate pair (particle-particle) or per particle (particle-wall). On the fast path
 forces and moments go straight into the bodies with atomics: a pebble's force acts on its clump with
@@ -8,7 +10,7 @@ fixed order.
 
 Entity stiffnesses are precomputed per particle at ``finalize`` (k_n = 4 E R, k_s = 2 E R / (1 + nu),
 Eq. 18-19). A wall is an entity of its own material with the touching particle's radius, in series
-with the particle (a wall of the particle's material acts like a like particle).
+with the particle (contact_law.wall_stiffnesses).
 """
 
 from __future__ import annotations
@@ -19,6 +21,14 @@ import warp as wp
 
 from .arrays import BodyArrays, ItemResults, PairArrays, ParticleArrays, ParticleSums, WallArrays
 from .bonds import BOND_BROKEN, BOND_INTACT
+from .contact_law import (
+    contact_energy,
+    contact_friction,
+    contact_law,
+    contact_tangent_stiffness,
+    pair_stiffnesses,
+    wall_stiffnesses,
+)
 from .features import Features, specialised
 from .gathers import BODY_GATHER_CHUNK, body_gather_chunks  # noqa: F401 (re-exported)
 from .geometry import (
@@ -29,37 +39,7 @@ from .geometry import (
     pair_geometry,
     wall_geometry,
 )
-from .laws import (
-    FOUR,
-    HALF,
-    ONE,
-    TWO,
-    ZERO,
-    lever_rotational_stiffness,
-    linear_contact_shear,
-    point_velocity,
-    series_stiffness,
-)
-
-
-@wp.func
-def wall_stiffnesses(walls: WallArrays, w: int, particles: ParticleArrays, p: int):
-    """(k_n, k_s) [N/m] of particle p against wall w: the particle in series with a wall entity of the
-    wall's material and the particle's radius (Eq. 4-5, 18-19)."""
-    e_wall = walls.youngs_modulus[w]
-    r = particles.radius[p]
-    kn = series_stiffness(particles.kn[p], FOUR * e_wall * r)
-    ks = series_stiffness(particles.ks[p], TWO * e_wall * r / (ONE + walls.poisson_ratio[w]))
-    return kn, ks
-
-
-@wp.func
-def elastic_energy(normal_force: wp.float64, overlap: wp.float64, shear: wp.vec3d, ks: wp.float64):
-    """Energy stored in a linear contact [J]: 1/2 F_n U_n + 1/2 |F_s|^2 / k_s."""
-    energy = HALF * normal_force * overlap
-    if ks > ZERO:
-        energy = energy + HALF * wp.dot(shear, shear) / ks
-    return energy
+from .laws import ZERO, lever_rotational_stiffness, point_velocity
 
 
 @specialised("contacts", "clumps", "bonds", "track_energy", "deterministic")
@@ -122,13 +102,12 @@ def make_contact_kernels(features: Features, module: str) -> SimpleNamespace:
         v_rel = point_velocity(bodies.v[bj], bodies.w[bj], xbj, c) - point_velocity(
             bodies.v[bi], bodies.w[bi], xbi, c
         )
-        kn = series_stiffness(particles.kn[i], particles.kn[j])
-        ks = series_stiffness(particles.ks[i], particles.ks[j])
-        friction = wp.min(particles.friction[i], particles.friction[j])
-        normal_force = kn * overlap
-        shear = linear_contact_shear(pairs.shear[t], n, v_rel, ks, normal_force, friction, dt_array[0])
+        kn, ks = pair_stiffnesses(particles, i, j)
+        friction = contact_friction(particles.friction[i], particles.friction[j])
+        force_on_j, normal_force, shear = contact_law(
+            overlap, n, v_rel, kn, ks, friction, pairs.shear[t], dt_array[0]
+        )
         pairs.shear[t] = shear
-        force_on_j = normal_force * n + shear
         if wp.static(deterministic):
             pair_results.force[t] = force_on_j
             pair_results.torque_i[t] = -wp.cross(c - xbi, force_on_j)
@@ -142,7 +121,7 @@ def make_contact_kernels(features: Features, module: str) -> SimpleNamespace:
                 bodies, bi, bj, force_on_j, -wp.cross(c - xbi, force_on_j), wp.cross(c - xbj, force_on_j)
             )
         if wp.static(track_energy):
-            wp.atomic_add(energy, 1, elastic_energy(normal_force, overlap, shear, ks))
+            wp.atomic_add(energy, 1, contact_energy(normal_force, overlap, shear, ks))
 
     def wall_contact_forces(
         walls: WallArrays,
@@ -183,15 +162,16 @@ def make_contact_kernels(features: Features, module: str) -> SimpleNamespace:
             # The wall is body B of the pair (normal from the particle to the wall).
             v_rel = walls.velocity[w] - point_velocity(bodies.v[b], bodies.w[b], xb, c)
             kn, ks = wall_stiffnesses(walls, w, particles, p)
-            friction = wp.min(particles.friction[p], walls.friction[w])
-            normal_force = kn * overlap
-            shear = linear_contact_shear(walls.shear[slot], n, v_rel, ks, normal_force, friction, dt_array[0])
+            friction = contact_friction(particles.friction[p], walls.friction[w])
+            force_on_wall, normal_force, shear = contact_law(
+                overlap, n, v_rel, kn, ks, friction, walls.shear[slot], dt_array[0]
+            )
             walls.shear[slot] = shear
-            force_on_particle = -(normal_force * n + shear)
+            force_on_particle = -force_on_wall
             total_force = total_force + force_on_particle
             total_torque = total_torque + wp.cross(c - xb, force_on_particle)
             if wp.static(track_energy):
-                wp.atomic_add(energy, 1, elastic_energy(normal_force, overlap, shear, ks))
+                wp.atomic_add(energy, 1, contact_energy(normal_force, overlap, shear, ks))
         if wp.static(deterministic and clumps):
             particle_sums.wall_force[p] = total_force
             particle_sums.wall_torque[p] = total_torque
@@ -235,8 +215,8 @@ def make_contact_kernels(features: Features, module: str) -> SimpleNamespace:
         overlap, n, c = pair_geometry(particles, i, j)
         if overlap <= ZERO:
             return
-        kn = series_stiffness(particles.kn[i], particles.kn[j])
-        ks = series_stiffness(particles.ks[i], particles.ks[j])
+        kn_pair, ks_pair = pair_stiffnesses(particles, i, j)
+        kn, ks = contact_tangent_stiffness(kn_pair, ks_pair, overlap)
         bi = i  # without clumps a particle is its own body
         bj = j
         if wp.static(clumps):
@@ -268,7 +248,8 @@ def make_contact_kernels(features: Features, module: str) -> SimpleNamespace:
         for w in range(walls.count):
             overlap, n, c = wall_geometry(walls, w, x, r)
             if overlap > ZERO:
-                kn, ks = wall_stiffnesses(walls, w, particles, p)
+                kn_wall, ks_wall = wall_stiffnesses(walls, w, particles, p)
+                kn, ks = contact_tangent_stiffness(kn_wall, ks_wall, overlap)
                 arm = c - bodies.q[b]
                 wp.atomic_add(body_translational_stiffness, b, kn + ks)
                 wp.atomic_add(body_rotational_stiffness, b, lever_rotational_stiffness(kn, ks, arm, n))
