@@ -29,8 +29,7 @@ def run_case(path: str, device: str, rate_factor: float, override: dict, test: s
     model, state, _ = load_checkpoint(path, device)
     bond_model = dataclasses.replace(model.bonds.bond_model, **override)
     seed = model.bonds.seed
-    model.bonds = None
-    model.features = dataclasses.replace(model.features, bonds=False)
+    model.set_bonds(None)
     phase = model.particle_phase.numpy()
     pairs = find_bond_pairs(model, state, bond_model.bond_gap_tolerance)
     specimen = (phase[pairs[:, 0]] != Phase.PLATEN) & (phase[pairs[:, 1]] != Phase.PLATEN)

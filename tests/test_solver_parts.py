@@ -67,9 +67,9 @@ def test_bindings_follow_the_state_arrays(device):
     assert grown.bonds is None  # no bonds in this scene
 
 
-def test_a_solver_refuses_a_bond_list_changed_after_it_was_made(device):
-    """The solver sizes per-bond buffers and the event buffer for the bond list it was made with; a
-    bond list replaced by add_bonds must not be stepped with them."""
+def test_a_solver_follows_a_bond_list_changed_after_it_was_made(device):
+    """The solver sizes per-bond buffers, the event buffer and its kernels for the bond list it was made
+    with; after add_bonds it makes its parts again, and then steps exactly as a new solver would."""
     from warpdem.bond_params import BOND_CA
     from warpdem.bonds import add_bonds, install_bonds
 
@@ -78,7 +78,12 @@ def test_a_solver_refuses_a_bond_list_changed_after_it_was_made(device):
     install_bonds(model, state, BOND_CA, pairs=pairs[:5])
     solver = Solver(model, damping=0.0, dt=1e-8)
     solver.advance(state, 1)
+    rebuilds = solver.rebuild_count
     add_bonds(model, state, pairs[5:7])
-    with pytest.raises(RuntimeError, match="bonds changed after this Solver was made"):
-        solver.advance(state, 1)
-    Solver(model, damping=0.0, dt=1e-8).advance(state, 1)  # a new solver takes the new list
+    twin = state.clone()
+    solver.advance(state, 20)
+    Solver(model, damping=0.0, dt=1e-8).advance(twin, 20)  # a new solver takes the new list
+    assert model.bonds.count == 7
+    for name in state.array_names:
+        np.testing.assert_array_equal(getattr(state, name).numpy(), getattr(twin, name).numpy(), err_msg=name)
+    assert solver.rebuild_count >= rebuilds + 1  # carried over, plus the rebuild for the bonded pairs

@@ -27,7 +27,7 @@ BOND_STATE_ARRAYS = (
 )
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class Bonds:
     """The bond list of a model (device arrays, bond-sized unless noted; SI units).
 
@@ -38,6 +38,9 @@ class Bonds:
     indices with particle p as second member, ascending), and the scalars tan_phi, residual_exponent,
     removal_fraction. ``bond_model`` is the :class:`BondModel` they were made from, ``seed`` the
     seed of the random variation.
+
+    Frozen: a changed bond list is a new one, set with ``Model.set_bonds`` (``dataclasses.replace`` for
+    another bond model), so a Solver sees the change.
     """
 
     count: int

@@ -3,14 +3,12 @@
 ``install_bonds(model, state, bond_model)`` bonds every pair of particles (of different bodies) whose
 gap is within the bond model's tolerance, records U_n at installation, the bond geometry, the contact
 class (mortar / ITZ / wall, from the particles' phases), stiffnesses and strengths with the seeded
-random variation, and attaches the list to the model (``model.bonds``) and its state arrays to the
+random variation, and attaches the list to the model (``model.set_bonds``) and its state arrays to the
 state. Bonds are stored sorted by (i, j), so bond rows of a particle are contiguous (the neighbour
 search looks pairs up there, and the deterministic mode gathers forces by row and column).
 """
 
 from __future__ import annotations
-
-import dataclasses
 
 import numpy as np
 import warp as wp
@@ -111,7 +109,6 @@ def add_bonds(model: Model, state: State, pairs, seed: int = 1, classes=None) ->
         return old
     fields = _bond_fields(model, state, old.bond_model, pairs, classes, np.random.default_rng(seed))
     merged = {name: np.concatenate([getattr(old, name).numpy(), fields[name]]) for name in fields}
-    model.bonds = None
     return _attach(model, state, old.bond_model, old.seed, merged)
 
 
@@ -197,7 +194,6 @@ def _attach(model: Model, state: State, bond_model: BondModel, seed: int, fields
         column=arr(column, wp.int32),
         **arrays,
     )
-    model.bonds = bonds
-    model.features = dataclasses.replace(model.features, bonds=True)
+    model.set_bonds(bonds)  # a Solver made before follows (warpdem/solver/lifecycle.py)
     state.add_bond_arrays()
     return bonds

@@ -73,6 +73,10 @@ class CrackEventBuffer:
             order = np.lexsort((chunk["bond"], chunk["step"]))
             self._chunks.append({name: values[order] for name, values in chunk.items()})
 
+    def adopt_history(self, other: CrackEventBuffer) -> None:
+        """Take over the drained events of ``other`` (the buffer of the parts this one replaces)."""
+        self._chunks = other._chunks
+
     def chunk_count(self) -> int:
         """Blocks of events drained so far (a mark for :meth:`discard_after`)."""
         return len(self._chunks)

@@ -10,10 +10,17 @@ Layout, after newton / warp.sim:
 Bodies are stored in spatially coherent (Morton) order, and each body's particles are contiguous;
 ``Model.body_input_index`` maps back to the order in which the builder received them (a random order
 measured 2-3x slower in a prototype, so the order is the engine's, not the user's).
+
+Lifecycle: a Model changes after it is made only through :meth:`Model.assign` (an array, in place),
+:meth:`Model.set_bonds` (the bond list) or :meth:`Model.changed` (after writing an array by other means).
+Each bumps ``Model.revision`` and names the part that changed (:data:`MODEL_PARTS`); a Solver made
+earlier checks the revision once per block and refreshes what it derived from that part
+(warpdem/solver/lifecycle.py). Setting a field directly raises an AttributeError.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +30,29 @@ from warpdem.kernels.enums import Phase, WallKind  # noqa: F401 (re-exported: wa
 from warpdem.kernels.features import Features
 
 from .bond_list import BOND_STATE_ARRAYS
+from .validation import ValidationError
+
+#: The parts of a model that may change after it is made (what a Solver refreshes; solver/lifecycle.py).
+MODEL_PARTS = ("bonds", "masses", "friction", "stiffness", "walls", "geometry")
+
+#: The arrays :meth:`Model.assign` may change, with their part. The others (sizes, indices, radii, phases,
+#: flags, the particle -> body map) define the scene's structure: neighbour grids, gathers, bond classes
+#: and feature flags are derived from them, so a changed structure is a new model (ModelBuilder).
+CHANGEABLE_ARRAYS = {
+    "body_mass": "masses",
+    "body_inv_mass": "masses",
+    "body_inertia": "masses",
+    "body_inv_inertia": "masses",
+    "particle_friction": "friction",
+    "wall_friction": "friction",
+    "particle_kn": "stiffness",
+    "particle_ks": "stiffness",
+    "body_nominal_stiffness": "stiffness",
+    "wall_youngs_modulus": "stiffness",
+    "wall_poisson_ratio": "stiffness",
+    "wall_velocity": "walls",
+    "particle_offset": "geometry",
+}
 
 
 @dataclass
@@ -91,6 +121,64 @@ class Model:
     initial: dict  # numpy arrays of the initial state, in stored order (see ModelBuilder.finalize)
     bonds: object = None  # warpdem.bonds.Bonds once install_bonds() has run, else None
 
+    def __post_init__(self):
+        #: Bumped by every change after creation (:meth:`changed`); a Solver compares it once per block.
+        object.__setattr__(self, "revision", 0)
+        object.__setattr__(self, "_changes", [])  # (revision, part), in order
+        object.__setattr__(self, "_sealed", True)
+
+    def __setattr__(self, name, value):
+        # A field set directly would bypass the revision, and a Solver would keep stale parts.
+        if getattr(self, "_sealed", False) and name in _MODEL_FIELDS:
+            raise AttributeError(
+                f"Model.{name} cannot be set after the model is made; use model.assign({name!r}, values) "
+                "for an array, model.set_bonds(bonds) for the bond list"
+            )
+        object.__setattr__(self, name, value)
+
+    # -- changes after creation -----------------------------------------------------------------------
+    def assign(self, name: str, values) -> None:
+        """Overwrite the model array ``name`` in place with ``values`` (numpy-like, the array's shape:
+        (n,) for scalars, (n, 3) for vectors; SI units as in the class docstring) and record the change.
+
+        In place, so kernels and captured graphs keep their pointers. A wall velocity that becomes
+        non-zero turns ``features.moving_walls`` on (a Solver then rebuilds its parts).
+        """
+        part = CHANGEABLE_ARRAYS.get(name)
+        if part is None:
+            raise ValidationError(
+                f"model array {name!r} cannot change after the model is made; allowed: "
+                f"{', '.join(CHANGEABLE_ARRAYS)}"
+            )
+        array = getattr(self, name)
+        values = np.asarray(values)
+        shape = tuple(array.shape) + ((array.dtype._length_,) if hasattr(array.dtype, "_length_") else ())
+        if values.shape != shape:
+            raise ValidationError(f"model.assign({name!r}): values of shape {values.shape}; allowed: {shape}")
+        array.assign(values)
+        if name == "wall_velocity" and not self.features.moving_walls and np.any(values != 0.0):
+            object.__setattr__(self, "features", dataclasses.replace(self.features, moving_walls=True))
+        self.changed(part)
+
+    def set_bonds(self, bonds) -> None:
+        """Replace the bond list (a :class:`~warpdem.bond_list.Bonds`, or None for none) and switch
+        ``features.bonds`` to match; :func:`warpdem.bonds.install_bonds` and ``add_bonds`` call this."""
+        object.__setattr__(self, "bonds", bonds)
+        object.__setattr__(self, "features", dataclasses.replace(self.features, bonds=bonds is not None))
+        self.changed("bonds")
+
+    def changed(self, part: str) -> None:
+        """Record that ``part`` (one of :data:`MODEL_PARTS`) changed: :meth:`assign` and :meth:`set_bonds`
+        call it; call it yourself after writing a model array by other means (e.g. from a kernel)."""
+        if part not in MODEL_PARTS:
+            raise ValidationError(f"model part {part!r} is unknown; allowed: {', '.join(MODEL_PARTS)}")
+        object.__setattr__(self, "revision", self.revision + 1)
+        self._changes.append((self.revision, part))
+
+    def changes_since(self, revision: int) -> frozenset:
+        """The parts changed after ``revision`` (empty if none)."""
+        return frozenset(part for rev, part in self._changes if rev > revision)
+
     def state(self, pair_capacity: int | None = None) -> State:
         """A new State at the builder's initial conditions.
 
@@ -105,6 +193,8 @@ class Model:
         """Stored index of the body that the builder returned as ``input_index``."""
         return int(self.body_of_input[input_index])
 
+
+_MODEL_FIELDS = frozenset(f.name for f in dataclasses.fields(Model))
 
 _STATE_ARRAYS = (
     "pair_bond",

@@ -243,7 +243,8 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
     (compression), platen velocities. Returns facts for the record: platen bodies, cross-section [m^2],
     platen bonds added.
 
-    Call once, before the Solver is made (bonds change the model's features).
+    Call once, before loading starts (a Solver made earlier follows the changes, see
+    warpdem/solver/lifecycle.py, but LoadingRun makes its own).
     """
     bottom, top = platen_bodies(model, state)
     if model.bonds is None:
@@ -259,7 +260,7 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
             wall_strength_factor=options.platen_strength_factor,
             wall_stiffness_factor=options.platen_stiffness_factor,
         )
-        model.bonds.bond_model = bm
+        model.set_bonds(dataclasses.replace(model.bonds, bond_model=bm))
         gap = bm.bond_gap_tolerance if options.platen_bond_gap is None else options.platen_bond_gap
         pairs = _platen_pairs(model, state, max(gap, 1e-12))
         if len(pairs) == 0:
@@ -279,7 +280,7 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
             )
         friction = model.particle_friction.numpy()
         friction[phase == Phase.PLATEN] = options.platen_friction
-        model.particle_friction.assign(friction)
+        model.assign("particle_friction", friction)
         # The end particles lie on the platens with the overlaps the soft compaction left against floor
         # and lid (up to a few tenths of a millimetre): with the real moduli that is a kilonewton push per
         # contact. Each touching platen pair becomes a bond that is failed from the start: a frictional
@@ -345,10 +346,9 @@ def scale_masses(model: Model, state: State, factor: float, bodies: np.ndarray |
     rows = slice(None) if bodies is None else np.asarray(bodies, dtype=np.int64)
     powers = {"body_mass": 1, "body_inertia": 1, "body_inv_mass": -1, "body_inv_inertia": -1}
     for name, power in powers.items():
-        array = getattr(model, name)
-        values = array.numpy().copy()
+        values = getattr(model, name).numpy().copy()
         values[rows] *= factor**power
-        array.assign(values)
+        model.assign(name, values)
     momentum = state.body_momentum.numpy().copy()
     momentum[rows] *= factor
     state.body_momentum.assign(momentum)

@@ -113,6 +113,10 @@ class Binder:
             nominal_stiffness=m.body_nominal_stiffness,
         )  # fmt: skip
 
+    def forget(self) -> None:
+        """Bind again at the next call (the model changed: an array or the bond model's scalars)."""
+        self._bound = None
+
     def __call__(self, state: State) -> Bindings:
         # Every bound State array: a load or a regrown buffer reallocates some of them, not all.
         key = (id(state), state.particle_x.ptr, *(getattr(state, name).ptr for name in state.array_names))

@@ -18,7 +18,9 @@ next step, so no clear-forces launch per step: it runs once per block) -> pebble
 The Solver only composes its parts (docs/design.md): the :class:`~.neighbours.NeighbourList`, the
 :class:`~.forces.ForcePipeline`, the :class:`~.integrator.Integrator`, the
 :class:`~.timestep.TimestepEstimator`, the :class:`~.blocks.BlockRunner` and the
-:class:`~.health.HealthCheck`.
+:class:`~.health.HealthCheck` (made by :func:`~.lifecycle.compose`). Changes to the model after the
+Solver was made (``Model.assign``, ``Model.set_bonds``) are followed once per block
+(:mod:`~.lifecycle`).
 """
 
 from __future__ import annotations
@@ -30,15 +32,10 @@ import numpy as np
 
 from ..model import Model, State
 from ..validation import require_range
-from .bindings import Absent, Binder, Bindings, BodySums
-from .blocks import DEFAULT_GRAPH_SUPPORT, BlockRunner, GraphSupport
-from .forces import ForcePipeline
-from .health import HealthCheck
-from .integrator import Integrator
-from .neighbours import NeighbourList
+from .bindings import Bindings
+from .blocks import DEFAULT_GRAPH_SUPPORT, GraphSupport
+from .lifecycle import ModelWatch, Parts, carry_over, check_bond_arrays, compose, refresh
 from .options import SimulationError, SolverOptions
-from .recovery import Recovery
-from .timestep import TimestepEstimator
 
 
 class Solver:
@@ -54,52 +51,45 @@ class Solver:
 
     def __init__(self, model: Model, options: SolverOptions | None = None,
                  graph_support: GraphSupport | None = None, **overrides):  # fmt: skip
-        options = dataclasses.replace(options or SolverOptions(), **overrides)
         self.model = model
-        self.options = options
+        self.options = dataclasses.replace(options or SolverOptions(), **overrides)
         self.device = model.device
-        self.features = features = dataclasses.replace(
-            model.features,
-            damping=options.damping > 0.0,
-            track_energy=options.track_energy,
-            deterministic=bool(options.deterministic),
-        )
-        absent = Absent(self.device)
-        sums = BodySums(model, features)
-        self._binder = Binder(model, features, sums)
-        self.neighbours = NeighbourList(model, features, self._binder, absent, options.skin)
-        self.forces = ForcePipeline(model, features, self.neighbours, absent)
-        energy = self.forces.energy
-        self.integrator = Integrator(model, features, options.damping, sums, self.neighbours, energy)
-        self.timestep = TimestepEstimator(
-            model, options.safety, options.dt_max, self._binder, self.forces, self.integrator, options.damping
-        )
-        self.health = HealthCheck(model, features, options.ke_jump_factor, self.integrator)
-        self.blocks = BlockRunner(
-            model, self._binder, self.neighbours, self.forces, self.integrator, self.timestep,
-            self.health, True if options.use_graph is None else bool(options.use_graph),
-            graph_support or DEFAULT_GRAPH_SUPPORT,
-        )  # fmt: skip
-        # The parts are sized for this bond list (per-bond results, the event buffer, the kernels).
-        self._bonds = model.bonds
-        limit = 0 if options.dt is not None else options.recover
-        events = self.forces.events if features.bonds else None
-        self.recovery = Recovery(limit, self.blocks, self.health, self.timestep, events)
+        self._graph_support = graph_support or DEFAULT_GRAPH_SUPPORT
+        self._watch = ModelWatch(model)
+        self._use(compose(model, self.options, self._graph_support))
+        self._dt_stale = False  # the model's masses or stiffnesses changed: estimate dt again
         #: (step, intact, residual, broken) after every block; the failures of every single step
         #: follow from crack_events()["step"].
         self.bond_history: list[tuple[int, int, int, int]] = []
         self._frequency_step = -1  # step of the last omega_max estimate (timestep="frequency")
 
+    def _use(self, parts: Parts) -> None:
+        self._parts = parts
+        self.features, self._binder = parts.features, parts.binder
+        self.neighbours, self.forces, self.integrator = parts.neighbours, parts.forces, parts.integrator
+        self.timestep, self.health, self.blocks = parts.timestep, parts.health, parts.blocks
+        self.recovery = parts.recovery
+
+    def _follow_model(self) -> bool:
+        """Refresh the parts for the model's changes since the last look (solver/lifecycle.py); True if
+        they were made again, so the state must be prepared again."""
+        changed = self._watch.changes()
+        if not changed:
+            return False
+        if "bonds" in changed:
+            parts = compose(self.model, self.options, self._graph_support)
+            carry_over(self._parts, parts)
+            self._use(parts)
+            self._dt_stale = True
+            return True
+        self._dt_stale |= refresh(self._parts, changed)
+        return False
+
     # -- running --------------------------------------------------------------------------------------
     def prepare(self, state: State) -> None:
         """Build the neighbour list (unless the state carries a valid one) and set the timestep."""
-        if self.model.bonds is not self._bonds:
-            raise RuntimeError(
-                "the model's bonds changed after this Solver was made (install_bonds / add_bonds): "
-                "make a new Solver"
-            )
-        if self.model.bonds is not None and not hasattr(state, "bond_status"):
-            state.add_bond_arrays()
+        self._follow_model()
+        check_bond_arrays(self.model, state)
         nl = self.neighbours
         nl.fit_pairs(state)
         if not state.neighbour_list_valid:
@@ -118,7 +108,8 @@ class Solver:
         self.blocks.rebuild_pending = None
         if self.options.dt is not None:
             state.dt.fill_(self.options.dt)
-        elif float(state.dt.numpy()[0]) <= 0.0:  # a fresh state; a loaded one keeps its step
+        elif self._dt_stale or float(state.dt.numpy()[0]) <= 0.0:  # a loaded state keeps its step
+            self._dt_stale = False
             if self._by_frequency:
                 self._estimate_on_host(state)
             else:
@@ -140,6 +131,9 @@ class Solver:
         done = 0
         block = self.options.steps_per_block
         while done < steps:
+            if self._watch.stale:  # the callback changed the model
+                self.prepare(state)
+                self.health.check_motion_resolution(state, float(state.dt.numpy()[0]), force=True)
             # Blocks end at multiples of steps_per_block so re-estimation happens at the same steps
             # whatever the calls were (bit-identical resume).
             n = min(steps - done, block - step % block)

@@ -37,7 +37,14 @@ class HealthCheck:
         self.kinetic_per_body = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
         self._kinetic_previous = None
         self._smallest_body_radius = float(model.body_min_radius.numpy().min())
+        self.read_bodies()
+        self._motion_checked_dt = None  # dt at the last prescribed-motion resolution check
+
+    def read_bodies(self) -> None:
+        """Read the free mass and the kinematic bodies from the model (again after its masses changed)."""
+        model, dev = self.model, self.device
         kinematic = (model.body_flags.numpy() & BodyFlag.KINEMATIC) != 0
+        #: Mass [kg] of the free bodies (the floor of the kinetic-energy jump check).
         self.total_mass = float(model.body_mass.numpy()[~kinematic].sum())
         self._kinematic_bodies = np.flatnonzero(kinematic)
         # Device indices of the kinematic bodies: the motion check gathers their poses on the device
@@ -48,7 +55,6 @@ class HealthCheck:
             self._kinematic_index = wp.array(index, dtype=wp.int32, device=dev)
             self._kinematic_q = wp.empty(count, dtype=wp.vec3d, device=dev)
             self._kinematic_v = wp.empty(count, dtype=wp.vec3d, device=dev)
-        self._motion_checked_dt = None  # dt at the last prescribed-motion resolution check
 
     @property
     def kinetic_previous(self) -> float | None:

@@ -387,7 +387,7 @@ class _Press:
             self.bar.update(100)
         vel = model.wall_velocity.numpy()
         vel[lid] = 0.0
-        model.wall_velocity.assign(vel)
+        model.assign("wall_velocity", vel)
         steps, _ = _settle(model, state, self.g, self.H, self.max_steps, self.damping, self.tol, self.bar,
                            deterministic=self.deterministic)  # fmt: skip
         self.steps += lid_steps + steps

@@ -213,7 +213,7 @@ def cap_platens(model, state, depth: float = CAPPING_DEPTH) -> dict:
         offset[peb] += quat_rotate(np.broadcast_to(conj, (len(peb), 4)), world)
         x[peb] += world
         shifts.append(move[move > 0.0])
-    model.particle_offset.assign(offset)
+    model.assign("particle_offset", offset)
     state.particle_x.assign(x)
     state.body_q.assign(body_q)
     moved = np.concatenate(shifts) if shifts else np.zeros(0)
