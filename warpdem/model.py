@@ -152,7 +152,8 @@ class Model:
             )
         array = getattr(self, name)
         values = np.asarray(values)
-        shape = tuple(array.shape) + ((array.dtype._length_,) if hasattr(array.dtype, "_length_") else ())
+        vector = wp.types.type_is_vector(array.dtype)
+        shape = tuple(array.shape) + ((array.dtype._length_,) if vector else ())
         if values.shape != shape:
             raise ValidationError(f"model.assign({name!r}): values of shape {values.shape}; allowed: {shape}")
         array.assign(values)
