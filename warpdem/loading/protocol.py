@@ -278,7 +278,7 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
                 f"compression: the specimen has {wall_bonds} platen bonds; allowed: none (build it with "
                 "platen_bonds=False)"
             )
-        friction = model.particle_friction.numpy()
+        friction = model.particle_friction.numpy().copy()  # a live view on the CPU: change via assign
         friction[phase == Phase.PLATEN] = options.platen_friction
         model.assign("particle_friction", friction)
         # The end particles lie on the platens with the overlaps the soft compaction left against floor

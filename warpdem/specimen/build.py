@@ -385,7 +385,7 @@ class _Press:
             solver.advance(state, 100)
             lid_steps += 100
             self.bar.update(100)
-        vel = model.wall_velocity.numpy()
+        vel = model.wall_velocity.numpy().copy()
         vel[lid] = 0.0
         model.assign("wall_velocity", vel)
         steps, _ = _settle(model, state, self.g, self.H, self.max_steps, self.damping, self.tol, self.bar,

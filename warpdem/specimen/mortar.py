@@ -175,7 +175,7 @@ def cap_platens(model, state, depth: float = CAPPING_DEPTH) -> dict:
     body = model.particle_body.numpy()
     x = state.particle_x.numpy()
     r = model.particle_radius.numpy()
-    offset = model.particle_offset.numpy()
+    offset = model.particle_offset.numpy().copy()  # a live view on the CPU: the model changes by assign
     rot = state.body_rot.numpy()
     spec = np.flatnonzero(phase != Phase.PLATEN)
     zc = 0.5 * (x[spec, 2].min() + x[spec, 2].max())
