@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from warpdem.bond_params import BOND_CA
-from warpdem.bonds import install_bonds
+from warpdem.bonds import add_bonds, install_bonds
 from warpdem.builder import ModelBuilder
 from warpdem.loading.protocol import scale_masses
 from warpdem.materials import Material
@@ -141,6 +141,7 @@ def test_bonds_installed_after_the_solver_was_made_hold_the_pair(device):
     solver.advance(state, 1)
     bonds = install_bonds(model, state, ELASTIC, pairs=[(0, 1)])
     gap0 = -float(bonds.overlap0.numpy()[0])  # the pair opened by v dt in the first step
+    assert solver.bond_counts(state) == {"intact": 1, "residual": 0, "broken": 0}  # followed at once
     area, _, _ = bonds.section()
     k = float(bonds.kn.numpy()[0] * area[0])
     mass = float(model.body_mass.numpy()[0])
@@ -157,3 +158,21 @@ def test_bonds_installed_after_the_solver_was_made_hold_the_pair(device):
     # Sampled every 2 steps, 1/119 of the 2.4 us period: the peak is missed by at most
     # 1 - cos(pi / 119) = 3.5e-4. Measured 2.3e-5 below v / omega; a free pair would have opened 9x more.
     assert max(openings) == pytest.approx(v / omega, rel=1e-3)
+
+
+def test_a_state_bonded_for_another_bond_list_is_refused(device):
+    """Bond arrays belong to one bond list: a state that kept those of an earlier list (the bonds were
+    extended with another state) cannot be stepped, and the error says why."""
+    builder = ModelBuilder()
+    m = builder.add_material(MAT)
+    for k in range(3):
+        builder.add_sphere((2.0 * R * k, 0.0, 0.0), R, m)
+    model = builder.finalize(device)
+    first, second = model.state(), model.state()
+    install_bonds(model, first, ELASTIC, pairs=[(0, 1)])
+    solver = Solver(model, dt=1.0e-8, damping=0.0)
+    solver.advance(second, 1)  # given the bond arrays of the one-bond list
+    add_bonds(model, first, [(1, 2)])
+    with pytest.raises(ValueError, match="state: its bond arrays hold 1 bonds, the model has 2"):
+        solver.advance(second, 1)
+    solver.advance(first, 1)

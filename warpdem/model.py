@@ -126,6 +126,12 @@ class Model:
         object.__setattr__(self, "revision", 0)
         object.__setattr__(self, "_changes", [])  # (revision, part), in order
         object.__setattr__(self, "_sealed", True)
+        # Host arrays are read-only: gravity is a by-value kernel argument (captured graphs keep it) and
+        # the others map indices, so an in-place write would go unnoticed or corrupt the maps.
+        for name in ("gravity", "body_input_index", "body_of_input", "wall_point_initial"):
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
 
     def __setattr__(self, name, value):
         # A field set directly would bypass the revision, and a Solver would keep stale parts.

@@ -170,6 +170,12 @@ class Solver:
     def bindings(self, state: State) -> Bindings:
         """The Warp structs (particles, bodies, pairs, walls, bonds) of ``state`` that this solver's
         kernels take, for kernels launched on its state from outside (measurements)."""
+        return self._bound(state)
+
+    def _bound(self, state: State) -> Bindings:
+        """The structs of ``state``, after following a model changed since the last block."""
+        if self._watch.stale:
+            self.prepare(state)
         return self._binder(state)
 
     # -- diagnostics ----------------------------------------------------------------------------------
@@ -193,12 +199,14 @@ class Solver:
     def kinetic_energy(self, state: State) -> float:
         """Kinetic energy [J] of the free bodies at the current half step: a fixed-order sum (the same on
         every run, also on a GPU), not an atomic one."""
-        self.health.sum_kinetic_energy(self._binder(state))
+        bound = self._bound(state)  # first: following the model may replace the parts
+        self.health.sum_kinetic_energy(bound)
         return float(self.health.kinetic.numpy()[0])
 
     def contact_count(self, state: State) -> int:
         """Particle-particle pairs that overlap now (wall contacts not included)."""
-        return self.forces.contact_count(state, self._binder(state))
+        bound = self._bound(state)
+        return self.forces.contact_count(state, bound)
 
     def candidate_pairs(self, state: State) -> np.ndarray:
         """The candidate pairs (k, 2) of particle indices (i < j), as listed now."""
@@ -214,7 +222,8 @@ class Solver:
 
     def bond_counts(self, state: State) -> dict:
         """Bonds by state now: {"intact": n, "residual": n, "broken": n}."""
-        return self.forces.bond_counts(self._binder(state))
+        bound = self._bound(state)
+        return self.forces.bond_counts(bound)
 
     @property
     def rebuild_count(self) -> int:
