@@ -70,20 +70,17 @@ class Solver:
         self.timestep, self.health, self.blocks = parts.timestep, parts.health, parts.blocks
         self.recovery = parts.recovery
 
-    def _follow_model(self) -> bool:
-        """Refresh the parts for the model's changes since the last look (solver/lifecycle.py); True if
-        they were made again, so the state must be prepared again."""
+    def _follow_model(self) -> None:
+        """Refresh the parts for the model's changes since the last look (solver/lifecycle.py); the
+        caller, prepare(), then prepares the state for them."""
         changed = self._watch.changes()
-        if not changed:
-            return False
         if "bonds" in changed:
             parts = compose(self.model, self.options, self._graph_support)
             carry_over(self._parts, parts)
             self._use(parts)
-            self._dt_stale = True
-            return True
-        self._dt_stale |= refresh(self._parts, changed)
-        return False
+            self._dt_stale = self.options.dt is None
+        elif changed:
+            self._dt_stale |= refresh(self._parts, changed) and self.options.dt is None
 
     # -- running --------------------------------------------------------------------------------------
     def prepare(self, state: State) -> None:
