@@ -49,6 +49,8 @@ def test_direct_field_changes_and_unknown_arrays_are_refused(device):
         model.assign("particle_friction", np.ones(2))
     with pytest.raises(ValidationError, match="model part 'mass' is unknown; allowed: bonds, masses"):
         model.changed("mass")
+    with pytest.raises(ValidationError, match=r"entry 0 \(flat\) is .*nan.*; allowed: finite numbers"):
+        model.assign("particle_friction", [float("nan")])
     revision = model.revision
     model.assign("particle_friction", [0.3])
     assert model.revision == revision + 1 and model.changes_since(revision) == {"friction"}
@@ -73,6 +75,29 @@ def test_a_friction_change_sets_the_deceleration_of_a_sliding_sphere(device):
     # by 150 %.
     assert decelerations[0] == pytest.approx(0.5 * G, rel=1e-6)
     assert decelerations[1] == pytest.approx(0.2 * G, rel=1e-6)
+
+
+def test_a_wall_set_moving_after_the_solver_was_made_moves(device):
+    """A lid at rest when the Solver was made (no moving-wall code compiled) is given a velocity: the
+    feature set changes, the Solver makes its parts again, and the lid travels v t."""
+    builder = ModelBuilder(gravity=(0.0, 0.0, -G))
+    m = builder.add_material(MAT)
+    builder.add_plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), m)
+    lid = builder.add_plane((0.0, 0.0, 0.01), (0.0, 0.0, -1.0), m)
+    builder.add_sphere((0.0, 0.0, R), R, m)
+    model = builder.finalize(device)
+    state = model.state()
+    dt, steps, v = 1.0e-7, 200, 0.1
+    solver = Solver(model, dt=dt, damping=0.0)
+    solver.advance(state, 10)
+    assert not solver.features.moving_walls
+    velocity = np.zeros((2, 3))
+    velocity[lid, 2] = -v
+    model.assign("wall_velocity", velocity)
+    solver.advance(state, steps)
+    assert solver.features.moving_walls
+    # 200 additions of v dt = 1e-8 m to 0.01 m: rounding of 1e-18 m each, 2e-16 m in all.
+    assert float(state.wall_point.numpy()[lid, 2]) == pytest.approx(0.01 - v * steps * dt, abs=1e-15)
 
 
 def _half_periods(series: np.ndarray, dt: float) -> np.ndarray:

@@ -162,6 +162,12 @@ class Model:
         shape = tuple(array.shape) + ((array.dtype._length_,) if vector else ())
         if values.shape != shape:
             raise ValidationError(f"model.assign({name!r}): values of shape {values.shape}; allowed: {shape}")
+        bad = np.flatnonzero(~np.isfinite(values.astype(np.float64)))
+        if bad.size:
+            raise ValidationError(
+                f"model.assign({name!r}): entry {int(bad[0])} (flat) is {values.flat[bad[0]]!r}; allowed: "
+                "finite numbers"
+            )
         array.assign(values)
         if name == "wall_velocity" and not self.features.moving_walls and np.any(values != 0.0):
             object.__setattr__(self, "features", dataclasses.replace(self.features, moving_walls=True))
