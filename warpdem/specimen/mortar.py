@@ -175,7 +175,7 @@ def cap_platens(model, state, depth: float = CAPPING_DEPTH) -> dict:
     body = model.particle_body.numpy()
     x = state.particle_x.numpy()
     r = model.particle_radius.numpy()
-    offset = model.particle_offset.numpy()
+    offset = model.particle_offset.numpy().copy()  # a live view on the CPU: the model changes by assign
     rot = state.body_rot.numpy()
     spec = np.flatnonzero(phase != Phase.PLATEN)
     zc = 0.5 * (x[spec, 2].min() + x[spec, 2].max())
@@ -213,7 +213,7 @@ def cap_platens(model, state, depth: float = CAPPING_DEPTH) -> dict:
         offset[peb] += quat_rotate(np.broadcast_to(conj, (len(peb), 4)), world)
         x[peb] += world
         shifts.append(move[move > 0.0])
-    model.particle_offset.assign(offset)
+    model.assign("particle_offset", offset)
     state.particle_x.assign(x)
     state.body_q.assign(body_q)
     moved = np.concatenate(shifts) if shifts else np.zeros(0)
