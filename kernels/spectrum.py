@@ -5,9 +5,9 @@ A vector holds 6 DOF per body as two vec3d entries: ``[2 b]`` the translation, `
 (world frame), in mass-weighted coordinates (the operator is M^-1/2 K M^-1/2, whose eigenvalues are the
 squared angular frequencies). The stiffness is the one :mod:`warpdem.frequency` assembles on the host, term
 by term: intact and residual bonds (normal k_n A, shear k_s A at the contact point with lever arms,
-bending k_n I, twist k_s J), touching pairs without a live bond (k_n, k_s of the two entities in series),
-particle-wall contacts (the particle in series with a wall entity), kinematic bodies held fixed (their
-rows and columns are zero). Units: SI.
+bending k_n I, twist k_s J), touching pairs without a live bond and particle-wall contacts (the tangent
+stiffness of kernels/contact_law.py, so a new contact law reaches the estimate), kinematic bodies held
+fixed (their rows and columns are zero). Units: SI.
 
 One module for every feature set: the kernels read what a scene lacks only behind runtime checks
 (``has_bonds``, ``walls.count``), so the estimate adds one compilation, not one per variant.
@@ -23,10 +23,10 @@ import warp as wp
 
 from .arrays import BodyStatics, PairArrays, ParticleArrays, WallArrays
 from .bonds import BOND_BROKEN, BondArrays, bond_section
-from .contacts import wall_stiffnesses
+from .contact_law import contact_tangent_stiffness, pair_stiffnesses, wall_stiffnesses
 from .enums import BodyFlag
 from .geometry import pair_geometry, wall_geometry
-from .laws import ONE, ZERO, series_stiffness
+from .laws import ONE, ZERO
 
 #: entries of a vector that one thread of a dot product sums (in order)
 DOT_CHUNK = wp.constant(256)
@@ -149,8 +149,8 @@ def pair_product(
     overlap, n, c = pair_geometry(particles, i, j)
     if overlap <= ZERO:
         return
-    kn = series_stiffness(particles.kn[i], particles.kn[j])
-    ks = series_stiffness(particles.ks[i], particles.ks[j])
+    kn, ks = pair_stiffnesses(particles, i, j)
+    kn, ks = contact_tangent_stiffness(kn, ks, overlap)
     _pair_product(u, y, ba, bb, c - body_q[ba], c - body_q[bb], n, kn, ks, ZERO, ZERO)
 
 
@@ -172,6 +172,7 @@ def wall_product(
         overlap, n, c = wall_geometry(walls, w, x, particles.radius[p])
         if overlap > ZERO:
             kn, ks = wall_stiffnesses(walls, w, particles, p)
+            kn, ks = contact_tangent_stiffness(kn, ks, overlap)
             arm = c - body_q[b]
             f = _restoring(kn, ks, n, u[2 * b] + wp.cross(u[2 * b + 1], arm))
             _add_body(y, b, f, wp.cross(arm, f))

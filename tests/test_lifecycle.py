@@ -201,3 +201,21 @@ def test_a_state_bonded_for_another_bond_list_is_refused(device):
     with pytest.raises(ValueError, match="state: its bond arrays hold 1 bonds, the model has 2"):
         solver.advance(second, 1)
     solver.advance(first, 1)
+
+
+def test_a_body_made_kinematic_after_the_solver_was_made_keeps_its_velocity(device):
+    """A sphere falling freely (no floor contact yet) gains g dt per step; made kinematic mid-run (the
+    kinematic bit of body_flags and a zero inverse mass: rigid platen glue does this), it moves on at the
+    velocity it had, exactly. Only the kinematic bit may change."""
+    model, state, _, _ = _sphere_on_floor(device, -100.0)  # 100 weights of gap: it falls freely
+    solver = Solver(model)
+    solver.advance(state, 200)
+    v0 = state.body_v.numpy()[0].copy()
+    model.assign("body_flags", model.body_flags.numpy() | 1)
+    model.assign("body_inv_mass", np.zeros(1))
+    model.assign("body_inv_inertia", np.zeros((1, 3)))
+    solver.advance(state, 200)
+    np.testing.assert_array_equal(state.body_v.numpy()[0], v0)
+    assert v0[2] < 0.0  # it was falling
+    with pytest.raises(ValidationError, match="changes a bit other than KINEMATIC"):
+        model.assign("body_flags", model.body_flags.numpy() | 2)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from warpdem.kernels.enums import Phase, WallKind  # noqa: F401 (re-exported: warpdem.model.Phase)
+from warpdem.kernels.enums import BodyFlag, Phase, WallKind  # noqa: F401 (re-exported: warpdem.model.Phase)
 from warpdem.kernels.features import Features
 
 from .bond_list import BOND_STATE_ARRAYS
@@ -43,6 +43,9 @@ CHANGEABLE_ARRAYS = {
     "body_inv_mass": "masses",
     "body_inertia": "masses",
     "body_inv_inertia": "masses",
+    # only the kinematic bit (rigid glue makes specimen bodies move with a platen); a body's clump bit is
+    # fixed: the kernels' pebble layout follows it
+    "body_flags": "masses",
     "particle_friction": "friction",
     "wall_friction": "friction",
     "particle_kn": "stiffness",
@@ -168,9 +171,19 @@ class Model:
                 f"model.assign({name!r}): entry {int(bad[0])} (flat) is {values.flat[bad[0]]!r}; allowed: "
                 "finite numbers"
             )
+        if name == "body_flags":
+            old = array.numpy()
+            changed = np.flatnonzero((old ^ values) & ~int(BodyFlag.KINEMATIC))
+            if changed.size:
+                raise ValidationError(
+                    f"model.assign('body_flags'): body {int(changed[0])} changes a bit other than KINEMATIC "
+                    f"({int(old[changed[0]])} -> {int(values[changed[0]])}); allowed: the kinematic bit only"
+                )
         array.assign(values)
         if name == "wall_velocity" and not self.features.moving_walls and np.any(values != 0.0):
             object.__setattr__(self, "features", dataclasses.replace(self.features, moving_walls=True))
+        if name == "body_flags" and not self.features.kinematic and np.any(values & int(BodyFlag.KINEMATIC)):
+            object.__setattr__(self, "features", dataclasses.replace(self.features, kinematic=True))
         self.changed(part)
 
     def set_bonds(self, bonds) -> None:

@@ -383,15 +383,15 @@ def glue_rigidly(model: Model, state: State, pairs: np.ndarray, bottom: int, top
     if len(both):
         raise ValidationError(f"tension: bodies {both[:5].tolist()} reach both platens (platen_bond_gap)")
     bodies = np.concatenate(groups)
-    flags = model.body_flags.numpy()
+    flags = model.body_flags.numpy().copy()
     flags[bodies] |= int(BODY_KINEMATIC)
-    model.body_flags.assign(flags)
+    model.assign("body_flags", flags)
     for name in ("body_inv_mass", "body_inv_inertia"):
-        values = getattr(model, name).numpy()
+        values = getattr(model, name).numpy().copy()
         values[bodies] = 0.0
-        getattr(model, name).assign(values)
+        model.assign(name, values)
     for name in ("body_v", "body_w", "body_momentum"):
-        values = getattr(state, name).numpy()
+        values = getattr(state, name).numpy().copy()
         values[bodies] = 0.0
         getattr(state, name).assign(values)
     return groups

@@ -80,7 +80,7 @@ def compose(model: Model, options: SolverOptions, graph_support: GraphSupport) -
 def carry_over(old: Parts, new: Parts) -> None:
     """Give the parts made again what the run accumulated in the old ones: rebuild count, block
     statistics and graph mode, crack events, the kinetic-energy reference, the recoveries with their
-    halved safety factor, the last frequency estimate."""
+    halved safety factor, the omega_max estimator with its last estimate and mode."""
     wp.copy(new.neighbours.rebuild_counter, old.neighbours.rebuild_counter)
     new.blocks.stats = dict(old.blocks.stats)
     new.blocks.use_graph = old.blocks.use_graph
@@ -89,7 +89,7 @@ def carry_over(old: Parts, new: Parts) -> None:
     new.forces.events.adopt_history(old.forces.events)
     new.health.kinetic_previous = old.health.kinetic_previous
     new.timestep.safety = old.timestep.safety
-    new.timestep.last_frequency = old.timestep.last_frequency
+    new.timestep.spectrum = old.timestep.spectrum  # its last estimate and mode (the warm start)
     new.recovery.records = old.recovery.records
 
 
