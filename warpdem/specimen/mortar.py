@@ -40,6 +40,7 @@ import numpy as np
 from ..model import Phase
 from ..validation import ValidationError, require_range
 from .gradation import Mix, MixComponent, Prism
+from .options import SpecimenOptions, specimen_options
 from .platens import PLATEN_MAX_OVERLAP, PLATEN_PEBBLE_RADIUS, platen_pebbles
 
 __all__ = [
@@ -52,6 +53,7 @@ __all__ = [
     "ShearPlates",
     "build_mortar_specimen",
     "mortar_container",
+    "mortar_options",
     "shear_plates",
 ]
 
@@ -230,6 +232,32 @@ def shear_plates(builder, container, z_bottom, z_top, material) -> tuple[int, in
     return ShearPlates()(builder, container, z_bottom, z_top, material)
 
 
+def mortar_options(
+    test: str,
+    mortar: str = "MA",
+    scale: float = 1.0,
+    seed: int = 0,
+    calibration=None,
+    plates: ShearPlates | None = None,
+    **flat,
+) -> SpecimenOptions:
+    """The :class:`~warpdem.specimen.options.SpecimenOptions` of the mortar-only specimen of ``test``
+    (``"compression"``, ``"tension"``, ``"shear"``): its container at ``scale`` (> 0, every dimension),
+    :data:`MORTAR_MIX`, the concrete group of ``mortar`` (``"MA"``/``"MB"``), the platens (the shear
+    test's ``plates``, default :class:`ShearPlates`), ``seed``, ``calibration`` (object, preset name or
+    file; ``None``: the group's defaults, λ̄ = CALIBRATED_RADIUS_MULTIPLIER and the strengths of Table 4),
+    and ``flat`` keywords of :func:`~warpdem.specimen.options.specimen_options`. The container carries the
+    scale, so the options' own ``scale`` is 1."""
+    if mortar not in MORTAR_GROUPS:
+        raise ValidationError(f"mortar = {mortar!r}; allowed: {', '.join(MORTAR_GROUPS)}")
+    container = mortar_container(test, scale)
+    platens = True
+    if test == "shear":
+        platens = plates if plates is not None else ShearPlates()
+    return specimen_options((container, MORTAR_MIX), seed=seed, group=MORTAR_GROUPS[mortar],
+                            calibration=calibration, platens=platens, **flat)  # fmt: skip
+
+
 def build_mortar_specimen(
     test: str,
     mortar: str = "MA",
@@ -241,42 +269,33 @@ def build_mortar_specimen(
     plates: ShearPlates | None = None,
     capping: bool = True,
     capping_depth: float = CAPPING_DEPTH,
+    template_cache=None,
     **build_options,
 ):
-    """A bonded mortar-only specimen of ``test`` (``"compression"``, ``"tension"``, ``"shear"``).
+    """A bonded mortar-only specimen of ``test``: :func:`~warpdem.specimen.build.build` of
+    :func:`mortar_options`, then capped.
 
     Args:
-        mortar: ``"MA"`` or ``"MB"`` (materials and base strengths of group CA / CB).
-        scale: factor on every dimension of the specimen (particle size unchanged), > 0.
-        seed: packing and bond-variation seed.
-        calibration: a calibration (object, preset name or file) for the bonds; ``None``: the group's
-            defaults of ``build_specimen`` (λ̄ = CALIBRATED_RADIUS_MULTIPLIER, strengths as Table 4).
-        plates: the shear test's :class:`ShearPlates` (default widths if ``None``).
+        test, mortar, scale, seed, calibration, plates: :func:`mortar_options`.
         capping: :func:`cap_platens` with ``capping_depth`` [m] (module docstring).
-        build_options: passed to :func:`~warpdem.specimen.build.build_specimen`.
+        template_cache: directory of the HDF5 template cache (the mix has no clumps: unused).
+        build_options: flat keywords of :func:`~warpdem.specimen.options.specimen_options`
+            (``deterministic``, ``press_margin``, ...).
 
     Returns:
         the :class:`~warpdem.specimen.build.SpecimenResult`; its summary gains ``mortar``, ``mortar_test``
         and, for the shear test, ``shear_plates`` (the plate layout).
     """
-    from .build import build_specimen
+    from .build import build
 
-    if mortar not in MORTAR_GROUPS:
-        raise ValidationError(f"mortar = {mortar!r}; allowed: {', '.join(MORTAR_GROUPS)}")
-    container = mortar_container(test, scale)
-    platens = True
-    if test == "shear":
-        platens = plates if plates is not None else ShearPlates()
-    result = build_specimen(
-        (container, MORTAR_MIX), seed=seed, device=device, progress=progress, group=MORTAR_GROUPS[mortar],
-        calibration=calibration, platens=platens, **build_options,
-    )  # fmt: skip
+    options = mortar_options(test, mortar, scale, seed, calibration, plates, **build_options)
+    result = build(options, device=device, template_cache=template_cache, progress=progress)
     result.summary["mortar_group"] = mortar
     result.summary["mortar_test"] = test
     if capping:
         result.summary["capping"] = cap_platens(result.model, result.state, capping_depth)
     if test == "shear":
-        result.summary["shear_plates"] = platens.layout
+        result.summary["shear_plates"] = options.platens.layout
     return result
 
 
