@@ -19,6 +19,7 @@ from . import cli_checks
 from .cli_checks import CPU_REDUCED_RATE, CPU_REDUCED_SCALE, RADIUS_MULTIPLIER_HELP
 from .cli_mortar import CALIBRATION_HELP, add_calibrate_parser
 from .solver.options import TIMESTEP_RULES
+from .specimen.options import MORTAR_SURPLUS_RANGE, PRESS_MARGIN_RANGE, PackingOptions, PressOptions
 
 #: Set by main(): Warp's own lines ("Module ... load on device 'cpu' took ... ms") only with --verbose.
 _VERBOSE = False
@@ -155,9 +156,8 @@ def _build_specimen_file(args, out) -> int:
     if calibration is not None and args.bond_radius_multiplier is not None:
         raise SystemExit("warpdem specimen: give --calibration or --bond-radius-multiplier, not both")
     result = build_specimen(args.preset, scale=args.scale, seed=args.seed, device=device, progress=True,
-                            bond_radius_multiplier=args.bond_radius_multiplier, calibration=calibration,
-                            deterministic=args.deterministic, press_margin=args.press_margin,
-                            mortar_surplus=args.mortar_surplus)  # fmt: skip
+                            calibration=calibration, deterministic=args.deterministic,
+                            **cli_checks.specimen_keywords(args))  # fmt: skip
     extra = {"preset": args.preset, "scale": args.scale, "seed": args.seed}
     if calibration is not None:
         extra["calibration"] = calibration.name
@@ -583,16 +583,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="pack with fixed-order sums: a GPU build is then the same on every run of one seed (CPU builds "
         "are anyway)",
     )  # fmt: skip
+    press, packing = PressOptions(), PackingOptions()
     p.add_argument(
-        "--press-margin", type=float, default=0.03, metavar="M",
+        "--press-margin", type=float, default=press.margin, metavar="M",
         help="keep the mortar up to (1 + M) x the height when trimming, before the lid presses the packing "
-        "down; in [0, 0.5], default 0.03. 0.15 gives ends as strong as the interior but a denser, stronger "
-        "specimen than the calibration's (docs/specimen.md, 'Axial profile')",
+        f"down; in [{PRESS_MARGIN_RANGE[0]:g}, {PRESS_MARGIN_RANGE[1]:g}], default {press.margin:g}. 0.15 "
+        "gives ends as strong as the interior but a denser, stronger specimen than the calibration's "
+        "(docs/specimen.md, 'Axial profile')",
     )  # fmt: skip
     p.add_argument(
-        "--mortar-surplus", type=float, default=1.08, metavar="S",
-        help="mortar spheres made before compaction, x the estimate that fills the container, >= 1 (default "
-        "1.08); with --press-margin 0.15, 1.0 keeps the default's density closer (docs/specimen.md)",
+        "--mortar-surplus", type=float, default=packing.mortar_surplus, metavar="S",
+        help="mortar spheres made before compaction, x the estimate that fills the container, >= "
+        f"{MORTAR_SURPLUS_RANGE[0]:g} (default {packing.mortar_surplus:g}); with --press-margin 0.15, 1.0 "
+        "keeps the default's density closer (docs/specimen.md)",
     )  # fmt: skip
     p.add_argument(
         "--out", required=True, help="output specimen file, e.g. out/ca.h5 (ca.json goes beside it)"

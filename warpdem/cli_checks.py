@@ -11,13 +11,15 @@ from __future__ import annotations
 import math
 import os
 
+from .specimen.options import RADIUS_MULTIPLIER_RANGE, renamed, specimen_options
 from .validation import ValidationError, require_range
 
 #: The reduced test a machine without CUDA runs by default (`warpdem run --preset`, `warpdem ensemble`).
 CPU_REDUCED_SCALE = 0.4
 CPU_REDUCED_RATE = 20.0
 RADIUS_MULTIPLIER_HELP = (
-    "bond radius multiplier λ̄ (R̄ = λ̄ sqrt(R_A R_B)); default the calibrated "
+    f"bond radius multiplier λ̄ (R̄ = λ̄ sqrt(R_A R_B)), in ({RADIUS_MULTIPLIER_RANGE[0]:g}, "
+    f"{RADIUS_MULTIPLIER_RANGE[1]:g}]; default the calibrated "
     "warpdem.bond_params.CALIBRATED_RADIUS_MULTIPLIER; 1 = the paper's Eq. 1 (docs/validation.md)"
 )
 
@@ -95,17 +97,33 @@ def estimated_particles(scale: float) -> int:
     return int(math.ceil(FULL_SCALE_PARTICLES * float(scale) ** 3))
 
 
+#: ``warpdem specimen``'s options that are SpecimenOptions fields: flag -> build_specimen keyword. Their
+#: defaults and ranges are the option dataclasses' (warpdem.specimen.options); an error names the flag.
+SPECIMEN_FLAGS = {
+    "--mortar-surplus": "mortar_surplus",
+    "--press-margin": "press_margin",
+    "--bond-radius-multiplier": "bond_radius_multiplier",
+}
+
+
+def specimen_keywords(args) -> dict:
+    """The build_specimen keywords of ``warpdem specimen``'s SPECIMEN_FLAGS, as given."""
+    return {key: getattr(args, key) for key in SPECIMEN_FLAGS.values()}
+
+
 def check_specimen(args) -> None:
-    """``warpdem specimen`` options."""
+    """``warpdem specimen`` options. The SpecimenOptions fields are checked by the options themselves
+    (warpdem.specimen.options.specimen_options), their errors naming the flag."""
     if not str(args.out).endswith(".h5"):
         raise ValidationError(
             f"--out = {args.out!r} must end in .h5 (the JSON summary and pictures go beside it)"
         )
     check_scale(args.preset, args.scale)
     check_seed(args.seed)
-    require_at_least("--mortar-surplus", args.mortar_surplus, 1)
-    require_range("--press-margin", args.press_margin, 0, 0.5)
-    check_positive("--bond-radius-multiplier", args.bond_radius_multiplier, high=100.0)
+    try:
+        specimen_options(args.preset, args.scale, args.seed, **specimen_keywords(args))
+    except ValidationError as exc:
+        raise renamed(exc, {key: flag for flag, key in SPECIMEN_FLAGS.items()}) from None
 
 
 def check_run(args) -> None:
@@ -119,7 +137,8 @@ def check_run(args) -> None:
     check_positive("--rate-factor", args.rate_factor)
     check_positive("--mass-scale", args.mass_scale, 1.0, inclusive=True)
     check_positive("--platen-layer-mass-scale", args.platen_layer_mass_scale, 1.0, inclusive=True)
-    check_positive("--bond-radius-multiplier", args.bond_radius_multiplier, high=100.0)
+    check_positive("--bond-radius-multiplier", args.bond_radius_multiplier, RADIUS_MULTIPLIER_RANGE[0],
+                   high=RADIUS_MULTIPLIER_RANGE[1])  # fmt: skip
     if getattr(args, "timestep_safety", None) is not None:
         require_range("--timestep-safety", args.timestep_safety, 0.0, 1.0, low_inclusive=False)
     if args.max_steps is not None:
