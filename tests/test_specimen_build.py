@@ -144,6 +144,34 @@ def test_small_specimen_pressed_and_bonded_within_tolerance(small):
     assert s["bonds_per_particle"] == pytest.approx(s["bonds"] / s["particles"])
 
 
+def test_bond_gap_selects_exactly_the_pairs_within_it(small):
+    """The bonding stage's candidate pairs for a bond gap g are exactly the pairs of different bodies
+    whose gap (centre distance - R_i - R_j) is <= g, found here by brute force over all 2,158 particles;
+    a wider gap takes more pairs (measured 2026-12-17, CPU: 3,094 at the default 0.0665 mm, 4,174 at
+    0.3 mm)."""
+    from warpdem.specimen.build import bond
+    from warpdem.specimen.options import DEFAULT_BOND_GAP, specimen_options
+    from warpdem.specimen.packing import prepare
+    from warpdem.specimen.summary import FinalModel
+
+    res, _ = small
+    x, r = res.state.particle_x.numpy(), res.model.particle_radius.numpy()
+    body = res.model.particle_body.numpy()
+    i, j = np.triu_indices(len(x), 1)
+    gap = np.linalg.norm(x[j] - x[i], axis=1) - r[i] - r[j]
+    final = FinalModel(res.model, res.state, None, 0, 0.0)
+    counts = []
+    for g in (DEFAULT_BOND_GAP, 0.3e-3):
+        setup = prepare(specimen_options(SMALL, seed=3, bond_gap_tolerance=g, install=False), "cpu")
+        network = bond(setup, final)
+        hit = (gap <= g) & (body[i] != body[j])
+        expected = set(zip(i[hit].tolist(), j[hit].tolist(), strict=True))
+        assert {tuple(p) for p in network.pairs.tolist()} == expected
+        assert network.bond_model.bond_gap_tolerance == g and network.bonds == 0
+        counts.append(len(network.pairs))
+    assert counts[0] == res.summary["contacts"] and counts[1] > counts[0]
+
+
 def test_small_specimen_bonds_use_the_calibrated_radius_multiplier(small):
     from warpdem.bond_params import CALIBRATED_RADIUS_MULTIPLIER
 
@@ -184,7 +212,7 @@ def test_specimen_cli_rejects_bad_arguments(tmp_path):
               "--out", str(tmp_path / "ca.h5")])  # fmt: skip
     with pytest.raises(SystemExit, match="must end in .h5"):
         main(["specimen", "--preset", "CA", "--device", "cpu", "--out", str(tmp_path / "ca.txt")])
-    with pytest.raises(SystemExit, match="--mortar-surplus = 0.9 is out of range; allowed: >= 1"):
+    with pytest.raises(SystemExit, match=r"--mortar-surplus = 0.9 is out of range; allowed: \[1, inf\)"):
         main(["specimen", "--preset", "CA", "--mortar-surplus", "0.9", "--device", "cpu",
               "--out", str(tmp_path / "ca.h5")])  # fmt: skip
     with pytest.raises(SystemExit, match=r"--press-margin = -0.1 is out of range; allowed: \[0, 0.5\]"):
