@@ -4,9 +4,7 @@ HDF5 dataset and attribute with np.array_equal and every summary key with ==, so
 bit of a specimen (or one summary value) shows. Only the wall-clock keys (``generation_seconds``,
 ``stage_seconds``) and the file's creation time are left out.
 
-Each case is built in a fresh interpreter: a build can depend on what the same process built before it
-(measured: ``small_nolid`` after ``small`` in one process gave 946 mortar spheres, alone 942, with the
-builder as it was before the pipeline refactor), so one process for all cases would compare histories.
+Each case is built in a fresh interpreter, so that no case depends on what the process built before it.
 
     python bench/specimen_identity.py save  [--out /tmp/warpdem_specimens]   # before the change
     python bench/specimen_identity.py check [--out /tmp/warpdem_specimens]   # after it: exit 1 if any differ
@@ -16,8 +14,11 @@ Cases (each takes its own code path of the builder):
 
 * ``small``: the Φ30 x 30 mm specimen of tests/test_specimen_build.py (clumps, fine aggregate, mortar),
   seed 3, through ``build_specimen``;
-* ``small_nolid``: the same with ``press_speed=0`` (no lid, no press rounds), ``platen_bonds=True``,
-  ``deterministic=True`` and an explicit bond gap;
+* ``small_nolid``: the same with ``press_speed=0`` (no lid, no press rounds), ``platen_bonds=True`` and
+  an explicit bond gap, seed 4. Not ``deterministic=True``: on the CPU such a build does not repeat
+  (measured 2026-12-17, this case with the flag, before and after the refactor: six builds gave 941 to
+  947 mortar spheres and 20,500 to 24,000 compaction steps; without it, two builds in one process gave
+  949 and 949), so it cannot serve as a reference;
 * ``cli_ca_s0``, ``cli_ca_s1``: ``warpdem specimen --preset CA --scale 0.25`` with seeds 0 and 1;
 * ``cli_ca_margin``: the same, seed 0, ``--press-margin 0.15 --mortar-surplus 1.0``;
 * ``mortar_shear``: ``build_mortar_specimen("shear", "MA", scale=0.5)`` (no aggregate, shear plates as a
@@ -95,7 +96,7 @@ def _cli(path, *options):
 
 CASES = {
     "small": lambda p, t: _api(p, t, seed=3),
-    "small_nolid": lambda p, t: _api(p, t, seed=4, press_speed=0.0, platen_bonds=True, deterministic=True,
+    "small_nolid": lambda p, t: _api(p, t, seed=4, press_speed=0.0, platen_bonds=True,
                                      bond_gap_tolerance=0.1e-3),  # fmt: skip
     "cli_ca_s0": lambda p, t: _cli(p, "--seed", "0"),
     "cli_ca_s1": lambda p, t: _cli(p, "--seed", "1"),
