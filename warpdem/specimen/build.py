@@ -33,7 +33,7 @@ import numpy as np
 
 from ..bonds import find_bond_pairs, install_bonds
 from ..model import Model, Phase, State
-from .bodies import make_builder, tops
+from .bodies import Templates, make_builder, tops
 from .compaction import Pressed, compact, trim_and_press
 from .gradation import Cylinder, Prism
 from .options import FLAT_KEYWORDS, MORTAR_DIAMETER, SpecimenOptions, specimen_options
@@ -52,8 +52,8 @@ class SpecimenResult:
     Attributes:
         model: the final :class:`~warpdem.model.Model` (real materials, platens, bonds attached).
         state: its :class:`~warpdem.model.State` at the packed configuration (velocities zero).
-        summary: dict with :data:`SUMMARY_KEYS` plus diagnostics (``stage_seconds``, ``locators``,
-            ``compaction_steps``, ``bond_classes``, ``target_height_mm``, ``top_mm``...).
+        summary: dict with :data:`SUMMARY_KEYS` plus diagnostics (``stage_seconds``, ``compaction_steps``,
+            ``bond_classes``, ``target_height_mm``, ``axial_profile``, ...: :mod:`warpdem.specimen.summary`).
         platens: builder indices (bottom, top) of the platens, or None; ``platen_bodies``: their stored
             body indices in ``model``.
         container: the (scaled) container.
@@ -69,11 +69,11 @@ class SpecimenResult:
     extra: dict = field(default_factory=dict)
 
 
-def final_model(setup: Setup, templates, pressed: Pressed) -> FinalModel:
-    """Stage 7: the packed positions with the group's real materials, no gravity, no walls, and the
-    platens (``options.platens``: :func:`~warpdem.specimen.platens.add_platens` or the given function) in
-    the places of floor and lid: the end particles lie on them with the overlaps of the packing (the
-    loading tests make those contacts stress-free, see docs/loading.md)."""
+def final_model(setup: Setup, templates: Templates, pressed: Pressed) -> FinalModel:
+    """Stage 7, final model: the packed positions with the group's real materials, no gravity, no walls,
+    and the platens (``options.platens``: :func:`~warpdem.specimen.platens.add_platens` or the given
+    function) in the places of floor and lid: the end particles lie on them with the overlaps of the
+    packing (the loading tests make those contacts stress-free, see docs/loading.md)."""
     bodies, platens = pressed.bodies, setup.options.platens
     b, m_id, a_id, cids, sids, tids = make_builder(bodies, templates, setup.mortar, setup.aggregate,
                                                    (0.0, 0.0, 0.0))  # fmt: skip
@@ -90,7 +90,7 @@ def final_model(setup: Setup, templates, pressed: Pressed) -> FinalModel:
 
 
 def bond(setup: Setup, final: FinalModel) -> BondNetwork:
-    """Stage 8: the pairs within the bond gap (``bonding.gap``, never below the BondModel's own
+    """Stage 7, bonds: the pairs within the bond gap (``bonding.gap``, never below the BondModel's own
     tolerance) and, with ``bonding.install``, bonds between them (:func:`~warpdem.bonds.install_bonds`
     with the group's BondModel, its gap tolerance raised to the bond gap: PFC-style bonding of the pairs
     that touch after compaction), platen pairs only with ``bonding.platen_bonds``."""
