@@ -38,16 +38,6 @@ FULL_SCALE_PARTICLES = 46_000
 MIN_SPECIMEN_PARTICLES = 500
 
 
-def require_at_least(name: str, value, low) -> None:
-    """``value`` finite and >= ``low``; the message says "allowed: >= low" (NaN and inf refused)."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValidationError(f"{name} = {value!r} is not a number") from None
-    if not (math.isfinite(v) and v >= low):
-        raise ValidationError(f"{name} = {value!r} is out of range; allowed: >= {low:g}")
-
-
 def check_seed(value, name: str = "--seed") -> None:
     require_range(name, value, 0, MAX_SEED)
 
