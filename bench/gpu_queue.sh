@@ -75,6 +75,16 @@ np.savez_compressed(sys.argv[2], **d)" "$dir/results.h5" "$ret/ca_${name}_series
   return 0
 }
 
+bench_step() {  # $1 = step name, $2 = output file in ret/, then a bench/ script and its options; once
+  local name=$1 file=$2
+  shift 2
+  [ "$(left)" -gt 150 ] || return 0
+  (cd bench && timeout $(( $(left) - 20 )) python "$@" > "$ret/$file" 2>"$work/$name.err")
+  mark "$name"
+  cut -c1-400 "$ret/$file"; tail -c 600 "$work/$name.err"
+  pack
+}
+
 # STEPS: the queue in order (default: what the sixth session left).
 for step in ${STEPS:-specimen_CA pytest warpdet omega freq_compression rigid_tension freq_tension concurrent profile large sweep specimen_CAdet scaling scaling10m specimen_CB specimen_CAm15}; do
   done_step $step && continue
@@ -130,23 +140,15 @@ for step in ${STEPS:-specimen_CA pytest warpdet omega freq_compression rigid_ten
     warpdet)
       # Warp's own deterministic mode against the hand-written gathers and the atomic default (issue 16
       # §2): run-to-run identity and cost per step, each mode in its own process.
-      [ "$(left)" -gt 150 ] || continue
       echo "== Warp deterministic mode vs gathers vs atomic (CA compression, 2 x 5000 steps each)"
-      (cd bench && timeout $(( $(left) - 20 )) python warp_deterministic.py --device cuda --specimen "$work/CA.h5" \
-        --test compression --steps 5000 --warmup 500 > "$ret/warp_deterministic_cuda.jsonl" 2>"$work/warpdet.err")
-      mark warpdet
-      cut -c1-400 "$ret/warp_deterministic_cuda.jsonl"; tail -c 600 "$work/warpdet.err"
-      pack
+      bench_step warpdet warp_deterministic_cuda.jsonl warp_deterministic.py --device cuda \
+        --specimen "$work/CA.h5" --test compression --steps 5000 --warmup 500
       ;;
     concurrent)
       # several ensemble members at once on one GPU against one after another (issue 18 §2)
-      [ "$(left)" -gt 150 ] || continue
       echo "== 4 tension runs at once vs one after another (CA, 100,000 steps each)"
-      (cd bench && timeout $(( $(left) - 20 )) python concurrent_runs.py --device cuda --specimen "$work/CA.h5" \
-        --runs 4 --steps 100000 --warmup 1000 > "$ret/concurrent_runs_cuda.jsonl" 2>"$work/concurrent.err")
-      mark concurrent
-      cut -c1-400 "$ret/concurrent_runs_cuda.jsonl"; tail -c 400 "$work/concurrent.err"
-      pack
+      bench_step concurrent concurrent_runs_cuda.jsonl concurrent_runs.py --device cuda --specimen "$work/CA.h5" \
+        --runs 4 --steps 100000 --warmup 1000
       ;;
     pytest)
       [ "$(left)" -gt 110 ] || continue
