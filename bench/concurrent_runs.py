@@ -76,7 +76,11 @@ def main() -> None:
             "us_per_step_each": [x["us_per_step"] for x in lines],
         }
     together, serial = results["together"], results["one_after_another"]
-    together["speedup_over_one_after_another"] = serial["wall_seconds"] / together["wall_seconds"]
+    finished = together["runs_finished"] == serial["runs_finished"] == args.runs
+    # only when every run finished in both arrangements: otherwise the times compare failures
+    together["speedup_over_one_after_another"] = (
+        serial["wall_seconds"] / together["wall_seconds"] if finished else None
+    )
     for line in results.values():
         print(json.dumps(line), flush=True)
 
