@@ -7,6 +7,8 @@ mean ± sd, the per-member table and all curves (docs/ensemble.md).
 * :mod:`.runner`: :func:`run_ensemble` (local workers or Dask) and :func:`evaluate` (one parameter
   point, for a calibration loop);
 * :mod:`.aggregate`: statistics, table, ensemble.json / ensemble.csv, the curves figure;
+* :mod:`.experiment`: seed sets of summary.json files per preset and test, their peaks against the
+  experiment, and that figure;
 * :mod:`.cli`: ``warpdem ensemble``.
 """
 
