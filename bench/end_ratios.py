@@ -23,17 +23,22 @@ from warpdem.record import load_checkpoint
 from warpdem.specimen.profile import axial_profile
 
 
+def interior_planes(plane_z: np.ndarray, capacity: np.ndarray, depth: float) -> np.ndarray:
+    """Capacity of each interior plane (between the two end zones of AxialProfile.end_ratios) over the
+    interior mean."""
+    interior = capacity[(plane_z > plane_z[0] + depth) & (plane_z < plane_z[-1] - depth)]
+    return interior / interior.mean()
+
+
 def interior_windows(plane_z: np.ndarray, capacity: np.ndarray, depth: float) -> np.ndarray:
-    """Mean capacity of each consecutive window of interior planes, as many planes as the bottom end
-    zone has (AxialProfile.end_ratios' zones), over the interior mean; a last partial window is dropped."""
-    low, high = plane_z[0] + depth, plane_z[-1] - depth
-    interior = capacity[(plane_z > low) & (plane_z < high)]
-    width = int(np.count_nonzero(plane_z <= low))
+    """Mean of :func:`interior_planes` over each consecutive window of as many planes as the bottom end
+    zone has; a last partial window is dropped."""
+    interior = interior_planes(plane_z, capacity, depth)
+    width = int(np.count_nonzero(plane_z <= plane_z[0] + depth))
     count = len(interior) // width
     if count < 2:
         raise ValueError(f"end depth {depth} m leaves fewer than two interior windows of {width} planes")
-    windows = interior[: count * width].reshape(count, width).mean(axis=1)
-    return windows / interior.mean()
+    return interior[: count * width].reshape(count, width).mean(axis=1)
 
 
 def measure(path: Path) -> dict:
@@ -62,6 +67,8 @@ def measure(path: Path) -> dict:
         "interior_window_sd": float(np.std(windows, ddof=1)),
         "interior_window_min": float(windows.min()),
         "interior_window_max": float(windows.max()),
+        # single planes of the interior, over the interior mean: the scatter before any averaging
+        "interior_plane_sd": float(np.std(interior_planes(profile.plane_z, profile.capacity, depth), ddof=1)),
         # the build's own summary, to check that this file is the one it describes
         "summary_bottom": meta["axial_profile"]["bottom_end_capacity_ratio"],
         "summary_top": meta["axial_profile"]["top_end_capacity_ratio"],
@@ -80,21 +87,23 @@ def main() -> None:
     args = parser.parse_args()
     rows = [measure(p) for p in args.specimens]
     print("| preset | seed | bottom / top end ratio | weakest plane: z mm (below the top mm), ratio "
-          "| interior windows: sd (min–max) |")  # fmt: skip
-    print("|---|---|---|---|---|")
+          "| interior windows: sd (min–max) | interior planes: sd |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
     for r in rows:
         below_top = r["weakest_plane_from_top_mm"]
         weakest = f"{r['weakest_plane_mm']:.1f} ({below_top:.1f}), {r['weakest_ratio']:.2f}"
         lo, hi = r["interior_window_min"], r["interior_window_max"]
         spread = f"{r['interior_window_sd']:.3f} ({lo:.2f}–{hi:.2f})"
         ends = f"{r['bottom']:.2f} / {r['top']:.2f}"
-        print(f"| {r['preset']} | {r['seed']} | {ends} | {weakest} | {spread} |")
+        plane = f"{r['interior_plane_sd']:.3f}"
+        print(f"| {r['preset']} | {r['seed']} | {ends} | {weakest} | {spread} | {plane} |")
     for preset in dict.fromkeys(r["preset"] for r in rows):
         g = [r for r in rows if r["preset"] == preset]
         ends = f"{_ms([r['bottom'] for r in g])} / {_ms([r['top'] for r in g])}"
         weakest = _ms([r["weakest_ratio"] for r in g])
         spread = _ms([r["interior_window_sd"] for r in g])
-        print(f"| {preset} | mean ± sd ({len(g)}) | {ends} | ratio {weakest} | {spread} |")
+        planes = _ms([r["interior_plane_sd"] for r in g])
+        print(f"| {preset} | mean ± sd ({len(g)}) | {ends} | ratio {weakest} | {spread} | {planes} |")
     for r in rows:
         if abs(r["bottom"] - r["summary_bottom"]) > 1e-9 or abs(r["top"] - r["summary_top"]) > 1e-9:
             print(f"note: {r['file']}: end ratios differ from its summary JSON "

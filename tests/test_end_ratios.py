@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
-from end_ratios import interior_windows  # noqa: E402  (bench/end_ratios.py)
+from end_ratios import interior_planes, interior_windows  # noqa: E402  (bench/end_ratios.py)
 
 
 def test_interior_windows_are_as_deep_as_an_end_and_relative_to_the_interior_mean():
@@ -17,6 +17,7 @@ def test_interior_windows_are_as_deep_as_an_end_and_relative_to_the_interior_mea
     z = np.arange(20.0)
     capacity = np.full(20, 100.0)
     capacity[4:16] = np.repeat([1.0, 2.0, 3.0], 4)
+    np.testing.assert_allclose(interior_planes(z, capacity, 3.0), np.repeat([0.5, 1.0, 1.5], 4), rtol=1e-15)
     windows = interior_windows(z, capacity, 3.0)
     np.testing.assert_allclose(windows, [0.5, 1.0, 1.5], rtol=1e-15)
     assert np.std(windows, ddof=1) == pytest.approx(0.5, rel=1e-15)
