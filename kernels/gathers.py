@@ -88,7 +88,12 @@ def make_gather_kernels(features: Features, module: str) -> SimpleNamespace:
                 k = bond_column[m]
                 force = force + bond_results.force[k]
                 torque = torque + bond_results.torque_j[k]
-        for t in range(pairs.offsets[p], pairs.offsets[p + 1]):
+        # After a pair-buffer overflow the offsets count pairs the buffers have no slot for: the block is
+        # redone with grown buffers, but until then a read must stay inside them (past the end it reads
+        # whatever memory lies there, and the failed attempt, its rebuilds and the size the buffers grow
+        # to varied from run to run).
+        row_end = wp.min(pairs.offsets[p + 1], pairs.j.shape[0])
+        for t in range(pairs.offsets[p], row_end):
             force = force - pair_results.force[t]
             torque = torque + pair_results.torque_i[t]
         for k in range(column_offsets[p], column_offsets[p + 1]):

@@ -96,7 +96,8 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
         ri = particles.radius[i]
         slot = pairs.offsets[i]
         old_start = old_pair_offsets[i]
-        old_end = old_pair_offsets[i + 1]
+        # The old list may have overflowed (its offsets then run past its buffers): read inside them only.
+        old_end = wp.min(old_pair_offsets[i + 1], old_pair_j.shape[0])
         query = wp.hash_grid_query(grid, xi, ri + radius_max + skin)
         j = int(0)
         while wp.hash_grid_query_next(query, j):

@@ -77,3 +77,77 @@ def test_chunked_gather_matches_the_atomic_sums_and_repeats_bit_for_bit(device):
     # Control arm on the motion (the forces at step 200 are the weights alone: the slab has bounced off).
     for a, b in zip(runs[0][:2], runs[2][:2], strict=True):
         assert not np.array_equal(a, b)
+
+
+def _imploding_cube(device):
+    """216 spheres on a lattice 2.4 R apart (no candidate pair at the start: the gap exceeds the 0.2 R
+    skin), each moving to the centre at 1,000/s x its offset (relative speed of neighbours 3.2 m/s),
+    with seeded noise of 0.3 m/s, above a floor: the candidate pairs grow from 0 to 540 within 800
+    steps, so a pair buffer started at 8 slots overflows in mid-run and blocks are redone."""
+    builder = ModelBuilder(gravity=(0.0, 0.0, -9.81))
+    m = builder.add_material(MAT)
+    side = 6
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    x = (grid - (side - 1) / 2) * 2.4 * R
+    noise = np.random.default_rng(0).normal(0.0, 0.3, x.shape)
+    for p, dv in zip(x, noise, strict=True):
+        builder.add_sphere(p + (0, 0, 20 * R), R, m, velocity=tuple(-1000.0 * p + dv))
+    builder.add_plane((0, 0, 0), (0, 0, 1), m)
+    return builder.finalize(device)
+
+
+def test_deterministic_runs_repeat_through_pair_buffer_overflows(device):
+    """A block whose rebuild overflowed the pair buffers runs to its end before it is redone with grown
+    buffers; its per-particle gather must not read past the buffers meanwhile (the offsets count pairs
+    that have no slot). Measured before that read was bounded (2026-12-17, the 2-core CPU): two runs of
+    this scene in one process grew the buffers to 540 and 1,040 slots, after 103 and 76 rebuilds (other
+    pairs of runs: 55 and 118, 57 and 55 rebuilds), and the Φ30 mm specimen's deterministic build gave
+    941 to 947 mortar spheres. Now both runs (1,040 slots, 26 rebuilds), and a third whose
+    buffers were large enough from the start, agree to the bit (the third in everything but the pair
+    buffers' size and the rebuilds of the attempts that were redone)."""
+    model = _imploding_cube(device)
+    runs = []
+    for capacity in (8, 8, 100_000):
+        state = model.state(capacity)
+        solver = Solver(model, steps_per_block=50, deterministic=True)
+        solver.prepare(state)
+        prepared = state.pair_capacity
+        solver.advance(state, 800)
+        runs.append((state.arrays(), solver.rebuild_count, dict(solver.stats), prepared))
+    (first, rebuilds, stats, prepared), (second, rebuilds2, stats2, _), (large, *_, large_prepared) = runs
+    # The path under test ran: the buffers (8 slots after preparing) grew in mid-run, blocks were redone
+    # (a graph capture per new buffer layout); the large buffers (1,024 slots) never overflowed.
+    assert prepared == 8 and first["pair_j"].shape[0] > 540 and stats["graph_captures"] > 2
+    assert large["pair_j"].shape[0] == large_prepared >= 540 and int(first["pair_offsets"][-1]) == 540
+    assert rebuilds == rebuilds2 and stats == stats2
+    for name, value in first.items():
+        np.testing.assert_array_equal(value, second[name], err_msg=name)
+        if not name.startswith("pair_") or name == "pair_offsets":
+            np.testing.assert_array_equal(value, large[name], err_msg=name)
+    count = 540
+    for name in ("pair_i", "pair_j", "pair_shear"):
+        np.testing.assert_array_equal(first[name][:count], large[name][:count], err_msg=name)
+    assert np.abs(first["pair_shear"]).max() > 0  # contacts with shear history formed
+
+
+def test_a_restored_block_start_gathers_over_its_own_pair_list(device):
+    """Deterministic mode gathers a particle's pair results through the pair list transposed by second
+    particle (the columns). A block put back to its start (after a pair-buffer overflow, a replay in
+    host-decided mode, or an unstable block redone at half the step) gets back the pair list of that
+    start, so its columns must be those of that list too, not of the last rebuild of the attempt that
+    is being redone. Control: the last block rebuilt its list, so the two column sets differ."""
+    model = _imploding_cube(device)
+    state = model.state()
+    solver = Solver(model, steps_per_block=50, deterministic=True)
+    solver.advance(state, 350)  # 7 blocks; the pairs form in the last ones
+    nl = solver.neighbours
+    end_columns = (nl.column_offsets.numpy().copy(), nl.column_pairs.numpy().copy())
+    before = solver.rebuild_count
+    solver.blocks.restore_block(state)  # back to the start of the last block (step 300)
+    assert state.step == 300
+    restored = (nl.column_offsets.numpy().copy(), nl.column_pairs.numpy().copy())
+    nl.build_columns(state)  # the columns of the restored list, built afresh
+    np.testing.assert_array_equal(restored[0], nl.column_offsets.numpy())
+    np.testing.assert_array_equal(restored[1], nl.column_pairs.numpy())
+    assert solver.rebuild_count == before  # restoring rebuilds the columns only, not the pair list
+    assert not np.array_equal(end_columns[0], restored[0])  # control: the last block changed the list

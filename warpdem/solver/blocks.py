@@ -304,7 +304,8 @@ class BlockRunner:
         wp.copy(self._snapshot_rebuild_flag, self.neighbours.rebuild_flag)
 
     def _restore(self, state: State) -> None:
-        """Put back the block's starting state into the (regrown) buffers and rebuild its pair list."""
+        """Put back the block's starting state, its pair list included, into the (regrown) buffers, and
+        (deterministic mode) the columns of that pair list."""
         snap = self._snapshot
         pair_names = ("pair_i", "pair_j", "pair_shear", "pair_bond")
         for name in state.array_names:
@@ -316,10 +317,14 @@ class BlockRunner:
         for name in pair_names if self.features.bonds else pair_names[:3]:
             wp.copy(getattr(state, name), getattr(snap, name), count=count)
         wp.copy(self.neighbours.rebuild_flag, self._snapshot_rebuild_flag)
+        if self.features.deterministic:
+            # The columns still describe the last list the redone attempt built: the steps before the
+            # block's first rebuild would gather the pair results through another list's columns.
+            self.neighbours.build_columns(state)
         self.rebuild_pending = None
-        # The block being redone may have read past an overflowed pair buffer (deterministic gathers do)
-        # and flagged a body on garbage forces; the block start had no unstable body, or the run would
-        # have stopped there.
+        # The attempt being redone may have run on a pair list cut short by an overflow and flagged a
+        # body on the forces it lacked; the block start had no unstable body, or the run would have
+        # stopped there.
         self.integrator.first_bad.fill_(NO_BAD_BODY)
         self._take_snapshot(state)
 
