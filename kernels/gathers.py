@@ -89,9 +89,9 @@ def make_gather_kernels(features: Features, module: str) -> SimpleNamespace:
                 force = force + bond_results.force[k]
                 torque = torque + bond_results.torque_j[k]
         # After a pair-buffer overflow the offsets count pairs the buffers have no slot for: the block is
-        # redone with grown buffers, but until then a read must stay inside them (past the end it reads
-        # whatever memory lies there, and the failed attempt, its rebuilds and the size the buffers grow
-        # to varied from run to run).
+        # redone with grown buffers, but until then a read must stay inside them (past the end it would
+        # read whatever memory lies there, so that the thrown-away attempt, its rebuilds and the size the
+        # buffers grow to would differ from run to run).
         row_end = wp.min(pairs.offsets[p + 1], pairs.j.shape[0])
         for t in range(pairs.offsets[p], row_end):
             force = force - pair_results.force[t]
