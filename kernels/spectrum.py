@@ -24,13 +24,11 @@ import warp as wp
 from .arrays import BodyStatics, PairArrays, ParticleArrays, WallArrays
 from .bonds import BOND_BROKEN, BondArrays, bond_section
 from .contact_law import contact_tangent_stiffness, pair_stiffnesses, wall_stiffnesses
-from .enums import BodyFlag
 from .geometry import pair_geometry, wall_geometry
-from .laws import ONE, ZERO
+from .laws import BODY_KINEMATIC, ONE, ZERO
 
 #: entries of a vector that one thread of a dot product sums (in order)
 DOT_CHUNK = wp.constant(256)
-_KINEMATIC = wp.constant(int(BodyFlag.KINEMATIC))
 
 
 @wp.func
@@ -80,7 +78,7 @@ def mass_scale(
     """out = M^-1/2 v per body (m^-1/2 on the translation, R diag(I^-1/2) R^T on the rotation); zero for
     kinematic bodies, which the estimate holds fixed."""
     b = wp.tid()
-    if statics.flags[b] & _KINEMATIC:
+    if statics.flags[b] & BODY_KINEMATIC:
         out[2 * b] = wp.vec3d(ZERO, ZERO, ZERO)
         out[2 * b + 1] = wp.vec3d(ZERO, ZERO, ZERO)
         return
@@ -184,7 +182,7 @@ def random_start(seed: int, statics: BodyStatics, q: wp.array(dtype=wp.vec3d)):
     e = wp.tid()
     state = wp.rand_init(seed, e)
     value = wp.vec3d(wp.float64(wp.randn(state)), wp.float64(wp.randn(state)), wp.float64(wp.randn(state)))
-    if statics.flags[e // 2] & _KINEMATIC:
+    if statics.flags[e // 2] & BODY_KINEMATIC:
         value = wp.vec3d(ZERO, ZERO, ZERO)
     q[e] = value
 

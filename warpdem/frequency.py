@@ -311,6 +311,12 @@ def _mass_inv_sqrt(model: Model, state: State, free_bodies: np.ndarray) -> np.nd
     return blocks
 
 
+def critical_step(omega_max: float, damping: float) -> float:
+    """The leap-frog's stability limit with local damping gamma: 2 / (sqrt(1 + gamma) omega_max) [s]
+    (docs/stability.md)."""
+    return 2.0 / (math.sqrt(1.0 + damping) * omega_max)
+
+
 def _largest_eigenpair(matvec, size: int, tol: float, max_iterations: int = 300, seed: int = 0):
     """Largest eigenvalue and its unit eigenvector of a symmetric operator (Lanczos with full
     reorthogonalisation; stops when the Ritz residual |beta_m y_m| < tol * lambda)."""
@@ -370,7 +376,7 @@ def estimate_frequency(
     share = energy.sum(axis=1) / energy.sum()
     return FrequencyEstimate(
         omega_max=omega,
-        critical_dt=2.0 / (math.sqrt(1.0 + damping) * omega),
+        critical_dt=critical_step(omega, damping),
         damping=damping,
         body_share=share,
         rotation_share=float(energy[:, 3:].sum() / energy.sum()),

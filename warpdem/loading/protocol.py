@@ -262,6 +262,19 @@ def _platen_pairs(model: Model, state: State, gap: float) -> np.ndarray:
     return pairs[(phase[pairs[:, 0]] == Phase.PLATEN) != (phase[pairs[:, 1]] == Phase.PLATEN)]
 
 
+def _glue_pairs(model: Model, state: State, gap: float | None) -> np.ndarray:
+    """The platen–specimen pairs that tension glues (LoadingOptions.platen_bond_gap ``gap`` [m]; None:
+    the bond model's own tolerance), refused if there are none."""
+    gap = model.bonds.bond_model.bond_gap_tolerance if gap is None else gap
+    pairs = _platen_pairs(model, state, max(gap, 1e-12))
+    if len(pairs) == 0:
+        raise ValidationError(
+            f"tension: no platen-specimen pair within platen_bond_gap = {gap:g} m; allowed: a gap that "
+            "reaches the specimen's end particles"
+        )
+    return pairs
+
+
 def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dict:
     """Make a built specimen ready for ``options.test``: platen bonds (tension) or platen friction
     (compression), platen velocities. Returns facts for the record: platen bodies, cross-section [m^2],
@@ -280,9 +293,7 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
     glued = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
     phase = model.particle_phase.numpy()
     if options.test == "tension" and options.platen_glue == "rigid":
-        gap = options.platen_bond_gap
-        gap = model.bonds.bond_model.bond_gap_tolerance if gap is None else gap
-        glued = glue_rigidly(model, state, _platen_pairs(model, state, max(gap, 1e-12)), bottom, top)
+        glued = glue_rigidly(model, state, _glue_pairs(model, state, options.platen_bond_gap), bottom, top)
     elif options.test == "tension":
         bm = dataclasses.replace(
             model.bonds.bond_model,
@@ -290,13 +301,7 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
             wall_stiffness_factor=options.platen_stiffness_factor,
         )
         model.set_bonds(dataclasses.replace(model.bonds, bond_model=bm))
-        gap = bm.bond_gap_tolerance if options.platen_bond_gap is None else options.platen_bond_gap
-        pairs = _platen_pairs(model, state, max(gap, 1e-12))
-        if len(pairs) == 0:
-            raise ValidationError(
-                f"tension: no platen-specimen pair within platen_bond_gap = {gap:g} m; allowed: a gap that "
-                "reaches the specimen's end particles"
-            )
+        pairs = _glue_pairs(model, state, options.platen_bond_gap)
         before = model.bonds.count
         add_bonds(model, state, pairs, seed=model.bonds.seed + 1)
         added = model.bonds.count - before
@@ -367,11 +372,6 @@ def glue_rigidly(model: Model, state: State, pairs: np.ndarray, bottom: int, top
     (platen–specimen particle pairs) become kinematic, at rest and without rotation (the caller gives
     them their platen's velocity). Returns the sorted body indices glued to the bottom and to the top
     platen. A body within reach of both platens is refused (the specimen would be one rigid piece)."""
-    if len(pairs) == 0:
-        raise ValidationError(
-            "tension: no platen-specimen pair within platen_bond_gap; allowed: a gap that reaches the "
-            "specimen's end particles"
-        )
     body = model.particle_body.numpy()
     phase = model.particle_phase.numpy()
     a, b = body[pairs[:, 0]], body[pairs[:, 1]]

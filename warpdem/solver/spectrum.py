@@ -22,7 +22,9 @@ import numpy as np
 import warp as wp
 
 from warpdem.kernels import spectrum as kernels
+from warpdem.kernels.enums import BodyFlag
 
+from ..frequency import critical_step
 from ..model import Model, State
 from .bindings import Bindings
 
@@ -72,7 +74,7 @@ class DeviceSpectrum:
         self.length = length = 2 * model.body_count
         flags = model.body_flags.numpy()
         #: DOF that can move: the Krylov space cannot be larger
-        self.free_dof = 6 * int(np.count_nonzero((flags & 1) == 0))
+        self.free_dof = 6 * int(np.count_nonzero((flags & int(BodyFlag.KINEMATIC)) == 0))
         self.basis_size = max(2, min(basis_size, self.free_dof + 1))
         self.chunks = max(1, -(-length // int(kernels.DOT_CHUNK)))
         self.basis = wp.zeros((self.basis_size, length), dtype=wp.vec3d, device=dev)
@@ -106,13 +108,18 @@ class DeviceSpectrum:
             wp.launch(kernels.wall_product, m.particle_count, [bound.walls, *args], device=dev)
         wp.launch(kernels.mass_scale, m.body_count, [statics, state.body_rot, self.product, out], device=dev)
 
+    def _dots(self, rows: wp.array, count: int) -> None:
+        """coefficients[k] = rows[k] . w for k < count, in a fixed order (kernels/spectrum.py)."""
+        dev = self.device
+        dots = [rows, self.w, self.length, self.partial]
+        wp.launch(kernels.chunk_dots, (count, self.chunks), dots, device=dev)
+        wp.launch(kernels.sum_chunks, count, [self.partial, self.chunks, self.coefficients], device=dev)
+
     def _project_out(self, count: int, k: int | None) -> None:
         """w -= its components along basis[:count]; with ``k``, adds the component along basis[k] to
         alpha_k."""
         dev = self.device
-        dots = [self.basis, self.w, self.length, self.partial]
-        wp.launch(kernels.chunk_dots, (count, self.chunks), dots, device=dev)
-        wp.launch(kernels.sum_chunks, count, [self.partial, self.chunks, self.coefficients], device=dev)
+        self._dots(self.basis, count)
         subtract = [self.basis, self.coefficients, count, self.w]
         wp.launch(kernels.subtract_projection, self.length, subtract, device=dev)
         if k is not None:
@@ -120,12 +127,9 @@ class DeviceSpectrum:
 
     def _normalise_w_into(self, k: int) -> None:
         """basis[k] = w / |w|, and |w| is beta_k of the tridiagonal matrix (k > 0)."""
-        dev = self.device
-        row = self.w.reshape((1, self.length))
-        wp.launch(kernels.chunk_dots, (1, self.chunks), [row, self.w, self.length, self.partial], device=dev)
-        wp.launch(kernels.sum_chunks, 1, [self.partial, self.chunks, self.coefficients], device=dev)
+        self._dots(self.w.reshape((1, self.length)), 1)  # |w|^2
         normalise = [self.w, self.coefficients, self.basis, k, self.tridiagonal]
-        wp.launch(kernels.normalise_into, self.length, normalise, device=dev)
+        wp.launch(kernels.normalise_into, self.length, normalise, device=self.device)
 
     # -- the estimate -------------------------------------------------------------------------------------
     def estimate(self, state: State, bound: Bindings, damping: float) -> SpectrumEstimate:
@@ -139,11 +143,10 @@ class DeviceSpectrum:
             wp.launch(kernels.random_start, self.length, [12345, bound.statics, self.w], device=dev)
         self._normalise_w_into(0)
         products = reads = 0
-        size = 0  # vectors in the basis with a complete row of T
         lam = residual = 0.0
         while True:
             self.tridiagonal.zero_()
-            size = 0
+            size = 0  # vectors in the basis with a complete row of T
             converged = False
             for k in range(self.basis_size - 1):
                 self.apply(state, bound, self.basis[k], self.w)
@@ -182,7 +185,7 @@ class DeviceSpectrum:
         omega = math.sqrt(lam)
         self.last = SpectrumEstimate(
             omega_max=omega,
-            critical_dt=2.0 / (math.sqrt(1.0 + damping) * omega),
+            critical_dt=critical_step(omega, damping),
             damping=damping,
             residual=float(residual),
             products=products,

@@ -28,7 +28,8 @@ class TimestepEstimator:
         self.model = model
         self.safety = safety
         self.damping = damping
-        #: the omega_max estimator (``timestep="frequency"``), made at its first use
+        #: the omega_max estimator (``timestep="frequency"``), made at its first use; ``spectrum.last`` is
+        #: its last estimate
         self.spectrum: DeviceSpectrum | None = None
         self.dt_max = dt_max
         self.binder = binder
@@ -62,11 +63,6 @@ class TimestepEstimator:
         wp.launch(kb.critical_timestep, m.body_count, [bound.statics, *sums, self.dt_min], device=dev)
         rule = [self.dt_min, self.safety, self.dt_max, DT_ROUND_BITS, state.dt]
         wp.launch(kb.apply_timestep, 1, rule, device=dev)
-
-    @property
-    def last_frequency(self):
-        """The last :class:`~warpdem.solver.spectrum.SpectrumEstimate` (``timestep="frequency"``), or None."""
-        return None if self.spectrum is None else self.spectrum.last
 
     def estimate_frequency(self, state: State) -> None:
         """dt = safety x the critical step of the linearised system at ``state``, warm-started from the
