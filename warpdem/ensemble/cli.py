@@ -114,7 +114,7 @@ def add_parser(sub) -> None:
         "--workers",
         type=int,
         default=None,
-        help="local member processes at a time (default: one per core on the CPU, 1 on CUDA)",
+        help="local member processes at a time (default: one per core on the CPU, 4 on CUDA)",
     )
     p.add_argument(
         "--scheduler",
@@ -215,11 +215,6 @@ def cmd_ensemble(args) -> int:
     local = args.scheduler is None
     try:
         n_members = len(spec.members())
-        if local and device.startswith("cuda") and (args.workers or 1) > 1:
-            print(
-                f"warpdem ensemble: {args.workers} members at once on one GPU: whether that beats one "
-                "after another has not been measured"
-            )
         where = f"the Dask scheduler at {args.scheduler}" if not local else f"{device} on this machine"
         print(
             f"warpdem ensemble: {n_members} members ({len(spec.seeds)} seeds x {len(spec.points())} grid "

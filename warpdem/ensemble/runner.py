@@ -1,8 +1,8 @@
 """Run an ensemble's members on local processes or on a Dask distributed cluster, then aggregate.
 
 Local (default): ``workers`` member processes at a time (each one thread). Default: one per core when
-the members run on the CPU; one at a time on CUDA, because several specimens at once on one GPU has not
-been measured to be faster than one after another.
+the members run on the CPU; :data:`GPU_MEMBERS_AT_ONCE` at a time on CUDA, where a 45k-particle
+specimen alone leaves the GPU partly idle (docs/ensemble.md, "Local workers").
 
 Dask (``scheduler``: an address such as ``tcp://host:8786``, or a ``distributed.Client``): one task per
 member, submitted with ``pure=False`` (never deduplicated against an earlier submission) and
@@ -51,8 +51,14 @@ def _cpu_count() -> int:
         return os.cpu_count() or 1
 
 
+# Members at once on one GPU by default. Measured on an H200 (2026-12-21, full CA specimen, 45k
+# particles): four tension runs at once finished 1.36x sooner than one after another in the bench
+# (bench/concurrent_runs.py), about 1.17x in four whole paper-rate runs, about 1.3x for two compression runs.
+GPU_MEMBERS_AT_ONCE = 4
+
+
 def default_workers(spec: EnsembleSpec) -> int:
-    """One member per core on the CPU; one at a time on CUDA (several at once was not measured)."""
+    """One member per core on the CPU; :data:`GPU_MEMBERS_AT_ONCE` on CUDA (module docstring)."""
     device = spec.device
     if device == "auto":
         import warp as wp
@@ -60,7 +66,7 @@ def default_workers(spec: EnsembleSpec) -> int:
         wp.config.quiet = True
         wp.init()
         device = "cuda" if wp.is_cuda_available() else "cpu"
-    return _cpu_count() if device == "cpu" else 1
+    return _cpu_count() if device == "cpu" else GPU_MEMBERS_AT_ONCE
 
 
 def _member_task(spec: EnsembleSpec, member: Member, root: str) -> MemberResult:
