@@ -5,14 +5,15 @@
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it,
 # and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
-#   steps (STEPS, in order): CA specimen (timed) -> CUDA tests (with two deterministic builds of a small
-#          specimen) -> Warp's deterministic mode against the gathers -> omega_max (host and device estimates) of the CA specimen in both tests -> both tests at the paper's rate with
-#          the frequency timestep (safety 0.5) -> kernel
-#          profile of both loading tests, deterministic cost, blocks of 500, engine scene -> 1M-particle cube
-#          (warm-up on a 30 mm cube first; target <= 300 s) -> accuracy
-#          sweep (stops at 1.3 x the peak strain; the runs that choose --fast first) -> CA specimen built
-#          --deterministic (its cost) -> bonded blocks of 0.3M and 4M, then 10M particles -> CB specimen
-#          -> CA specimen with --press-margin 0.15 (its axial profile)
+#   steps (STEPS, in order; default): CA specimen (timed) -> CUDA tests (with two deterministic builds of a
+#          small specimen) -> the conservative and frequency steps at once on one CA specimen, seeds 1, 2, 3
+#          (one seed per call) -> ensembles of five seeds with the defaults: CA tension (seeds 1-4), CB
+#          compression, CB tension (resumed across calls) -> 1M-particle cube (warm-up on a 30 mm cube
+#          first; target <= 300 s) -> accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built
+#          --deterministic (its cost) -> bonded blocks of 0.3M and 4M, then 10M particles -> CA specimen
+#          with --press-margin 0.15 (its axial profile).
+#          Also: warpdet, omega, freq_compression, freq_tension, rigid_tension, concurrent, profile,
+#          specimen_CB, compression, tension (measured on the H200 on 2026-12-21: docs/results/h200_2026-12-21).
 #   for short calls: LARGE_MIN_LEFT, SPEC_MIN_LEFT, PROFILE_MIN_LEFT (seconds a step needs to start)
 # Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_queue.sh "$OUT"
 set -u
@@ -85,8 +86,50 @@ bench_step() {  # $1 = step name, $2 = output file in ret/, then a bench/ script
   pack
 }
 
-# STEPS: the queue in order (default: what the sixth session left).
-for step in ${STEPS:-specimen_CA pytest warpdet omega freq_compression rigid_tension freq_tension concurrent profile large sweep specimen_CAdet scaling scaling10m specimen_CB specimen_CAm15}; do
+ensemble_step() {  # $1 = step name, then `warpdem ensemble` arguments (test, --preset, --seeds, ...); members
+                  # run four at a time and resume on the next call (the members checkpoint every minute)
+  local name=$1 dir=$work/ens_$1 budget rc
+  shift
+  budget=$(( $(left) - 60 ))
+  [ "$budget" -lt 120 ] && return 1
+  echo "== ensemble $name ($*), up to $budget s"
+  timeout -s INT -k 50 $budget python -m warpdem ensemble "$@" --device cuda --no-usd --checkpoint-minutes 1 \
+    --out "$dir" > "$work/$name.log" 2>&1
+  rc=$?
+  tail -12 "$work/$name.log"; echo "rc=$rc"
+  for f in ensemble.json ensemble.csv ensemble_curves.png; do [ -f "$dir/$f" ] && cp "$dir/$f" "$ret/ens_${name}_$f"; done
+  for m in "$dir"/seed_*; do [ -f "$m/summary.json" ] && cp "$m/summary.json" "$ret/ens_${name}_$(basename "$m")_summary.json"; done
+  pack
+  [ "$rc" = 0 ] && mark "$name"
+  return 0
+}
+
+pair_step() {  # $1 = seed: one CA specimen, compression with the conservative and the frequency step at
+               # once on it (a paired comparison: GPU builds of one seed differ from build to build)
+  local s=$1 d=$work/pair_s$1
+  [ "$(left)" -gt 470 ] || return 1
+  mkdir -p "$d"
+  [ -f "$d/CA.h5" ] || timeout 120 python -m warpdem specimen --preset CA --seed "$s" --device cuda \
+    --out "$d/CA.h5" > "$d/specimen.txt" 2>&1
+  if [ ! -f "$d/CA.h5" ]; then  # a failed build: say why and skip this seed from now on
+    tail -c 800 "$d/specimen.txt"; mark "freq_pair_s$s"; return 0
+  fi
+  echo "== paired compression, seed $s: conservative and frequency 0.5 at once"
+  for rule in conservative frequency; do
+    timeout -s INT -k 20 $(( $(left) - 30 )) python -m warpdem run compression --specimen "$d/CA.h5" --device cuda \
+      --timestep $rule --timestep-safety 0.5 --out "$d/$rule" > "$d/$rule.log" 2>&1 &
+  done
+  wait
+  for rule in conservative frequency; do
+    tail -12 "$d/$rule.log" | head -8
+    cp "$d/$rule/summary.json" "$ret/pair_s${s}_compression_${rule}_summary.json" 2>/dev/null
+  done
+  cp "$d/CA.json" "$ret/pair_s${s}_specimen.json" 2>/dev/null
+  mark "freq_pair_s$s"; pack
+}
+
+# STEPS: the queue in order (default: what is left after the H200 calls of 2026-12-21).
+for step in ${STEPS:-specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 ens_CA_tension ens_CB_compression ens_CB_tension large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -134,6 +177,14 @@ for step in ${STEPS:-specimen_CA pytest warpdet omega freq_compression rigid_ten
     # conservative runs of docs/results (ca_compression_l16_h100_summary.json, ca_tension_l16_h100_summary.json)
     freq_compression) loading $step compression --timestep frequency --timestep-safety 0.5 || { pack; exit 0; } ;;
     freq_tension) loading $step tension --timestep frequency --timestep-safety 0.5 || { pack; exit 0; } ;;
+    # the frequency step against the conservative one on the same full-scale specimen (issue 19 §4;
+    # docs/accuracy-vs-cost.md): one seed per call
+    freq_pair_s1|freq_pair_s2|freq_pair_s3) pair_step ${step#freq_pair_s} || continue ;;
+    # the validation table at full scale with the defaults (issue 18 §3; docs/validation.md): CA tension
+    # (seed 0 is the H100 run of 2026-12-14) and CB, five seeds each, four members at a time
+    ens_CA_tension) ensemble_step $step tension --preset CA --seeds 1-4 || { pack; exit 0; } ;;
+    ens_CB_compression) ensemble_step $step compression --preset CB --seeds 0-4 || { pack; exit 0; } ;;
+    ens_CB_tension) ensemble_step $step tension --preset CB --seeds 0-4 || { pack; exit 0; } ;;
     # rigid platen glue (docs/loading.md): the glue bonds no longer set the step (issue 19 §3 and targets)
     rigid_tension) loading $step tension --timestep frequency --timestep-safety 0.5 --platen-glue rigid || { pack; exit 0; } ;;
     fast_tension) loading $step tension --fast || { pack; exit 0; } ;;
