@@ -153,9 +153,11 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
                 b -= 1
             column_pairs[b + 1] = key
 
-    def count_rebuild(counter: wp.array(dtype=wp.int32)):
-        """Count rebuilds on the device (the decision to rebuild is taken there too)."""
-        counter[0] = counter[0] + 1
+    def count_rebuild(overflow: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int32)):
+        """Count rebuilds on the device (the decision to rebuild is taken there too). One that overflowed
+        the pair buffers is thrown away and redone, so it does not count."""
+        if overflow[0] == 0:
+            counter[0] = counter[0] + 1
 
     kernels = {
         fn.__name__: wp.kernel(fn, enable_backward=False, module=module)

@@ -104,7 +104,8 @@ def test_deterministic_runs_repeat_through_pair_buffer_overflows(device):
     pairs of runs: 55 and 118, 57 and 55 rebuilds), and the Φ30 mm specimen's deterministic build gave
     941 to 947 mortar spheres. Now both runs (1,040 slots, 26 rebuilds), and a third whose
     buffers were large enough from the start, agree to the bit (the third in everything but the pair
-    buffers' size and the rebuilds of the attempts that were redone)."""
+    buffers' size), and all three count the same rebuilds: those of overflowed or redone attempts do not
+    count."""
     model = _imploding_cube(device)
     runs = []
     for capacity in (8, 8, 100_000):
@@ -114,12 +115,16 @@ def test_deterministic_runs_repeat_through_pair_buffer_overflows(device):
         prepared = state.pair_capacity
         solver.advance(state, 800)
         runs.append((state.arrays(), solver.rebuild_count, dict(solver.stats), prepared))
-    (first, rebuilds, stats, prepared), (second, rebuilds2, stats2, _), (large, *_, large_prepared) = runs
+    (
+        (first, rebuilds, stats, prepared),
+        (second, rebuilds2, stats2, _),
+        (large, large_rebuilds, _, large_prepared),
+    ) = runs
     # The path under test ran: the buffers (8 slots after preparing) grew in mid-run, blocks were redone
     # (a graph capture per new buffer layout); the large buffers (1,024 slots) never overflowed.
     assert prepared == 8 and first["pair_j"].shape[0] > 540 and stats["graph_captures"] > 2
     assert large["pair_j"].shape[0] == large_prepared >= 540 and int(first["pair_offsets"][-1]) == 540
-    assert rebuilds == rebuilds2 and stats == stats2
+    assert rebuilds == rebuilds2 == large_rebuilds and stats == stats2
     for name, value in first.items():
         np.testing.assert_array_equal(value, second[name], err_msg=name)
         if not name.startswith("pair_") or name == "pair_offsets":
@@ -139,15 +144,19 @@ def test_a_restored_block_start_gathers_over_its_own_pair_list(device):
     model = _imploding_cube(device)
     state = model.state()
     solver = Solver(model, steps_per_block=50, deterministic=True)
-    solver.advance(state, 350)  # 7 blocks; the pairs form in the last ones
+    solver.advance(state, 300)
+    at_block_start = solver.rebuild_count
+    solver.advance(state, 50)  # 7 blocks; the pairs form in the last ones
     nl = solver.neighbours
     end_columns = (nl.column_offsets.numpy().copy(), nl.column_pairs.numpy().copy())
-    before = solver.rebuild_count
+    assert solver.rebuild_count > at_block_start
     solver.blocks.restore_block(state)  # back to the start of the last block (step 300)
     assert state.step == 300
     restored = (nl.column_offsets.numpy().copy(), nl.column_pairs.numpy().copy())
     nl.build_columns(state)  # the columns of the restored list, built afresh
     np.testing.assert_array_equal(restored[0], nl.column_offsets.numpy())
     np.testing.assert_array_equal(restored[1], nl.column_pairs.numpy())
-    assert solver.rebuild_count == before  # restoring rebuilds the columns only, not the pair list
+    # Restoring rebuilds the columns only, not the pair list, and the block's rebuilds no longer count
+    # (it will be redone).
+    assert solver.rebuild_count == at_block_start
     assert not np.array_equal(end_columns[0], restored[0])  # control: the last block changed the list

@@ -80,6 +80,7 @@ class BlockRunner:
         self._graphs: dict = {}
         self._snapshot: State | None = None
         self._snapshot_rebuild_flag = wp.zeros(1, dtype=wp.int32, device=dev)
+        self._snapshot_rebuild_count = wp.zeros(1, dtype=wp.int32, device=dev)
         self._report = wp.zeros(block_report.REPORT_SIZE, dtype=wp.float64, device=dev)
         #: Host copy of the rebuild flag as the last block report left it; None: unknown, read the device
         #: (after prepare(), a restored snapshot).
@@ -302,6 +303,8 @@ class BlockRunner:
             self._snapshot.assign(state)
         # The flag belongs to the state: a redone block must rebuild exactly where the first try did.
         wp.copy(self._snapshot_rebuild_flag, self.neighbours.rebuild_flag)
+        # The count too, so that a redone block's rebuilds are counted once.
+        wp.copy(self._snapshot_rebuild_count, self.neighbours.rebuild_counter)
 
     def _restore(self, state: State) -> None:
         """Put back the block's starting state, its pair list included, into the (regrown) buffers, and
@@ -317,6 +320,7 @@ class BlockRunner:
         for name in pair_names if self.features.bonds else pair_names[:3]:
             wp.copy(getattr(state, name), getattr(snap, name), count=count)
         wp.copy(self.neighbours.rebuild_flag, self._snapshot_rebuild_flag)
+        wp.copy(self.neighbours.rebuild_counter, self._snapshot_rebuild_count)
         if self.features.deterministic:
             # The columns still describe the last list the redone attempt built: the steps before the
             # block's first rebuild would gather the pair results through another list's columns.

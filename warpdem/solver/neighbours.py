@@ -103,9 +103,11 @@ class NeighbourList:
         self.rebuild_until_it_fits(state)
         needed = state.pair_count
         if state.pair_capacity > 2 * needed + 1024:
+            counted = wp.clone(self.rebuild_counter)
             state.grow_pairs(int(1.5 * needed) + 1024)
             self.fit_pairs(state)
             self.rebuild(state)
+            wp.copy(self.rebuild_counter, counted)  # the same rebuild in smaller buffers: counted once
 
     def rebuild_until_it_fits(self, state: State) -> bool:
         """Rebuild, growing the pair buffers as needed; True if they grew."""
@@ -147,7 +149,7 @@ class NeighbourList:
         )
         if self.features.deterministic:
             self.build_columns(state)
-        wp.launch(kg.count_rebuild, 1, [self.rebuild_counter], device=dev)
+        wp.launch(kg.count_rebuild, 1, [self.overflow_flag, self.rebuild_counter], device=dev)
 
     def build_columns(self, state: State) -> None:
         """Deterministic mode: the pair list transposed by second particle, each column in pair order."""
@@ -210,7 +212,8 @@ class NeighbourList:
 
     @property
     def rebuild_count(self) -> int:
-        """Rebuilds so far (including the first)."""
+        """Rebuilds so far (including the first), not counting those of attempts that were thrown away
+        (an overflowed rebuild, a block redone from its snapshot)."""
         return int(self.rebuild_counter.numpy()[0])
 
 
