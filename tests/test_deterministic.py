@@ -160,3 +160,24 @@ def test_a_restored_block_start_gathers_over_its_own_pair_list(device):
     # (it will be redone).
     assert solver.rebuild_count == at_block_start
     assert not np.array_equal(end_columns[0], restored[0])  # control: the last block changed the list
+
+
+def test_a_pair_list_copied_into_the_same_state_gets_its_own_columns(device):
+    """The columns are rebuilt when another pair list is copied into the State the solver last saw
+    (State.assign, as a user restoring a saved state does), not only when a new State object comes:
+    the prepared columns equal those built afresh for the copied list. Control: the list had changed."""
+    model = _imploding_cube(device)
+    state = model.state()
+    solver = Solver(model, steps_per_block=50, deterministic=True)
+    solver.advance(state, 300)
+    saved = state.clone()
+    solver.advance(state, 50)  # the pairs form: the list changes
+    nl = solver.neighbours
+    late = (nl.column_offsets.numpy().copy(), nl.column_pairs.numpy().copy())
+    state.assign(saved)
+    solver.prepare(state)
+    prepared = (nl.column_offsets.numpy().copy(), nl.column_pairs.numpy().copy())
+    nl.build_columns(state)
+    np.testing.assert_array_equal(prepared[0], nl.column_offsets.numpy())
+    np.testing.assert_array_equal(prepared[1], nl.column_pairs.numpy())
+    assert not np.array_equal(late[0], prepared[0])  # control: the columns had to change

@@ -269,6 +269,10 @@ class State:
         #: True once a solver has built the candidate-pair list for these positions (saved in checkpoints,
         #: so that a resumed run does not rebuild at another step than the uninterrupted one would).
         self.neighbour_list_valid = False
+        #: Raised whenever the pair list is filled from outside the solver (assign, load_arrays, new pair
+        #: buffers), so that what a solver derived from the list (deterministic mode's columns) is
+        #: rebuilt even when the State object is the same.
+        self.pair_revision = 0
 
     @classmethod
     def from_initial(cls, model: Model, pair_capacity: int) -> State:
@@ -314,6 +318,7 @@ class State:
         """Reallocate the candidate-pair buffers to ``capacity`` (contents are rebuilt by the solver;
         used to grow on overflow and to fit the buffer after the first build)."""
         dev = self.model.device
+        self.pair_revision += 1
         self.pair_i = wp.zeros(capacity, dtype=wp.int32, device=dev)
         self.pair_j = wp.zeros(capacity, dtype=wp.int32, device=dev)
         self.pair_shear = wp.zeros(capacity, dtype=wp.vec3d, device=dev)
@@ -359,6 +364,7 @@ class State:
         if self.model.features.clumps:
             wp.copy(self.particle_x, other.particle_x)
         self.neighbour_list_valid = other.neighbour_list_valid
+        self.pair_revision += 1
 
     # -- host views -----------------------------------------------------------------------------------
     @property
@@ -390,6 +396,7 @@ class State:
         cap = arrays["pair_j"].shape[0]
         if cap != self.pair_capacity:
             self.grow_pairs(cap)
+        self.pair_revision += 1
         dev = self.model.device
         for name in self.array_names:
             current = getattr(self, name)

@@ -153,7 +153,7 @@ class NeighbourList:
 
     def build_columns(self, state: State) -> None:
         """Deterministic mode: the pair list transposed by second particle, each column in pair order."""
-        self._columns_built_for = state
+        self._columns_built_for = (state, state.pair_revision)
         dev = self.device
         kg = self.grid_kernels
         self.column_counts.zero_()
@@ -167,8 +167,11 @@ class NeighbourList:
         wp.launch(kg.sort_columns, count, [self.column_offsets, self.column_pairs], device=dev)
 
     def ensure_columns(self, state: State) -> None:
-        """Deterministic mode: derive the columns from the pair list a loaded state carries."""
-        if self.features.deterministic and self._columns_built_for is not state:
+        """Deterministic mode: derive the columns from the pair list a state carries, unless they were
+        built for this very list (the same State, and no pair list copied into it since)."""
+        built = self._columns_built_for
+        fresh = built is not None and built[0] is state and built[1] == state.pair_revision
+        if self.features.deterministic and not fresh:
             self.build_columns(state)
 
     def _exclusive_scan(self, values: wp.array, out: wp.array) -> None:
