@@ -8,7 +8,8 @@
 #   steps (STEPS, in order; default): CA specimen (timed) -> CUDA tests (with two deterministic builds of a
 #          small specimen) -> the conservative and frequency steps at once on one CA specimen, seeds 1, 2, 3
 #          (one seed per call) -> ensembles of five seeds with the defaults: CA tension (seeds 1-4), CB
-#          compression, CB tension (resumed across calls) -> 1M-particle cube (warm-up on a 30 mm cube
+#          compression, CB tension (resumed across calls) -> the full-size mortar calibrations MA, MB at x 1
+#          (resumed across calls) -> 1M-particle cube (warm-up on a 30 mm cube
 #          first; target <= 300 s) -> accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built
 #          --deterministic (its cost) -> bonded blocks of 0.3M and 4M, then 10M particles -> CA specimen
 #          with --press-margin 0.15 (its axial profile).
@@ -129,7 +130,7 @@ pair_step() {  # $1 = seed: one CA specimen, compression with the conservative a
 }
 
 # STEPS: the queue in order (default: what is left after the H200 calls of 2026-12-21).
-for step in ${STEPS:-specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 ens_CA_tension ens_CB_compression ens_CB_tension large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 ens_CA_tension ens_CB_compression ens_CB_tension calibrate_MA calibrate_MB large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -185,6 +186,22 @@ for step in ${STEPS:-specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 e
     ens_CA_tension) ensemble_step $step tension --preset CA --seeds 1-4 || { pack; exit 0; } ;;
     ens_CB_compression) ensemble_step $step compression --preset CB --seeds 0-4 || { pack; exit 0; } ;;
     ens_CB_tension) ensemble_step $step tension --preset CB --seeds 0-4 || { pack; exit 0; } ;;
+    calibrate_MA|calibrate_MB)
+      # the full-size mortar fit at the paper's rate (issue 17 §2; docs/calibration.md): three seeds, four
+      # Broyden steps; an interrupted call resumes, since each evaluation's members keep their runs
+      [ "$(left)" -gt 240 ] || continue
+      echo "== warpdem calibrate --mortar ${step#calibrate_} at full size, x 1, seeds 0-2, up to $(( $(left) - 60 )) s"
+      timeout -s INT -k 50 $(( $(left) - 60 )) python -m warpdem calibrate --mortar ${step#calibrate_} --scale 1 \
+        --rate-factor 1 --seeds 0 1 2 --iterations 4 --workers 4 --device cuda --out "$work/$step" \
+        > "$work/$step.log" 2>&1
+      rc=$?
+      tail -8 "$work/$step.log"; echo "rc=$rc"
+      for f in calibration.json history.jsonl convergence.png; do
+        [ -f "$work/$step/$f" ] && cp "$work/$step/$f" "$ret/${step}_$f"
+      done
+      [ "$rc" = 0 ] && mark $step
+      pack
+      ;;
     # rigid platen glue (docs/loading.md): the glue bonds no longer set the step (issue 19 §3 and targets)
     rigid_tension) loading $step tension --timestep frequency --timestep-safety 0.5 --platen-glue rigid || { pack; exit 0; } ;;
     fast_tension) loading $step tension --fast || { pack; exit 0; } ;;

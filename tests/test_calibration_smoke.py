@@ -1,6 +1,7 @@
 """``warpdem calibrate`` at a reduced size (CI smoke test): tiny specimens (a 14 mm cube, a 14 x 14 x 56
 mm prism, a 42 x 14 x 14 mm beam), one seed, one optimiser iteration; the optimiser must lower the
-objective and write its files. About 6 minutes on one CPU core (two evaluations of three tests)."""
+objective and write its files; run again into the same folder, it reuses every finished run. About 6
+minutes on one CPU core (two evaluations of three tests)."""
 
 import json
 
@@ -9,12 +10,13 @@ import pytest
 from warpdem.calibration import load_calibration
 
 
-def test_calibrate_lowers_the_residual(tmp_path):
+def test_calibrate_lowers_the_residual(tmp_path, monkeypatch):
     from warpdem.cli import main
 
     out = tmp_path / "cal"
-    code = main(["calibrate", "--mortar", "MA", "--scale", "0.35", "--rate-factor", "40", "--seeds", "0",
-                 "--iterations", "1", "--device", "cpu", "--out", str(out)])  # fmt: skip
+    argv = ["calibrate", "--mortar", "MA", "--scale", "0.35", "--rate-factor", "40", "--seeds", "0",
+            "--iterations", "1", "--device", "cpu", "--out", str(out)]  # fmt: skip
+    code = main(argv)
     assert code == 0
     history = [json.loads(line) for line in (out / "history.jsonl").read_text().splitlines()]
     assert len(history) == 2  # the start and one iteration
@@ -27,3 +29,13 @@ def test_calibrate_lowers_the_residual(tmp_path):
     assert cal.name == "MA" and cal.group == "CA"
     assert cal.info["objective"] == pytest.approx(best)
     assert (out / "convergence.png").stat().st_size > 0
+
+    # The same command again (a calibration cut short and restarted): every run finished with the same
+    # job, so none is repeated, and the fit comes out the same.
+    def no_new_run(*args, **kwargs):
+        raise AssertionError("a finished run was repeated")
+
+    monkeypatch.setattr("warpdem.loading.mortar.run_mortar_test", no_new_run)
+    assert main(argv) == 0
+    again = [json.loads(line) for line in (out / "history.jsonl").read_text().splitlines()]
+    assert [e["objective"] for e in again] == [e["objective"] for e in history]

@@ -119,10 +119,29 @@ def _with(cal: Calibration, params: tuple, x: np.ndarray, name: str) -> Calibrat
                        {k: values[k] for k in STRENGTH_KEYS}, dict(cal.info))  # fmt: skip
 
 
+#: Written into a run's folder once it has finished: the job and its result, so that a calibration run
+#: again into the same --out reuses every finished run of the same job instead of repeating it.
+DONE_FILE = "calibrate_run.json"
+
+
 def _one_run(job: dict) -> dict:
-    """One mortar test (a top-level function, so a process pool can pickle it)."""
+    """One mortar test (a top-level function, so a process pool can pickle it). A run that finished
+    before with this very job (:data:`DONE_FILE`) is not repeated; an unfinished one starts afresh."""
+    import shutil
+
     from .loading.mortar import run_mortar_test
 
+    out = Path(job["out_dir"])
+    done = out / DONE_FILE
+    if done.exists():
+        try:
+            record = json.loads(done.read_text())
+        except json.JSONDecodeError:
+            record = {}
+        if record.get("job") == job:
+            return record["result"]
+    if out.exists():  # an interrupted attempt, or a run of another job: start clean
+        shutil.rmtree(out)
     t0 = time.perf_counter()
     s = run_mortar_test(
         job["test"], job["mortar"], job["out_dir"], scale=job["scale"], seed=job["seed"],
@@ -130,7 +149,7 @@ def _one_run(job: dict) -> dict:
         device=job["device"], max_steps=job["max_steps"], report=False, checkpoint_seconds=1e9,
         stop_strain_factor=job["stop_strain_factor"],
     )  # fmt: skip
-    return {
+    result = {
         "test": job["test"],
         "seed": job["seed"],
         "peak_mpa": s["peak_stress_mpa"],
@@ -139,6 +158,10 @@ def _one_run(job: dict) -> dict:
         "particles": s["particles"],
         "wall_seconds": time.perf_counter() - t0,
     }
+    tmp = done.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"job": job, "result": result}))
+    tmp.replace(done)  # atomic: a run killed while writing leaves no half record
+    return result
 
 
 def evaluate(calibration: Calibration, seeds, workers: int = 1, *, setup: CalibrationSetup, out_root) -> list:
