@@ -4,6 +4,7 @@
 import json
 import math
 import os
+import re
 import signal
 import threading
 import time
@@ -130,6 +131,28 @@ def test_spec_expands_seeds_times_grid_into_member_folders():
         ({"test": "compression", "fast": True, "loading": {"rate_factor": 4.0}}, "give either fast"),
         ({"test": "tension", "device": "tpu"}, "device = 'tpu'"),
         ({"test": "tension", "checkpoint_minutes": 0.0}, "checkpoint_minutes = 0.0 is out of range"),
+        ({"test": "tension", "solver": {"saftey": 0.3}}, "solver: 'saftey' is not a SolverOptions field"),
+        (
+            {"test": "tension", "solver": {"safety": 1.5}},
+            r"safety = 1.5 is out of range; allowed: \(0.0, 1.0\]",
+        ),
+        ({"test": "tension", "grid": {"safety": (0.5, 0.0)}}, r"safety = 0.0 is out of range.*grid point"),
+        ({"test": "tension", "solver": {"timestep": "cfl"}}, "timestep = 'cfl' is not one of conservative"),
+        ({"test": "tension", "solver": {"deterministic": True}}, "'deterministic' is the spec's own"),
+        (
+            {"test": "tension", "solver": {"steps_per_block": 200}, "loading": {"measure_every": 300}},
+            "measure_every = 300; allowed: a multiple of steps_per_block = 200",
+        ),
+        ({"test": "compression", "loading": {"platen_glue": "rigid"}}, "platen_glue = 'rigid' applies to"),
+        (
+            {"test": "tension", "specimen": {"calibration": "MZ"}},
+            "calibration = 'MZ': no such file or preset",
+        ),
+        (
+            {"test": "tension", "specimen": {"calibration": "MA", "bond_radius_multiplier": 1.5}},
+            "bond_radius_multiplier = 1.5 with calibration 'MA'; allowed: one of the two",
+        ),
+        ({"test": "tension", "grid": {"safety": (0.3, 0.3000001)}}, "share the folder name 'safety_0.3'"),
     ],
 )
 def test_spec_rejects_bad_input_with_a_named_message(kw, words):
@@ -176,6 +199,108 @@ def test_cli_arguments_make_the_spec(monkeypatch):
                                                         "--device", "cpu", "--out", "X"]))  # fmt: skip
     assert spec.specimen["scale"] == CPU_REDUCED_SCALE and spec.loading["rate_factor"] == CPU_REDUCED_RATE
     assert spec.seeds == (0, 1, 2)
+
+
+def test_cli_passes_the_timestep_glue_and_calibration_options_into_the_spec():
+    """--timestep, --timestep-safety, --platen-glue and --calibration (as `warpdem run`'s) reach the spec and
+    every member's configuration; --grid takes SolverOptions fields, and text values for the rule."""
+    from warpdem.cli import build_parser
+    from warpdem.ensemble.cli import spec_from_args
+    from warpdem.solver import SolverOptions
+
+    base = ["ensemble", "tension", "--preset", "CA", "--scale", "0.4", "--device", "cpu", "--out", "X"]
+    args = build_parser().parse_args([*base, "--timestep", "frequency", "--timestep-safety", "0.4",
+                                      "--platen-glue", "rigid", "--calibration", "MA"])  # fmt: skip
+    spec, _ = spec_from_args(args)
+    assert spec.solver == {"timestep": "frequency", "safety": 0.4}
+    assert spec.loading == {"platen_glue": "rigid"} and spec.specimen == {"scale": 0.4, "calibration": "MA"}
+    config = spec.members()[0].config
+    assert config["solver"] == {"timestep": "frequency", "safety": 0.4}
+    assert config["specimen"]["calibration"] == "MA" and config["loading"]["platen_glue"] == "rigid"
+    options = spec.solver_options({})
+    assert (options.timestep, options.safety, options.deterministic) == ("frequency", 0.4, False)
+    # a grid over the rule and the factor: the grid's values replace the flags'
+    grid = ["--grid", "timestep=conservative,frequency", "--grid", "safety=0.3,0.5"]
+    args = build_parser().parse_args([*base, "--timestep", "frequency", *grid])
+    spec, _ = spec_from_args(args)
+    assert spec.solver == {} and spec.grid == {
+        "timestep": ("conservative", "frequency"),
+        "safety": (0.3, 0.5),
+    }
+    members = spec.members()
+    assert [m.folder for m in members][:2] == ["timestep_conservative__safety_0.3/seed_0",
+                                               "timestep_conservative__safety_0.3/seed_1"]  # fmt: skip
+    assert members[-1].config["solver"] == {"timestep": "frequency", "safety": 0.5}
+    assert spec.solver_options(members[-1].params).timestep == "frequency"
+    # without the flags: no solver options in the configuration (SolverOptions' defaults, as `warpdem
+    # run`'s), so members started before the ensemble had these options keep theirs and resume
+    spec, _ = spec_from_args(build_parser().parse_args(base))
+    assert spec.solver == {} and "solver" not in spec.members()[0].config
+    assert spec.solver_options({}) == SolverOptions()
+
+
+def test_a_calibration_file_is_kept_as_its_absolute_path(tmp_path, monkeypatch):
+    """A relative calibration file is resolved where the spec is made (a member's process or a Dask worker
+    may run elsewhere); a preset name stays a name; a grid names the file's member folder by its name."""
+    from warpdem.calibration import load_calibration, save_calibration
+
+    save_calibration(load_calibration("MB"), tmp_path / "fit.json")
+    monkeypatch.chdir(tmp_path)
+    spec = EnsembleSpec("tension", specimen={"calibration": "fit.json"})
+    assert spec.members()[0].config["specimen"]["calibration"] == str(tmp_path / "fit.json")
+    spec = EnsembleSpec("tension", grid={"calibration": (None, "MA", "fit.json")})
+    assert [m.folder for m in spec.members()] == ["calibration_none/seed_0", "calibration_MA/seed_0",
+                                                  "calibration_fit.json/seed_0"]  # fmt: skip
+    assert [m.config["specimen"]["calibration"] for m in spec.members()] == [
+        None,
+        "MA",
+        str(tmp_path / "fit.json"),
+    ]
+
+
+def test_a_member_folder_started_with_one_timestep_rule_is_not_resumed_with_another(tmp_path):
+    """The solver options are part of a member's identity: another rule (or safety factor) into the same
+    folder is refused before anything runs; the same options are accepted."""
+    from warpdem.ensemble import MemberError
+    from warpdem.ensemble.member import check_config
+
+    def member(**solver):
+        return EnsembleSpec("tension", solver=solver).members()[0]
+
+    started = {"config": member(timestep="frequency", safety=0.5).config}
+    check_config(tmp_path, started, member(timestep="frequency", safety=0.5))
+    for other in ({"timestep": "conservative", "safety": 0.5}, {"timestep": "frequency", "safety": 0.3}, {}):
+        assert member(**other).config != started["config"]
+        with pytest.raises(MemberError, match="holds a run of"):
+            check_config(tmp_path, started, member(**other))
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--timestep-safety", "1.5"], r"--timestep-safety = 1.5 is out of range; allowed: \(0.0, 1.0\]"),
+        (["--timestep", "cfl"], "invalid choice: 'cfl'"),
+        (["--calibration", "MZ"], "--calibration: calibration = 'MZ': no such file or preset"),
+        (["--calibration", "MA", "--bond-radius-multiplier", "1.5"], "--calibration or --bond-radius"),
+        (["--grid", "solver_colour=1"], "'solver_colour' is neither"),
+    ],
+)
+def test_cli_rejects_bad_solver_and_calibration_options(argv, words, tmp_path, capsys):
+    from warpdem.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["ensemble", "tension", "--preset", "CA", "--device", "cpu", "--scale", "0.4", *argv,
+              "--out", str(tmp_path / "e")])  # fmt: skip
+    # argparse's own errors (a choice) go to stderr with exit status 2, the others are the exit message
+    assert re.search(words, str(exc.value.code) + capsys.readouterr().err)
+
+
+def test_cli_refuses_rigid_glue_in_compression(tmp_path):
+    from warpdem.cli import main
+
+    with pytest.raises(SystemExit, match="--platen-glue applies to tension"):
+        main(["ensemble", "compression", "--preset", "CA", "--device", "cpu", "--scale", "0.4",
+              "--platen-glue", "rigid", "--out", str(tmp_path / "e")])  # fmt: skip
 
 
 @pytest.mark.parametrize(
@@ -349,6 +474,38 @@ def test_dask_local_cluster_runs_the_ensemble_and_a_killed_worker_s_member_resum
         for name in a:
             np.testing.assert_array_equal(a[name], b[name], err_msg=f"seed {seed}: {name}")
     assert result.points[0].metrics == local.points[0].metrics
+
+
+def test_a_member_steps_with_the_frequency_rule_rigid_glue_and_calibration_it_was_given(device, tmp_path):
+    """One member of 200 steps given timestep "frequency" at safety 0.3, rigid glue and the MA calibration:
+    its run saved those solver options, and its step is 0.3 x the critical step 2 / (sqrt(1 + gamma)
+    omega_max) of its own specimen (omega_max from the Lanczos/dense estimate on the saved state; the step
+    is rounded down to DT_ROUND_BITS = 20 bits, and 200 steps before the peak move the stiffness of the
+    saved state from the first one by far less than that); its specimen has MA's λ̄, recorded as
+    `warpdem run --calibration` records it (the specimen summary in the run's meta)."""
+    from warpdem.calibration import load_calibration
+    from warpdem.frequency import estimate_frequency
+    from warpdem.record import load_checkpoint
+
+    spec = _spec(device, seeds=(0,), loading={"rate_factor": 40.0, "max_steps": 200, "platen_glue": "rigid"},
+                 solver={"timestep": "frequency", "safety": 0.3}, specimen={"calibration": "MA"})  # fmt: skip
+    result = run_ensemble(spec, tmp_path, workers=1, progress=lambda *a: None, curves=False)
+    assert result.complete, result.members[0].error
+    folder = tmp_path / "seed_0"
+    record = json.loads((folder / "member.json").read_text())
+    assert record["config"]["solver"] == {"timestep": "frequency", "safety": 0.3}
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["steps"] == 200 and summary["platen_glue"] == "rigid"
+    with h5py.File(folder / "results.h5", "r") as f:
+        saved = dict(f["checkpoint/solver_options"].attrs)
+        meta = json.loads(f["run"].attrs["meta"])
+    assert saved["timestep"] == "frequency" and float(saved["safety"]) == 0.3 and bool(saved["deterministic"])
+    model, state, options = load_checkpoint(folder / "results.h5", "cpu")
+    critical = estimate_frequency(model, state, damping=float(options["damping"])).critical_dt
+    assert float(state.dt.numpy()[0]) == pytest.approx(0.3 * critical, rel=2.0**-19)
+    ma = load_calibration("MA")
+    assert meta["specimen_summary"]["calibration"] == "MA"
+    assert meta["specimen_summary"]["bond_radius_multiplier"] == pytest.approx(ma.bond_radius_multiplier)
 
 
 def test_an_interrupted_local_member_resumes_to_the_same_results(

@@ -14,11 +14,17 @@ _INT_PARAMETERS = (
     "max_rounds",
     "locator_attempts",
     "max_press_rounds",
+    "frequency_every",
+    "steps_per_block",
+    "recover",
 )
+#: Grid parameters whose values are names, taken as written (a calibration: a preset name or a file).
+_TEXT_PARAMETERS = ("timestep", "platen_glue", "calibration", "initial_velocity_field")
 
 
 def parse_grid(items: list[str]) -> dict:
-    """``["rate_factor=10,20", "scale=0.4,0.5"]`` -> {"rate_factor": (10.0, 20.0), "scale": (0.4, 0.5)}."""
+    """``["rate_factor=10,20", "scale=0.4,0.5"]`` -> {"rate_factor": (10.0, 20.0), "scale": (0.4, 0.5)};
+    ``timestep=conservative,frequency`` and the other :data:`_TEXT_PARAMETERS` keep their values as text."""
     from ..validation import ValidationError
 
     grid = {}
@@ -30,6 +36,9 @@ def parse_grid(items: list[str]) -> dict:
         for text in m.group(2).split(","):
             text = text.strip()
             low = text.lower()
+            if name in _TEXT_PARAMETERS and low != "none":
+                values.append(text)
+                continue
             if low in ("none", "true", "false"):
                 values.append({"none": None, "true": True, "false": False}[low])
                 continue
@@ -45,6 +54,9 @@ def parse_grid(items: list[str]) -> dict:
 
 def add_parser(sub) -> None:
     from ..cli_checks import CPU_REDUCED_RATE, CPU_REDUCED_SCALE, RADIUS_MULTIPLIER_HELP
+    from ..cli_mortar import CALIBRATION_HELP
+    from ..loading.protocol import PLATEN_GLUES
+    from ..solver.options import TIMESTEP_RULES
 
     p = sub.add_parser(
         "ensemble",
@@ -65,8 +77,9 @@ def add_parser(sub) -> None:
         "--grid",
         action="append",
         metavar="NAME=V1,V2",
-        help="also vary a build_specimen keyword or LoadingOptions field over these values (repeatable: "
-        "every combination runs for every seed), e.g. --grid rate_factor=10,20",
+        help="also vary a build_specimen keyword, LoadingOptions or SolverOptions field over these values "
+        "(repeatable: every combination runs for every seed), e.g. --grid rate_factor=10,20, --grid "
+        "safety=0.3,0.5 or --grid timestep=conservative,frequency",
     )
     p.add_argument(
         "--scale",
@@ -88,7 +101,22 @@ def add_parser(sub) -> None:
         default=None,
         help="tension: mass x this for the bodies bonded to the platens, >= 1",
     )
+    p.add_argument(
+        "--platen-glue", choices=PLATEN_GLUES, default=None,
+        help="tension: spring (default: stiff platen bonds) or rigid (the glued bodies move with the "
+        "platens), as `warpdem run --platen-glue`",
+    )  # fmt: skip
+    p.add_argument(
+        "--timestep", choices=TIMESTEP_RULES, default=None,
+        help="conservative (default: the per-body bound) or frequency (a fraction of the critical step from "
+        "omega_max), as `warpdem run --timestep`",
+    )  # fmt: skip
+    p.add_argument(
+        "--timestep-safety", type=float, default=None,
+        help="safety factor of the timestep rule, in (0, 1] (default 0.5)",
+    )  # fmt: skip
     p.add_argument("--bond-radius-multiplier", type=float, default=None, help=RADIUS_MULTIPLIER_HELP)
+    p.add_argument("--calibration", default=None, metavar="FILE|NAME", help=CALIBRATION_HELP)
     p.add_argument("--press-margin", type=float, default=None, help="as `warpdem specimen --press-margin`")
     p.add_argument(
         "--mortar-surplus", type=float, default=None, help="as `warpdem specimen --mortar-surplus`"
@@ -151,14 +179,25 @@ def spec_from_args(args):
     CPU_REDUCED_RATE). ``device``: the members' device as resolved here (the spec's own, unresolved,
     with --scheduler)."""
     from ..cli_checks import CPU_REDUCED_RATE, CPU_REDUCED_SCALE
-    from ..validation import ValidationError
+    from ..cli_mortar import check_calibration
+    from ..validation import ValidationError, require_range
     from .spec import EnsembleSpec, parse_seeds
 
     try:
         seeds = parse_seeds(args.seeds)
         grid = parse_grid(args.grid)
+        if args.timestep_safety is not None:  # as `warpdem run` checks it, by the flag's name
+            require_range("--timestep-safety", args.timestep_safety, 0.0, 1.0, low_inclusive=False)
     except ValidationError as exc:
         raise SystemExit(f"warpdem ensemble: {exc}") from None
+    # As `warpdem run`: a bad calibration is one line, and it sets λ̄ itself.
+    check_calibration(args.calibration, "ensemble")
+    if args.calibration is not None and (
+        args.bond_radius_multiplier is not None or "bond_radius_multiplier" in grid
+    ):
+        raise SystemExit("warpdem ensemble: give --calibration or --bond-radius-multiplier, not both")
+    if args.test != "tension" and args.platen_glue is not None:
+        raise SystemExit("warpdem ensemble: --platen-glue applies to tension (glued platens) only")
     local = args.scheduler is None
     device = _local_device(args.device) if local else args.device
     if local and device == "cpu" and args.scale is None and args.rate_factor is None and "scale" not in grid:
@@ -173,17 +212,21 @@ def spec_from_args(args):
             f"platen speed x {args.rate_factor:g}), as `warpdem run` does on a CPU."
         )
     specimen = {"scale": 1.0 if args.scale is None else args.scale}
-    for name in ("bond_radius_multiplier", "press_margin", "mortar_surplus"):
+    for name in ("bond_radius_multiplier", "calibration", "press_margin", "mortar_surplus"):
         if getattr(args, name) is not None:
             specimen[name] = getattr(args, name)
     loading = {}
-    for name in ("rate_factor", "mass_scale", "platen_layer_mass_scale", "max_steps"):
+    for name in ("rate_factor", "mass_scale", "platen_layer_mass_scale", "platen_glue", "max_steps"):
         if getattr(args, name) is not None:
             loading[name] = getattr(args, name)
-    if "scale" in grid:
-        specimen.pop("scale")
-    for name in grid:
-        loading.pop(name, None)
+    # Only the rules given: the others are SolverOptions' defaults, as `warpdem run`'s (conservative, 0.5).
+    solver = {}
+    for name, flag in (("timestep", "timestep"), ("safety", "timestep_safety")):
+        if getattr(args, flag) is not None:
+            solver[name] = getattr(args, flag)
+    for name in grid:  # a grid parameter's values replace the flag's
+        for given in (specimen, loading, solver):
+            given.pop(name, None)
     try:
         spec = EnsembleSpec(
             test=args.test,
@@ -192,6 +235,7 @@ def spec_from_args(args):
             grid=grid,
             specimen=specimen,
             loading=loading,
+            solver=solver,
             fast=args.fast,
             device=args.device,
             deterministic=args.deterministic,

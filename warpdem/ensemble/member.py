@@ -173,7 +173,6 @@ def _run(spec: EnsembleSpec, member: Member, folder: Path, attempt: dict, record
     from ..loading import LoadingOptions, LoadingRun
     from ..loading.report import write_report
     from ..loading.run import RESULTS_FILE
-    from ..solver import SolverOptions
 
     wp.config.quiet = True
     wp.init()
@@ -193,7 +192,7 @@ def _run(spec: EnsembleSpec, member: Member, folder: Path, attempt: dict, record
     else:
         from ..specimen.build import build_specimen
 
-        specimen, loading = spec.split(member.params)
+        specimen, loading, _ = spec.split(member.params)
         result = build_specimen(
             spec.preset,
             seed=member.seed,
@@ -222,7 +221,7 @@ def _run(spec: EnsembleSpec, member: Member, folder: Path, attempt: dict, record
             result.state,
             options,
             folder,
-            SolverOptions(deterministic=spec.deterministic),
+            spec.solver_options(member.params),
             meta,
             checkpoint_seconds=checkpoint_seconds,
         )

@@ -10,12 +10,15 @@ import json
 import math
 import re
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from ..validation import ValidationError, require_range
 
 TESTS = ("tension", "compression")
 #: build_specimen keywords an ensemble sets itself (per member) and so may not be given in ``specimen``.
 _BUILD_RESERVED = ("preset", "seed", "device", "progress", "deterministic")
+#: SolverOptions fields an ensemble sets itself and so may not be given in ``solver``.
+_SOLVER_RESERVED = ("deterministic",)
 #: Settings that do not change a member's result, so a member may be resumed with other values of them.
 _NOT_IDENTITY = ("device", "checkpoint_minutes", "usd", "retries")
 
@@ -33,6 +36,34 @@ def _loading_fields() -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(LoadingOptions) if f.name != "test")
 
 
+def _solver_fields() -> tuple[str, ...]:
+    from ..solver.options import SolverOptions
+
+    return tuple(f.name for f in dataclasses.fields(SolverOptions) if f.name not in _SOLVER_RESERVED)
+
+
+def _calibration_source(value, where: str) -> str | None:
+    """A ``calibration`` value as the members get it: a preset name as given, a file as its absolute path
+    (a member's process, or a Dask worker, may have another working directory). Only names and paths: a
+    member's configuration is JSON, and a loaded Calibration would be its repr there."""
+    if value is None:  # no calibration (e.g. a grid point beside calibrated ones)
+        return None
+    if isinstance(value, Path):
+        value = str(value)
+    if not isinstance(value, str):
+        raise ValidationError(
+            f"{where}calibration = {value!r}; allowed: a preset name or the path of a calibration file "
+            "(save a Calibration with warpdem.calibration.save_calibration)"
+        )
+    from ..calibration import load_calibration, preset_names
+
+    load_calibration(value)  # a bad name or file fails here, once, with its one-line error
+    # load_calibration's order: concrete-CA, a preset for a bare name, else a path
+    if value == "concrete-CA" or (not Path(value).suffix and value in preset_names()):
+        return value
+    return str(Path(value).resolve())
+
+
 def preset_name(preset) -> str:
     """``"CA"``/``"CB"``, or the repr of a (container, mix) pair: a stable text that names the preset in
     member records (frozen dataclasses have a field-by-field repr)."""
@@ -48,8 +79,16 @@ def _format_value(value) -> str:
 
 
 def _folder_part(name: str, value) -> str:
-    """``rate_factor_20``: a grid coordinate as a folder-name part (letters, digits, ``._+-`` only)."""
+    """``rate_factor_20``: a grid coordinate as a folder-name part (letters, digits, ``._+-`` only); a
+    calibration file by its file name (its absolute path is in the member's configuration)."""
+    if name == "calibration" and isinstance(value, str) and Path(value).is_absolute():
+        value = Path(value).name
     return re.sub(r"[^A-Za-z0-9._+-]", "-", f"{name}_{_format_value(value)}")
+
+
+def _point_folder(point: dict) -> str:
+    """The folder of a grid point's members (``""`` without a grid)."""
+    return "__".join(_folder_part(n, v) for n, v in point.items())
 
 
 @dataclass(frozen=True)
@@ -61,9 +100,9 @@ class Member:
         params: the grid coordinates of this member ({} without a grid).
         folder: its folder, relative to the ensemble's folder: ``seed_<n>``, or
             ``<name>_<value>[__<name>_<value>...]/seed_<n>`` with a grid.
-        config: everything that makes its result (test, preset, seed, specimen and loading keywords,
-            deterministic), as JSON-able values: kept in the member's ``member.json`` so that a folder
-            is resumed only by the run it was started for.
+        config: everything that makes its result (test, preset, seed, specimen, loading and solver
+            keywords, deterministic), as JSON-able values: kept in the member's ``member.json`` so that
+            a folder is resumed only by the run it was started for.
     """
 
     seed: int
@@ -82,13 +121,20 @@ class EnsembleSpec:
             build_specimen` takes (small test specimens).
         seeds: specimen seeds, distinct integers >= 0.
         grid: {parameter: values}: every combination of the values is run for every seed. A parameter is
-            a key of ``specimen`` (a build_specimen keyword, e.g. ``scale``, ``bond_radius_multiplier``)
-            or of ``loading`` (a LoadingOptions field, e.g. ``rate_factor``); its grid values replace
-            the base value.
+            a key of ``specimen`` (a build_specimen keyword, e.g. ``scale``, ``bond_radius_multiplier``,
+            ``calibration``), of ``loading`` (a LoadingOptions field, e.g. ``rate_factor``,
+            ``platen_glue``) or of ``solver`` (a SolverOptions field, e.g. ``timestep``, ``safety``); its
+            grid values replace the base value.
         specimen: build_specimen keywords of every member (``scale`` in (0, 1], ``bond_radius_multiplier``
-            > 0, ``press_margin``, ``mortar_surplus``, ``template_cache``, ...).
+            > 0, ``press_margin``, ``mortar_surplus``, ``template_cache``, ``calibration``, ...).
+            ``calibration`` is a preset name or a calibration file's path (kept as its absolute path),
+            not together with ``bond_radius_multiplier``.
         loading: LoadingOptions fields of every member (``rate_factor``, ``mass_scale``,
-            ``platen_layer_mass_scale``, ``max_steps``, ...), checked by LoadingOptions itself.
+            ``platen_layer_mass_scale``, ``platen_glue``, ``max_steps``, ...), checked by LoadingOptions
+            itself.
+        solver: SolverOptions fields of every member (``timestep``: ``"conservative"`` or ``"frequency"``,
+            ``safety`` in (0, 1], ...; not ``deterministic``, which is the spec's own), checked by
+            SolverOptions itself; a field not given takes SolverOptions' default, as in ``warpdem run``.
         fast: add the test's ``FAST_SETTING`` (as ``warpdem run --fast``) to every member's LoadingOptions;
             the fields it sets must not be given in ``loading`` or ``grid``.
         device: Warp device of each member: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"`` (CUDA where
@@ -107,6 +153,7 @@ class EnsembleSpec:
     grid: dict = field(default_factory=dict)
     specimen: dict = field(default_factory=dict)
     loading: dict = field(default_factory=dict)
+    solver: dict = field(default_factory=dict)
     fast: bool = False
     device: str = "auto"
     deterministic: bool = False
@@ -139,14 +186,23 @@ class EnsembleSpec:
         if len(set(seeds)) != len(seeds):
             raise ValidationError(f"seeds = {seeds} repeats a seed; allowed: distinct integers >= 0")
         self.seeds = seeds
-        self.specimen, self.loading = dict(self.specimen), dict(self.loading)
-        build, loading = _build_keywords(), _loading_fields()
+        self.specimen, self.loading, self.solver = dict(self.specimen), dict(self.loading), dict(self.solver)
+        build, loading, solver = _build_keywords(), _loading_fields(), _solver_fields()
         for name in self.specimen:
             if name not in build:
                 raise ValidationError(f"specimen: {name!r} is not a build_specimen keyword; allowed: {build}")
         for name in self.loading:
             if name not in loading:
                 raise ValidationError(f"loading: {name!r} is not a LoadingOptions field; allowed: {loading}")
+        for name in self.solver:
+            if name in _SOLVER_RESERVED:
+                raise ValidationError(
+                    f"solver: {name!r} is the spec's own {name}; give {name}=... to EnsembleSpec instead"
+                )
+            if name not in solver:
+                raise ValidationError(f"solver: {name!r} is not a SolverOptions field; allowed: {solver}")
+        if self.specimen.get("calibration") is not None:
+            self.specimen["calibration"] = _calibration_source(self.specimen["calibration"], "specimen: ")
         if self.fast:
             from ..loading.protocol import FAST_SETTING
 
@@ -157,15 +213,27 @@ class EnsembleSpec:
                     )
         grid = {}
         for name, values in dict(self.grid).items():
-            if name not in build and name not in loading:
+            if name not in build and name not in loading and name not in solver:
                 raise ValidationError(
-                    f"grid: {name!r} is neither a build_specimen keyword nor a LoadingOptions field"
+                    f"grid: {name!r} is neither a build_specimen keyword nor a LoadingOptions or "
+                    "SolverOptions field"
                 )
             values = tuple(values) if isinstance(values, (list, tuple)) else (values,)
+            if name == "calibration":
+                values = tuple(_calibration_source(v, f"grid[{name!r}]: ") for v in values)
             if not values or len(set(values)) != len(values):
                 raise ValidationError(f"grid[{name!r}] = {values}; allowed: one or more distinct values")
             grid[name] = values
         self.grid = grid
+        # Two grid points in one folder would be one member: values that print alike (0.3 and 0.3000001
+        # with six digits, two calibration files of one name) are refused.
+        folders = [_point_folder(point) for point in self.points()]
+        if len(set(folders)) != len(folders):
+            twice = sorted({f for f in folders if folders.count(f) > 1})
+            raise ValidationError(
+                f"grid: two grid points share the folder name {twice[0]!r}; allowed: values that differ "
+                "in their first six significant digits (and calibration files of different names)"
+            )
         if self.device != "auto" and not (self.device == "cpu" or re.fullmatch(r"cuda(:\d+)?", self.device)):
             raise ValidationError(f"device = {self.device!r}; allowed: 'auto', 'cpu', 'cuda' or 'cuda:N'")
         require_range("checkpoint_minutes", self.checkpoint_minutes, 0.0, low_inclusive=False)
@@ -181,22 +249,29 @@ class EnsembleSpec:
         names = list(self.grid)
         return [dict(zip(names, combo, strict=True)) for combo in itertools.product(*self.grid.values())]
 
-    def split(self, point: dict) -> tuple[dict, dict]:
-        """(build_specimen keywords, LoadingOptions fields) at a grid point."""
-        build = _build_keywords()
-        specimen, loading = dict(self.specimen), dict(self.loading)
+    def split(self, point: dict) -> tuple[dict, dict, dict]:
+        """(build_specimen keywords, LoadingOptions fields, SolverOptions fields but ``deterministic``) at
+        a grid point."""
+        build, solver_fields = _build_keywords(), _solver_fields()
+        specimen, loading, solver = dict(self.specimen), dict(self.loading), dict(self.solver)
         if self.fast:
             from ..loading.protocol import FAST_SETTING
 
             loading.update(FAST_SETTING[self.test])
         for name, value in point.items():
-            (specimen if name in build else loading)[name] = value
-        return specimen, loading
+            (specimen if name in build else solver if name in solver_fields else loading)[name] = value
+        return specimen, loading, solver
+
+    def solver_options(self, point: dict):
+        """The members' :class:`~warpdem.solver.SolverOptions` at a grid point."""
+        from ..solver.options import SolverOptions
+
+        return SolverOptions(deterministic=bool(self.deterministic), **self.split(point)[2])
 
     def _check_point(self, point: dict) -> None:
         from ..loading.protocol import LoadingOptions
 
-        specimen, loading = self.split(point)
+        specimen, loading, _ = self.split(point)
         where = f" (grid point {point})" if point else ""
         checks = {
             "scale": lambda v: require_range("scale", v, 0.0, 1.0, low_inclusive=False),
@@ -210,7 +285,19 @@ class EnsembleSpec:
             for name, check in checks.items():
                 if name in specimen:
                     check(specimen[name])
-            LoadingOptions(test=self.test, **loading)
+            if specimen.get("calibration") is not None and specimen.get("bond_radius_multiplier") is not None:
+                raise ValidationError(
+                    f"bond_radius_multiplier = {specimen['bond_radius_multiplier']!r} with calibration "
+                    f"{specimen['calibration']!r}; allowed: one of the two (the calibration sets it)"
+                )
+            options = LoadingOptions(test=self.test, **loading)
+            solver = self.solver_options(point)
+            # LoadingRun measures between graph blocks: the same check, here once rather than per member
+            if options.measure_every is not None and options.measure_every % solver.steps_per_block:
+                raise ValidationError(
+                    f"measure_every = {options.measure_every}; allowed: a multiple of steps_per_block = "
+                    f"{solver.steps_per_block}"
+                )
         except (ValidationError, TypeError) as exc:
             raise ValidationError(f"{exc}{where}") from None
 
@@ -218,8 +305,8 @@ class EnsembleSpec:
         """Every member: for each grid point, each seed."""
         out = []
         for point in self.points():
-            specimen, loading = self.split(point)
-            prefix = "__".join(_folder_part(n, v) for n, v in point.items())
+            specimen, loading, solver = self.split(point)
+            prefix = _point_folder(point)
             for seed in self.seeds:
                 config = {
                     "test": self.test,
@@ -230,6 +317,10 @@ class EnsembleSpec:
                     "fast": bool(self.fast),
                     "deterministic": bool(self.deterministic),
                 }
+                if solver:
+                    # Only when given: a member without solver options, started before the spec had
+                    # them, keeps its configuration (SolverOptions' defaults) and is resumed.
+                    config["solver"] = _jsonable(solver)
                 folder = f"{prefix}/seed_{seed}" if prefix else f"seed_{seed}"
                 out.append(Member(int(seed), dict(point), folder, config))
         return out
