@@ -127,8 +127,6 @@ def cmd_demo(args) -> int:
     return 0
 
 
-
-
 def cmd_specimen(args) -> int:
     """Build a bonded specimen with platens; write FILE.h5 (checkpoint) and FILE.json (summary) beside it."""
     from pathlib import Path
@@ -317,15 +315,18 @@ def _new_run(args, out, wp, device, options, lock) -> int:
             progress=True,
             bond_radius_multiplier=args.bond_radius_multiplier,
             calibration=calibration,
+            # as an ensemble member builds it, so that `run --deterministic --seed N` and member seed_N
+            # start from one specimen on a GPU too
+            deterministic=bool(args.deterministic),
         )
         model, state = result.model, result.state
         meta.update(preset=args.preset, specimen_summary=result.summary)
     meta["group"] = meta.get("preset")
     meta["platen_speed"] = options.speed
+    # Options not given keep SolverOptions' own defaults (as ensemble members do).
+    given = {"timestep": args.timestep, "safety": args.timestep_safety}
     solver_options = SolverOptions(
-        deterministic=bool(args.deterministic),
-        timestep=args.timestep or "conservative",
-        safety=0.5 if args.timestep_safety is None else args.timestep_safety,
+        deterministic=bool(args.deterministic), **{k: v for k, v in given.items() if v is not None}
     )
     try:
         run = LoadingRun(model, state, options, out, solver_options, meta,
