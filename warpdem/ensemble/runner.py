@@ -221,9 +221,10 @@ def evaluate(
 ) -> agg.PointStats:
     """The ensemble statistics of ``spec``'s seeds at one parameter point (for a calibration loop).
 
-    ``params`` are build_specimen keywords or LoadingOptions fields (as a grid's); they replace the
-    spec's grid and its own values of them. The members run in ``out_dir/<point folder>/seed_<n>`` (a
-    one-point grid), so evaluating a point twice reuses its finished members. Returns that point's
+    ``params`` are build_specimen keywords, LoadingOptions or SolverOptions fields (as a grid's); they
+    replace the spec's grid and its own values of them. The members run in
+    ``out_dir/<point folder>/seed_<n>`` (a one-point grid), so evaluating a point twice reuses its
+    finished members. Returns that point's
     :class:`~.aggregate.PointStats` (``metrics[name]["mean"|"sd"|"n"]``, the mean curve)."""
     import dataclasses
 
