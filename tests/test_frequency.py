@@ -339,3 +339,24 @@ def test_device_lanczos_matches_the_host_estimate_and_warm_starts(device):
     share = np.zeros(model.body_count)
     share[host.free_bodies] = host.body_share
     np.testing.assert_allclose(spectrum.body_share(), share, atol=1e-5)  # the same mode
+
+
+def test_device_lanczos_keeps_an_estimate_within_accept_tol_and_raises_beyond_it(device):
+    """An estimate that cannot reach ``tol`` (here 1e-15) within ``max_products`` is kept when its
+    residual r is within ``accept_tol``, as theta (1 + r): at or above the dense eigenvalue of the 6x6x6
+    lattice and within r of it; with too few products for ``accept_tol`` it raises, naming both."""
+    from warpdem import Solver
+    from warpdem.solver import SolverOptions
+    from warpdem.solver.spectrum import DeviceSpectrum
+
+    model, state = bench_stability.bonded_lattice(device, 6, seed=3, bond=ELASTIC_BOND)
+    solver = Solver(model, SolverOptions(dt=1e-9))
+    solver.prepare(state)
+    exact = bench_stability.lattice_omega_max(model, state) ** 2
+    kept = DeviceSpectrum(model, tol=1e-15, max_products=120).estimate(state, solver.bindings(state), GAMMA)
+    assert not kept.converged and 0.0 < kept.residual <= 1e-3
+    lam = kept.omega_max**2
+    assert exact * (1 - 1e-12) <= lam <= exact * (1 + kept.residual) * (1 + 1e-12)
+    strict = DeviceSpectrum(model, tol=1e-15, max_products=8, accept_tol=1e-12)
+    with pytest.raises(RuntimeError, match="did not converge in 8 products.*accept_tol = 1e-12"):
+        strict.estimate(state, solver.bindings(state), GAMMA)

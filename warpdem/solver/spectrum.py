@@ -11,6 +11,11 @@ new vector against it twice (classical Gram-Schmidt twice, as the host one), so 
 converges from below without spurious copies; when the basis is full it restarts from the current Ritz
 vector. It stops when the Ritz residual |beta_m y_m| is at most ``tol`` x the Ritz value; the Ritz value is
 then within tol^2 / (relative gap) of an eigenvalue, far below the 2^-20 to which the step is rounded.
+Where the top of the spectrum is a cluster of nearly equal eigenvalues (a regular lattice), the Ritz
+vector can take far longer than the value to converge: after ``max_products`` an estimate whose
+residual is at most ``accept_tol`` is kept, raised to the top of its error bound, theta (1 + residual)
+(an eigenvalue lies within residual x theta of the Ritz value theta, which approaches the largest from
+below).
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ class SpectrumEstimate:
         critical_dt: 2 / (sqrt(1 + damping) omega_max) [s].
         damping: the local damping gamma of ``critical_dt``.
         residual: the Ritz residual |beta_m y_m| / lambda it stopped at.
+        converged: whether the residual reached ``tol`` (else it was within ``accept_tol`` after
+            ``max_products``, and omega_max is the top of the Ritz value's error bound).
         products: stiffness products (Lanczos steps) it took.
         reads: device-to-host reads it took.
         warm: whether it started from the previous estimate's mode.
@@ -47,6 +54,7 @@ class SpectrumEstimate:
     critical_dt: float
     damping: float
     residual: float
+    converged: bool
     products: int
     reads: int
     warm: bool
@@ -60,15 +68,17 @@ class DeviceSpectrum:
         basis_size: Lanczos vectors kept before a restart (memory: 48 bytes per body each).
         tol: relative Ritz residual at which the iteration stops.
         check_every: Lanczos steps between two reads of the tridiagonal matrix to the host.
-        max_products: stiffness products at most per estimate (an estimate that has not converged then
-            raises: a step from it would not be safe).
+        max_products: stiffness products at most per estimate.
+        accept_tol: the largest relative residual an estimate may end with after ``max_products``
+            (module docstring); above it the estimate raises: a step from it would not be safe.
     """
 
     def __init__(self, model: Model, basis_size: int = 40, tol: float = 1e-6, check_every: int = 8,
-                 max_products: int = 600):  # fmt: skip
+                 max_products: int = 600, accept_tol: float = 1e-3):  # fmt: skip
         self.model = model
         self.device = dev = model.device
         self.tol = tol
+        self.accept_tol = accept_tol
         self.check_every = check_every
         self.max_products = max_products
         self.length = length = 2 * model.body_count
@@ -176,9 +186,12 @@ class DeviceSpectrum:
             if converged:
                 break
             if products >= self.max_products:
+                if residual <= self.accept_tol:
+                    lam *= 1.0 + residual  # the top of the Ritz value's error bound
+                    break
                 raise RuntimeError(
                     f"omega_max: the device Lanczos iteration did not converge in {products} products "
-                    f"(relative residual {residual:.2e} > tol = {self.tol:g})"
+                    f"(relative residual {residual:.2e} > accept_tol = {self.accept_tol:g})"
                 )
             wp.copy(self.w, self.mode)
             self._normalise_w_into(0)
@@ -188,6 +201,7 @@ class DeviceSpectrum:
             critical_dt=critical_step(omega, damping),
             damping=damping,
             residual=float(residual),
+            converged=converged,
             products=products,
             reads=reads,
             warm=warm,
