@@ -34,15 +34,20 @@ import math
 import numpy as np
 import warp as wp
 
-from warpdem.kernels.bodies import gather_body_rows
 from warpdem.kernels.bonds import BOND_BROKEN
 from warpdem.kernels.laws import BODY_KINEMATIC
-from warpdem.kernels.measure import free_body_force_magnitude, platen_bond_contacts, platen_pair_contacts
+from warpdem.kernels.measure import (
+    fill_measurement_record,
+    free_body_force_magnitude,
+    platen_bond_contacts,
+    platen_pair_contacts,
+)
 
 from ..bond_params import ContactClass
 from ..bonds import add_bonds, find_bond_pairs
 from ..model import Model, Phase, State
 from ..validation import ValidationError, require_range
+from .measurement import MeasurementRecord, Reading
 
 TESTS = ("tension", "compression", "shear")
 #: How the tension test's platens hold the specimen (LoadingOptions.platen_glue).
@@ -450,8 +455,6 @@ class PlatenGauge:
         self._force_magnitude = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
         self._force_magnitude_sum = wp.zeros(1, dtype=wp.float64, device=dev)
         self._free_bodies = int(np.count_nonzero((model.body_flags.numpy() & int(BODY_KINEMATIC)) == 0))
-        self._rows = None
-        self._row_count = wp.zeros(1, dtype=wp.int32, device=dev)
         # The platens, then the bodies glued rigidly to them (the other kinematic bodies), nearer end first.
         kinematic = np.flatnonzero(model.body_flags.numpy() & int(BODY_KINEMATIC))
         self._glued_bodies = kinematic[~np.isin(kinematic, (bottom, top))]
@@ -459,8 +462,10 @@ class PlatenGauge:
         self._group_end = None  # per row: 0 bottom, 1 top (from the positions at the first measurement)
         rows = np.concatenate([[bottom, top], self._glued_bodies]).astype(np.int32)
         self._platen_index = wp.array(rows, dtype=wp.int32, device=dev)
-        self._platen_q = wp.zeros(len(rows), dtype=wp.vec3d, device=dev)
-        self._platen_force = wp.zeros(len(rows), dtype=wp.vec3d, device=dev)
+        #: Everything a measurement reads, filled on the device and read in one copy (kernels/measure.py).
+        self.record = MeasurementRecord(dev, len(rows), model.particle_count)
+        #: The last measurement's record values (step, time, dt, bond counts, ...); None before the first.
+        self.reading: Reading | None = None
         offsets = model.particle_offset.numpy()
         radius = model.particle_radius.numpy()
         body = model.particle_body.numpy()
@@ -489,59 +494,61 @@ class PlatenGauge:
         self.end_shift = [float(v) for v in values["end_shift"]]
         self.previous = [(np.asarray(values[f"keys_{k}"]), np.asarray(values[f"z_{k}"])) for k in (0, 1)]
 
-    def _contacts(self, solver, state: State) -> list:
-        """[(keys sorted, z)] of the platen–specimen contacts at each end now."""
+    def _launch(self, solver, state: State) -> None:
+        """Fill the measurement record on the device (no read): the platen–specimen contact rows, the
+        gauge bodies' rows, the force-magnitude, kinetic-energy and bond-count sums, the clock."""
         capacity = state.pair_capacity
-        count = capacity + (self.model.bonds.count if self.model.bonds is not None else 0)
-        dev = self.model.device
-        if self._rows is None or self._rows[0].shape[0] != count:
-            self._rows = (
-                wp.zeros(count, dtype=wp.int64, device=dev),
-                wp.zeros(count, dtype=wp.float64, device=dev),
-                wp.zeros(count, dtype=wp.int32, device=dev),
-            )
-        key, z, end = self._rows
-        self._row_count.zero_()
+        bonds = self.model.bonds.count if self.model.bonds is not None else 0
+        record, dev = self.record, self.model.device
+        record.fit(capacity + bonds)
+        record.row_count.zero_()
         bound = solver.bindings(state)
+        contact_args = [bound.particles, self.platen_slot, record.row_count, record.rows_start, record.array]
+        wp.launch(platen_pair_contacts, capacity, [bound.pairs, *contact_args], device=dev)
+        if bonds:
+            wp.launch(platen_bond_contacts, bonds, [bound.bonds, *contact_args], device=dev)
         wp.launch(
-            platen_pair_contacts,
-            capacity,
-            [bound.pairs, bound.particles, self.platen_slot, self._row_count, key, z, end],
+            free_body_force_magnitude,
+            self.model.body_count,
+            [state.body_force, self.model.body_flags, int(BODY_KINEMATIC), self._force_magnitude],
             device=dev,
         )
-        if self.model.bonds is not None:
-            wp.launch(
-                platen_bond_contacts,
-                self.model.bonds.count,
-                [bound.bonds, bound.particles, self.platen_slot, self._row_count, key, z, end],
-                device=dev,
-            )
-        rows = int(self._row_count.numpy()[0])
-        key_h, z_h, end_h = key[:rows].numpy(), z[:rows].numpy(), end[:rows].numpy()
+        with wp.ScopedDevice(dev):  # the reduction runs on the current device
+            wp.utils.array_sum(self._force_magnitude, out=self._force_magnitude_sum)
+        kinetic, bond_counts = solver.device_sums(state)
+        wp.launch(
+            fill_measurement_record,
+            self._platen_index.shape[0],
+            [
+                self._platen_index, state.body_q, state.body_force, state.clock_step, state.clock_time,
+                state.dt, kinetic, bond_counts, self._force_magnitude_sum, record.row_count, record.array,
+            ],
+            device=dev,
+        )  # fmt: skip
+
+    @staticmethod
+    def _contacts(reading: Reading) -> list:
+        """[(keys sorted, z)] of the platen–specimen contacts at each end now."""
         out = []
         for k in (0, 1):
-            sel = end_h == k
+            sel = reading.contact_end == k
             # A pair is reported once (bonded pairs by the bond kernel); unique keys guard the matching.
-            keys, first = np.unique(key_h[sel], return_index=True)
-            out.append((keys, z_h[sel][first]))
+            keys, first = np.unique(reading.contact_key[sel], return_index=True)
+            out.append((keys, reading.contact_z[sel][first]))
         return out
 
     def measure(self, solver, state: State) -> dict:
-        """One row of the measurement series (floats; see the module docstring)."""
-        contacts = self._contacts(solver, state)
+        """One row of the measurement series (floats; see the module docstring), from one device read (the
+        measurement record, kept in ``self.reading``)."""
+        self._launch(solver, state)
+        reading = self.reading = self.record.read()
+        contacts = self._contacts(reading)
         # The platens' rows (and their glued bodies') only, positions and force sums, not every body's.
-        wp.launch(
-            gather_body_rows,
-            self._platen_index.shape[0],
-            [self._platen_index, state.body_q, state.body_force, self._platen_q, self._platen_force],
-            device=self.model.device,
-        )
-        q, force = self._platen_q.numpy(), self._platen_force.numpy()
+        body_z, force_z = reading.body_z, reading.body_force_z
         if self._group_end is None:
-            z = q[:, 2]
-            nearer_top = np.abs(z[2:] - z[1]) < np.abs(z[2:] - z[0])
+            nearer_top = np.abs(body_z[2:] - body_z[1]) < np.abs(body_z[2:] - body_z[0])
             self._group_end = np.concatenate([[0, 1], nearer_top]).astype(int)
-        faces = (q[0][2] + self.face_offset[0], q[1][2] + self.face_offset[1])
+        faces = (body_z[0] + self.face_offset[0], body_z[1] + self.face_offset[1])
         height_platen = float(faces[1] - faces[0])
         if self.h0 is None:
             self.h0, self.h0_platen = height_platen, height_platen
@@ -557,31 +564,23 @@ class PlatenGauge:
             height = height_platen
         sign = 1.0 if self.test == "tension" else -1.0
         # in a fixed order (the host's), so that the sums do not depend on the device
-        f_bottom = float(np.sum(force[self._group_end == 0, 2]))
-        f_top = float(np.sum(force[self._group_end == 1, 2]))
+        f_bottom = float(np.sum(force_z[self._group_end == 0]))
+        f_top = float(np.sum(force_z[self._group_end == 1]))
         # Tension: the specimen pulls the top platen down (F_top < 0) and the bottom one up.
         stress_top, stress_bottom = -sign * f_top / self.area, sign * f_bottom / self.area
-        wp.launch(
-            free_body_force_magnitude,
-            self.model.body_count,
-            [state.body_force, self.model.body_flags, int(BODY_KINEMATIC), self._force_magnitude],
-            device=self.model.device,
-        )
-        with wp.ScopedDevice(self.model.device):  # the reduction runs on the current device
-            wp.utils.array_sum(self._force_magnitude, out=self._force_magnitude_sum)
-        mean_unbalanced = float(self._force_magnitude_sum.numpy()[0]) / max(self._free_bodies, 1)
+        mean_unbalanced = reading.force_magnitude / max(self._free_bodies, 1)
         mean_reaction = 0.5 * (abs(f_top) + abs(f_bottom))
         n_contacts = len(contacts[0][0]) + len(contacts[1][0])
         per_contact = mean_reaction / max(0.5 * n_contacts, 1.0)
         return {
-            "step": float(state.step),
-            "time": state.time,
+            "step": float(reading.step),
+            "time": reading.time,
             "strain": sign * (height - self.h0) / self.h0,
             "strain_platen": sign * (height_platen - self.h0_platen) / self.h0_platen,
             "stress": 0.5 * (stress_top + stress_bottom),
             "stress_top": stress_top,
             "stress_bottom": stress_bottom,
-            "kinetic_energy": solver.kinetic_energy(state),
+            "kinetic_energy": reading.kinetic,
             "unbalanced_force_ratio": mean_unbalanced / per_contact if per_contact > 0 else math.nan,
             "platen_imbalance": abs(f_top + f_bottom) / mean_reaction if mean_reaction > 0 else math.nan,
             "contacts_bottom": float(len(contacts[0][0])),

@@ -73,6 +73,8 @@ def max_measure_strain(options) -> float:
     get = options.get if isinstance(options, dict) else lambda k, d=None: getattr(options, k, d)
     own = get("max_measure_strain", None)
     return MAX_MEASURE_STRAIN[get("test")] if own is None else float(own)
+
+
 #: The signals that stop a run at its next measurement (a second one aborts at once).
 STOP_SIGNALS = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
 
@@ -143,6 +145,9 @@ class LoadingRun:
             "last_frame_strain": -math.inf,
         }  # fmt: skip
         self._interrupted = ""  # the name of the signal that asked the run to stop
+        #: The last measurement's record (PlatenGauge.reading) while nothing advanced the state since: the
+        #: step and timestep come from it instead of device reads. None: read the device.
+        self._reading = None
         #: Solver counters of the processes before a resume (set by resume(); this process's solver
         #: counts from zero, also across several run() calls).
         self._counter_base: dict = {}
@@ -159,6 +164,7 @@ class LoadingRun:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         # The neighbour list must know the bonds (tension adds platen bonds) before the first gauge reading.
         self.solver.prepare(self.state)
+        self._reading = None  # prepare() may set the timestep
         if not self.series["step"]:
             self._measure()  # the unloaded state: H0, zero strain
         opts = self.options
@@ -186,8 +192,11 @@ class LoadingRun:
                     self.progress.update(status="interrupted", stop_reason=reason)
                     break
                 t0 = time.perf_counter()
+                self._reading = None
                 try:
-                    self.solver.advance(self.state, measure_every)
+                    # Between two measurements nothing writes the state (the measurement only reads it):
+                    # the solver takes step, dt and the rebuild flag from its last block report.
+                    self.solver.advance(self.state, measure_every, unchanged=True)
                 except SimulationError as exc:
                     self.progress.update(status="unstable", stop_reason=str(exc))
                     break
@@ -281,7 +290,14 @@ class LoadingRun:
 
     def _strain_per_step(self) -> float:
         """Platen strain per step at the current timestep (2 v / H0 x dt)."""
-        return 2.0 * self.options.speed / self.gauge.h0 * float(self.state.dt.numpy()[0])
+        return 2.0 * self.options.speed / self.gauge.h0 * self._clock()[1]
+
+    def _clock(self) -> tuple[int, float]:
+        """(step, dt [s]) of the state now: from the last measurement's record while nothing advanced the
+        state since (no device read), else read from the device."""
+        if self._reading is not None:
+            return self._reading.step, self._reading.dt
+        return int(self.state.step), float(self.state.dt.numpy()[0])
 
     def _require_block_fits(self, strain_per_step: float) -> None:
         block = self.solver_options.steps_per_block
@@ -311,7 +327,7 @@ class LoadingRun:
         block = self.solver_options.steps_per_block
         every = block * math.floor(limit / strain_per_step / block)
         self.progress["measure_every"] = int(every)
-        self.progress.setdefault("interval_refinements", []).append([int(self.state.step), int(every)])
+        self.progress.setdefault("interval_refinements", []).append([self._clock()[0], int(every)])
         return int(every)
 
     def _add_time(self, phase: str, seconds: float) -> None:
@@ -357,7 +373,7 @@ class LoadingRun:
             return f"{opts.stop_strain_factor:g} x peak strain"
         if strain >= opts.strain_cap:
             return f"strain cap {opts.strain_cap:g}"
-        if opts.max_steps is not None and self.state.step - p["start_step"] >= opts.max_steps:
+        if opts.max_steps is not None and self._clock()[0] - p["start_step"] >= opts.max_steps:
             return f"max_steps {opts.max_steps}"
         return ""
 
@@ -366,18 +382,22 @@ class LoadingRun:
         p = self.progress
         h0 = self.gauge.h0 or 0.1
         rate = 2.0 * self.options.speed / h0  # strain per second
-        dt = float(self.state.dt.numpy()[0]) or 1e-8
+        dt = self._clock()[1] or 1e-8
         target = self.options.stop_strain_factor * max(p["peak_strain"], 1.2e-4 if self.options.test ==
                                                        "tension" else 1.5e-3)  # fmt: skip
         target = min(target, self.options.strain_cap)
         return int(target / rate / dt)
 
     def _measure(self) -> dict:
+        """One row of the series, from one device read (the gauge's measurement record; the crack
+        events were drained after each block)."""
         row = self.gauge.measure(self.solver, self.state)
+        self._reading = self.gauge.reading
         events = self.solver.crack_events(clear=True)
         for name in EVENT_FIELDS:
             self.cracks[name].append(events[name])
-        counts = self.bond_counts()
+        counts = dict(self._reading.bond_counts)
+        counts["broken"] -= int(self.specimen.get("platen_contacts_preset", 0))
         row.update(
             bonds_intact=counts["intact"], bonds_residual=counts["residual"], bonds_broken=counts["broken"]
         )
@@ -397,7 +417,7 @@ class LoadingRun:
         return row
 
     def _append_frame(self, strain: float) -> None:
-        self.frames["step"].append(int(self.state.step))
+        self.frames["step"].append(self._clock()[0])
         self.frames["strain"].append(strain)
         self.frames["displacement"].append((self.state.particle_x.numpy() - self.x_start).astype(np.float32))
         self.progress["last_frame_strain"] = strain

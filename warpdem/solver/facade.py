@@ -62,6 +62,10 @@ class Solver:
         #: follow from crack_events()["step"].
         self.bond_history: list[tuple[int, int, int, int]] = []
         self._frequency_step = -1  # step of the last omega_max estimate (timestep="frequency")
+        #: (state, report, boundary fraction) of the last block that passed its checks, for
+        #: advance(unchanged=True); None once anything may have changed the state's clock or timestep
+        #: behind the report.
+        self._last_block = None
 
     def _use(self, parts: Parts) -> None:
         self._parts = parts
@@ -74,6 +78,8 @@ class Solver:
         """Refresh the parts for the model's changes since the last look (solver/lifecycle.py); the
         caller, prepare(), then prepares the state for them."""
         changed = self._watch.changes()
+        if changed:
+            self._last_block = None  # the parts (and perhaps dt) change: read the device again
         if "bonds" in changed:
             parts = compose(self.model, self.options, self._graph_support)
             carry_over(self._parts, parts)
@@ -85,7 +91,14 @@ class Solver:
     # -- running --------------------------------------------------------------------------------------
     def prepare(self, state: State) -> None:
         """Build the neighbour list (unless the state carries a valid one) and set the timestep."""
+        self._prepare(state, None)
+
+    def _prepare(self, state: State, last) -> None:
+        """prepare(); ``last``: the report of the last block, where the caller vouches that ``state`` is
+        as that block left it: its timestep and rebuild flag then come from the report, not the device."""
         self._follow_model()
+        if self._last_block is None:
+            last = None
         check_bond_arrays(self.model, state)
         nl = self.neighbours
         nl.fit_pairs(state)
@@ -102,29 +115,51 @@ class Solver:
         # that a state loaded from a checkpoint continues exactly as the uninterrupted run would.
         nl.rebuild_flag.zero_()
         nl.flag_boundary_rebuild(state)
-        self.blocks.rebuild_pending = None
+        # The report's flag is the boundary check's (on top of the steps' own): clear there (with the same
+        # fraction of the skin, which follows use_graph), it is clear here too, and host-decided rebuilds
+        # need not read it.
+        same_rule = last is not None and nl.boundary_fraction == self._last_block[2]
+        known_clear = same_rule and not last.rebuild_next
+        self.blocks.rebuild_pending = False if known_clear else None
         if self.options.dt is not None:
+            if last is not None and last.dt != self.options.dt:
+                self._last_block = None  # a recovery left another step: the state's is options.dt again
             state.dt.fill_(self.options.dt)
-        elif self._dt_stale or float(state.dt.numpy()[0]) <= 0.0:  # a loaded state keeps its step
+        elif self._dt_stale or (last.dt if last is not None else float(state.dt.numpy()[0])) <= 0.0:
+            # a loaded state keeps its step
             self._dt_stale = False
+            self._last_block = None  # the report's dt is not the state's any more
             if self._by_frequency:
                 self._estimate_frequency(state)
             else:
                 self.timestep.estimate(state)
 
-    def advance(self, state: State, steps: int, callback: Callable[[State, int], None] | None = None) -> None:
+    def advance(self, state: State, steps: int, callback: Callable[[State, int], None] | None = None,
+                unchanged: bool = False) -> None:  # fmt: skip
         """Advance ``state`` by ``steps`` steps in place.
 
         Args:
             callback: called as ``callback(state, steps_done)`` after every block (progress, output).
+            unchanged: the caller vouches that nothing wrote ``state`` since this solver's last
+                advance() on it ended (a loading run between measurements): the step, the timestep and
+                the rebuild flag then come from the last block report instead of device reads, and the
+                prescribed-motion check of velocities changed in between is not repeated (it still runs
+                whenever dt falls below half the checked one). Ignored after another state, a failed
+                block, or a prepare() that set the timestep.
 
         Raises:
             SimulationError: the run went unstable; the message names the step and the body.
         """
         require_range("steps", steps, low=0)
-        self.prepare(state)
-        self.health.check_motion_resolution(state, float(state.dt.numpy()[0]), force=True)
-        step = state.step
+        last = None
+        if unchanged and self._last_block is not None and self._last_block[0] is state:
+            last = self._last_block[1]
+        self._prepare(state, last)
+        if self._last_block is None:
+            last = None
+        if last is None:
+            self.health.check_motion_resolution(state, float(state.dt.numpy()[0]), force=True)
+        step = last.step if last is not None else state.step
         done = 0
         block = self.options.steps_per_block
         while done < steps:
@@ -141,6 +176,7 @@ class Solver:
                 if step % self.options.frequency_every == 0 and step != self._frequency_step:
                     self._estimate_frequency(state)
             self.recovery.before_block()
+            self._last_block = None
             report = self.blocks.run_block(state, n, estimate)
             try:
                 self.health.check_block(state, n, report)
@@ -148,6 +184,7 @@ class Solver:
                 if not self.recovery.recover(state, report, n, exc):
                     raise
                 continue  # the same block again, from its start, at half the step
+            self._last_block = (state, report, self.neighbours.boundary_fraction)
             if self.features.bonds:
                 self.bond_history.append((report.step, *report.bond_counts))
             step += n
@@ -199,6 +236,16 @@ class Solver:
         bound = self._bound(state)  # first: following the model may replace the parts
         self.health.sum_kinetic_energy(bound)
         return float(self.health.kinetic.numpy()[0])
+
+    def device_sums(self, state: State) -> tuple:
+        """Launch the kinetic-energy sum and the bond counts of ``state`` without reading them, for a
+        measurement that copies them with its other values in one read: (kinetic energy [J] float64[1]
+        (fixed-order sum), bonds by status int32[3] (intact, residual, broken; zeros without bonds))."""
+        bound = self._bound(state)  # first: following the model may replace the parts
+        self.health.sum_kinetic_energy(bound)
+        if self.features.bonds:
+            self.forces.count_bonds(bound)
+        return self.health.kinetic, self.forces.bond_count_sums
 
     def contact_count(self, state: State) -> int:
         """Particle-particle pairs that overlap now (wall contacts not included)."""
