@@ -570,6 +570,67 @@ def test_timing_counts_each_block_once_over_several_run_calls(specimen_file, dev
     assert run.progress["timing"]["rebuilds"] == run.solver.rebuild_count
 
 
+def test_a_steady_measurement_reads_the_device_once(specimen_file, device, tmp_path, monkeypatch):
+    """Between two measurements of a loading run, outside the solver's blocks (each makes its own block
+    report read, and drains crack events after a block with failures), the run reads the device once:
+    the measurement record (kernels/measure.py). Counted over four measurements after a warm-up: every
+    ``wp.array.numpy()`` of an array on the run's device and every ``wp.copy`` from it into host memory.
+    The record's clock, timestep, kinetic energy and bond counts are the state's own."""
+    import dataclasses
+
+    import warp as wp
+
+    from warpdem.loading import LoadingOptions, LoadingRun
+
+    model, state = _load(specimen_file, device)
+    # One block per measurement; frames only at the start (a frame reads the positions).
+    options = LoadingOptions(test="compression", rate_factor=40.0, max_steps=200, measure_every=100)
+    run = LoadingRun(model, state, options, tmp_path, checkpoint_seconds=1e9, frame_strain=1.0)
+    run.run(progress=False)  # warm-up: the first measurement, kernel loads, graph capture
+    run_device = wp.get_device(device)
+    reads, inside_block, after_measurement = [0], [False], []
+
+    numpy, copy = wp.array.numpy, wp.copy
+
+    def counting_numpy(array):
+        reads[0] += array.device == run_device and not inside_block[0]
+        return numpy(array)
+
+    def counting_copy(dest, src, *args, **kwargs):
+        from_device = dest.device.is_cpu and src.device == run_device and not src.device.is_cpu
+        reads[0] += from_device and not inside_block[0]
+        return copy(dest, src, *args, **kwargs)
+
+    run_block, measure = run.solver.blocks.run_block, run._measure
+
+    def uncounted_block(*args, **kwargs):
+        inside_block[0] = True
+        try:
+            return run_block(*args, **kwargs)
+        finally:
+            inside_block[0] = False
+
+    def counted_measure():
+        row = measure()
+        after_measurement.append(reads[0])
+        return row
+
+    monkeypatch.setattr(wp.array, "numpy", counting_numpy)
+    monkeypatch.setattr(wp, "copy", counting_copy)
+    monkeypatch.setattr(run.solver.blocks, "run_block", uncounted_block)
+    monkeypatch.setattr(run, "_measure", counted_measure)
+    run.options = dataclasses.replace(options, max_steps=600)
+    run.run(progress=False)
+    monkeypatch.undo()
+    assert len(after_measurement) == 4
+    assert np.diff(after_measurement).tolist() == [1, 1, 1]
+    reading = run.gauge.reading
+    assert reading.step == run.state.step == 600
+    assert reading.dt == float(run.state.dt.numpy()[0])
+    assert reading.kinetic == run.solver.kinetic_energy(run.state) > 0.0
+    assert reading.bond_counts == run.solver.bond_counts(run.state)
+
+
 @pytest.mark.parametrize("test", ["compression", "tension"])
 def test_cli_fast_runs_at_the_fast_setting(specimen_file, device, tmp_path, test):
     """`--fast` is the recommended fast setting of each test (FAST_SETTING): compression at a higher
