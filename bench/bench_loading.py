@@ -2,7 +2,9 @@
 
 Everything a real run does per step is timed: bonds, contacts, clumps, kinematic platens, the automatic
 timestep and a platen-gauge measurement every ``measure_every`` steps (crack events drained). The
-one-off writes of results.h5 are timed separately and left out of µs/step. One JSON line per case.
+one-off writes of results.h5 are timed separately and left out of µs/step. The measurements' own wall
+time is reported as ``measure_seconds`` and ``measure_us_per_measurement`` (part of µs/step). One JSON
+line per case.
 
     python bench/bench_loading.py --device cuda                       # full CA specimen, built first
     python bench/bench_loading.py --device cuda --specimen ca.h5      # a specimen file
@@ -37,10 +39,16 @@ def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate
     run.options = dataclasses.replace(options, max_steps=warmup + steps)
     wp.synchronize_device(device)
     first_step = int(state.step)
+    measured_before = len(run.series["step"])
+    measure_before = run.progress["timing"].get("measure_seconds", 0.0)
     start = time.perf_counter()
     run.run(progress=False)
     wp.synchronize_device(device)
     total = time.perf_counter() - start
+    # The measurements of the timed part and their wall time (gauge, its device read, crack-event
+    # bookkeeping, frames, the interval check: LoadingRun's "measure" phase).
+    measurements = len(run.series["step"]) - measured_before
+    measure_seconds = run.progress["timing"].get("measure_seconds", 0.0) - measure_before
     # A run stops at the first measurement at or past max_steps: count the steps it took.
     steps = int(state.step) - first_step
     t_write = time.perf_counter()
@@ -55,6 +63,9 @@ def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate
         steps_per_block=steps_per_block,
         results_write_seconds=write_seconds,
         rate_factor=rate_factor,
+        measurements=measurements,
+        measure_seconds=measure_seconds,
+        measure_us_per_measurement=1e6 * measure_seconds / max(measurements, 1),
     )
     if profile:
         line["kernel_us_per_step"] = kernel_profile(

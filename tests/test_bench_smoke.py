@@ -58,6 +58,9 @@ def test_loading_bench_and_accuracy_sweep_smoke(tmp_path):
                    "--warmup", "200", "--measure-every", "200", "--profile")  # fmt: skip
     assert line["bench"] == "loading-tension" and line["bonds"] > 0 and line["us_per_step"] > 0
     assert line["steps"] == 400 and line["bond_code_loaded"] and line["clump_code_loaded"]
+    # the timed part's measurements (at steps 400 and 600) and their own wall time, a part of the whole
+    assert line["measurements"] == 2
+    assert 0 < line["measure_seconds"] < line["us_per_step"] * line["steps"] * 1e-6
     # the per-kernel profile names the step's kernels, and no kernel takes more than a whole step
     profile = line["kernel_us_per_step"]
     assert any("update_bonds" in k for k in profile) and any("pair_contact_forces" in k for k in profile)

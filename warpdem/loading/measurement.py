@@ -103,7 +103,7 @@ class MeasurementRecord:
             return self.array[start:stop].numpy().copy()
         count = stop - start
         if self._host is None or self._host.shape[0] < count:
-            size = max(count, 2 * self.rows_start)
+            size = 2 * max(count, self.rows_start)  # room for the rows to grow
             self._host = wp.empty(size, dtype=wp.float64, device="cpu", pinned=True)
         wp.copy(self._host, self.array, 0, start, count)
         wp.synchronize_device(self.device)
