@@ -37,9 +37,9 @@ REC_BONDS_RESIDUAL = wp.constant(5)
 REC_BONDS_BROKEN = wp.constant(6)
 REC_FORCE_MAGNITUDE = wp.constant(7)  # sum of |net force| over the free bodies [N] (fixed-order sum)
 REC_ROW_COUNT = wp.constant(8)  # platen-contact rows appended (the rows buffer cannot overflow)
-RECORD_HEADER = 9
-BODY_ROW = 2  # z [m], force z [N]
-CONTACT_ROW = 3  # key, z [m], end
+RECORD_HEADER = wp.constant(9)
+BODY_ROW = wp.constant(2)  # z [m], force z [N]
+CONTACT_ROW = wp.constant(3)  # key, z [m], end
 
 
 def contact_rows_start(gauge_bodies: int) -> int:

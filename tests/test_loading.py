@@ -631,6 +631,43 @@ def test_a_steady_measurement_reads_the_device_once(specimen_file, device, tmp_p
     assert reading.bond_counts == run.solver.bond_counts(run.state)
 
 
+def test_the_measurement_record_reads_contact_rows_beyond_its_guess_with_a_second_read(device):
+    """A record with more contact rows than the last measurement's count plus the margin: the first read
+    takes the header, body rows and the guessed rows, a second the rest, and the reading holds every
+    row, keys of a 10-million-particle model exact; the next read of as many rows is one copy."""
+    from warpdem.kernels import measure as slots
+    from warpdem.loading.measurement import ROW_MARGIN, MeasurementRecord
+
+    n = 10_000_000
+    record = MeasurementRecord(device, 3, particle_count=n)
+    rows = ROW_MARGIN + 5
+    record.fit(2 * rows)
+    values = np.zeros(record.array.shape[0])
+    values[slots.REC_STEP], values[slots.REC_DT], values[slots.REC_ROW_COUNT] = 600, 2.5e-8, rows
+    values[slots.RECORD_HEADER : record.rows_start] = [0.1, -4.0, 0.2, 5.0, 0.3, -6.0]
+    keys = (n - 1) * n + np.arange(rows, dtype=np.int64)  # near 1e14: float64 holds them exactly
+    contacts = np.stack([keys, 1e-3 * np.arange(rows), np.arange(rows) % 2], axis=1)
+    values[record.rows_start : record.rows_start + 3 * rows] = contacts.ravel()
+    record.array.assign(values)
+    copies = []
+    copy = record._copy
+    record._copy = lambda start, stop: copies.append((start, stop)) or copy(start, stop)
+    reading = record.read()
+    guessed = record.rows_start + 3 * ROW_MARGIN
+    assert copies == [(0, guessed), (guessed, record.rows_start + 3 * rows)]
+    assert reading.step == 600 and reading.dt == 2.5e-8
+    np.testing.assert_array_equal(reading.body_z, [0.1, 0.2, 0.3])
+    np.testing.assert_array_equal(reading.body_force_z, [-4.0, 5.0, -6.0])
+    np.testing.assert_array_equal(reading.contact_key, keys)
+    np.testing.assert_array_equal(reading.contact_z, 1e-3 * np.arange(rows))
+    np.testing.assert_array_equal(reading.contact_end, np.arange(rows) % 2)
+    copies.clear()
+    record.read()
+    assert len(copies) == 1
+    with pytest.raises(ValueError, match="particle_count = 100000000"):
+        MeasurementRecord(device, 2, particle_count=100_000_000)
+
+
 @pytest.mark.parametrize("test", ["compression", "tension"])
 def test_cli_fast_runs_at_the_fast_setting(specimen_file, device, tmp_path, test):
     """`--fast` is the recommended fast setting of each test (FAST_SETTING): compression at a higher
