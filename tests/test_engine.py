@@ -228,6 +228,42 @@ def test_a_block_reads_the_device_once(device, monkeypatch):
     assert per_advance[1] - per_advance[0] == 3
 
 
+def test_an_unchanged_state_advances_on_its_block_reports_alone(device, monkeypatch):
+    """advance(unchanged=True), the loading run's call between measurements: the step, dt and rebuild
+    flag come from the last block report, so an advance of 2 blocks reads the device twice (the two
+    reports; a plain advance also reads dt, the step and the kinematic body's pose), the trajectory is
+    the plain advances' bit for bit, and a state the report is not of is read as usual."""
+    runs, reads = [], []
+    original = wp.array.numpy
+
+    def counted(self):
+        reads.append(1)
+        return original(self)
+
+    for unchanged in (False, True):
+        model, state, _, _ = _pressed_pair(device)
+        solver = Solver(model, steps_per_block=20)
+        solver.advance(state, 40)  # graph capture, first rebuild
+        rebuilds = solver.rebuild_count
+        monkeypatch.setattr(wp.array, "numpy", counted)
+        counts = []
+        for _ in range(3):
+            reads.clear()
+            solver.advance(state, 40, unchanged=unchanged)
+            counts.append(len(reads))
+        monkeypatch.undo()
+        assert solver.rebuild_count == rebuilds  # no rebuild in between: its reads would count too
+        runs.append((counts, state.arrays()))
+    (plain, first), (vouched, second) = runs
+    assert vouched == [2, 2, 2] and min(plain) > 2
+    for name in first:
+        np.testing.assert_array_equal(first[name], second[name], err_msg=name)
+    # A fresh state (step 0, no timestep yet): the last report is another state's, so dt is estimated.
+    other = model.state()
+    solver.advance(other, 20, unchanged=True)
+    assert other.step == 20 and float(other.dt.numpy()[0]) > 0.0
+
+
 def test_sphere_only_scene_builds_no_clump_kernels(device):
     model, _, _, _ = _pressed_pair(device)
     solver = Solver(model, damping=0.0)
