@@ -570,6 +570,104 @@ def test_timing_counts_each_block_once_over_several_run_calls(specimen_file, dev
     assert run.progress["timing"]["rebuilds"] == run.solver.rebuild_count
 
 
+def test_a_steady_measurement_reads_the_device_once(specimen_file, device, tmp_path, monkeypatch):
+    """Between two measurements of a loading run, outside the solver's blocks (each makes its own block
+    report read, and drains crack events after a block with failures), the run reads the device once:
+    the measurement record (kernels/measure.py). Counted over four measurements after a warm-up: every
+    ``wp.array.numpy()`` of an array on the run's device and every ``wp.copy`` from it into host memory.
+    The record's clock, timestep, kinetic energy and bond counts are the state's own."""
+    import dataclasses
+
+    import warp as wp
+
+    from warpdem.loading import LoadingOptions, LoadingRun
+
+    model, state = _load(specimen_file, device)
+    # One block per measurement; frames only at the start (a frame reads the positions).
+    options = LoadingOptions(test="compression", rate_factor=40.0, max_steps=200, measure_every=100)
+    run = LoadingRun(model, state, options, tmp_path, checkpoint_seconds=1e9, frame_strain=1.0)
+    run.run(progress=False)  # warm-up: the first measurement, kernel loads, graph capture
+    run_device = wp.get_device(device)
+    reads, inside_block, after_measurement = [0], [False], []
+
+    numpy, copy = wp.array.numpy, wp.copy
+
+    def counting_numpy(array):
+        reads[0] += array.device == run_device and not inside_block[0]
+        return numpy(array)
+
+    def counting_copy(dest, src, *args, **kwargs):
+        from_device = dest.device.is_cpu and src.device == run_device and not src.device.is_cpu
+        reads[0] += from_device and not inside_block[0]
+        return copy(dest, src, *args, **kwargs)
+
+    run_block, measure = run.solver.blocks.run_block, run._measure
+
+    def uncounted_block(*args, **kwargs):
+        inside_block[0] = True
+        try:
+            return run_block(*args, **kwargs)
+        finally:
+            inside_block[0] = False
+
+    def counted_measure():
+        row = measure()
+        after_measurement.append(reads[0])
+        return row
+
+    monkeypatch.setattr(wp.array, "numpy", counting_numpy)
+    monkeypatch.setattr(wp, "copy", counting_copy)
+    monkeypatch.setattr(run.solver.blocks, "run_block", uncounted_block)
+    monkeypatch.setattr(run, "_measure", counted_measure)
+    run.options = dataclasses.replace(options, max_steps=600)
+    run.run(progress=False)
+    monkeypatch.undo()
+    assert len(after_measurement) == 4
+    assert np.diff(after_measurement).tolist() == [1, 1, 1]
+    reading = run.gauge.reading
+    assert reading.step == run.state.step == 600
+    assert reading.dt == float(run.state.dt.numpy()[0])
+    assert reading.kinetic == run.solver.kinetic_energy(run.state) > 0.0
+    assert reading.bond_counts == run.solver.bond_counts(run.state)
+
+
+def test_the_measurement_record_reads_contact_rows_beyond_its_guess_with_a_second_read(device):
+    """A record with more contact rows than the last measurement's count plus the margin: the first read
+    takes the header, body rows and the guessed rows, a second the rest, and the reading holds every
+    row, keys of a 10-million-particle model exact; the next read of as many rows is one copy."""
+    from warpdem.kernels import measure as slots
+    from warpdem.loading.measurement import ROW_MARGIN, MeasurementRecord
+
+    n = 10_000_000
+    record = MeasurementRecord(device, 3, particle_count=n)
+    rows = ROW_MARGIN + 5
+    record.fit(2 * rows)
+    values = np.zeros(record.array.shape[0])
+    values[slots.REC_STEP], values[slots.REC_DT], values[slots.REC_ROW_COUNT] = 600, 2.5e-8, rows
+    values[slots.RECORD_HEADER : record.rows_start] = [0.1, -4.0, 0.2, 5.0, 0.3, -6.0]
+    keys = (n - 1) * n + np.arange(rows, dtype=np.int64)  # near 1e14: float64 holds them exactly
+    contacts = np.stack([keys, 1e-3 * np.arange(rows), np.arange(rows) % 2], axis=1)
+    values[record.rows_start : record.rows_start + 3 * rows] = contacts.ravel()
+    record.array.assign(values)
+    copies = []
+    copy = record._copy
+    record._copy = lambda start, stop: copies.append((start, stop)) or copy(start, stop)
+    reading = record.read()
+    guessed = record.rows_start + 3 * ROW_MARGIN
+    assert copies == [(0, guessed), (guessed, record.rows_start + 3 * rows)]
+    assert reading.step == 600 and reading.dt == 2.5e-8
+    np.testing.assert_array_equal(reading.body_z, [0.1, 0.2, 0.3])
+    np.testing.assert_array_equal(reading.body_force_z, [-4.0, 5.0, -6.0])
+    np.testing.assert_array_equal(reading.contact_key, keys)
+    np.testing.assert_array_equal(reading.contact_z, 1e-3 * np.arange(rows))
+    np.testing.assert_array_equal(reading.contact_end, np.arange(rows) % 2)
+    copies.clear()
+    record.read()
+    assert len(copies) == 1
+    with pytest.raises(ValueError, match="particle_count = 100000000"):
+        MeasurementRecord(device, 2, particle_count=100_000_000)
+
+
 @pytest.mark.parametrize("test", ["compression", "tension"])
 def test_cli_fast_runs_at_the_fast_setting(specimen_file, device, tmp_path, test):
     """`--fast` is the recommended fast setting of each test (FAST_SETTING): compression at a higher
