@@ -183,19 +183,13 @@ def bcc_cylinder(particles: int, diameter: float, radius: float = RADIUS):
     return positions, group.astype(np.int32), height
 
 
-def warpdem_case(positions, group, height, steps: int, warmup: int) -> dict:
-    import warp as wp
-
-    wp.config.quiet = True
-    from benchlib import time_steps
-
+def warpdem_scene(positions, group, height):
+    """(model, state) of the lattice in warpdem on the CPU: Group CA mortar, the outer layers kinematic,
+    the free spheres on the uniform strain rate, every touching pair bonded."""
     from warpdem import MORTAR_CA, ModelBuilder, Phase
     from warpdem.bond_params import BOND_CA
     from warpdem.bonds import install_bonds
-    from warpdem.solver import Solver
 
-    wp.init()
-    t0 = time.perf_counter()
     builder = ModelBuilder(gravity=(0.0, 0.0, 0.0))
     mortar = builder.add_material(MORTAR_CA)
     for g in (1, 0, 2):  # lattice order: bottom layer, free spheres, top layer (groups are contiguous)
@@ -208,6 +202,20 @@ def warpdem_case(positions, group, height, steps: int, warmup: int) -> dict:
     model = builder.finalize("cpu")
     state = model.state()
     install_bonds(model, state, BOND_CA, seed=1)  # every touching pair (gap <= 1e-8 m)
+    return model, state
+
+
+def warpdem_case(positions, group, height, steps: int, warmup: int) -> dict:
+    import warp as wp
+
+    wp.config.quiet = True
+    from benchlib import time_steps
+
+    from warpdem.solver import Solver
+
+    wp.init()
+    t0 = time.perf_counter()
+    model, state = warpdem_scene(positions, group, height)
     solver = Solver(model, damping=DAMPING)
     build_seconds = time.perf_counter() - t0
     seconds = time_steps(solver, state, "cpu", warmup, steps)

@@ -17,10 +17,8 @@ import os
 import sys
 import time
 
-import numpy as np
-
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from yade_compare import DAMPING, RADIUS, SPEED, bcc_cylinder  # noqa: E402
+from yade_compare import DAMPING, bcc_cylinder, warpdem_scene  # noqa: E402
 
 
 def stable_steps(particles: int, diameter: float, safety: float) -> dict:
@@ -28,24 +26,10 @@ def stable_steps(particles: int, diameter: float, safety: float) -> dict:
 
     wp.config.quiet = True
     wp.init()
-    from warpdem import MORTAR_CA, ModelBuilder, Phase
-    from warpdem.bond_params import BOND_CA
-    from warpdem.bonds import install_bonds
     from warpdem.solver import Solver, SolverOptions
 
     positions, group, height = bcc_cylinder(particles, diameter)
-    builder = ModelBuilder(gravity=(0.0, 0.0, 0.0))
-    mortar = builder.add_material(MORTAR_CA)
-    for g in (1, 0, 2):  # as bench/yade_compare.py builds it: bottom layer, free spheres, top layer
-        sel = group == g
-        v = np.zeros((int(sel.sum()), 3))
-        v[:, 2] = SPEED * positions[sel, 2] / height if g == 0 else (SPEED if g == 2 else 0.0)
-        builder.add_spheres(
-            positions[sel], RADIUS, mortar, velocities=v, phase=Phase.MORTAR, kinematic=g != 0
-        )
-    model = builder.finalize("cpu")
-    state = model.state()
-    install_bonds(model, state, BOND_CA, seed=1)
+    model, state = warpdem_scene(positions, group, height)
     steps = {}
     for rule in ("conservative", "frequency"):
         probe = state.clone()

@@ -146,3 +146,13 @@ def test_scaling_plot_reads_bench_lines_and_draws(tmp_path):
     out = tmp_path / "scaling.png"
     plot_scaling.plot(series, str(out))
     assert out.stat().st_size > 10_000
+
+
+def test_yade_stable_steps_smoke():
+    """bench/yade_stable_steps.py on a small BCC cylinder: the default conservative step lies below the
+    critical step of the scene's omega_max (it is a bound), and the frequency rule's step is the safety
+    factor times that critical step."""
+    (line,) = _run("yade_stable_steps.py", "--particles", "2000", "--diameter", "0.03", "--safety", "0.5")
+    assert line["bench"] == "yade-stable-steps" and line["bonds"] > line["particles"]
+    assert line["critical_over_conservative"] > 1.0
+    assert line["dt_frequency_s"] == pytest.approx(0.5 * line["dt_critical_s"], rel=1e-12)
