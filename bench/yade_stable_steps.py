@@ -42,7 +42,8 @@ def stable_steps(particles: int, diameter: float, safety: float) -> dict:
         steps[rule] = (float(probe.dt.numpy()[0]), time.perf_counter() - t0)
     dt_cons, _ = steps["conservative"]
     dt_freq, seconds = steps["frequency"]
-    critical = dt_freq / safety
+    estimate = solver.timestep.spectrum.last  # the frequency rule's omega_max estimate
+    critical = estimate.critical_dt
     return {
         "bench": "yade-stable-steps",
         "device": "cpu",
@@ -50,6 +51,7 @@ def stable_steps(particles: int, diameter: float, safety: float) -> dict:
         "bonds": model.bonds.count,
         "damping": DAMPING,
         "dt_conservative_s": dt_cons,
+        "omega_max": estimate.omega_max,
         "dt_critical_s": critical,
         "frequency_safety": safety,
         "dt_frequency_s": dt_freq,

@@ -150,9 +150,11 @@ def test_scaling_plot_reads_bench_lines_and_draws(tmp_path):
 
 def test_yade_stable_steps_smoke():
     """bench/yade_stable_steps.py on a small BCC cylinder: the default conservative step lies below the
-    critical step of the scene's omega_max (it is a bound), and the frequency rule's step is the safety
-    factor times that critical step."""
+    critical step 2 / (sqrt(1 + gamma) omega_max) of the scene (it is a bound), and the frequency rule's
+    step is the safety factor times that critical step, rounded down to 2^-20 of the step."""
     (line,) = _run("yade_stable_steps.py", "--particles", "2000", "--diameter", "0.03", "--safety", "0.5")
     assert line["bench"] == "yade-stable-steps" and line["bonds"] > line["particles"]
     assert line["critical_over_conservative"] > 1.0
-    assert line["dt_frequency_s"] == pytest.approx(0.5 * line["dt_critical_s"], rel=1e-12)
+    critical = 2.0 / ((1.0 + line["damping"]) ** 0.5 * line["omega_max"])
+    assert line["dt_critical_s"] == pytest.approx(critical, rel=1e-12)
+    assert 0.5 * critical * (1 - 2.0**-19) <= line["dt_frequency_s"] <= 0.5 * critical
