@@ -20,7 +20,14 @@ from .cli_checks import CPU_REDUCED_RATE, CPU_REDUCED_SCALE, RADIUS_MULTIPLIER_H
 from .cli_mortar import CALIBRATION_HELP, add_calibrate_parser
 from .loading.protocol import PLATEN_GLUES
 from .solver.options import TIMESTEP_RULES
-from .specimen.options import MORTAR_SURPLUS_RANGE, PRESS_MARGIN_RANGE, PackingOptions, PressOptions
+from .specimen.options import (
+    MORTAR_SURPLUS_RANGE,
+    PRESS_MARGIN_RANGE,
+    TRIM_MODES,
+    UPPER_TRIM_FRACTION,
+    PackingOptions,
+    PressOptions,
+)
 
 #: Set by main(): Warp's own lines ("Module ... load on device 'cpu' took ... ms") only with --verbose.
 _VERBOSE = False
@@ -594,6 +601,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep the mortar up to (1 + M) x the height when trimming, before the lid presses the packing "
         f"down; in [{PRESS_MARGIN_RANGE[0]:g}, {PRESS_MARGIN_RANGE[1]:g}], default {press.margin:g}. 0.15 "
         "gives ends as strong as the interior but a denser, stronger specimen than the calibration's "
+        "(docs/specimen.md, 'Axial profile')",
+    )  # fmt: skip
+    p.add_argument(
+        "--trim", dest="press_trim", default=press.trim, metavar="MODE",
+        help=f"which mortar spheres the trim removes, always as many as 'top' would: one of "
+        f"{', '.join(TRIM_MODES)} (default {press.trim}): those above (1 + M) x the height; drawn at random "
+        f"among all mortar; drawn among the mortar of the upper {UPPER_TRIM_FRACTION:g} of the height "
         "(docs/specimen.md, 'Axial profile')",
     )  # fmt: skip
     p.add_argument(

@@ -92,6 +92,7 @@ def estimated_particles(scale: float) -> int:
 SPECIMEN_FLAGS = {
     "--mortar-surplus": "mortar_surplus",
     "--press-margin": "press_margin",
+    "--trim": "press_trim",
     "--bond-radius-multiplier": "bond_radius_multiplier",
 }
 

@@ -204,6 +204,7 @@ def build_specimen(
     bond_radius_multiplier: float | None = None,
     height_tolerance: float | None = None,
     max_press_rounds: int | None = None,
+    press_trim: str | None = None,
 ) -> SpecimenResult:
     """Build a bonded concrete specimen with platens: :func:`build` of
     :func:`~warpdem.specimen.options.specimen_options` (preset, scale, seed and the keywords below; a
@@ -229,7 +230,8 @@ def build_specimen(
             :class:`~warpdem.specimen.options.PackingOptions`; compaction_gravity, compaction_stiffness,
             compaction_damping, settle_tolerance, max_compaction_steps, max_rounds:
             :class:`~warpdem.specimen.options.CompactionOptions`; press_margin, press_speed (lid speed /
-            sqrt(g H); 0: no lid), height_tolerance [m], max_press_rounds:
+            sqrt(g H); 0: no lid), height_tolerance [m], max_press_rounds, press_trim (which mortar
+            spheres the trim removes: ``"top"``, ``"random"``, ``"upper"``):
             :class:`~warpdem.specimen.options.PressOptions` (units, ranges and defaults there).
         bond_gap_tolerance: the bond gap [m] within which pairs are bonded (and counted in
             ``contacts_per_particle``), ``BondingOptions.gap``; ``None``: its default, 0.05 x mortar

@@ -18,9 +18,10 @@ from ..materials import Material
 from ..model import Phase
 from ..solver import Solver
 from .bodies import Bodies, Templates, container_walls, make_builder, read_back, rigid_material, tops
+from .options import TRIM_MODES, UPPER_TRIM_FRACTION
 from .packing import Setup, mortar_sites
 
-__all__ = ["Compaction", "Pressed", "compact", "settle", "soft_materials", "trim_and_press"]
+__all__ = ["Compaction", "Pressed", "compact", "settle", "soft_materials", "trim_and_press", "trim_keep"]
 
 #: WARPDEM_SPECIMEN_DEBUG=1 prints the settling speed every block (why a packing does not settle).
 _DEBUG = bool(os.environ.get("WARPDEM_SPECIMEN_DEBUG"))
@@ -105,9 +106,39 @@ class Pressed:
     steps: int
 
 
+def trim_keep(sphere_top, sphere_z, is_mortar, height, margin, mode="top", rng=None) -> np.ndarray:
+    """Which spheres the trim keeps (bool per sphere). N = the mortar spheres whose top ``sphere_top``
+    [m] lies above ``(1 + margin)`` x ``height`` [m]; every ``mode`` removes N mortar spheres and no other
+    (PressOptions.trim): ``"top"`` those N; ``"random"`` N drawn by ``rng`` among all mortar spheres;
+    ``"upper"`` N drawn among the mortar spheres whose centre ``sphere_z`` [m] is above (1 -
+    UPPER_TRIM_FRACTION) x ``height`` (the N highest mortar spheres' tops if fewer qualify)."""
+    is_mortar = np.asarray(is_mortar, dtype=bool)
+    sphere_top = np.asarray(sphere_top)
+    # the negated <= of the original rule, so that "top" keeps exactly the spheres it always kept
+    above = is_mortar & ~(sphere_top <= height * (1.0 + margin))
+    keep = ~above
+    if mode == "top":
+        return keep
+    n = int(np.count_nonzero(above))
+    if mode == "random":
+        pool = np.flatnonzero(is_mortar)
+    elif mode == "upper":
+        pool = np.flatnonzero(is_mortar & (np.asarray(sphere_z) > height * (1.0 - UPPER_TRIM_FRACTION)))
+        if len(pool) < n:
+            mortar = np.flatnonzero(is_mortar)
+            pool = mortar[np.argsort(-sphere_top[mortar], kind="stable")[:n]]
+    else:
+        raise ValueError(f"trim mode = {mode!r}; allowed: one of {TRIM_MODES}")
+    keep = np.ones(len(sphere_top), dtype=bool)
+    if n:
+        keep[np.sort(rng.choice(pool, n, replace=False))] = False
+    return keep
+
+
 def trim_and_press(setup: Setup, templates: Templates, compaction: Compaction, bar=None) -> Pressed:
-    """Stage 6: spheres whose top lies above ``(1 + press.margin)`` x the target height are removed (only
-    mortar: fine aggregates are part of the gradation, the lid presses them down); a lid (plane wall)
+    """Stage 6: the mortar spheres whose top lies above ``(1 + press.margin)`` x the target height are
+    counted and as many mortar spheres are removed, by default those (``press.trim``, :func:`trim_keep`;
+    only mortar: fine aggregates are part of the gradation, the lid presses them down); a lid (plane wall)
     then descends from the top of the packing (clumps included) to the target height at ``press.speed``
     x sqrt(g H), stops there (its velocity set to zero) and the packing settles again under gravity
     against it. The particles sink into floor and lid by their (soft) contact overlaps: while the loaded
@@ -116,7 +147,8 @@ def trim_and_press(setup: Setup, templates: Templates, compaction: Compaction, b
     opt, H = setup.options.press, setup.height
     bodies = compaction.bodies
     is_mortar = np.asarray(bodies.sphere_phase) == Phase.MORTAR
-    keep = (compaction.sphere_top <= H * (1.0 + opt.margin)) | ~is_mortar
+    keep = trim_keep(compaction.sphere_top, np.asarray(bodies.sphere_pos).reshape(-1, 3)[:, 2], is_mortar,
+                     H, opt.margin, opt.trim, setup.rng)  # fmt: skip
     removed = int(np.count_nonzero(~keep))
     bodies.sphere_pos = [p for p, k in zip(bodies.sphere_pos, keep, strict=True) if k]
     bodies.sphere_radius = [r for r, k in zip(bodies.sphere_radius, keep, strict=True) if k]

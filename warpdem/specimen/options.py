@@ -37,6 +37,8 @@ __all__ = [
     "FLAT_KEYWORDS",
     "MORTAR_SURPLUS_RANGE",
     "PRESS_MARGIN_RANGE",
+    "TRIM_MODES",
+    "UPPER_TRIM_FRACTION",
     "RADIUS_MULTIPLIER_RANGE",
     "renamed",
     "specimen_options",
@@ -52,6 +54,11 @@ DEFAULT_BOND_GAP = 0.05 * (0.5 * MORTAR_DIAMETER)
 #: Allowed ranges (low, high; None: unbounded) of the fields the command line exposes.
 MORTAR_SURPLUS_RANGE = (1, None)
 PRESS_MARGIN_RANGE = (0, 0.5)
+#: PressOptions.trim: which mortar spheres the trim removes. Every mode removes as many as "top" would.
+TRIM_MODES = ("top", "random", "upper")
+#: ``trim = "upper"`` draws among the mortar spheres whose centre lies in this upper fraction of the
+#: target height (or above it).
+UPPER_TRIM_FRACTION = 0.5
 #: λ̄ above 100 makes a bond 100 times wider than its spheres: no packing of spheres is bonded like that,
 #: so such a value is a typo (the command line has refused it since it had the option).
 RADIUS_MULTIPLIER_RANGE = (0.0, 100.0)
@@ -130,18 +137,26 @@ class PressOptions:
         height_tolerance: [m] the pressed packing may stand this far above the height, >= 0; otherwise the
             lid presses again lower by the excess.
         max_rounds: most presses, >= 1.
+        trim: which mortar spheres are trimmed, one of :data:`TRIM_MODES`. Each mode removes the same
+            number, N = the mortar spheres whose top is above (1 + margin) x the height. ``"top"``: those
+            N. ``"random"``: N drawn uniformly without replacement among all mortar spheres (from the
+            build's generator: one seed, one choice). ``"upper"``: N drawn among the mortar spheres whose
+            centre is above (1 - :data:`UPPER_TRIM_FRACTION`) x the height (all of them if fewer).
     """
 
     margin: float = 0.03
     speed: float = 0.1
     height_tolerance: float = 0.15e-3
     max_rounds: int = 3
+    trim: str = "top"
 
     def __post_init__(self):
         require_range("press.margin", self.margin, *PRESS_MARGIN_RANGE)
         require_range("press.speed", self.speed, 0)
         require_range("press.height_tolerance [m]", self.height_tolerance, 0)
         require_range("press.max_rounds", self.max_rounds, 1)
+        if self.trim not in TRIM_MODES:
+            raise ValidationError(f"press.trim = {self.trim!r} is not allowed; allowed: one of {TRIM_MODES}")
 
 
 @dataclass(frozen=True)
@@ -258,6 +273,7 @@ FLAT_KEYWORDS = {
     "press_speed": ("press", "speed"),
     "height_tolerance": ("press", "height_tolerance"),
     "max_press_rounds": ("press", "max_rounds"),
+    "press_trim": ("press", "trim"),
     "install": ("bonding", "install"),
     "bond_gap_tolerance": ("bonding", "gap"),
     "bond_radius_multiplier": ("bonding", "radius_multiplier"),
