@@ -195,6 +195,56 @@ def test_small_specimen_reproducible(small):
     assert again.summary["bonds"] == res.summary["bonds"]
 
 
+def _trim_column(n=3000, height=0.05, seed=0):
+    """A loose column standing to 1.1 x height [m]: sphere tops, centre z, which are mortar."""
+    rng = np.random.default_rng(seed)
+    z = rng.uniform(0.0, 1.1 * height, n)
+    r = np.where(rng.random(n) < 0.8, 1.33e-3, 3e-3)
+    return z + r, z, r < 2e-3
+
+
+def test_trim_modes_remove_the_top_rule_count_of_mortar():
+    """Every trim mode removes as many mortar spheres as the top rule (top above (1 + margin) H) and no
+    other sphere; "top" removes exactly those, "random" draws over the whole height, "upper" only from
+    centres above (1 - UPPER_TRIM_FRACTION) H; one generator seed, one choice."""
+    from warpdem.specimen.compaction import trim_keep
+    from warpdem.specimen.options import UPPER_TRIM_FRACTION
+
+    H, margin = 0.05, 0.03
+    top, z, mortar = _trim_column(height=H)
+    rule = mortar & (top > H * (1 + margin))
+    n = int(np.count_nonzero(rule))
+    assert n > 50
+    assert np.array_equal(trim_keep(top, z, mortar, H, margin, "top"), ~rule)
+    for mode in ("random", "upper"):
+        keep = trim_keep(top, z, mortar, H, margin, mode, np.random.default_rng(5))
+        removed = ~keep
+        assert np.count_nonzero(removed) == n, mode
+        assert not np.any(removed & ~mortar), mode
+        assert np.array_equal(keep, trim_keep(top, z, mortar, H, margin, mode, np.random.default_rng(5)))
+        # not the top rule's spheres: most of the removed ones lie below the trim line
+        assert np.count_nonzero(removed & ~rule) > n / 2, mode
+    random_removed = ~trim_keep(top, z, mortar, H, margin, "random", np.random.default_rng(5))
+    # uniform over the mortar: the removed share below H / 2 is the mortar's share there, 0.47, to 4
+    # binomial sds (0.034 at n = 219)
+    share = np.count_nonzero(mortar & (z < H / 2)) / np.count_nonzero(mortar)
+    assert abs(np.count_nonzero(random_removed & (z < H / 2)) / n - share) < 0.14
+    upper_removed = ~trim_keep(top, z, mortar, H, margin, "upper", np.random.default_rng(5))
+    assert np.all(z[upper_removed] > H * (1 - UPPER_TRIM_FRACTION))
+
+
+def test_small_specimen_random_trim_removes_the_default_count(small):
+    """The same tiny specimen with trim "random": the packing before the trim is the default's, so it
+    removes the same number of mortar spheres and keeps the same mortar count."""
+    res, cache = small
+    rand = build_specimen(SMALL, seed=3, template_cache=cache, progress=False, press_trim="random")
+    assert res.summary["mortar_removed"] > 0
+    assert rand.summary["mortar_removed"] == res.summary["mortar_removed"]
+    assert rand.summary["mortar"] == res.summary["mortar"]
+    assert rand.summary["fine_aggregates"] == res.summary["fine_aggregates"]
+    assert 0.0 < rand.summary["max_overlap_mm"] < 0.1
+
+
 def test_bad_preset():
     from warpdem.validation import ValidationError
 
@@ -217,6 +267,9 @@ def test_specimen_cli_rejects_bad_arguments(tmp_path):
               "--out", str(tmp_path / "ca.h5")])  # fmt: skip
     with pytest.raises(SystemExit, match=r"--press-margin = -0.1 is out of range; allowed: \[0, 0.5\]"):
         main(["specimen", "--preset", "CA", "--press-margin", "-0.1", "--device", "cpu",
+              "--out", str(tmp_path / "ca.h5")])  # fmt: skip
+    with pytest.raises(SystemExit, match=r"--trim = 'bottom' is not allowed; allowed: one of \('top', "):
+        main(["specimen", "--preset", "CA", "--trim", "bottom", "--device", "cpu",
               "--out", str(tmp_path / "ca.h5")])  # fmt: skip
     with pytest.raises(SystemExit, match="scale"):
         main(

@@ -99,6 +99,9 @@ def test_flat_keywords_name_the_fields_and_their_errors():
                         MORTAR_MIX), where))}, key  # fmt: skip
     with pytest.raises(ValidationError, match=r"^press_margin = 0\.6 is out of range; allowed: \[0, 0\.5\]$"):
         build_specimen("CA", press_margin=0.6, progress=False)
+    with pytest.raises(ValidationError, match=r"^press_trim = 'bottom' is not allowed; allowed: one of "):
+        specimen_options("CA", press_trim="bottom")
+    assert specimen_options("CA", press_trim="random").press.trim == "random"
     with pytest.raises(ValidationError, match=r"^bond_gap_tolerance = -1 is out of range"):
         specimen_options("CA", bond_gap_tolerance=-1)
     with pytest.raises(ValidationError, match=r"^'press_height' is not a specimen option; allowed: "):
@@ -112,4 +115,5 @@ def test_cli_defaults_are_the_option_defaults():
     args = build_parser().parse_args(["specimen", "--preset", "CA", "--out", "x.h5"])
     assert args.press_margin == PressOptions().margin
     assert args.mortar_surplus == PackingOptions().mortar_surplus
+    assert args.press_trim == PressOptions().trim == "top"
     assert args.bond_radius_multiplier is None  # the group's, chosen by BondingOptions
