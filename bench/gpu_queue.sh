@@ -7,8 +7,8 @@
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
 #   steps (STEPS, in order; default): CA specimen (timed) -> CUDA tests (with two deterministic builds of a
 #          small specimen) -> the conservative and frequency steps at once on one CA specimen, seeds 1, 2, 3
-#          (one seed per call) -> ensembles of five seeds with the defaults: CA tension (seeds 1-4), CB
-#          compression, CB tension (resumed across calls) -> the full-size mortar calibrations MA, MB at x 1
+#          (one seed per call) -> ensembles of five seeds (resumed across calls): CA tension with the
+#          defaults (seeds 1-4), CA compression and tension with --trim random, CB compression and tension -> the full-size mortar calibrations MA, MB at x 1
 #          (resumed across calls) -> 1M-particle cube (warm-up on a 30 mm cube
 #          first; target <= 300 s) -> accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built
 #          --deterministic (its cost) -> bonded blocks of 0.3M and 4M, then 10M particles -> CA specimen
@@ -130,7 +130,7 @@ pair_step() {  # $1 = seed: one CA specimen, compression with the conservative a
 }
 
 # STEPS: the queue in order (default: what is left after the H200 calls of 2026-12-21).
-for step in ${STEPS:-specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 ens_CA_tension ens_CB_compression ens_CB_tension calibrate_MA calibrate_MB large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 ens_CA_tension ens_CA_compression_trim ens_CA_tension_trim ens_CB_compression ens_CB_tension calibrate_MA calibrate_MB large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -186,6 +186,10 @@ for step in ${STEPS:-specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 e
     ens_CA_tension) ensemble_step $step tension --preset CA --seeds 1-4 || { pack; exit 0; } ;;
     ens_CB_compression) ensemble_step $step compression --preset CB --seeds 0-4 || { pack; exit 0; } ;;
     ens_CB_tension) ensemble_step $step tension --preset CB --seeds 0-4 || { pack; exit 0; } ;;
+    # even ends at today's density (docs/specimen.md, "--trim random"): its strengths at full scale, five
+    # seeds, against the defaults' (validation.md); if they hold, it can become the default (issue 18 §1)
+    ens_CA_compression_trim) ensemble_step $step compression --preset CA --seeds 0-4 --trim random || { pack; exit 0; } ;;
+    ens_CA_tension_trim) ensemble_step $step tension --preset CA --seeds 0-4 --trim random || { pack; exit 0; } ;;
     calibrate_MA|calibrate_MB)
       # the full-size mortar fit at the paper's rate (issue 17 §2; docs/calibration.md): three seeds, four
       # Broyden steps; an interrupted call resumes, since each evaluation's members keep their runs

@@ -239,6 +239,23 @@ def test_cli_passes_the_timestep_glue_and_calibration_options_into_the_spec():
     assert spec.solver_options({}) == SolverOptions()
 
 
+def test_cli_passes_the_trim_mode_into_the_spec_and_the_grid_keeps_it_as_text():
+    """--trim (as `warpdem specimen --trim`) reaches every member's specimen keywords; a grid over it keeps
+    the modes as text; a mode that does not exist is refused once, naming the allowed ones."""
+    from warpdem.cli import build_parser
+    from warpdem.ensemble.cli import spec_from_args
+    from warpdem.validation import ValidationError
+
+    base = ["ensemble", "tension", "--preset", "CA", "--scale", "0.4", "--device", "cpu", "--out", "X"]
+    spec, _ = spec_from_args(build_parser().parse_args([*base, "--trim", "random"]))
+    assert spec.specimen == {"scale": 0.4, "press_trim": "random"}
+    assert spec.members()[0].config["specimen"]["press_trim"] == "random"
+    spec, _ = spec_from_args(build_parser().parse_args([*base, "--grid", "press_trim=top,random"]))
+    assert spec.grid == {"press_trim": ("top", "random")}
+    with pytest.raises((ValidationError, SystemExit), match="allowed"):
+        spec_from_args(build_parser().parse_args([*base, "--trim", "bottom"]))
+
+
 def test_a_calibration_file_is_kept_as_its_absolute_path(tmp_path, monkeypatch):
     """A relative calibration file is resolved where the spec is made (a member's process or a Dask worker
     may run elsewhere); a preset name stays a name; a grid names the file's member folder by its name."""

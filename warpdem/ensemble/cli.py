@@ -19,7 +19,7 @@ _INT_PARAMETERS = (
     "recover",
 )
 #: Grid parameters whose values are names, taken as written (a calibration: a preset name or a file).
-_TEXT_PARAMETERS = ("timestep", "platen_glue", "calibration", "initial_velocity_field")
+_TEXT_PARAMETERS = ("timestep", "platen_glue", "calibration", "initial_velocity_field", "press_trim")
 
 
 def parse_grid(items: list[str]) -> dict:
@@ -119,6 +119,9 @@ def add_parser(sub) -> None:
     p.add_argument("--calibration", default=None, metavar="FILE|NAME", help=CALIBRATION_HELP)
     p.add_argument("--press-margin", type=float, default=None, help="as `warpdem specimen --press-margin`")
     p.add_argument(
+        "--trim", dest="press_trim", default=None, metavar="MODE", help="as `warpdem specimen --trim`"
+    )
+    p.add_argument(
         "--mortar-surplus", type=float, default=None, help="as `warpdem specimen --mortar-surplus`"
     )
     p.add_argument(
@@ -212,7 +215,7 @@ def spec_from_args(args):
             f"platen speed x {args.rate_factor:g}), as `warpdem run` does on a CPU."
         )
     specimen = {"scale": 1.0 if args.scale is None else args.scale}
-    for name in ("bond_radius_multiplier", "calibration", "press_margin", "mortar_surplus"):
+    for name in ("bond_radius_multiplier", "calibration", "press_margin", "press_trim", "mortar_surplus"):
         if getattr(args, name) is not None:
             specimen[name] = getattr(args, name)
     loading = {}

@@ -30,6 +30,13 @@ def _build_keywords() -> tuple[str, ...]:
     return tuple(n for n in names if n not in _BUILD_RESERVED)
 
 
+def _check_trim(mode) -> None:
+    from ..specimen.options import TRIM_MODES
+
+    if mode not in TRIM_MODES:
+        raise ValidationError(f"press_trim = {mode!r} is not allowed; allowed: one of {TRIM_MODES}")
+
+
 def _loading_fields() -> tuple[str, ...]:
     from ..loading.protocol import LoadingOptions
 
@@ -280,6 +287,7 @@ class EnsembleSpec:
             ),
             "press_margin": lambda v: require_range("press_margin", v, 0.0, 0.5),
             "mortar_surplus": lambda v: require_range("mortar_surplus", v, 1.0),
+            "press_trim": _check_trim,
         }
         try:
             for name, check in checks.items():
