@@ -218,6 +218,9 @@ def test_specimen_cli_rejects_bad_arguments(tmp_path):
     with pytest.raises(SystemExit, match=r"--press-margin = -0.1 is out of range; allowed: \[0, 0.5\]"):
         main(["specimen", "--preset", "CA", "--press-margin", "-0.1", "--device", "cpu",
               "--out", str(tmp_path / "ca.h5")])  # fmt: skip
+    with pytest.raises(SystemExit, match=r"--bond-gap = -1e-05 is out of range; allowed: \[0, inf\)"):
+        main(["specimen", "--preset", "CA", "--bond-gap=-1e-5", "--device", "cpu",
+              "--out", str(tmp_path / "ca.h5")])  # fmt: skip
     with pytest.raises(SystemExit, match="scale"):
         main(
             [

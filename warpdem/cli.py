@@ -20,7 +20,13 @@ from .cli_checks import CPU_REDUCED_RATE, CPU_REDUCED_SCALE, RADIUS_MULTIPLIER_H
 from .cli_mortar import CALIBRATION_HELP, add_calibrate_parser
 from .loading.protocol import PLATEN_GLUES
 from .solver.options import TIMESTEP_RULES
-from .specimen.options import MORTAR_SURPLUS_RANGE, PRESS_MARGIN_RANGE, PackingOptions, PressOptions
+from .specimen.options import (
+    MORTAR_SURPLUS_RANGE,
+    PRESS_MARGIN_RANGE,
+    BondingOptions,
+    PackingOptions,
+    PressOptions,
+)
 
 #: Set by main(): Warp's own lines ("Module ... load on device 'cpu' took ... ms") only with --verbose.
 _VERBOSE = False
@@ -125,8 +131,6 @@ def cmd_demo(args) -> int:
 
     run_demo(device=device, out_dir=args.out, bodies=args.bodies, frames=args.frames, seed=args.seed)
     return 0
-
-
 
 
 def cmd_specimen(args) -> int:
@@ -588,7 +592,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="pack with fixed-order sums: a GPU build is then the same on every run of one seed (CPU builds "
         "are anyway)",
     )  # fmt: skip
-    press, packing = PressOptions(), PackingOptions()
+    press, packing, bonding = PressOptions(), PackingOptions(), BondingOptions()
+    p.add_argument(
+        "--bond-gap", dest="bond_gap_tolerance", type=float, default=bonding.gap, metavar="G",
+        help="bond gap [m]: bond the specimen pairs whose gap (centre distance minus radii) is at most G; "
+        f">= 0, default {bonding.gap:.4g} (0.05 x the mortar radius). The calibration's λ̄ was fitted at "
+        "the default; another gap changes the bonds per particle and the strength (docs/specimen.md)",
+    )  # fmt: skip
     p.add_argument(
         "--press-margin", type=float, default=press.margin, metavar="M",
         help="keep the mortar up to (1 + M) x the height when trimming, before the lid presses the packing "

@@ -93,6 +93,7 @@ SPECIMEN_FLAGS = {
     "--mortar-surplus": "mortar_surplus",
     "--press-margin": "press_margin",
     "--bond-radius-multiplier": "bond_radius_multiplier",
+    "--bond-gap": "bond_gap_tolerance",
 }
 
 
