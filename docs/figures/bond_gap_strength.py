@@ -3,11 +3,11 @@
     python docs/figures/bond_gap_strength.py
 
 Reads docs/results/seeds_cpu_scale05/CA_specimen_gapTAG_sN.json (the specimen summaries: bonds and
-specimen particles) and CA_compression_gapTAG_sN.json (the loading summaries), TAG 000 (touching),
-default (0.0665 mm) or 200 (0.2 mm), and prints one markdown table row per gap: bond ends per specimen
-particle (2 x bonds / specimen particles, platens left out), peak stress, peak strain and crack
-propagation ratio as mean ± sample sd over the seeds, and the peak stress's change from the default gap
-on the seeds both gaps have (mean ± sd of the per-seed ratios).
+specimen particles) and the loading summaries CA_compression_gapTAG_sN.json (at the default gap the seed
+set's CA_compression_sN.json), TAG 000 (touching), default (0.0665 mm) or 200 (0.2 mm). Prints one
+markdown table row per gap: bond ends per specimen particle (2 x bonds / specimen particles, platens left
+out), peak stress, peak strain and crack propagation ratio as mean ± sample sd over the seeds, and the
+peak stress's change from the default gap on the same seeds (mean ± sd of the per-seed changes).
 """
 
 import json
@@ -28,10 +28,14 @@ GAPS = {"000": 0.0, "default": 0.0665, "200": 0.2}  # tag -> bond gap [mm]
 def load(tag: str) -> dict[int, dict]:
     """Seed -> {ends, peak, strain, ratio} of the runs at one gap that have both summaries."""
     runs = {}
-    for path in sorted(RESULTS.glob(f"CA_compression_gap{tag}_s*.json")):
+    pattern = "CA_compression_s[0-9]*.json" if tag == "default" else f"CA_compression_gap{tag}_s*.json"
+    for path in sorted(RESULTS.glob(pattern)):
         seed = int(path.stem.rsplit("_s", 1)[1])
+        spec_path = RESULTS / f"CA_specimen_gap{tag}_s{seed}.json"
+        if not spec_path.exists():
+            continue
         run = json.loads(path.read_text())
-        spec = json.loads((RESULTS / f"CA_specimen_gap{tag}_s{seed}.json").read_text())
+        spec = json.loads(spec_path.read_text())
         runs[seed] = {
             "ends": 2.0 * spec["bonds"] / spec["specimen_particles"],
             "peak": run["peak_stress_mpa"],
@@ -43,7 +47,7 @@ def load(tag: str) -> dict[int, dict]:
 
 def mean_sd(values: list[float], fmt: str) -> str:
     sd = statistics.stdev(values) if len(values) > 1 else float("nan")
-    return f"{statistics.mean(values):{fmt}} ± {sd:{fmt}}"
+    return f"{statistics.mean(values):{fmt}} ± {sd:{fmt.lstrip('+')}}"
 
 
 def main() -> None:
