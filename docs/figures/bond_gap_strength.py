@@ -4,13 +4,15 @@
 
 Reads docs/results/seeds_cpu_scale05/CA_specimen_gapTAG_sN.json (the specimen summaries: bonds and
 specimen particles) and the loading summaries CA_compression_gapTAG_sN.json (at the default gap the seed
-set's CA_compression_sN.json), TAG 000 (touching), default (0.0665 mm) or 200 (0.2 mm). Prints one
-markdown table row per gap: bond ends per specimen particle (2 x bonds / specimen particles, platens left
-out), peak stress, peak strain and crack propagation ratio as mean ± sample sd over the seeds, and the
-peak stress's change from the default gap on the same seeds (mean ± sd of the per-seed changes).
+set's CA_compression_sN.json), TAG 000 (touching), default (0.0665 mm), 200 or 400 (0.2, 0.4 mm).
+Prints one markdown table row per gap: bond ends per specimen particle (2 x bonds / specimen particles,
+platens left out), peak stress, peak strain and crack propagation ratio as mean ± sample sd over the
+seeds, and the peak stress's change from the default gap on the same seeds (mean ± sd of the per-seed
+changes).
 """
 
 import json
+import math
 import statistics
 from pathlib import Path
 
@@ -22,7 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "docs" / "results" / "seeds_cpu_scale05"
 FIGURE = ROOT / "docs" / "figures" / "bond_gap_strength.png"
-GAPS = {"000": 0.0, "default": 0.0665, "200": 0.2}  # tag -> bond gap [mm]
+GAPS = {"000": 0.0, "default": 0.0665, "200": 0.2, "400": 0.4}  # tag -> bond gap [mm]
 
 
 def load(tag: str) -> dict[int, dict]:
@@ -65,6 +67,16 @@ def main() -> None:
         print(f"| {GAPS[tag]:g} | {mean_sd(col['ends'], '.2f')} | {mean_sd(col['peak'], '.2f')} | {change} "
               f"| {mean_sd([1e3 * x for x in col['strain']], '.2f')} | {mean_sd(col['ratio'], '.2f')} "
               f"| {len(runs)} ({', '.join(map(str, sorted(runs)))}) |")  # fmt: skip
+    # Per seed, the log-log slope of peak stress against bond ends per particle over the gaps it has:
+    # the exponent n of f_p ∝ (bond ends)^n.
+    slopes = []
+    for seed in sorted(ref):
+        pts = [(math.log(r[seed]["ends"]), math.log(r[seed]["peak"])) for r in sets.values() if seed in r]
+        if len(pts) >= 3:
+            x, y = zip(*pts, strict=True)
+            slopes.append(statistics.linear_regression(x, y).slope)
+    if len(slopes) > 1:
+        print(f"f_p ∝ (bond ends per particle)^n, n = {mean_sd(slopes, '.2f')} ({len(slopes)} seeds)")
     fig, ax = plt.subplots(figsize=(5.2, 3.6), dpi=110)
     for tag, runs in sets.items():
         ends = [r["ends"] for r in runs.values()]
