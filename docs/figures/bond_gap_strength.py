@@ -78,6 +78,9 @@ def main() -> None:
     if len(slopes) > 1:
         print(f"f_p ∝ (bond ends per particle)^n, n = {mean_sd(slopes, '.2f')} ({len(slopes)} seeds)")
     fig, ax = plt.subplots(figsize=(5.2, 3.6), dpi=110)
+    for seed in sorted(ref):  # one seed's specimens share their packing: a line joins its gaps
+        pts = [(r[seed]["ends"], r[seed]["peak"]) for r in sets.values() if seed in r]
+        ax.plot(*zip(*pts, strict=True), "-", color="0.7", lw=0.8, zorder=0)
     for tag, runs in sets.items():
         ends = [r["ends"] for r in runs.values()]
         peaks = [r["peak"] for r in runs.values()]
@@ -91,7 +94,7 @@ def main() -> None:
     ax.set_xlabel("bond ends per specimen particle")
     ax.set_ylabel("compressive peak stress [MPa]")
     ax.set_title("CA compression against the bond gap (scale 0.5, ×20, CPU)", fontsize=9)
-    ax.plot([], [], "o", color="C0", alpha=0.5, label="one seed")
+    ax.plot([], [], "o-", color="C0", mfc="C0", alpha=0.5, label="one seed (line: its gaps)")
     ax.errorbar([], [], yerr=[], fmt="s", color="C3", capsize=4, label="mean ± sd")
     ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
