@@ -67,16 +67,19 @@ def main() -> None:
         print(f"| {GAPS[tag]:g} | {mean_sd(col['ends'], '.2f')} | {mean_sd(col['peak'], '.2f')} | {change} "
               f"| {mean_sd([1e3 * x for x in col['strain']], '.2f')} | {mean_sd(col['ratio'], '.2f')} "
               f"| {len(runs)} ({', '.join(map(str, sorted(runs)))}) |")  # fmt: skip
-    # Per seed, the log-log slope of peak stress against bond ends per particle over the gaps it has:
-    # the exponent n of f_p ∝ (bond ends)^n.
-    slopes = []
-    for seed in sorted(ref):
-        pts = [(math.log(r[seed]["ends"]), math.log(r[seed]["peak"])) for r in sets.values() if seed in r]
-        if len(pts) >= 3:
-            x, y = zip(*pts, strict=True)
-            slopes.append(statistics.linear_regression(x, y).slope)
-    if len(slopes) > 1:
-        print(f"f_p ∝ (bond ends per particle)^n, n = {mean_sd(slopes, '.2f')} ({len(slopes)} seeds)")
+    # Per seed, the log-log slope of peak stress against bond ends per particle: the exponent n of
+    # f_p ∝ (bond ends)^n, over the three gaps every seed has, then over all four where 0.4 mm was run.
+    for tags in (("000", "default", "200"), tuple(GAPS)):
+        slopes = []
+        for seed in sorted(ref):
+            if all(seed in sets[t] for t in tags):
+                x = [math.log(sets[t][seed]["ends"]) for t in tags]
+                y = [math.log(sets[t][seed]["peak"]) for t in tags]
+                slopes.append(statistics.linear_regression(x, y).slope)
+        if len(slopes) > 1:
+            gaps = ", ".join(f"{GAPS[t]:g}" for t in tags)
+            print(f"f_p ∝ (bond ends)^n over gaps {gaps} mm: n = {mean_sd(slopes, '.2f')} "
+                  f"({len(slopes)} seeds)")  # fmt: skip
     fig, ax = plt.subplots(figsize=(5.2, 3.6), dpi=110)
     for seed in sorted(ref):  # one seed's specimens share their packing: a line joins its gaps
         pts = [(r[seed]["ends"], r[seed]["peak"]) for r in sets.values() if seed in r]
