@@ -271,6 +271,9 @@ def test_specimen_cli_rejects_bad_arguments(tmp_path):
     with pytest.raises(SystemExit, match=r"--trim = 'bottom' is not allowed; allowed: one of \('top', "):
         main(["specimen", "--preset", "CA", "--trim", "bottom", "--device", "cpu",
               "--out", str(tmp_path / "ca.h5")])  # fmt: skip
+    with pytest.raises(SystemExit, match=r"--bond-gap = -1e-05 is out of range; allowed: \[0, inf\)"):
+        main(["specimen", "--preset", "CA", "--bond-gap=-1e-5", "--device", "cpu",
+              "--out", str(tmp_path / "ca.h5")])  # fmt: skip
     with pytest.raises(SystemExit, match="scale"):
         main(
             [

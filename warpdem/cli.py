@@ -25,6 +25,7 @@ from .specimen.options import (
     PRESS_MARGIN_RANGE,
     TRIM_MODES,
     UPPER_TRIM_FRACTION,
+    BondingOptions,
     PackingOptions,
     PressOptions,
 )
@@ -596,7 +597,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="pack with fixed-order sums: a GPU build is then the same on every run of one seed (CPU builds "
         "are anyway)",
     )  # fmt: skip
-    press, packing = PressOptions(), PackingOptions()
+    press, packing, bonding = PressOptions(), PackingOptions(), BondingOptions()
+    p.add_argument(
+        "--bond-gap", dest="bond_gap_tolerance", type=float, default=bonding.gap, metavar="G",
+        help="bond gap [m]: bond the specimen pairs whose gap (centre distance minus radii) is at most G; "
+        f">= 0, default {bonding.gap:.4g} (0.05 x the mortar radius). The calibration's λ̄ was fitted at "
+        "the default; another gap changes the bonds per particle and the strength (docs/specimen.md)",
+    )  # fmt: skip
     p.add_argument(
         "--press-margin", type=float, default=press.margin, metavar="M",
         help="keep the mortar up to (1 + M) x the height when trimming, before the lid presses the packing "

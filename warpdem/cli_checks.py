@@ -94,6 +94,7 @@ SPECIMEN_FLAGS = {
     "--press-margin": "press_margin",
     "--trim": "press_trim",
     "--bond-radius-multiplier": "bond_radius_multiplier",
+    "--bond-gap": "bond_gap_tolerance",
 }
 
 
