@@ -16,7 +16,13 @@ import sys
 import time
 
 from . import cli_checks
-from .cli_checks import CPU_REDUCED_RATE, CPU_REDUCED_SCALE, RADIUS_MULTIPLIER_HELP
+from .cli_checks import (
+    CPU_REDUCED_RATE,
+    CPU_REDUCED_SCALE,
+    RADIUS_MULTIPLIER_HELP,
+    TIMESTEP_HELP,
+    TIMESTEP_SAFETY_HELP,
+)
 from .cli_mortar import CALIBRATION_HELP, add_calibrate_parser
 from .loading.protocol import PLATEN_GLUES
 from .solver.options import TIMESTEP_RULES
@@ -686,13 +692,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--timestep", choices=TIMESTEP_RULES, default=None,
-        help="conservative (default: the per-body bound of docs/spec.md §6) or frequency (a fraction of the "
-        "critical step from omega_max, docs/stability.md; 2.5x fewer steps, but at safety 0.5 the "
-        "compression peak strain is 11 %% lower: docs/accuracy-vs-cost.md)",
+        help=TIMESTEP_HELP,
     )  # fmt: skip
     p.add_argument(
         "--timestep-safety", type=float, default=None,
-        help="safety factor of the timestep rule, in (0, 1] (default 0.5)",
+        help=TIMESTEP_SAFETY_HELP,
     )  # fmt: skip
     p.add_argument(
         "--mass-scale",

@@ -23,6 +23,14 @@ RADIUS_MULTIPLIER_HELP = (
     "warpdem.bond_params.CALIBRATED_RADIUS_MULTIPLIER; 1 = the paper's Eq. 1 (docs/validation.md)"
 )
 
+#: --timestep and --timestep-safety, as `warpdem run` and `warpdem ensemble` take them.
+TIMESTEP_HELP = (
+    "conservative (default: the per-body bound of docs/spec.md §6) or frequency (a fraction of the "
+    "critical step from omega_max, docs/stability.md; 2.3-2.5x fewer steps; on reduced specimens at "
+    "safety 0.5 the compression peak strain came out 11 %% lower: docs/accuracy-vs-cost.md)"
+)
+TIMESTEP_SAFETY_HELP = "safety factor of the timestep rule, in (0, 1] (default 0.5)"
+
 #: Seeds are stored as 64-bit HDF5 attributes and the bond variation uses seed + 1: [0, 2^31 - 2] keeps
 #: every use exact on every platform.
 MAX_SEED = 2**31 - 2

@@ -53,7 +53,13 @@ def parse_grid(items: list[str]) -> dict:
 
 
 def add_parser(sub) -> None:
-    from ..cli_checks import CPU_REDUCED_RATE, CPU_REDUCED_SCALE, RADIUS_MULTIPLIER_HELP
+    from ..cli_checks import (
+        CPU_REDUCED_RATE,
+        CPU_REDUCED_SCALE,
+        RADIUS_MULTIPLIER_HELP,
+        TIMESTEP_HELP,
+        TIMESTEP_SAFETY_HELP,
+    )
     from ..cli_mortar import CALIBRATION_HELP
     from ..loading.protocol import PLATEN_GLUES
     from ..solver.options import TIMESTEP_RULES
@@ -108,12 +114,11 @@ def add_parser(sub) -> None:
     )  # fmt: skip
     p.add_argument(
         "--timestep", choices=TIMESTEP_RULES, default=None,
-        help="conservative (default: the per-body bound) or frequency (a fraction of the critical step from "
-        "omega_max), as `warpdem run --timestep`",
+        help=TIMESTEP_HELP,
     )  # fmt: skip
     p.add_argument(
         "--timestep-safety", type=float, default=None,
-        help="safety factor of the timestep rule, in (0, 1] (default 0.5)",
+        help=TIMESTEP_SAFETY_HELP,
     )  # fmt: skip
     p.add_argument("--bond-radius-multiplier", type=float, default=None, help=RADIUS_MULTIPLIER_HELP)
     p.add_argument("--calibration", default=None, metavar="FILE|NAME", help=CALIBRATION_HELP)
