@@ -20,12 +20,10 @@ from .cli_checks import (
     CPU_REDUCED_RATE,
     CPU_REDUCED_SCALE,
     RADIUS_MULTIPLIER_HELP,
-    TIMESTEP_HELP,
-    TIMESTEP_SAFETY_HELP,
+    add_timestep_arguments,
 )
 from .cli_mortar import CALIBRATION_HELP, add_calibrate_parser
 from .loading.protocol import PLATEN_GLUES
-from .solver.options import TIMESTEP_RULES
 from .specimen.options import (
     MORTAR_SURPLUS_RANGE,
     PRESS_MARGIN_RANGE,
@@ -690,14 +688,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--deterministic", action="store_true", default=None, help="fixed-order sums (bit-reproducible)"
     )
-    p.add_argument(
-        "--timestep", choices=TIMESTEP_RULES, default=None,
-        help=TIMESTEP_HELP,
-    )  # fmt: skip
-    p.add_argument(
-        "--timestep-safety", type=float, default=None,
-        help=TIMESTEP_SAFETY_HELP,
-    )  # fmt: skip
+    add_timestep_arguments(p)
     p.add_argument(
         "--mass-scale",
         type=float,

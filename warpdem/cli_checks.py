@@ -31,6 +31,14 @@ TIMESTEP_HELP = (
 )
 TIMESTEP_SAFETY_HELP = "safety factor of the timestep rule, in (0, 1] (default 0.5)"
 
+
+def add_timestep_arguments(parser) -> None:
+    """--timestep and --timestep-safety (None when not given: SolverOptions' defaults)."""
+    from .solver.options import TIMESTEP_RULES
+
+    parser.add_argument("--timestep", choices=TIMESTEP_RULES, default=None, help=TIMESTEP_HELP)
+    parser.add_argument("--timestep-safety", type=float, default=None, help=TIMESTEP_SAFETY_HELP)
+
 #: Seeds are stored as 64-bit HDF5 attributes and the bond variation uses seed + 1: [0, 2^31 - 2] keeps
 #: every use exact on every platform.
 MAX_SEED = 2**31 - 2

@@ -57,12 +57,10 @@ def add_parser(sub) -> None:
         CPU_REDUCED_RATE,
         CPU_REDUCED_SCALE,
         RADIUS_MULTIPLIER_HELP,
-        TIMESTEP_HELP,
-        TIMESTEP_SAFETY_HELP,
+        add_timestep_arguments,
     )
     from ..cli_mortar import CALIBRATION_HELP
     from ..loading.protocol import PLATEN_GLUES
-    from ..solver.options import TIMESTEP_RULES
 
     p = sub.add_parser(
         "ensemble",
@@ -112,14 +110,7 @@ def add_parser(sub) -> None:
         help="tension: spring (default: stiff platen bonds) or rigid (the glued bodies move with the "
         "platens), as `warpdem run --platen-glue`",
     )  # fmt: skip
-    p.add_argument(
-        "--timestep", choices=TIMESTEP_RULES, default=None,
-        help=TIMESTEP_HELP,
-    )  # fmt: skip
-    p.add_argument(
-        "--timestep-safety", type=float, default=None,
-        help=TIMESTEP_SAFETY_HELP,
-    )  # fmt: skip
+    add_timestep_arguments(p)
     p.add_argument("--bond-radius-multiplier", type=float, default=None, help=RADIUS_MULTIPLIER_HELP)
     p.add_argument("--calibration", default=None, metavar="FILE|NAME", help=CALIBRATION_HELP)
     p.add_argument("--press-margin", type=float, default=None, help="as `warpdem specimen --press-margin`")
