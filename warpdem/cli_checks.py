@@ -39,6 +39,7 @@ def add_timestep_arguments(parser) -> None:
     parser.add_argument("--timestep", choices=TIMESTEP_RULES, default=None, help=TIMESTEP_HELP)
     parser.add_argument("--timestep-safety", type=float, default=None, help=TIMESTEP_SAFETY_HELP)
 
+
 #: Seeds are stored as 64-bit HDF5 attributes and the bond variation uses seed + 1: [0, 2^31 - 2] keeps
 #: every use exact on every platform.
 MAX_SEED = 2**31 - 2

@@ -31,10 +31,10 @@ def _build_keywords() -> tuple[str, ...]:
 
 
 def _check_trim(mode) -> None:
-    from ..specimen.options import TRIM_MODES
+    """The press stage's own check of a trim mode (specimen/options.py), once for the whole ensemble."""
+    from ..specimen.options import PressOptions
 
-    if mode not in TRIM_MODES:
-        raise ValidationError(f"press_trim = {mode!r} is not allowed; allowed: one of {TRIM_MODES}")
+    PressOptions(trim=mode)
 
 
 def _loading_fields() -> tuple[str, ...]:

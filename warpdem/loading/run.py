@@ -396,8 +396,7 @@ class LoadingRun:
         events = self.solver.crack_events(clear=True)
         for name in EVENT_FIELDS:
             self.cracks[name].append(events[name])
-        counts = dict(self._reading.bond_counts)
-        counts["broken"] -= int(self.specimen.get("platen_contacts_preset", 0))
+        counts = self._without_platen_contacts(dict(self._reading.bond_counts))
         row.update(
             bonds_intact=counts["intact"], bonds_residual=counts["residual"], bonds_broken=counts["broken"]
         )
@@ -424,7 +423,9 @@ class LoadingRun:
 
     def bond_counts(self) -> dict:
         """Bonds by state, without the platen contacts that compression installs as failed bonds."""
-        counts = self.solver.bond_counts(self.state)
+        return self._without_platen_contacts(self.solver.bond_counts(self.state))
+
+    def _without_platen_contacts(self, counts: dict) -> dict:
         counts["broken"] -= int(self.specimen.get("platen_contacts_preset", 0))
         return counts
 
