@@ -126,6 +126,8 @@ def test_prior_jacobian():
         ({"seeds": ()}, "seeds"),
         ({"params": ("tensile", "bending")}, "params"),
         ({"rate_factor": -1.0}, "rate_factor"),
+        ({"solver": {"rule": "frequency"}}, "solver"),
+        ({"solver": {"safety": 2.0}}, "safety"),
     ],
 )
 def test_bad_setup(kwargs, message):

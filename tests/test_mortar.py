@@ -250,6 +250,26 @@ def test_cli_mortar_shear_end_to_end(tmp_path):
     assert math.isfinite(m["rel_error"])
 
 
+def test_cli_mortar_test_takes_the_timestep_rule(tmp_path):
+    """``--timestep`` / ``--timestep-safety`` reach a mortar test's solver (its checkpoint keeps them),
+    and ``--deterministic`` is refused instead of ignored."""
+    import h5py
+
+    from warpdem.cli import main
+
+    out = tmp_path / "cube"
+    code = main(["run", "mortar-compression", "--mortar", "MA", "--scale", "0.3", "--rate-factor", "10",
+                 "--max-steps", "100", "--timestep", "frequency", "--timestep-safety", "0.4",
+                 "--device", "cpu", "--out", str(out)])  # fmt: skip
+    assert code == 0
+    with h5py.File(out / "results.h5") as f:
+        attrs = dict(f["checkpoint/solver_options"].attrs)
+    assert attrs["timestep"] == "frequency" and attrs["safety"] == pytest.approx(0.4)
+    with pytest.raises(SystemExit, match="--deterministic applies to the concrete tests"):
+        main(["run", "mortar-compression", "--mortar", "MA", "--deterministic", "--device", "cpu",
+              "--out", str(tmp_path / "det")])  # fmt: skip
+
+
 def test_cli_mortar_argument_errors(tmp_path, capsys):
     from warpdem.cli import main
 

@@ -76,7 +76,6 @@ class Bonds:
         return {c.name: int(np.count_nonzero(classes == c)) for c in ContactClass}
 
 
-
 def bond_struct(bonds: Bonds, state) -> BondArrays:
     """The Warp struct the bond kernels take, bound to the bond arrays of ``state`` (a
     :class:`~warpdem.model.State`)."""

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .calibration import STRENGTH_KEYS, Calibration, load_calibration, save_calibration
+from .solver import SolverOptions
 from .specimen.mortar import MORTAR_GROUPS, MORTAR_TARGETS_MPA
 from .validation import ValidationError, require_range
 
@@ -72,6 +73,8 @@ class CalibrationSetup:
         max_steps: cap on the loading steps of each run (``None``: the tests' own stop rule).
         stop_strain_factor: a run stops at this multiple of its peak strain once past the peak (the fit
             needs only the peak; the tests' own 3 x would triple the cost of the shear test).
+        solver: :class:`~warpdem.solver.SolverOptions` fields of every run (e.g. ``{"timestep":
+            "frequency", "safety": 0.5}``); empty: the solver's defaults. Part of each run's identity.
     """
 
     mortar: str = "MA"
@@ -83,6 +86,7 @@ class CalibrationSetup:
     workers: int = 1
     max_steps: int | None = None
     stop_strain_factor: float = 1.25
+    solver: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
         if self.mortar not in MORTAR_GROUPS:
@@ -98,6 +102,11 @@ class CalibrationSetup:
         if self.max_steps is not None:
             require_range("max_steps", self.max_steps, 1)
         require_range("stop_strain_factor", self.stop_strain_factor, 1.0, low_inclusive=False)
+        try:
+            SolverOptions(**self.solver)
+        except TypeError as exc:  # an unknown field
+            raise ValidationError(f"solver = {self.solver!r}: {exc}") from None
+        object.__setattr__(self, "solver", dict(self.solver))
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
         object.__setattr__(self, "params", tuple(self.params))
 
@@ -147,7 +156,7 @@ def _one_run(job: dict) -> dict:
         job["test"], job["mortar"], job["out_dir"], scale=job["scale"], seed=job["seed"],
         calibration=Calibration.from_dict(job["calibration"]), rate_factor=job["rate_factor"],
         device=job["device"], max_steps=job["max_steps"], report=False, checkpoint_seconds=1e9,
-        stop_strain_factor=job["stop_strain_factor"],
+        stop_strain_factor=job["stop_strain_factor"], solver_options=SolverOptions(**job.get("solver", {})),
     )  # fmt: skip
     result = {
         "test": job["test"],
@@ -175,6 +184,7 @@ def evaluate(calibration: Calibration, seeds, workers: int = 1, *, setup: Calibr
         {"test": t, "seed": int(s), "mortar": setup.mortar, "scale": setup.scale,
          "rate_factor": setup.rate_factor, "device": setup.device, "max_steps": setup.max_steps,
          "calibration": calibration.to_dict(), "stop_strain_factor": setup.stop_strain_factor,
+         "solver": dict(setup.solver),
          "out_dir": str(Path(out_root) / f"{t}_s{s}")}
         for s in seeds for t in TESTS
     ]  # fmt: skip
@@ -253,9 +263,11 @@ def calibrate(
         evaluation, so a calibration cut short keeps its best fit)."""
         best = min(history, key=lambda e: e["objective"])
         best_cal = _with(start, params, np.asarray(best["x"]), setup.mortar)
+        solver = SolverOptions(**setup.solver)
         info = {
             "fitted_on": f"warpdem calibrate --mortar {setup.mortar}: mortar tension, compression and "
             f"short-beam shear at scale {setup.scale:g}, platen speed x {setup.rate_factor:g}, "
+            f"timestep {solver.timestep} (safety {solver.safety:g}), "
             f"device {setup.device}",
             "fitted_params": list(params),
             "method": method,
@@ -268,6 +280,7 @@ def calibrate(
             "seeds": list(setup.seeds),
             "scale": setup.scale,
             "rate_factor": setup.rate_factor,
+            "solver": dict(setup.solver),
             "date": time.strftime("%Y-%m-%d", time.gmtime()),
         }
         best_cal = dataclasses.replace(best_cal, info=info)

@@ -336,9 +336,8 @@ def _new_run(args, out, wp, device, options, lock) -> int:
     meta["group"] = meta.get("preset")
     meta["platen_speed"] = options.speed
     # Options not given keep SolverOptions' own defaults (as ensemble members do).
-    given = {"timestep": args.timestep, "safety": args.timestep_safety}
     solver_options = SolverOptions(
-        deterministic=bool(args.deterministic), **{k: v for k, v in given.items() if v is not None}
+        deterministic=bool(args.deterministic), **cli_checks.timestep_options(args)
     )
     try:
         run = LoadingRun(model, state, options, out, solver_options, meta,

@@ -40,6 +40,16 @@ def add_timestep_arguments(parser) -> None:
     parser.add_argument("--timestep-safety", type=float, default=None, help=TIMESTEP_SAFETY_HELP)
 
 
+def timestep_options(args) -> dict:
+    """The SolverOptions fields that --timestep / --timestep-safety gave (``timestep``, ``safety``);
+    a flag not given is left out, so that SolverOptions' own default holds. A safety outside (0, 1]
+    raises ValidationError naming the flag."""
+    if getattr(args, "timestep_safety", None) is not None:
+        require_range("--timestep-safety", args.timestep_safety, 0.0, 1.0, low_inclusive=False)
+    given = {"timestep": getattr(args, "timestep", None), "safety": getattr(args, "timestep_safety", None)}
+    return {k: v for k, v in given.items() if v is not None}
+
+
 #: Seeds are stored as 64-bit HDF5 attributes and the bond variation uses seed + 1: [0, 2^31 - 2] keeps
 #: every use exact on every platform.
 MAX_SEED = 2**31 - 2
@@ -148,8 +158,7 @@ def check_run(args) -> None:
     check_positive("--platen-layer-mass-scale", args.platen_layer_mass_scale, 1.0, inclusive=True)
     check_positive("--bond-radius-multiplier", args.bond_radius_multiplier, RADIUS_MULTIPLIER_RANGE[0],
                    high=RADIUS_MULTIPLIER_RANGE[1])  # fmt: skip
-    if getattr(args, "timestep_safety", None) is not None:
-        require_range("--timestep-safety", args.timestep_safety, 0.0, 1.0, low_inclusive=False)
+    timestep_options(args)
     if args.max_steps is not None:
         require_range("--max-steps", args.max_steps, 1, MAX_STEPS)
     require_range("--checkpoint-minutes", args.checkpoint_minutes, 0.0, MAX_CHECKPOINT_MINUTES,

@@ -27,9 +27,12 @@ def check_calibration(value, command: str):
 
 def cmd_run_mortar(args, wp, device: str) -> int:
     """``warpdem run mortar-compression|mortar-tension|mortar-shear``: build, load, report."""
+    from .cli_checks import timestep_options
     from .loading.mortar import CPU_MORTAR_RATE, MORTAR_TEST_NAMES, run_mortar_test
     from .loading.report import text_summary, write_report
     from .loading.run import LoadingRun
+    from .solver import SolverOptions
+    from .validation import ValidationError
 
     test = MORTAR_TEST_NAMES[args.test]
     out = Path(args.out)
@@ -45,7 +48,8 @@ def cmd_run_mortar(args, wp, device: str) -> int:
         summary = write_report(out)
     else:
         for flag, given in (("--preset", args.preset), ("--specimen", args.specimen), ("--fast", args.fast),
-                            ("--bond-radius-multiplier", args.bond_radius_multiplier)):  # fmt: skip
+                            ("--bond-radius-multiplier", args.bond_radius_multiplier),
+                            ("--deterministic", args.deterministic)):  # fmt: skip
             if given:
                 raise SystemExit(
                     f"warpdem run: {flag} applies to the concrete tests; {args.test} takes --mortar MA|MB "
@@ -72,11 +76,15 @@ def cmd_run_mortar(args, wp, device: str) -> int:
                 f"warpdem run: {out / 'results.h5'} exists; use --resume to continue it or --overwrite"
             )
         calibration = check_calibration(args.calibration, "run")
+        try:
+            solver_options = SolverOptions(**timestep_options(args))
+        except ValidationError as exc:
+            raise SystemExit(f"warpdem run: {exc}") from None
         d = wp.get_device(device)
         summary = run_mortar_test(
             test, args.mortar, out, scale=scale, seed=0 if args.seed is None else args.seed,
             calibration=calibration, rate_factor=rate,
-            device=device, max_steps=args.max_steps, progress=True,
+            device=device, max_steps=args.max_steps, progress=True, solver_options=solver_options,
             checkpoint_seconds=60.0 * args.checkpoint_minutes,
             mass_scale=1.0 if args.mass_scale is None else args.mass_scale,
             meta={"device_name": d.name if d.is_cuda else f"cpu ({d.name})"},
@@ -98,13 +106,14 @@ def cmd_run_mortar(args, wp, device: str) -> int:
 def cmd_calibrate(args) -> int:
     """``warpdem calibrate --mortar MA|MB``: fit the bond parameters to the mortar strengths."""
     from .calibrate import CalibrationSetup, calibrate, print_fit
+    from .cli_checks import timestep_options
     from .validation import ValidationError
 
     try:
         setup = CalibrationSetup(
             mortar=args.mortar, scale=args.scale, rate_factor=args.rate_factor,
             seeds=tuple(args.seeds), params=tuple(args.params.split(",")), device=args.device,
-            workers=args.workers, max_steps=args.max_steps,
+            workers=args.workers, max_steps=args.max_steps, solver=timestep_options(args),
         )  # fmt: skip
         start = check_calibration(args.start, "calibrate")
         fit = calibrate(setup, out_dir=Path(args.out), iterations=args.iterations, start=start,
@@ -125,6 +134,7 @@ def cmd_calibrate(args) -> int:
 def add_calibrate_parser(sub) -> None:
     """The ``calibrate`` subcommand's arguments."""
     from .calibrate import DEFAULT_PARAMS
+    from .cli_checks import add_timestep_arguments
 
     p = sub.add_parser(
         "calibrate",
@@ -151,6 +161,7 @@ def add_calibrate_parser(sub) -> None:
     p.add_argument("--max-steps", type=int, default=None,
                    help="cap on the loading steps of each run (a run that has not peaked by then reports its "
                    "largest stress; default: no cap)")  # fmt: skip
+    add_timestep_arguments(p)
     p.add_argument("--device", default="cpu", help="Warp device (default cpu)")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_calibrate)

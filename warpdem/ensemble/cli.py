@@ -177,16 +177,16 @@ def spec_from_args(args):
     --rate-factor the members run the reduced test of ``warpdem run`` (CPU_REDUCED_SCALE,
     CPU_REDUCED_RATE). ``device``: the members' device as resolved here (the spec's own, unresolved,
     with --scheduler)."""
-    from ..cli_checks import CPU_REDUCED_RATE, CPU_REDUCED_SCALE
+    from ..cli_checks import CPU_REDUCED_RATE, CPU_REDUCED_SCALE, timestep_options
     from ..cli_mortar import check_calibration
-    from ..validation import ValidationError, require_range
+    from ..validation import ValidationError
     from .spec import EnsembleSpec, parse_seeds
 
     try:
         seeds = parse_seeds(args.seeds)
         grid = parse_grid(args.grid)
-        if args.timestep_safety is not None:  # as `warpdem run` checks it, by the flag's name
-            require_range("--timestep-safety", args.timestep_safety, 0.0, 1.0, low_inclusive=False)
+        # Only the rules given: the others are SolverOptions' defaults, as `warpdem run`'s.
+        solver = timestep_options(args)
     except ValidationError as exc:
         raise SystemExit(f"warpdem ensemble: {exc}") from None
     # As `warpdem run`: a bad calibration is one line, and it sets λ̄ itself.
@@ -218,11 +218,6 @@ def spec_from_args(args):
     for name in ("rate_factor", "mass_scale", "platen_layer_mass_scale", "platen_glue", "max_steps"):
         if getattr(args, name) is not None:
             loading[name] = getattr(args, name)
-    # Only the rules given: the others are SolverOptions' defaults, as `warpdem run`'s (conservative, 0.5).
-    solver = {}
-    for name, flag in (("timestep", "timestep"), ("safety", "timestep_safety")):
-        if getattr(args, flag) is not None:
-            solver[name] = getattr(args, flag)
     for name in grid:  # a grid parameter's values replace the flag's
         for given in (specimen, loading, solver):
             given.pop(name, None)

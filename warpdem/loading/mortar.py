@@ -51,6 +51,7 @@ def run_mortar_test(
     checkpoint_seconds: float = 180.0,
     plates=None,
     meta: dict | None = None,
+    solver_options=None,
     **options,
 ) -> dict:
     """Build and run one mortar test; returns its summary (``report``: also the figures and USD).
@@ -62,6 +63,8 @@ def run_mortar_test(
         rate_factor: platen speed factor; ``None``: :data:`CPU_MORTAR_RATE` on a CPU, 1 on CUDA.
         out_dir: folder of results.h5 etc. (required).
         plates: :class:`~warpdem.specimen.mortar.ShearPlates` of the shear test.
+        solver_options: :class:`~warpdem.solver.SolverOptions` of the run (timestep rule, safety;
+            ``None``: the solver's defaults).
         options: more :class:`LoadingOptions` fields. Tension defaults to ``platen_layer_mass_scale`` 10
             (:data:`~warpdem.loading.protocol.FAST_SETTING`).
     """
@@ -98,8 +101,9 @@ def run_mortar_test(
         mortar={"group": mortar, "test": test},
     )
     run = LoadingRun(
-        result.model, result.state, opts, out_dir, meta=info, checkpoint_seconds=checkpoint_seconds
-    )
+        result.model, result.state, opts, out_dir, solver_options, meta=info,
+        checkpoint_seconds=checkpoint_seconds,
+    )  # fmt: skip
     run.run(progress=progress)
     if report:
         summary = write_report(Path(out_dir))

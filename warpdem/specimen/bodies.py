@@ -156,7 +156,6 @@ def clump_pebbles(template, scale, pos, quat, com):
     return centres, template.radii * s
 
 
-
 def tops(bodies: Bodies, templates: Templates, builder, tids, density):
     """Top z (centre z + radius) of every sphere, and of every clump."""
     sp = np.asarray(bodies.sphere_pos).reshape(-1, 3)
