@@ -130,7 +130,7 @@ pair_step() {  # $1 = seed: one CA specimen, compression with the conservative a
 }
 
 # STEPS: the queue in order (default: what is left after the H200 calls of 2026-12-21).
-for step in ${STEPS:-specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 ens_CA_tension ens_CA_compression_trim ens_CA_tension_trim ens_CB_compression ens_CB_tension calibrate_MA calibrate_MB large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
+for step in ${STEPS:-ens_CA_compression_freq calibrate_full pred_MA_MB specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 ens_CA_tension ens_CA_compression_trim ens_CA_tension_trim ens_CB_compression ens_CB_tension calibrate_MA calibrate_MB large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -190,6 +190,62 @@ for step in ${STEPS:-specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 e
     # seeds, against the defaults' (validation.md); if they hold, it can become the default (issue 18 §1)
     ens_CA_compression_trim) ensemble_step $step compression --preset CA --seeds 0-4 --trim random || { pack; exit 0; } ;;
     ens_CA_tension_trim) ensemble_step $step tension --preset CA --seeds 0-4 --trim random || { pack; exit 0; } ;;
+    ens_CA_compression_freq)
+      # the frequency step (safety 0.5) at full scale on four more CA seeds: with seed 0 (h200_2026-12-21)
+      # five seeds against the five conservative ones of validation.md (issue 19 §4: the default step)
+      ensemble_step $step compression --preset CA --seeds 1-4 --timestep frequency --timestep-safety 0.5 \
+        || { pack; exit 0; } ;;
+    calibrate_full)
+      # the full-size mortar fits at the paper's rate, MA and MB at once (issue 17 §2; docs/calibration.md):
+      # seeds 0 and 1, from the reduced-size presets, the frequency step; each evaluation's six runs at once.
+      # A call cut short resumes: each finished run is kept (an unfinished one restarts).
+      [ "$(left)" -gt ${CAL_MIN_LEFT:-300} ] || continue
+      for m in MA MB; do
+        echo "== warpdem calibrate --mortar $m at full size, x 1, seeds 0 1, up to $(( $(left) - 60 )) s"
+        timeout -s INT -k 50 $(( $(left) - 60 )) python -m warpdem calibrate --mortar $m --start $m --scale 1 \
+          --rate-factor 1 --seeds 0 1 --iterations ${CAL_ITERATIONS:-2} --workers 6 --device cuda \
+          --timestep frequency --timestep-safety 0.5 --out "$work/cal_$m" > "$work/cal_$m.log" 2>&1 &
+      done
+      wait
+      rcs=0
+      for m in MA MB; do
+        tail -8 "$work/cal_$m.log"; grep -q '"best_objective"' "$work/cal_$m.log" || rcs=1
+        for f in calibration.json history.jsonl convergence.png; do
+          [ -f "$work/cal_$m/$f" ] && cp "$work/cal_$m/$f" "$ret/calibration_${m}_full_$f"
+        done
+        for r in "$work"/cal_$m/runs/eval_*/*/calibrate_run.json; do
+          [ -f "$r" ] && cp "$r" "$ret/cal_${m}_$(basename "$(dirname "$(dirname "$r")")")_$(basename "$(dirname "$r")").json"
+        done
+      done
+      [ "$rcs" = 0 ] && mark $step
+      pack
+      ;;
+    pred_MA_MB)
+      # the concrete with the full-size mortar fits, nothing tuned on it (issue 17 §3): CA with MA and CB
+      # with MB, compression and tension, seed 0, frequency step; the four runs at once
+      [ -f "$work/done_calibrate_full" ] || continue
+      budget=$(( $(left) - 60 )); [ "$budget" -gt 200 ] || continue
+      echo "== CA with MA, CB with MB (compression, tension), up to $budget s"
+      for g in CA:MA CB:MB; do
+        for t in compression tension; do
+          timeout -s INT -k 50 $budget python -m warpdem ensemble $t --preset ${g%:*} --seeds ${PRED_SEEDS:-0} \
+            --calibration "$work/cal_${g#*:}/calibration.json" --timestep frequency --timestep-safety 0.5 \
+            --device cuda --no-usd --checkpoint-minutes 1 --workers 1 --out "$work/pred_${g%:*}_${t}" \
+            > "$work/pred_${g%:*}_$t.log" 2>&1 &
+        done
+      done
+      wait
+      rcs=0
+      for g in CA CB; do
+        for t in compression tension; do
+          d=$work/pred_${g}_$t; tail -4 "$work/pred_${g}_$t.log"
+          [ -f "$d/ensemble.json" ] && cp "$d/ensemble.json" "$ret/pred_${g}_${t}_ensemble.json" || rcs=1
+          for m in "$d"/seed_*; do [ -f "$m/summary.json" ] && cp "$m/summary.json" "$ret/pred_${g}_${t}_$(basename "$m")_summary.json"; done
+        done
+      done
+      [ "$rcs" = 0 ] && mark $step
+      pack
+      ;;
     calibrate_MA|calibrate_MB)
       # the full-size mortar fit at the paper's rate (issue 17 §2; docs/calibration.md): three seeds, four
       # Broyden steps; an interrupted call resumes, since each evaluation's members keep their runs
