@@ -292,6 +292,38 @@ def test_a_member_folder_started_with_one_timestep_rule_is_not_resumed_with_anot
             check_config(tmp_path, started, member(**other))
 
 
+def test_a_member_folder_is_not_resumed_after_its_calibration_file_changed(tmp_path):
+    """A calibration file's values are part of a member's identity: the same path with another λ̄ (or
+    factor) is refused before anything runs; the same values, or only new provenance, are accepted; a
+    record from before the values were kept is resumed on its path."""
+    import dataclasses
+
+    from warpdem.calibration import load_calibration, save_calibration
+    from warpdem.ensemble import MemberError
+    from warpdem.ensemble.member import check_config
+
+    path = tmp_path / "fit.json"
+    cal = load_calibration("MA")
+
+    def member():
+        return EnsembleSpec("tension", specimen={"calibration": str(path)}).members()[0]
+
+    save_calibration(cal, path)
+    started = {"config": member().config}
+    assert started["config"]["calibration_values"]["bond_radius_multiplier"] == cal.bond_radius_multiplier
+    save_calibration(dataclasses.replace(cal, info={**cal.info, "note": "re-saved"}), path)
+    check_config(tmp_path, started, member())
+    old = {"config": {k: v for k, v in started["config"].items() if k != "calibration_values"}}
+    save_calibration(dataclasses.replace(cal, bond_radius_multiplier=1.5), path)
+    check_config(tmp_path, old, member())
+    with pytest.raises(MemberError, match="holds a run of"):
+        check_config(tmp_path, started, member())
+    factors = {**cal.strength_factors, "cohesion": 0.6}
+    save_calibration(dataclasses.replace(cal, strength_factors=factors), path)
+    with pytest.raises(MemberError, match="holds a run of"):
+        check_config(tmp_path, started, member())
+
+
 @pytest.mark.parametrize(
     "argv, words",
     [

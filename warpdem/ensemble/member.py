@@ -89,8 +89,12 @@ def _identity(config: dict) -> dict:
 
 
 def check_config(folder: Path, record: dict, member: Member) -> None:
-    """A folder holds one member's run: refuse to resume it as another."""
-    if record and _identity(record.get("config", {})) != _identity(member.config):
+    """A folder holds one member's run: refuse to resume it as another (a calibration file's values
+    count, where the record has them: records written before they did are resumed on the path)."""
+    mine = _identity(member.config)
+    if record and "calibration_values" not in record.get("config", {}):
+        mine.pop("calibration_values", None)
+    if record and _identity(record.get("config", {})) != mine:
         raise MemberError(
             f"{folder} holds a run of {record.get('config')}, not of {member.config}; give the ensemble "
             "another folder (or remove this one)"

@@ -71,6 +71,19 @@ def _calibration_source(value, where: str) -> str | None:
     return str(Path(value).resolve())
 
 
+def _calibration_values(source) -> dict | None:
+    """What a calibration *file* sets (group, λ̄, strength factors), for a member's identity: a file
+    edited between two attempts is then a different member, not resumed as the old one. None for no
+    calibration or a preset (a preset's values belong to the warpdem version)."""
+    if not (isinstance(source, str) and Path(source).is_absolute()):
+        return None
+    from ..calibration import load_calibration
+
+    cal = load_calibration(source)
+    return {"group": cal.group, "bond_radius_multiplier": cal.bond_radius_multiplier,
+            "strength_factors": dict(sorted(cal.strength_factors.items()))}  # fmt: skip
+
+
 def preset_name(preset) -> str:
     """``"CA"``/``"CB"``, or the repr of a (container, mix) pair: a stable text that names the preset in
     member records (frozen dataclasses have a field-by-field repr)."""
@@ -329,6 +342,9 @@ class EnsembleSpec:
                     # Only when given: a member without solver options, started before the spec had
                     # them, keeps its configuration (SolverOptions' defaults) and is resumed.
                     config["solver"] = _jsonable(solver)
+                values = _calibration_values(specimen.get("calibration"))
+                if values is not None:
+                    config["calibration_values"] = values
                 folder = f"{prefix}/seed_{seed}" if prefix else f"seed_{seed}"
                 out.append(Member(int(seed), dict(point), folder, config))
         return out
