@@ -81,7 +81,9 @@ def _bonded_chain(device, free, bond, platen_speed=0.0, origin=(0.0, 0.0, 0.0), 
 
 
 # ------------------------------------------------------------------------- stiff platens, fast loading
-def test_platen_bonds_1000x_stiffer_at_100x_the_paper_rate_step_stably_about_the_closed_form(device):
+def test_platen_bonds_1000x_stiffer_at_100x_the_paper_rate_step_stably_about_the_closed_form(
+    device, timestep_rule
+):
     """Platen bonds 1000x the specimen's stiffness (wall_stiffness_factor = 1000; the default is 10),
     platens pulled apart at 100x the paper's tension speed. The automatic step resolves the stiff bonds
     (omega_max dt < 2 / sqrt(1 + gamma)) and 3000 steps stay bounded. The platen reaction oscillates about
@@ -92,13 +94,13 @@ def test_platen_bonds_1000x_stiffer_at_100x_the_paper_rate_step_stably_about_the
     speed = 100 * PAPER_TENSION_SPEED
     stiff = dataclasses.replace(ELASTIC_BOND, wall_stiffness_factor=1000.0)
     model, state, (left, right) = _bonded_chain(device, 2, stiff, platen_speed=speed)
-    solver = Solver(model)  # automatic step, damping 0.08
+    solver = Solver(model, timestep=timestep_rule)  # automatic step, damping 0.08
     solver.advance(state, 2700)
     reaction, quasi_static = [], []
     k_mortar = _axial_bond_stiffness(stiff, R)
     k_wall = _axial_bond_stiffness(stiff, R, 1000.0)
     k_total = 1.0 / (1.0 / k_mortar + 2.0 / k_wall)
-    for _ in range(300):  # ~11 periods of the fast mode, sampled every step
+    for _ in range(300):  # ~11 periods of the fast mode at the conservative step, sampled every step
         solver.advance(state, 1)
         reaction.append(-state.body_force.numpy()[right][0])
         quasi_static.append(k_total * 2.0 * speed * state.time)
@@ -110,15 +112,24 @@ def test_platen_bonds_1000x_stiffer_at_100x_the_paper_rate_step_stably_about_the
     assert np.all(np.isfinite(state.body_q.numpy()))
     deviation = np.asarray(reaction) - np.asarray(quasi_static)
     amplitude = k_wall * speed / omega_max  # 24 N here, against a quasi-static 33 N
-    # Measured: extremes +1.037 and -0.958 of the amplitude (the damping skews the two half-cycles).
-    assert 0.5 * (deviation.max() - deviation.min()) == pytest.approx(amplitude, rel=0.03)
+    # Measured at the conservative step (omega dt = 0.34): extremes +1.037 and -0.958 of the amplitude (the
+    # damping skews the two half-cycles). 3 % was set there, so it includes that step's own leap-frog
+    # error. Leap-frog's amplitude of this mode is k_w v / omega x omega dt / sin(omega_d dt), with
+    # sin(omega_d dt / 2) = omega dt / 2 (undamped closed form: +1.5 % at omega dt = 0.34, +6.5 % at the
+    # frequency rule's 0.69, where the damped run gives 0.954; docs/stability.md): at larger steps that
+    # error is the tolerance.
+    omega_d_dt = 2.0 * math.asin(0.5 * omega_max * dt)
+    leapfrog_error = omega_max * dt / math.sin(omega_d_dt) - 1.0
+    tolerance = max(0.03, leapfrog_error)
+    assert 0.5 * (deviation.max() - deviation.min()) == pytest.approx(amplitude, rel=tolerance)
     assert abs(0.5 * (deviation.max() + deviation.min())) < 0.06 * amplitude
 
     soft = dataclasses.replace(ELASTIC_BOND, wall_stiffness_factor=10.0)
     soft_model, soft_state, _ = _bonded_chain(device, 2, soft, platen_speed=speed)
-    Solver(soft_model).prepare(soft_state)
+    Solver(soft_model, timestep=timestep_rule).prepare(soft_state)
     dt_soft = float(soft_state.dt.numpy()[0])
-    assert omega_max * dt_soft > 1.1 * DAMPED_LIMIT  # (2.20 > 2.12) so the run below must blow up
+    # 2.20 (conservative rule) or 6.7 (frequency rule) > 2.12, so the run below must blow up
+    assert omega_max * dt_soft > 1.1 * DAMPED_LIMIT
     model, state, _ = _bonded_chain(device, 2, stiff, platen_speed=speed)
     with pytest.raises(SimulationError, match=r"unstable at step \d+: body \d+"):
         Solver(model, dt=dt_soft).advance(state, 3000)
@@ -207,7 +218,7 @@ def test_bond_and_contact_at_overlaps_beyond_half_the_radius_follow_the_linear_l
 
 
 # ------------------------------------------------------------------- basalt-stiff bonds, small pebbles
-def test_basalt_stiff_bonds_on_small_pebble_clumps_stay_bounded(device):
+def test_basalt_stiff_bonds_on_small_pebble_clumps_stay_bounded(device, timestep_rule):
     """Two-pebble clumps of the paper's smallest pebbles (0.45 mm radius) on a lattice, every touching
     pebble pair bonded with basalt's modulus (73 GPa, 3.6x the mortar's), random velocities and spins.
     With the automatic step the kinetic energy never exceeds its start (nothing feeds energy in; damping
@@ -223,14 +234,15 @@ def test_basalt_stiff_bonds_on_small_pebble_clumps_stay_bounded(device):
         return basalt_dimer_lattice(device, (2, 3, 3), basalt_bond, anchor="corner", radius=r)
 
     model, state = scene()
-    solver = Solver(model, steps_per_block=100)
+    solver = Solver(model, steps_per_block=100, timestep=timestep_rule)
     solver.prepare(state)
     dt_auto = float(state.dt.numpy()[0])
     kinetic0 = solver.kinetic_energy(state)
     energies = _kinetic_history(solver, state, 2000)
     assert model.bonds.count > 30
     # Leap-frog's half-step kinetic energy can exceed the true energy by 1 / (1 - (omega dt / 2)^2); the
-    # automatic step keeps omega dt well below 1 here, so 1.34 x the start bounds it.
+    # automatic step keeps omega_max dt at 0.28 (conservative rule) or 0.96 (frequency rule, half of
+    # 2 / sqrt(1 + gamma)) here, so 1.34 x the start bounds it (1.31 at 0.96).
     assert energies.max() <= 1.34 * kinetic0
     assert energies[-1] < 0.5 * kinetic0
 
@@ -240,7 +252,7 @@ def test_basalt_stiff_bonds_on_small_pebble_clumps_stay_bounded(device):
 
 
 # ------------------------------------------------------------------------- clumps of inertia ratio > 100
-def test_needle_clump_with_inertia_ratio_above_100_settles_at_the_closed_form_overlap(device):
+def test_needle_clump_with_inertia_ratio_above_100_settles_at_the_closed_form_overlap(device, timestep_rule):
     """A straight 16-pebble basalt needle (principal moments 1 : 192 : 192) lands tilted on one end and
     spinning about its axis at 200 rad/s. The automatic step (its sqrt(I_min / K_r) term, with the full
     lever arm) keeps it stable; it comes to rest lying flat with the mean pebble overlap m g / (16 k),
@@ -254,7 +266,9 @@ def test_needle_clump_with_inertia_ratio_above_100_settles_at_the_closed_form_ov
     moments = model.body_inertia.numpy()[i]
     assert moments.max() / moments.min() > 100
     state = model.state()
-    solver = Solver(model, damping=0.7)
+    # At the frequency rule this fails at the first estimate: the needle touches the plane at zero overlap,
+    # so nothing is connected (docs/stability.md, "The suite at the frequency step").
+    solver = Solver(model, damping=0.7, timestep=timestep_rule)
     solver.advance(state, 4000)
     mass = model.body_mass.numpy()[i]
     static_overlap = mass * g / (pebbles * 0.5 * AGGREGATE_BASALT.normal_stiffness(r))
@@ -331,12 +345,12 @@ def test_float32_cannot_resolve_a_loading_step_that_float64_does():
     assert (x64 - 0.08) == pytest.approx(10_000 * step, rel=1e-6)
 
 
-def test_prescribed_motion_below_float64_resolution_stops_with_a_named_error(device):
+def test_prescribed_motion_below_float64_resolution_stops_with_a_named_error(device, timestep_rule):
     """A platen at x = 0.156 m (the specimen top) moving at the paper's speed: fine with the automatic
     step, refused before the first step when dt makes v dt smaller than 500 float64 spacings there."""
     origin = (0.156, 0.0, 0.0)
     model, state, (left, _) = _bonded_chain(device, 2, ELASTIC_BOND, PAPER_TENSION_SPEED, origin)
-    Solver(model).advance(state, 200)  # automatic dt: v dt ~ 1e-11 m, 4e5 spacings
+    Solver(model, timestep=timestep_rule).advance(state, 200)  # automatic dt: v dt ~ 1e-11 m, 4e5 spacings
     assert state.body_q.numpy()[left][0] < origin[0]
 
     model, state, (left, _) = _bonded_chain(device, 2, ELASTIC_BOND, PAPER_TENSION_SPEED, origin)
