@@ -44,37 +44,60 @@ def _omega_max(model, state, damping=cases.GAMMA) -> float:
     return estimate_frequency(model, state, damping).omega_max
 
 
+def _leapfrog_chain_window(dt, k_mortar, k_wall, mass, speed, start, steps=300, gamma=cases.GAMMA):
+    """The platen-bond chain as a numpy leap-frog with local damping (the kernels' scheme, docs/engine.md):
+    the platen reaction minus k_tot 2 v t [N] over steps start..start + steps, every step."""
+    k_total = 1.0 / (1.0 / k_mortar + 2.0 / k_wall)
+    left, right, u, v = 0.0, 0.0, np.zeros(2), np.zeros(2)  # displacements [m], velocities [m/s]
+    out = []
+    for n in range(start + steps):
+        force = np.array([k_wall * (left - u[0]) + k_mortar * (u[1] - u[0]),
+                          k_mortar * (u[0] - u[1]) + k_wall * (right - u[1])])  # fmt: skip
+        if n >= start:
+            out.append(k_wall * (right - u[1]) - k_total * 2.0 * speed * (n + 1) * dt)
+        v = v + (force - gamma * np.abs(force) * np.sign(v)) / mass * dt
+        u = u + v * dt
+        left, right = left - speed * dt, right + speed * dt
+    return np.asarray(out)
+
+
 def platen_bonds(rule: str) -> dict:
-    """test_platen_bonds_1000x...: the reaction's oscillation about the series-spring force."""
+    """test_platen_bonds_1000x...: the reaction's oscillation about the series-spring force in the window
+    of the test (steps 2700-3000) and late (19000-19300), against the numpy leap-frog of the same chain."""
     speed = 100 * cases.PAPER_TENSION_SPEED
     stiff = dataclasses.replace(cases.ELASTIC_BOND, wall_stiffness_factor=1000.0)
     model, state, (_, right) = cases._bonded_chain(DEVICE, 2, stiff, platen_speed=speed)
     solver = Solver(model, timestep=rule)
     solver.prepare(state)
     dt, omega_max = _dt(state), _omega_max(model, state)
-    solver.advance(state, 2700)
     k_mortar = cases._axial_bond_stiffness(stiff, cases.R)
     k_wall = cases._axial_bond_stiffness(stiff, cases.R, 1000.0)
     k_total = 1.0 / (1.0 / k_mortar + 2.0 / k_wall)
-    deviation = []
-    for _ in range(300):
-        solver.advance(state, 1)
-        deviation.append(-state.body_force.numpy()[right][0] - k_total * 2.0 * speed * state.time)
-    deviation = np.asarray(deviation)
-    omega_axial = math.sqrt((k_wall + 2.0 * k_mortar) / cases._sphere_mass(cases.MORTAR_CA, cases.R))
+    mass = cases._sphere_mass(cases.MORTAR_CA, cases.R)
+    omega_axial = math.sqrt((k_wall + 2.0 * k_mortar) / mass)
     amplitude = k_wall * speed / omega_axial
+    out = {"dt": dt, "omega_max_dt": omega_max * dt, "omega_axial_dt": omega_axial * dt}
+    omega_d_dt = 2.0 * math.asin(0.5 * omega_axial * dt)
+    out["undamped_leapfrog_amplitude_over_continuous"] = omega_axial * dt / math.sin(omega_d_dt)
+    for start in (2700, 19_000):
+        solver.advance(state, start - state.step)
+        deviation = []
+        for _ in range(300):
+            solver.advance(state, 1)
+            deviation.append(-state.body_force.numpy()[right][0] - k_total * 2.0 * speed * state.time)
+        deviation = np.asarray(deviation)
+        reference = _leapfrog_chain_window(dt, k_mortar, k_wall, mass, speed, start)
+        out[f"steps_{start}"] = {
+            "half_range_over_amplitude": 0.5 * np.ptp(deviation) / amplitude,
+            "midpoint_over_amplitude": 0.5 * (deviation.max() + deviation.min()) / amplitude,
+            "numpy_leapfrog_half_range_over_amplitude": 0.5 * np.ptp(reference) / amplitude,
+        }
     soft = dataclasses.replace(cases.ELASTIC_BOND, wall_stiffness_factor=10.0)
     soft_model, soft_state, _ = cases._bonded_chain(DEVICE, 2, soft, platen_speed=speed)
     Solver(soft_model, timestep=rule).prepare(soft_state)
-    return {
-        "dt": dt,
-        "omega_max_dt": omega_max * dt,
-        "omega_axial_dt": omega_axial * dt,
-        "half_range_over_amplitude": 0.5 * (deviation.max() - deviation.min()) / amplitude,
-        "midpoint_over_amplitude": 0.5 * (deviation.max() + deviation.min()) / amplitude,
-        "soft_chain_dt": _dt(soft_state),
-        "omega_axial_dt_at_soft_dt": omega_axial * _dt(soft_state),
-    }
+    out["soft_chain_dt"] = _dt(soft_state)
+    out["omega_axial_dt_at_soft_dt"] = omega_axial * _dt(soft_state)
+    return out
 
 
 def basalt_dimers(rule: str) -> dict:

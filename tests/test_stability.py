@@ -128,7 +128,7 @@ def test_platen_bonds_1000x_stiffer_at_100x_the_paper_rate_step_stably_about_the
     soft_model, soft_state, _ = _bonded_chain(device, 2, soft, platen_speed=speed)
     Solver(soft_model, timestep=timestep_rule).prepare(soft_state)
     dt_soft = float(soft_state.dt.numpy()[0])
-    # 2.20 (conservative rule) or 6.7 (frequency rule) > 2.12, so the run below must blow up
+    # 3.23 (conservative rule) or 6.72 (frequency rule) > 2.12, so the run below must blow up
     assert omega_max * dt_soft > 1.1 * DAMPED_LIMIT
     model, state, _ = _bonded_chain(device, 2, stiff, platen_speed=speed)
     with pytest.raises(SimulationError, match=r"unstable at step \d+: body \d+"):
