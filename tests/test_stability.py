@@ -266,8 +266,8 @@ def test_needle_clump_with_inertia_ratio_above_100_settles_at_the_closed_form_ov
     moments = model.body_inertia.numpy()[i]
     assert moments.max() / moments.min() > 100
     state = model.state()
-    # At the frequency rule this fails at the first estimate: the needle touches the plane at zero overlap,
-    # so nothing is connected (docs/stability.md, "The suite at the frequency step").
+    # The needle touches the plane at zero overlap, so nothing is connected at the first estimate: the
+    # frequency rule then takes the conservative step (docs/stability.md, "The suite at the frequency step").
     solver = Solver(model, damping=0.7, timestep=timestep_rule)
     solver.advance(state, 4000)
     mass = model.body_mass.numpy()[i]
@@ -276,6 +276,29 @@ def test_needle_clump_with_inertia_ratio_above_100_settles_at_the_closed_form_ov
     assert np.all(np.isfinite(z))
     assert np.ptp(z) < 1e-3 * static_overlap  # lying flat
     assert np.mean(r - z) == pytest.approx(static_overlap, rel=1e-5)
+
+
+def test_the_frequency_rule_takes_the_conservative_step_while_nothing_is_connected(device):
+    """With no stiffness on any free body (the needle above at zero overlap) there is no omega_max: the
+    frequency rule's estimate falls back to the conservative step, exactly, instead of raising. Once the
+    needle lies on the plane its estimates are frequency steps again, larger than the conservative one
+    (measured 21x lying flat, docs/stability.md), and it settles at the closed-form overlap."""
+    r, pebbles, g = 0.5e-3, 16, 1.0e4
+    model, body = landing_needle(device, pebbles, radius=r, gravity=g)
+    state = model.state()
+    at_start = state.clone()
+    Solver(model, damping=0.7).prepare(at_start)
+    solver = Solver(model, damping=0.7, timestep="frequency", frequency_every=100)
+    solver.prepare(state)
+    assert state.dt.numpy()[0] == at_start.dt.numpy()[0] > 0.0
+    solver.advance(state, 4000)
+    lying = state.clone()
+    lying.dt.zero_()  # a state with a step keeps it: make prepare() estimate one
+    Solver(model, damping=0.7).prepare(lying)
+    assert state.dt.numpy()[0] > 5.0 * lying.dt.numpy()[0]
+    i = model.body_index(body)
+    static_overlap = model.body_mass.numpy()[i] * g / (pebbles * 0.5 * AGGREGATE_BASALT.normal_stiffness(r))
+    assert np.mean(r - state.particle_x.numpy()[:, 2]) == pytest.approx(static_overlap, rel=1e-4)
 
 
 # --------------------------------------------------------------------------- rejected at build time

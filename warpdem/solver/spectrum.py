@@ -34,6 +34,11 @@ from ..model import Model, State
 from .bindings import Bindings
 
 
+class NothingConnected(RuntimeError):
+    """The linearised system has no stiffness at all (no contact, bond or wall touches a free body): there
+    is no highest frequency to estimate."""
+
+
 @dataclass(frozen=True)
 class SpectrumEstimate:
     """One device estimate.
@@ -178,7 +183,9 @@ class DeviceSpectrum:
                 if last:
                     break
             if lam <= 0.0:
-                raise RuntimeError("omega_max: the stiffness has no positive eigenvalue (nothing connected)")
+                raise NothingConnected(
+                    "omega_max: the stiffness has no positive eigenvalue (nothing connected)"
+                )
             # the Ritz vector: the warm start of the next estimate, or of the restart
             weights = wp.array(ritz, dtype=wp.float64, device=dev)
             wp.launch(kernels.combine, self.length, [self.basis, weights, size, self.mode], device=dev)

@@ -12,7 +12,7 @@ from .bindings import Binder
 from .forces import ForcePipeline
 from .integrator import Integrator
 from .options import DT_ROUND_BITS
-from .spectrum import DeviceSpectrum
+from .spectrum import DeviceSpectrum, NothingConnected
 
 
 class TimestepEstimator:
@@ -66,10 +66,21 @@ class TimestepEstimator:
 
     def estimate_frequency(self, state: State) -> None:
         """dt = safety x the critical step of the linearised system at ``state``, warm-started from the
-        previous estimate's mode (a few small reads of the Lanczos coefficients)."""
+        previous estimate's mode (a few small reads of the Lanczos coefficients). With no stiffness at all
+        (nothing touches a free body: a scene that starts at zero overlap, or bodies in flight) there is
+        no omega_max, and this estimate takes the conservative rule's step instead (its per-body floors,
+        e.g. the clumps' nominal contact); the next frequency estimate tries again.
+
+        Returns:
+            whether the frequency estimate set the step (False: the conservative fallback did)."""
         if self.spectrum is None:
             self.spectrum = DeviceSpectrum(self.model)
-        estimate = self.spectrum.estimate(state, self.binder(state), self.damping)
+        try:
+            estimate = self.spectrum.estimate(state, self.binder(state), self.damping)
+        except NothingConnected:
+            self.estimate(state)
+            return False
         self.dt_min.fill_(estimate.critical_dt)
         rule = [self.dt_min, self.safety, self.dt_max, DT_ROUND_BITS, state.dt]
         wp.launch(self.integrator.kernels.apply_timestep, 1, rule, device=self.device)
+        return True
