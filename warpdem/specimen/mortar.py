@@ -72,6 +72,14 @@ MORTAR_TESTS = {
 }
 #: Largest move [m] of a platen pebble towards the specimen by :func:`cap_platens`.
 CAPPING_DEPTH = 1.33e-3
+#: ``mortar_surplus`` of the mortar-only specimens **[choice]**: mortar spheres made x the estimate that
+#: fills the container at the concrete's mortar packing (0.50). One size of frictionless sphere with
+#: nothing to hold it up compacts to about 0.62 under the 100 g compaction, so the concrete's surplus
+#: (1.08: 0.54 of the volume) left the top underfilled: full-size cube top slab 0.18 solid against 0.61
+#: inside, a weakest plane at 0.51 of the mean capacity, and a full-size prism that broke at its top at
+#: 0.7 MPa (docs/calibration.md, "Filling the container"). 1.30 (0.65 of the volume) fills it at the
+#: compacted density, and the trim takes the rest off the top.
+MORTAR_ONLY_SURPLUS = 1.30
 #: No aggregate: one sphere component of 0 % (a Mix needs one) and 100 % mortar.
 MORTAR_MIX = Mix((MixComponent("no aggregate", 4.75e-3, 8.0e-3, 0.0, "sphere"),), mortar_percent=100.0)
 
@@ -246,11 +254,13 @@ def mortar_options(
     :data:`MORTAR_MIX`, the concrete group of ``mortar`` (``"MA"``/``"MB"``), the platens (the shear
     test's ``plates``, default :class:`ShearPlates`), ``seed``, ``calibration`` (object, preset name or
     file; ``None``: the group's defaults, λ̄ = CALIBRATED_RADIUS_MULTIPLIER and the strengths of Table 4),
-    and ``flat`` keywords of :func:`~warpdem.specimen.options.specimen_options`. The container carries the
-    scale, so the options' own ``scale`` is 1."""
+    and ``flat`` keywords of :func:`~warpdem.specimen.options.specimen_options` (``mortar_surplus``
+    defaults to :data:`MORTAR_ONLY_SURPLUS`). The container carries the scale, so the options' own
+    ``scale`` is 1."""
     if mortar not in MORTAR_GROUPS:
         raise ValidationError(f"mortar = {mortar!r}; allowed: {', '.join(MORTAR_GROUPS)}")
     container = mortar_container(test, scale)
+    flat.setdefault("mortar_surplus", MORTAR_ONLY_SURPLUS)
     platens = True
     if test == "shear":
         platens = plates if plates is not None else ShearPlates()
