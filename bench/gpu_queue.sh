@@ -199,7 +199,7 @@ for step in ${STEPS:-ens_CA_compression_freq calibrate_full pred_MA_MB specimen_
       # the full-size mortar fits at the paper's rate, MA and MB at once (issue 17 §2; docs/calibration.md):
       # seeds 0 and 1, from the reduced-size presets, the frequency step; each evaluation's six runs at once.
       # A call cut short resumes: each finished run is kept (an unfinished one restarts).
-      [ "$(left)" -gt ${CAL_MIN_LEFT:-300} ] || continue
+      [ "$(left)" -gt ${CAL_MIN_LEFT:-120} ] || continue
       for m in MA MB; do
         echo "== warpdem calibrate --mortar $m at full size, x 1, seeds 0 1, up to $(( $(left) - 60 )) s"
         timeout -s INT -k 50 $(( $(left) - 60 )) python -m warpdem calibrate --mortar $m --start $m --scale 1 \
