@@ -77,9 +77,13 @@ def test_mortar_specimen_is_mortar_only(prism_tension):
     assert s["clumps"] == 0 and s["fine_aggregates"] == 0
     assert set(np.unique(phase)) == {int(Phase.MORTAR), int(Phase.PLATEN)}
     np.testing.assert_allclose(result.model.particle_radius.numpy()[phase == Phase.MORTAR], 1.33e-3)
-    # The packing rule of the concrete's mortar: 0.50 x 1.08 of the space (none trimmed beyond 3 %).
-    assert 50.0 < s["volume_fraction_percent"]["mortar_solid"] < 58.0
-    assert abs(s["height_mm"] - 48.0) < 1.0  # measured 48.55 (the press stops 0.15 mm + a jitter above)
+    # The container fills at the compacted density (MORTAR_ONLY_SURPLUS): the compacted column stands
+    # above the trim height, so the trim, not a shortage of spheres, sets the top. With the concrete's
+    # surplus (1.08) this prism lost 1 sphere of 380 to the trim and a full-size prism was 13 % short of
+    # its top (docs/calibration.md, "Filling the container"); measured here 39 removed, 417 kept.
+    assert s["mortar_removed"] >= 0.01 * s["mortar"]
+    assert 56.0 < s["volume_fraction_percent"]["mortar_solid"] < 66.0  # measured 59.5
+    assert abs(s["height_mm"] - 48.0) < 1.0  # measured 47.96 (the press stops 0.15 mm + a jitter above)
     # Every specimen bond is mortar-mortar (no ITZ without aggregate).
     classes = result.model.bonds.contact_class.numpy()
     assert set(np.unique(classes)) <= {int(ContactClass.MORTAR), int(ContactClass.WALL)}
