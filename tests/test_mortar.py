@@ -79,7 +79,7 @@ def test_mortar_specimen_is_mortar_only(prism_tension):
     np.testing.assert_allclose(result.model.particle_radius.numpy()[phase == Phase.MORTAR], 1.33e-3)
     # The container fills at the compacted density (MORTAR_ONLY_SURPLUS): the compacted column stands
     # above the trim height, so the trim, not a shortage of spheres, sets the top. With the concrete's
-    # surplus (1.08) this prism lost 1 sphere of 380 to the trim and a full-size prism was 13 % short of
+    # surplus (1.08) this prism lost 1 sphere of about 380 to the trim and a full-size prism was 13 % short of
     # its top (docs/calibration.md, "Filling the container"); measured here 39 removed, 417 kept.
     assert s["mortar_removed"] >= 0.01 * s["mortar"]
     assert 56.0 < s["volume_fraction_percent"]["mortar_solid"] < 66.0  # measured 59.5
