@@ -111,6 +111,16 @@ def test_residuals_objective_and_scatter():
     assert residuals(per_seed, t)["r"][2] == pytest.approx(math.log((1e-3 + t[2]) / 2 / t[2]), rel=1e-12)
 
 
+def test_a_run_capped_before_its_peak_counts_with_its_largest_stress():
+    """--max-steps: a run that has not peaked gives its largest stress (a lower bound of the peak), not
+    a huge miss; a peak is the peak; a run with no stress is NaN (the residuals make that a huge miss)."""
+    from warpdem.calibrate import peak_of
+
+    assert peak_of({"reached_peak": True, "peak_stress_mpa": 3.1, "max_stress_mpa": 3.1}) == 3.1
+    assert peak_of({"reached_peak": False, "peak_stress_mpa": None, "max_stress_mpa": 2.4}) == 2.4
+    assert math.isnan(peak_of({"reached_peak": False, "peak_stress_mpa": None, "max_stress_mpa": None}))
+
+
 def test_prior_jacobian():
     jac = _prior_jacobian(("bond_radius_multiplier", "tensile", "compressive", "cohesion"))
     assert TESTS == ("tension", "compression", "shear")
@@ -164,10 +174,35 @@ def test_a_calibration_reaches_the_installed_bonds():
     "argv, message",
     [
         (["specimen", "--preset", "CA", "--calibration", "nope", "--out", "x.h5"], "no such file or preset"),
-        (["specimen", "--preset", "CA", "--calibration", "concrete-CA", "--bond-radius-multiplier", "1",
-          "--out", "x.h5"], "not both"),  # fmt: skip
-        (["run", "compression", "--preset", "CA", "--calibration", "concrete-CA", "--bond-radius-multiplier",
-          "1", "--out", "o"], "not both"),  # fmt: skip
+        (
+            [
+                "specimen",
+                "--preset",
+                "CA",
+                "--calibration",
+                "concrete-CA",
+                "--bond-radius-multiplier",
+                "1",
+                "--out",
+                "x.h5",
+            ],
+            "not both",
+        ),  # fmt: skip
+        (
+            [
+                "run",
+                "compression",
+                "--preset",
+                "CA",
+                "--calibration",
+                "concrete-CA",
+                "--bond-radius-multiplier",
+                "1",
+                "--out",
+                "o",
+            ],
+            "not both",
+        ),  # fmt: skip
         (["run", "compression", "--specimen", "s.h5", "--calibration", "MA", "--out", "o"], "--preset only"),
     ],
 )

@@ -133,6 +133,16 @@ def _with(cal: Calibration, params: tuple, x: np.ndarray, name: str) -> Calibrat
 DONE_FILE = "calibrate_run.json"
 
 
+def peak_of(summary: dict) -> float:
+    """The strength [MPa] a mortar run gives the fit: its peak stress, or, for a run stopped by
+    ``max_steps`` before it peaked, its largest stress (a lower bound of the peak, so a cap that comes
+    early under-predicts instead of counting as a huge miss). NaN if the run has no stress at all."""
+    if summary.get("reached_peak"):
+        return float(summary["peak_stress_mpa"])
+    value = summary.get("max_stress_mpa")
+    return float(value) if value is not None else math.nan
+
+
 def _one_run(job: dict) -> dict:
     """One mortar test (a top-level function, so a process pool can pickle it). A run that finished
     before with this very job (:data:`DONE_FILE`) is not repeated; an unfinished one starts afresh."""
@@ -161,7 +171,8 @@ def _one_run(job: dict) -> dict:
     result = {
         "test": job["test"],
         "seed": job["seed"],
-        "peak_mpa": s["peak_stress_mpa"],
+        "peak_mpa": peak_of(s),
+        "reached_peak": bool(s.get("reached_peak")),
         "peak_strain": s["peak_strain"],
         "status": s["status"],
         "particles": s["particles"],
