@@ -5,7 +5,11 @@
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it,
 # and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
-#   steps (STEPS, in order; default): CA specimen (timed) -> CUDA tests (with two deterministic builds of a
+#   steps (STEPS, in order; default): the full-size mortar calibrations MA and MB at x 1, at once, with the
+#          frequency step (calibrate_full; resumed across calls) -> the CA compression test with the
+#          frequency step on seeds 1-4, four at once (ens_CA_compression_freq: the default step, issue 19)
+#          -> CA with the MA fit and CB with the MB fit, compression and tension (pred_MA_MB: issue 17 §3)
+#          -> CA specimen (timed) -> CUDA tests (with two deterministic builds of a
 #          small specimen) -> the conservative and frequency steps at once on one CA specimen, seeds 1, 2, 3
 #          (one seed per call) -> ensembles of five seeds (resumed across calls): CA tension with the
 #          defaults (seeds 1-4), CA compression and tension with --trim random, CB compression and tension -> the full-size mortar calibrations MA, MB at x 1
