@@ -545,6 +545,7 @@ def test_a_member_steps_with_the_frequency_rule_rigid_glue_and_calibration_it_wa
     assert record["config"]["solver"] == {"timestep": "frequency", "safety": 0.3}
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["steps"] == 200 and summary["platen_glue"] == "rigid"
+    assert summary["calibration"] == "MA"  # a concrete test's summary names its calibration too
     with h5py.File(folder / "results.h5", "r") as f:
         saved = dict(f["checkpoint/solver_options"].attrs)
         meta = json.loads(f["run"].attrs["meta"])

@@ -311,7 +311,7 @@ def _new_run(args, out, wp, device, options, lock) -> int:
         model, state, _ = load_checkpoint(args.specimen, device)
         info = checkpoint_info(args.specimen)
         meta.update(specimen=str(args.specimen), preset=info.get("preset"), scale=info.get("scale"),
-                    seed=info.get("seed"))  # fmt: skip
+                    seed=info.get("seed"), calibration=info.get("calibration"))  # fmt: skip
     else:
         from warpdem.cli_mortar import check_calibration
         from warpdem.specimen.build import build_specimen

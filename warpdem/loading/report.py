@@ -109,8 +109,14 @@ def summarise(results: dict) -> dict:
         from ..specimen.mortar import mortar_result
 
         summary["mortar"] = mortar_result(summary, mortar["group"], mortar["test"])
-        summary["calibration"] = results["meta"].get("calibration")
+    summary["calibration"] = calibration_of(results["meta"])
     return summary
+
+
+def calibration_of(meta: dict) -> str | None:
+    """The name of the calibration the specimen was built with (``None``: build_specimen's defaults, or a
+    specimen file written without one): the run's own record, else its specimen summary's."""
+    return meta.get("calibration") or (meta.get("specimen_summary") or {}).get("calibration")
 
 
 def _crack_band(results: dict) -> dict:
