@@ -12,12 +12,12 @@
 #          -> CA specimen (timed) -> CUDA tests (with two deterministic builds of a
 #          small specimen) -> the conservative and frequency steps at once on one CA specimen, seeds 1, 2, 3
 #          (one seed per call) -> ensembles of five seeds (resumed across calls): CA tension with the
-#          defaults (seeds 1-4), CA compression and tension with --trim random, CB compression and tension -> the full-size mortar calibrations MA, MB at x 1
-#          (resumed across calls) -> 1M-particle cube (warm-up on a 30 mm cube
+#          defaults (seeds 1-4), CA compression and tension with --trim random, CB compression and tension
+#          -> 1M-particle cube (warm-up on a 30 mm cube
 #          first; target <= 300 s) -> accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built
 #          --deterministic (its cost) -> bonded blocks of 0.3M and 4M, then 10M particles -> CA specimen
 #          with --press-margin 0.15 (its axial profile).
-#          Also: warpdet, omega, freq_compression, freq_tension, rigid_tension, concurrent, profile,
+#          Also: calibrate_MA, calibrate_MB (seeds 0-2 from concrete-CA, the default step), warpdet, omega, freq_compression, freq_tension, rigid_tension, concurrent, profile,
 #          specimen_CB, compression, tension (measured on the H200 on 2026-12-21: docs/results/h200_2026-12-21).
 #   for short calls: LARGE_MIN_LEFT, SPEC_MIN_LEFT, PROFILE_MIN_LEFT (seconds a step needs to start)
 # Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_queue.sh "$OUT"
@@ -134,7 +134,7 @@ pair_step() {  # $1 = seed: one CA specimen, compression with the conservative a
 }
 
 # STEPS: the queue in order (default: what is left after the H200 calls of 2026-12-21).
-for step in ${STEPS:-calibrate_full ens_CA_compression_freq pred_MA_MB specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 ens_CA_tension ens_CA_compression_trim ens_CA_tension_trim ens_CB_compression ens_CB_tension calibrate_MA calibrate_MB large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
+for step in ${STEPS:-calibrate_full ens_CA_compression_freq pred_MA_MB specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 ens_CA_tension ens_CA_compression_trim ens_CA_tension_trim ens_CB_compression ens_CB_tension large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -202,18 +202,20 @@ for step in ${STEPS:-calibrate_full ens_CA_compression_freq pred_MA_MB specimen_
     calibrate_full)
       # the full-size mortar fits at the paper's rate, MA and MB at once (issue 17 §2; docs/calibration.md):
       # seeds 0 and 1, from the reduced-size presets, the frequency step; each evaluation's six runs at once.
-      # A call cut short resumes: each finished run is kept (an unfinished one restarts).
-      [ "$(left)" -gt ${CAL_MIN_LEFT:-120} ] || continue
+      # A call cut short resumes: finished runs are kept, unfinished ones continue from their results.h5.
+      budget=$(( $(left) - 60 )); [ "$budget" -gt 60 ] && [ "$(left)" -gt ${CAL_MIN_LEFT:-120} ] || continue
+      pids=()
       for m in MA MB; do
-        echo "== warpdem calibrate --mortar $m at full size, x 1, seeds 0 1, up to $(( $(left) - 60 )) s"
-        timeout -s INT -k 50 $(( $(left) - 60 )) python -m warpdem calibrate --mortar $m --start $m --scale 1 \
+        echo "== warpdem calibrate --mortar $m at full size, x 1, seeds 0 1, up to $budget s"
+        timeout -s INT -k 50 $budget python -m warpdem calibrate --mortar $m --start $m --scale 1 \
           --rate-factor 1 --seeds 0 1 --iterations ${CAL_ITERATIONS:-2} --workers 6 --device cuda \
           --timestep frequency --timestep-safety 0.5 --out "$work/cal_$m" > "$work/cal_$m.log" 2>&1 &
+        pids+=($!)
       done
-      wait
-      rcs=0
+      rcs=(); for pid in "${pids[@]}"; do wait "$pid"; rcs+=($?); done
+      echo "calibrate exit codes (MA MB): ${rcs[*]}"
       for m in MA MB; do
-        tail -8 "$work/cal_$m.log"; grep -q '"best_objective"' "$work/cal_$m.log" || rcs=1
+        tail -8 "$work/cal_$m.log"
         for f in calibration.json history.jsonl convergence.png; do
           [ -f "$work/cal_$m/$f" ] && cp "$work/cal_$m/$f" "$ret/calibration_${m}_full_$f"
         done
@@ -221,7 +223,15 @@ for step in ${STEPS:-calibrate_full ens_CA_compression_freq pred_MA_MB specimen_
           [ -f "$r" ] && cp "$r" "$ret/cal_${m}_$(basename "$(dirname "$(dirname "$r")")")_$(basename "$(dirname "$r")").json"
         done
       done
-      [ "$rcs" = 0 ] && mark $step
+      if [ "${rcs[0]}" = 0 ] && [ "${rcs[1]}" = 0 ]; then mark $step
+      else  # 130 (or 124/137 from timeout): cut short, resumed next call; a failure in two calls: skipped
+        bad=0
+        for rc in "${rcs[@]}"; do case $rc in 0|130|124|137) ;; *) bad=1 ;; esac; done
+        if [ "$bad" = 1 ]; then
+          if [ -f "$work/failed_$step" ]; then mark $step; echo "== $step FAILED twice: skipped from now on"
+          else touch "$work/failed_$step"; fi
+        fi
+      fi
       pack
       ;;
     pred_MA_MB)
@@ -230,22 +240,22 @@ for step in ${STEPS:-calibrate_full ens_CA_compression_freq pred_MA_MB specimen_
       [ -f "$work/done_calibrate_full" ] || continue
       budget=$(( $(left) - 60 )); [ "$budget" -gt 200 ] || continue
       echo "== CA with MA, CB with MB (compression, tension), up to $budget s"
+      pids=(); names=()
       for g in CA:MA CB:MB; do
         for t in compression tension; do
           timeout -s INT -k 50 $budget python -m warpdem ensemble $t --preset ${g%:*} --seeds ${PRED_SEEDS:-0} \
             --calibration "$work/cal_${g#*:}/calibration.json" --timestep frequency --timestep-safety 0.5 \
             --device cuda --no-usd --checkpoint-minutes 1 --workers 1 --out "$work/pred_${g%:*}_${t}" \
             > "$work/pred_${g%:*}_$t.log" 2>&1 &
+          pids+=($!); names+=("${g%:*}_$t")
         done
       done
-      wait
       rcs=0
-      for g in CA CB; do
-        for t in compression tension; do
-          d=$work/pred_${g}_$t; tail -4 "$work/pred_${g}_$t.log"
-          [ -f "$d/ensemble.json" ] && cp "$d/ensemble.json" "$ret/pred_${g}_${t}_ensemble.json" || rcs=1
-          for m in "$d"/seed_*; do [ -f "$m/summary.json" ] && cp "$m/summary.json" "$ret/pred_${g}_${t}_$(basename "$m")_summary.json"; done
-        done
+      for k in "${!pids[@]}"; do
+        wait "${pids[$k]}"; rc=$?; n=${names[$k]}; d=$work/pred_$n
+        tail -4 "$work/pred_$n.log"; echo "pred_$n rc=$rc"; [ "$rc" = 0 ] || rcs=1
+        [ -f "$d/ensemble.json" ] && cp "$d/ensemble.json" "$ret/pred_${n}_ensemble.json"
+        for m in "$d"/seed_*; do [ -f "$m/summary.json" ] && cp "$m/summary.json" "$ret/pred_${n}_$(basename "$m")_summary.json"; done
       done
       [ "$rcs" = 0 ] && mark $step
       pack

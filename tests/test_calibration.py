@@ -112,13 +112,23 @@ def test_residuals_objective_and_scatter():
 
 
 def test_a_run_capped_before_its_peak_counts_with_its_largest_stress():
-    """--max-steps: a run that has not peaked gives its largest stress (a lower bound of the peak), not
-    a huge miss; a peak is the peak; a run with no stress is NaN (the residuals make that a huge miss)."""
+    """--max-steps: a finished run that the cap stopped before its peak gives its largest stress (a lower
+    bound of the peak), not a huge miss; a peak is the peak; an unstable or interrupted run, or a peak
+    that is NaN, is NaN (the residuals make that a huge miss)."""
     from warpdem.calibrate import peak_of
 
-    assert peak_of({"reached_peak": True, "peak_stress_mpa": 3.1, "max_stress_mpa": 3.1}) == 3.1
-    assert peak_of({"reached_peak": False, "peak_stress_mpa": None, "max_stress_mpa": 2.4}) == 2.4
-    assert math.isnan(peak_of({"reached_peak": False, "peak_stress_mpa": None, "max_stress_mpa": None}))
+    nan = math.nan
+    peaked = {"reached_peak": True, "peak_stress_mpa": 3.1, "max_stress_mpa": 3.1, "status": "finished",
+              "stop_reason": "1.25 x peak strain"}  # fmt: skip
+    assert peak_of(peaked) == 3.1
+    assert math.isnan(peak_of({**peaked, "peak_stress_mpa": nan}))
+    capped = {"reached_peak": False, "peak_stress_mpa": nan, "max_stress_mpa": 2.4, "status": "finished",
+              "stop_reason": "max_steps 60000"}  # fmt: skip
+    assert peak_of(capped) == 2.4
+    assert math.isnan(peak_of({**capped, "max_stress_mpa": None}))
+    for status in ("unstable", "interrupted", "not quasi-static"):
+        assert math.isnan(peak_of({**capped, "status": status})), status
+    assert math.isnan(peak_of({**capped, "stop_reason": "strain cap 0.02"}))
 
 
 def test_prior_jacobian():
@@ -212,3 +222,61 @@ def test_cli_calibration_errors(tmp_path, monkeypatch, argv, message):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit, match=message):
         main(argv + ["--device", "cpu"])
+
+
+def test_a_calibration_run_cut_short_continues_from_its_results(tmp_path, monkeypatch):
+    """A mortar run stopped by a signal (Ctrl-C, the end of a device call) gives no result: it raises
+    RunInterrupted and writes no done-record, so no evaluation is made of a partial run. The same job
+    again continues from its results.h5 (not rebuilt) and ends with exactly the result of a run that was
+    never interrupted (the CPU's sums are sequential)."""
+    from test_loading import interrupt_after_measurements
+
+    from warpdem.calibrate import DONE_FILE, JOB_FILE, RunInterrupted, _one_run
+    from warpdem.loading.run import LoadingRun
+
+    def job(name):
+        return {"test": "compression", "seed": 0, "mortar": "MA", "scale": 0.3, "rate_factor": 40.0,
+                "device": "cpu", "max_steps": 3000, "calibration": load_calibration("MA").to_dict(),
+                "stop_strain_factor": 1.25, "out_dir": str(tmp_path / name)}  # fmt: skip
+
+    whole = _one_run(job("whole"))
+    original = LoadingRun.run
+
+    def interrupted_once(self, progress=False):
+        interrupt_after_measurements(self, 4)
+        monkeypatch.setattr(LoadingRun, "run", original)
+        return original(self, progress=progress)
+
+    monkeypatch.setattr(LoadingRun, "run", interrupted_once)
+    with pytest.raises(RunInterrupted, match="interrupted"):
+        _one_run(job("part"))
+    part = tmp_path / "part"
+    assert not (part / DONE_FILE).exists() and (part / JOB_FILE).exists() and (part / "results.h5").exists()
+    monkeypatch.setattr("warpdem.loading.mortar.build_mortar_specimen", None)  # a rebuild would fail here
+    resumed = _one_run(job("part"))
+    assert resumed["status"] == whole["status"] == "finished"
+    assert resumed["peak_mpa"] == whole["peak_mpa"] and resumed["peak_strain"] == whole["peak_strain"]
+    assert (part / DONE_FILE).exists()
+
+
+def test_the_timestep_rule_reaches_every_run_and_is_part_of_its_job(tmp_path, monkeypatch):
+    """CalibrationSetup.solver (``--timestep``, ``--timestep-safety``) is what each mortar run steps with;
+    the same setup again reuses the finished runs, another rule runs them again."""
+    from warpdem.calibrate import evaluate
+
+    calls = []
+
+    def fake_run(test, mortar, out_dir, *, solver_options, **kwargs):
+        calls.append((test, solver_options.timestep, solver_options.safety))
+        return {"status": "finished", "reached_peak": True, "peak_stress_mpa": 1.0, "peak_strain": 1e-3,
+                "particles": 10, "stop_reason": "1.25 x peak strain"}  # fmt: skip
+
+    monkeypatch.setattr("warpdem.loading.mortar.run_mortar_test", fake_run)
+    cal = load_calibration("MA")
+    frequency = CalibrationSetup(seeds=(0,), solver={"timestep": "frequency", "safety": 0.4})
+    evaluate(cal, (0,), setup=frequency, out_root=tmp_path)
+    assert sorted(calls) == sorted((t, "frequency", 0.4) for t in TESTS)
+    evaluate(cal, (0,), setup=frequency, out_root=tmp_path)
+    assert len(calls) == 3  # nothing run again
+    evaluate(cal, (0,), setup=CalibrationSetup(seeds=(0,)), out_root=tmp_path)
+    assert sorted(calls[3:]) == sorted((t, "conservative", 0.5) for t in TESTS)

@@ -255,8 +255,9 @@ def test_cli_mortar_shear_end_to_end(tmp_path):
 
 
 def test_cli_mortar_test_takes_the_timestep_rule(tmp_path):
-    """``--timestep`` / ``--timestep-safety`` reach a mortar test's solver (its checkpoint keeps them),
-    and ``--deterministic`` is refused instead of ignored."""
+    """``--timestep`` / ``--timestep-safety`` reach a mortar test's solver (its checkpoint keeps them), a
+    ``--resume`` with other settings is refused by name, and ``--deterministic`` is refused instead of
+    ignored."""
     import h5py
 
     from warpdem.cli import main
@@ -269,6 +270,14 @@ def test_cli_mortar_test_takes_the_timestep_rule(tmp_path):
     with h5py.File(out / "results.h5") as f:
         attrs = dict(f["checkpoint/solver_options"].attrs)
     assert attrs["timestep"] == "frequency" and attrs["safety"] == pytest.approx(0.4)
+    # --resume keeps the run's own settings: another rule (or --deterministic) is refused by name
+    resume = ["run", "mortar-compression", "--resume", "--device", "cpu", "--out", str(out)]
+    with pytest.raises(SystemExit, match=r"--timestep conservative \(the run's: frequency\)"):
+        main(resume + ["--timestep", "conservative"])
+    with pytest.raises(SystemExit, match="--deterministic True"):
+        main(resume + ["--deterministic"])
+    with pytest.raises(SystemExit, match="found a compression test"):
+        main(["run", "mortar-tension", "--resume", "--device", "cpu", "--out", str(out)])
     with pytest.raises(SystemExit, match="--deterministic applies to the concrete tests"):
         main(["run", "mortar-compression", "--mortar", "MA", "--deterministic", "--device", "cpu",
               "--out", str(tmp_path / "det")])  # fmt: skip

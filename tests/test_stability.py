@@ -242,7 +242,7 @@ def test_basalt_stiff_bonds_on_small_pebble_clumps_stay_bounded(device, timestep
     assert model.bonds.count > 30
     # Leap-frog's half-step kinetic energy can exceed the true energy by 1 / (1 - (omega dt / 2)^2); the
     # automatic step keeps omega_max dt at 0.28 (conservative rule) or 0.96 (frequency rule, half of
-    # 2 / sqrt(1 + gamma)) here, so 1.34 x the start bounds it (1.31 at 0.96).
+    # 2 / sqrt(1 + gamma)) here, so 1.34 x the start bounds it (1.30 at 0.96).
     assert energies.max() <= 1.34 * kinetic0
     assert energies[-1] < 0.5 * kinetic0
 
@@ -291,6 +291,7 @@ def test_the_frequency_rule_takes_the_conservative_step_while_nothing_is_connect
     solver = Solver(model, damping=0.7, timestep="frequency", frequency_every=100)
     solver.prepare(state)
     assert state.dt.numpy()[0] == at_start.dt.numpy()[0] > 0.0
+    assert solver.timestep.fallbacks == 1 and solver.timestep.spectrum.last is None
     solver.advance(state, 4000)
     lying = state.clone()
     lying.dt.zero_()  # a state with a step keeps it: make prepare() estimate one

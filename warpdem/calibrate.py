@@ -34,7 +34,7 @@ import numpy as np
 
 from .calibration import STRENGTH_KEYS, Calibration, load_calibration, save_calibration
 from .solver import SolverOptions
-from .specimen.mortar import MORTAR_GROUPS, MORTAR_TARGETS_MPA
+from .specimen.mortar import MORTAR_GROUPS, MORTAR_ONLY_SURPLUS, MORTAR_TARGETS_MPA
 from .validation import ValidationError, require_range
 
 __all__ = [
@@ -131,43 +131,79 @@ def _with(cal: Calibration, params: tuple, x: np.ndarray, name: str) -> Calibrat
 #: Written into a run's folder once it has finished: the job and its result, so that a calibration run
 #: again into the same --out reuses every finished run of the same job instead of repeating it.
 DONE_FILE = "calibrate_run.json"
+#: Written into a run's folder when it starts: an attempt of this job cut short (Ctrl-C, the end of a
+#: device call) continues from its results.h5 instead of starting again.
+JOB_FILE = "calibrate_job.json"
+#: A run's results.h5 is rewritten this often [s], so an attempt killed outright loses at most this much.
+RUN_CHECKPOINT_SECONDS = 120.0
+#: Statuses that end a run for good; anything else (``interrupted``) is not a result.
+FINAL_STATUSES = ("finished", "not quasi-static", "unstable")
+
+
+class RunInterrupted(Exception):
+    """A mortar run stopped before it ended (a signal): its evaluation has no result, the run resumes."""
 
 
 def peak_of(summary: dict) -> float:
-    """The strength [MPa] a mortar run gives the fit: its peak stress, or, for a run stopped by
-    ``max_steps`` before it peaked, its largest stress (a lower bound of the peak, so a cap that comes
-    early under-predicts instead of counting as a huge miss). NaN if the run has no stress at all."""
+    """The strength [MPa] a mortar run gives the fit: its peak stress; for a run that ``max_steps`` stopped
+    before it peaked, its largest stress (a lower bound of the peak, so a cap that comes early
+    under-predicts instead of counting as a huge miss). NaN otherwise (an unstable run, no stress at
+    all): the residuals count that as a huge miss."""
     if summary.get("reached_peak"):
-        return float(summary["peak_stress_mpa"])
-    value = summary.get("max_stress_mpa")
-    return float(value) if value is not None else math.nan
+        peak = summary.get("peak_stress_mpa")
+        return float(peak) if peak is not None else math.nan
+    capped = str(summary.get("stop_reason", "")).startswith("max_steps")
+    largest = summary.get("max_stress_mpa")
+    if summary.get("status") == "finished" and capped and largest is not None:
+        return float(largest)
+    return math.nan
+
+
+def _read_record(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}
 
 
 def _one_run(job: dict) -> dict:
     """One mortar test (a top-level function, so a process pool can pickle it). A run that finished
-    before with this very job (:data:`DONE_FILE`) is not repeated; an unfinished one starts afresh."""
+    before with this very job (:data:`DONE_FILE`) is not repeated; one of this job cut short continues
+    from its results.h5; a folder of another job starts afresh.
+
+    Raises:
+        RunInterrupted: the run stopped on a signal (its results.h5 is kept for the next attempt).
+    """
     import shutil
 
     from .loading.mortar import run_mortar_test
+    from .loading.report import summarise
+    from .loading.run import RESULTS_FILE, LoadingRun, read_results
 
     out = Path(job["out_dir"])
-    done = out / DONE_FILE
-    if done.exists():
-        try:
-            record = json.loads(done.read_text())
-        except json.JSONDecodeError:
-            record = {}
-        if record.get("job") == job:
-            return record["result"]
-    if out.exists():  # an interrupted attempt, or a run of another job: start clean
-        shutil.rmtree(out)
+    record = _read_record(out / DONE_FILE)
+    if record.get("job") == job:
+        return record["result"]
     t0 = time.perf_counter()
-    s = run_mortar_test(
-        job["test"], job["mortar"], job["out_dir"], scale=job["scale"], seed=job["seed"],
-        calibration=Calibration.from_dict(job["calibration"]), rate_factor=job["rate_factor"],
-        device=job["device"], max_steps=job["max_steps"], report=False, checkpoint_seconds=1e9,
-        stop_strain_factor=job["stop_strain_factor"], solver_options=SolverOptions(**job.get("solver", {})),
-    )  # fmt: skip
+    if _read_record(out / JOB_FILE).get("job") == job and (out / RESULTS_FILE).exists():
+        run = LoadingRun.resume(out, device=job["device"], checkpoint_seconds=RUN_CHECKPOINT_SECONDS)
+        run.run(progress=False)
+        s = summarise(read_results(out))
+        (out / "summary.json").write_text(json.dumps(s, indent=2, default=float))
+    else:
+        if out.exists():  # a run of another job
+            shutil.rmtree(out)
+        out.mkdir(parents=True)
+        (out / JOB_FILE).write_text(json.dumps({"job": job}))
+        s = run_mortar_test(
+            job["test"], job["mortar"], job["out_dir"], scale=job["scale"], seed=job["seed"],
+            calibration=Calibration.from_dict(job["calibration"]), rate_factor=job["rate_factor"],
+            device=job["device"], max_steps=job["max_steps"], report=False,
+            checkpoint_seconds=RUN_CHECKPOINT_SECONDS, stop_strain_factor=job["stop_strain_factor"],
+            solver_options=SolverOptions(**job.get("solver", {})),
+        )  # fmt: skip
+    if s["status"] not in FINAL_STATUSES:
+        raise RunInterrupted(f"{job['test']} seed {job['seed']}: {s['status']} ({s.get('stop_reason', '')})")
     result = {
         "test": job["test"],
         "seed": job["seed"],
@@ -178,6 +214,7 @@ def _one_run(job: dict) -> dict:
         "particles": s["particles"],
         "wall_seconds": time.perf_counter() - t0,
     }
+    done = out / DONE_FILE
     tmp = done.with_suffix(".tmp")
     tmp.write_text(json.dumps({"job": job, "result": result}))
     tmp.replace(done)  # atomic: a run killed while writing leaves no half record
@@ -195,10 +232,12 @@ def evaluate(calibration: Calibration, seeds, workers: int = 1, *, setup: Calibr
         {"test": t, "seed": int(s), "mortar": setup.mortar, "scale": setup.scale,
          "rate_factor": setup.rate_factor, "device": setup.device, "max_steps": setup.max_steps,
          "calibration": calibration.to_dict(), "stop_strain_factor": setup.stop_strain_factor,
-         "solver": dict(setup.solver),
-         "out_dir": str(Path(out_root) / f"{t}_s{s}")}
+         "mortar_surplus": MORTAR_ONLY_SURPLUS, "out_dir": str(Path(out_root) / f"{t}_s{s}")}
         for s in seeds for t in TESTS
     ]  # fmt: skip
+    for job in jobs:  # the solver options only where given: a job at the defaults is one job either way
+        if setup.solver:
+            job["solver"] = dict(setup.solver)
     if workers > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor

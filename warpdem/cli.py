@@ -415,19 +415,18 @@ def _run_mortar(args, out) -> int:
         lock.release()
 
 
-def _resume_run(args, out) -> int:
-    """--resume: the run's own options; a changed one is refused by name, --max-steps extends the run."""
-    from warpdem.io.outdir import OutputLock, check_writable, required_bytes
+def check_resume(args, out, test: str) -> dict:
+    """What --resume may do in ``out``: the saved run (:func:`_saved_run`), after refusing by name another
+    test than ``test``, an option that differs from the run's own, and a --max-steps it has passed."""
     from warpdem.loading.run import RESULTS_FILE
 
     path = out / RESULTS_FILE
     if not path.exists():
         raise SystemExit(f"warpdem run: --resume: no {RESULTS_FILE} in {str(out)!r} to resume from")
     saved = _saved_run(path)
-    if saved["options"]["test"] != args.test:
-        raise SystemExit(
-            f"warpdem run: --resume found a {saved['options']['test']} test in {out}, not {args.test}"
-        )
+    if saved["options"]["test"] != test:
+        found = saved["options"]["test"]
+        raise SystemExit(f"warpdem run: --resume found a {found} test in {out}, not {test}")
     conflicts = cli_checks.resume_conflicts(args, saved)
     if conflicts:
         raise SystemExit(
@@ -440,6 +439,14 @@ def _resume_run(args, out) -> int:
             f"warpdem run: --max-steps = {args.max_steps} is out of range for this run; allowed: more than "
             f"the {done} loading steps it has done"
         )
+    return saved
+
+
+def _resume_run(args, out) -> int:
+    """--resume: the run's own options; a changed one is refused by name, --max-steps extends the run."""
+    from warpdem.io.outdir import OutputLock, check_writable, required_bytes
+
+    saved = check_resume(args, out, args.test)
     check_writable(out, required_bytes(saved["particles"]))
     lock = OutputLock(out).acquire()
     try:

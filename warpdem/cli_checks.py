@@ -23,7 +23,8 @@ RADIUS_MULTIPLIER_HELP = (
     "warpdem.bond_params.CALIBRATED_RADIUS_MULTIPLIER; 1 = the paper's Eq. 1 (docs/validation.md)"
 )
 
-#: --timestep and --timestep-safety, as `warpdem run` and `warpdem ensemble` take them.
+#: --timestep and --timestep-safety, as `warpdem run` (concrete and mortar tests), `warpdem ensemble` and
+#: `warpdem calibrate` take them.
 TIMESTEP_HELP = (
     "conservative (default: the per-body bound of docs/spec.md §6) or frequency (a fraction of the "
     "critical step from omega_max, docs/stability.md; 2.3-2.5x fewer steps; on reduced specimens at "

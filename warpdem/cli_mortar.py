@@ -32,17 +32,18 @@ def cmd_run_mortar(args, wp, device: str) -> int:
     from .loading.report import text_summary, write_report
     from .loading.run import LoadingRun
     from .solver import SolverOptions
-    from .validation import ValidationError
 
     test = MORTAR_TEST_NAMES[args.test]
     out = Path(args.out)
     if args.resume:
+        from .cli import check_resume
+
+        check_resume(args, out, test)  # another test, or an option other than the run's own: refused
         try:
-            run = LoadingRun.resume(out, device=device, checkpoint_seconds=60.0 * args.checkpoint_minutes)
+            run = LoadingRun.resume(out, device=device, checkpoint_seconds=60.0 * args.checkpoint_minutes,
+                                    max_steps=args.max_steps)  # fmt: skip
         except (FileNotFoundError, RuntimeError) as exc:
             raise SystemExit(f"warpdem run: {exc}") from None
-        if run.options.test != test:
-            raise SystemExit(f"warpdem run: --resume found a {run.options.test} test in {out}, not {test}")
         print(f"resuming the {args.test} test in {out} at step {run.state.step}")
         status = run.run(progress=True)["status"]
         summary = write_report(out)
@@ -76,10 +77,7 @@ def cmd_run_mortar(args, wp, device: str) -> int:
                 f"warpdem run: {out / 'results.h5'} exists; use --resume to continue it or --overwrite"
             )
         calibration = check_calibration(args.calibration, "run")
-        try:
-            solver_options = SolverOptions(**timestep_options(args))
-        except ValidationError as exc:
-            raise SystemExit(f"warpdem run: {exc}") from None
+        solver_options = SolverOptions(**timestep_options(args))  # checked with the other flags
         d = wp.get_device(device)
         summary = run_mortar_test(
             test, args.mortar, out, scale=scale, seed=0 if args.seed is None else args.seed,
@@ -105,9 +103,13 @@ def cmd_run_mortar(args, wp, device: str) -> int:
 
 def cmd_calibrate(args) -> int:
     """``warpdem calibrate --mortar MA|MB``: fit the bond parameters to the mortar strengths."""
-    from .calibrate import CalibrationSetup, calibrate, print_fit
+    from .calibrate import CalibrationSetup, RunInterrupted, calibrate, print_fit
+    from .cli import _check_device, _init_warp
     from .cli_checks import timestep_options
     from .validation import ValidationError
+
+    # here, once, with the one-line error of the other commands, not in each worker process
+    _check_device(_init_warp(), args.device)
 
     try:
         setup = CalibrationSetup(
@@ -120,6 +122,10 @@ def cmd_calibrate(args) -> int:
                         method=args.method, progress=True)  # fmt: skip
     except ValidationError as exc:
         raise SystemExit(f"warpdem calibrate: {exc}") from None
+    except RunInterrupted as exc:
+        print(f"warpdem calibrate: interrupted ({exc}); the same command again goes on: finished runs are "
+              "kept and unfinished ones continue from their results.h5")  # fmt: skip
+        return 130
     print(print_fit(fit))
     print(f"  calibration: {fit['calibration_file']}\n  history    : {fit['history_file']}")
     print(f"  convergence: {fit['plot_file']}")

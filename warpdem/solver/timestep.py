@@ -39,6 +39,8 @@ class TimestepEstimator:
         self.body_kt = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
         self.body_kr = wp.zeros(model.body_count, dtype=wp.float64, device=dev)
         self.dt_min = wp.zeros(1, dtype=wp.float64, device=dev)
+        #: frequency estimates that found no stiffness and took the conservative step instead
+        self.fallbacks = 0
 
     def estimate(self, state: State) -> None:
         m = self.model
@@ -64,12 +66,14 @@ class TimestepEstimator:
         rule = [self.dt_min, self.safety, self.dt_max, DT_ROUND_BITS, state.dt]
         wp.launch(kb.apply_timestep, 1, rule, device=dev)
 
-    def estimate_frequency(self, state: State) -> None:
+    def estimate_frequency(self, state: State) -> bool:
         """dt = safety x the critical step of the linearised system at ``state``, warm-started from the
         previous estimate's mode (a few small reads of the Lanczos coefficients). With no stiffness at all
         (nothing touches a free body: a scene that starts at zero overlap, or bodies in flight) there is
         no omega_max, and this estimate takes the conservative rule's step instead (its per-body floors,
-        e.g. the clumps' nominal contact); the next frequency estimate tries again.
+        e.g. the clumps' nominal contact; counted in ``fallbacks``); the next frequency estimate tries
+        again. A warm start that finds no stiffness is first retried from a cold (random) start. Any
+        other failure of the estimate (no convergence) still raises.
 
         Returns:
             whether the frequency estimate set the step (False: the conservative fallback did)."""
@@ -78,8 +82,20 @@ class TimestepEstimator:
         try:
             estimate = self.spectrum.estimate(state, self.binder(state), self.damping)
         except NothingConnected:
-            self.estimate(state)
-            return False
+            # A warm start lies on the bodies of the last mode; if those are now free (bonds broken,
+            # bodies in flight) the Krylov space has no stiffness although others may: start cold once.
+            estimate = None
+            if self.spectrum.has_mode:
+                self.spectrum.has_mode = False
+                try:
+                    estimate = self.spectrum.estimate(state, self.binder(state), self.damping)
+                except NothingConnected:
+                    pass
+            if estimate is None:
+                self.spectrum.last = None  # no omega_max at this state
+                self.fallbacks += 1
+                self.estimate(state)
+                return False
         self.dt_min.fill_(estimate.critical_dt)
         rule = [self.dt_min, self.safety, self.dt_max, DT_ROUND_BITS, state.dt]
         wp.launch(self.integrator.kernels.apply_timestep, 1, rule, device=self.device)

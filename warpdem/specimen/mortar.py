@@ -260,7 +260,8 @@ def mortar_options(
     if mortar not in MORTAR_GROUPS:
         raise ValidationError(f"mortar = {mortar!r}; allowed: {', '.join(MORTAR_GROUPS)}")
     container = mortar_container(test, scale)
-    flat.setdefault("mortar_surplus", MORTAR_ONLY_SURPLUS)
+    if flat.get("mortar_surplus") is None:  # None is "the default" here as everywhere
+        flat["mortar_surplus"] = MORTAR_ONLY_SURPLUS
     platens = True
     if test == "shear":
         platens = plates if plates is not None else ShearPlates()
