@@ -180,42 +180,19 @@ def test_a_calibration_reaches_the_installed_bonds():
         build_mortar_specimen("compression", "MA", scale=0.3, calibration=cal, bond_radius_multiplier=1.0)
 
 
+# fmt: off
 @pytest.mark.parametrize(
     "argv, message",
     [
         (["specimen", "--preset", "CA", "--calibration", "nope", "--out", "x.h5"], "no such file or preset"),
-        (
-            [
-                "specimen",
-                "--preset",
-                "CA",
-                "--calibration",
-                "concrete-CA",
-                "--bond-radius-multiplier",
-                "1",
-                "--out",
-                "x.h5",
-            ],
-            "not both",
-        ),  # fmt: skip
-        (
-            [
-                "run",
-                "compression",
-                "--preset",
-                "CA",
-                "--calibration",
-                "concrete-CA",
-                "--bond-radius-multiplier",
-                "1",
-                "--out",
-                "o",
-            ],
-            "not both",
-        ),  # fmt: skip
+        (["specimen", "--preset", "CA", "--calibration", "concrete-CA", "--bond-radius-multiplier", "1",
+          "--out", "x.h5"], "not both"),
+        (["run", "compression", "--preset", "CA", "--calibration", "concrete-CA", "--bond-radius-multiplier",
+          "1", "--out", "o"], "not both"),
         (["run", "compression", "--specimen", "s.h5", "--calibration", "MA", "--out", "o"], "--preset only"),
     ],
 )
+# fmt: on
 def test_cli_calibration_errors(tmp_path, monkeypatch, argv, message):
     from warpdem.cli import main
 
