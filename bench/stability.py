@@ -264,6 +264,17 @@ def case_safety_sweep_lattice(device):
     return "measured", 4000, scale, out
 
 
+def reaction_deviation(solver, state, right: int, rate: float, start: int, steps: int = 300) -> np.ndarray:
+    """From step ``start`` on, ``steps`` values of the platen reaction on body ``right`` [N] less its
+    quasi-static value ``rate`` x time (``rate`` [N/s]): the oscillation about the closed form."""
+    solver.advance(state, start - state.step)
+    deviation = []
+    for _ in range(steps):
+        solver.advance(state, 1)
+        deviation.append(-state.body_force.numpy()[right][0] - rate * state.time)
+    return np.asarray(deviation)
+
+
 def case_platen_bond_1000x_rate_100x(device):
     """Chain with platen bonds 1000x stiffer, pulled at 100x the paper's tension speed, 20,000 steps:
     bounded? Amplitude of the platen-reaction oscillation early and late against k_w v / omega."""
@@ -278,12 +289,7 @@ def case_platen_bond_1000x_rate_100x(device):
     amplitude = k_w * speed / omega
     windows = {}
     for start in (1000, 19_000):
-        solver.advance(state, start - state.step)
-        deviation = []
-        for _ in range(300):
-            solver.advance(state, 1)
-            deviation.append(-state.body_force.numpy()[right][0] - k_total * 2 * speed * state.time)
-        deviation = np.asarray(deviation)
+        deviation = reaction_deviation(solver, state, right, k_total * 2 * speed, start)
         windows[f"steps_{start}"] = {
             "half_range_over_amplitude": float(0.5 * np.ptp(deviation) / amplitude),
             "mid_over_amplitude": float(0.5 * (deviation.max() + deviation.min()) / amplitude),

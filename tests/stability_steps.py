@@ -80,12 +80,7 @@ def platen_bonds(rule: str) -> dict:
     omega_d_dt = 2.0 * math.asin(0.5 * omega_axial * dt)
     out["undamped_leapfrog_amplitude_over_continuous"] = omega_axial * dt / math.sin(omega_d_dt)
     for start in (2700, 19_000):
-        solver.advance(state, start - state.step)
-        deviation = []
-        for _ in range(300):
-            solver.advance(state, 1)
-            deviation.append(-state.body_force.numpy()[right][0] - k_total * 2.0 * speed * state.time)
-        deviation = np.asarray(deviation)
+        deviation = bench.reaction_deviation(solver, state, right, k_total * 2.0 * speed, start)
         reference = _leapfrog_chain_window(dt, k_mortar, k_wall, mass, speed, start)
         out[f"steps_{start}"] = {
             "half_range_over_amplitude": 0.5 * np.ptp(deviation) / amplitude,
