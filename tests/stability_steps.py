@@ -44,23 +44,6 @@ def _omega_max(model, state, damping=cases.GAMMA) -> float:
     return estimate_frequency(model, state, damping).omega_max
 
 
-def _leapfrog_chain_window(dt, k_mortar, k_wall, mass, speed, start, steps=300, gamma=cases.GAMMA):
-    """The platen-bond chain as a numpy leap-frog with local damping (the kernels' scheme, docs/engine.md):
-    the platen reaction minus k_tot 2 v t [N] over steps start..start + steps, every step."""
-    k_total = 1.0 / (1.0 / k_mortar + 2.0 / k_wall)
-    left, right, u, v = 0.0, 0.0, np.zeros(2), np.zeros(2)  # displacements [m], velocities [m/s]
-    out = []
-    for n in range(start + steps):
-        force = np.array([k_wall * (left - u[0]) + k_mortar * (u[1] - u[0]),
-                          k_mortar * (u[0] - u[1]) + k_wall * (right - u[1])])  # fmt: skip
-        if n >= start:
-            out.append(k_wall * (right - u[1]) - k_total * 2.0 * speed * (n + 1) * dt)
-        v = v + (force - gamma * np.abs(force) * np.sign(v)) / mass * dt
-        u = u + v * dt
-        left, right = left - speed * dt, right + speed * dt
-    return np.asarray(out)
-
-
 def platen_bonds(rule: str) -> dict:
     """test_platen_bonds_1000x...: the reaction's oscillation about the series-spring force in the window
     of the test (steps 2700-3000) and late (19000-19300), against the numpy leap-frog of the same chain."""
@@ -81,7 +64,7 @@ def platen_bonds(rule: str) -> dict:
     out["undamped_leapfrog_amplitude_over_continuous"] = omega_axial * dt / math.sin(omega_d_dt)
     for start in (2700, 19_000):
         deviation = bench.reaction_deviation(solver, state, right, k_total * 2.0 * speed, start)
-        reference = _leapfrog_chain_window(dt, k_mortar, k_wall, mass, speed, start)
+        reference = cases.leapfrog_chain_window(dt, k_mortar, k_wall, mass, speed, start)
         out[f"steps_{start}"] = {
             "half_range_over_amplitude": 0.5 * np.ptp(deviation) / amplitude,
             "midpoint_over_amplitude": 0.5 * (deviation.max() + deviation.min()) / amplitude,

@@ -81,6 +81,23 @@ def _bonded_chain(device, free, bond, platen_speed=0.0, origin=(0.0, 0.0, 0.0), 
 
 
 # ------------------------------------------------------------------------- stiff platens, fast loading
+def leapfrog_chain_window(dt, k_mortar, k_wall, mass, speed, start, steps=300, gamma=GAMMA):
+    """The platen-bond chain as a numpy leap-frog with local damping (the kernels' scheme, docs/engine.md):
+    the platen reaction minus k_tot 2 v t [N] over steps start..start + steps, every step."""
+    k_total = 1.0 / (1.0 / k_mortar + 2.0 / k_wall)
+    left, right, u, v = 0.0, 0.0, np.zeros(2), np.zeros(2)  # displacements [m], velocities [m/s]
+    out = []
+    for n in range(start + steps):
+        force = np.array([k_wall * (left - u[0]) + k_mortar * (u[1] - u[0]),
+                          k_mortar * (u[0] - u[1]) + k_wall * (right - u[1])])  # fmt: skip
+        if n >= start:
+            out.append(k_wall * (right - u[1]) - k_total * 2.0 * speed * (n + 1) * dt)
+        v = v + (force - gamma * np.abs(force) * np.sign(v)) / mass * dt
+        u = u + v * dt
+        left, right = left - speed * dt, right + speed * dt
+    return np.asarray(out)
+
+
 def test_platen_bonds_1000x_stiffer_at_100x_the_paper_rate_step_stably_about_the_closed_form(
     device, timestep_rule
 ):
@@ -123,6 +140,10 @@ def test_platen_bonds_1000x_stiffer_at_100x_the_paper_rate_step_stably_about_the
     tolerance = max(0.03, leapfrog_error)
     assert 0.5 * (deviation.max() - deviation.min()) == pytest.approx(amplitude, rel=tolerance)
     assert abs(0.5 * (deviation.max() + deviation.min())) < 0.06 * amplitude
+    # Sharper: the same chain as a numpy leap-frog with the same local damping gives the kernels' half
+    # range to 2e-5 at either rule (0.9960 and 0.9543 of the amplitude; tests/stability_steps.py).
+    reference = leapfrog_chain_window(dt, k_mortar, k_wall, mass, speed, 2700)
+    assert np.ptp(deviation) == pytest.approx(np.ptp(reference), rel=1e-3)
 
     soft = dataclasses.replace(ELASTIC_BOND, wall_stiffness_factor=10.0)
     soft_model, soft_state, _ = _bonded_chain(device, 2, soft, platen_speed=speed)
