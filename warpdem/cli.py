@@ -396,12 +396,22 @@ def _check_specimen_file(path) -> int:
 MORTAR_MAX_PARTICLES = 20_000
 
 
+def _cmd_calibrate(args) -> int:
+    from warpdem.cli_mortar import cmd_calibrate
+
+    _check_device(_init_warp(), args.device)
+    return cmd_calibrate(args)
+
+
 def _run_mortar(args, out) -> int:
     """``run mortar-*`` with the same output safety as the concrete tests: --out checked writable and roomy
     before anything is built, locked while the run holds it, --overwrite moving the old run aside at once."""
     from warpdem.cli_mortar import cmd_run_mortar
     from warpdem.io.outdir import OutputLock, check_writable, move_aside, required_bytes
+    from warpdem.loading.mortar import MORTAR_TEST_NAMES
 
+    if args.resume:  # another test, or an option other than the run's own: refused by name
+        check_resume(args, out, MORTAR_TEST_NAMES[args.test])
     check_writable(out, required_bytes(MORTAR_MAX_PARTICLES))
     lock = OutputLock(out).acquire()
     try:
@@ -728,7 +738,9 @@ def build_parser() -> argparse.ArgumentParser:
     from warpdem.ensemble.cli import add_parser as add_ensemble_parser
 
     add_ensemble_parser(sub)  # `warpdem ensemble` (docs/ensemble.md)
-    add_calibrate_parser(sub)  # `warpdem calibrate` (docs/calibration.md)
+    # `warpdem calibrate` (docs/calibration.md); its device is checked here, once, with the one-line error
+    # of the other commands, not in each worker process
+    add_calibrate_parser(sub).set_defaults(func=_cmd_calibrate)
 
     p = sub.add_parser(
         "demo",

@@ -35,10 +35,7 @@ def cmd_run_mortar(args, wp, device: str) -> int:
 
     test = MORTAR_TEST_NAMES[args.test]
     out = Path(args.out)
-    if args.resume:
-        from .cli import check_resume
-
-        check_resume(args, out, test)  # another test, or an option other than the run's own: refused
+    if args.resume:  # warpdem.cli.check_resume has refused another test or other settings
         try:
             run = LoadingRun.resume(out, device=device, checkpoint_seconds=60.0 * args.checkpoint_minutes,
                                     max_steps=args.max_steps)  # fmt: skip
@@ -104,12 +101,8 @@ def cmd_run_mortar(args, wp, device: str) -> int:
 def cmd_calibrate(args) -> int:
     """``warpdem calibrate --mortar MA|MB``: fit the bond parameters to the mortar strengths."""
     from .calibrate import CalibrationSetup, RunInterrupted, calibrate, print_fit
-    from .cli import _check_device, _init_warp
     from .cli_checks import timestep_options
     from .validation import ValidationError
-
-    # here, once, with the one-line error of the other commands, not in each worker process
-    _check_device(_init_warp(), args.device)
 
     try:
         setup = CalibrationSetup(
@@ -137,8 +130,8 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
-def add_calibrate_parser(sub) -> None:
-    """The ``calibrate`` subcommand's arguments."""
+def add_calibrate_parser(sub):
+    """The ``calibrate`` subcommand's arguments; returns its parser."""
     from .calibrate import DEFAULT_PARAMS
     from .cli_checks import add_timestep_arguments
 
@@ -171,3 +164,4 @@ def add_calibrate_parser(sub) -> None:
     p.add_argument("--device", default="cpu", help="Warp device (default cpu)")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_calibrate)
+    return p
