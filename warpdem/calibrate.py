@@ -176,9 +176,8 @@ def _one_run(job: dict) -> dict:
     """
     import shutil
 
-    from .loading.mortar import run_mortar_test
-    from .loading.report import summarise
-    from .loading.run import RESULTS_FILE, LoadingRun, read_results
+    from .loading.mortar import finish_report, run_mortar_test
+    from .loading.run import RESULTS_FILE, LoadingRun
 
     out = Path(job["out_dir"])
     record = _read_record(out / DONE_FILE)
@@ -188,8 +187,7 @@ def _one_run(job: dict) -> dict:
     if _read_record(out / JOB_FILE).get("job") == job and (out / RESULTS_FILE).exists():
         run = LoadingRun.resume(out, device=job["device"], checkpoint_seconds=RUN_CHECKPOINT_SECONDS)
         run.run(progress=False)
-        s = summarise(read_results(out))
-        (out / "summary.json").write_text(json.dumps(s, indent=2, default=float))
+        s = finish_report(out, report=False)
     else:
         if out.exists():  # a run of another job
             shutil.rmtree(out)

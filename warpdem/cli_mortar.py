@@ -131,7 +131,8 @@ def cmd_calibrate(args) -> int:
 
 
 def add_calibrate_parser(sub):
-    """The ``calibrate`` subcommand's arguments; returns its parser."""
+    """The ``calibrate`` subcommand's arguments; returns its parser (warpdem.cli sets its handler, which
+    checks the device before :func:`cmd_calibrate`)."""
     from .calibrate import DEFAULT_PARAMS
     from .cli_checks import add_timestep_arguments
 
@@ -163,5 +164,4 @@ def add_calibrate_parser(sub):
     add_timestep_arguments(p)
     p.add_argument("--device", default="cpu", help="Warp device (default cpu)")
     p.add_argument("--out", required=True, help="output folder")
-    p.set_defaults(func=cmd_calibrate)
     return p

@@ -328,6 +328,7 @@ class EnsembleSpec:
         for point in self.points():
             specimen, loading, solver = self.split(point)
             prefix = _point_folder(point)
+            values = _calibration_values(specimen.get("calibration"))  # the file read once per point
             for seed in self.seeds:
                 config = {
                     "test": self.test,
@@ -342,9 +343,8 @@ class EnsembleSpec:
                     # Only when given: a member without solver options, started before the spec had
                     # them, keeps its configuration (SolverOptions' defaults) and is resumed.
                     config["solver"] = _jsonable(solver)
-                values = _calibration_values(specimen.get("calibration"))
                 if values is not None:
-                    config["calibration_values"] = values
+                    config["calibration_values"] = dict(values)
                 folder = f"{prefix}/seed_{seed}" if prefix else f"seed_{seed}"
                 out.append(Member(int(seed), dict(point), folder, config))
         return out

@@ -68,10 +68,6 @@ def run_mortar_test(
         options: more :class:`LoadingOptions` fields. Tension defaults to ``platen_layer_mass_scale`` 10
             (:data:`~warpdem.loading.protocol.FAST_SETTING`).
     """
-    import json
-
-    from .report import summarise, write_report
-    from .run import read_results
 
     test = MORTAR_TEST_NAMES.get(test, test)
     if out_dir is None:
@@ -105,11 +101,21 @@ def run_mortar_test(
         checkpoint_seconds=checkpoint_seconds,
     )  # fmt: skip
     run.run(progress=progress)
+    return finish_report(out_dir, report)
+
+
+def finish_report(out_dir, report: bool = True) -> dict:
+    """The summary of the run in ``out_dir``, written to its summary.json; ``report``: the figures and
+    USD too (:func:`~warpdem.loading.report.write_report`)."""
+    import json
+
+    from .report import summarise, write_report
+    from .run import read_results
+
     if report:
-        summary = write_report(Path(out_dir))
-    else:
-        summary = summarise(read_results(out_dir))
-        (Path(out_dir) / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+        return write_report(Path(out_dir))
+    summary = summarise(read_results(out_dir))
+    (Path(out_dir) / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     return summary
 
 
