@@ -219,8 +219,10 @@ for step in ${STEPS:-calibrate_full ens_CA_compression_freq pred_MA_MB specimen_
         for f in calibration.json history.jsonl convergence.png; do
           [ -f "$work/cal_$m/$f" ] && cp "$work/cal_$m/$f" "$ret/calibration_${m}_full_$f"
         done
-        for r in "$work"/cal_$m/runs/eval_*/*/calibrate_run.json; do
-          [ -f "$r" ] && cp "$r" "$ret/cal_${m}_$(basename "$(dirname "$(dirname "$r")")")_$(basename "$(dirname "$r")").json"
+        for r in "$work"/cal_$m/runs/eval_*/*/seed_*/summary.json; do  # eval_<k>/<test>/seed_<n>/summary.json
+          [ -f "$r" ] || continue
+          d=$(dirname "$r"); t=$(dirname "$d"); e=$(dirname "$t")
+          cp "$r" "$ret/cal_${m}_$(basename "$e")_$(basename "$t")_$(basename "$d").json"
         done
       done
       if [ "${rcs[0]}" = 0 ] && [ "${rcs[1]}" = 0 ]; then mark $step

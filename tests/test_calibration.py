@@ -4,6 +4,7 @@ the bonds; the calibrator's pieces that need no simulation (residuals, objective
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -201,59 +202,89 @@ def test_cli_calibration_errors(tmp_path, monkeypatch, argv, message):
         main(argv + ["--device", "cpu"])
 
 
-def test_a_calibration_run_cut_short_continues_from_its_results(tmp_path, monkeypatch):
-    """A mortar run stopped by a signal (Ctrl-C, the end of a device call) gives no result: it raises
-    RunInterrupted and writes no done-record, so no evaluation is made of a partial run. The same job
-    again continues from its results.h5 (not rebuilt) and ends with exactly the result of a run that was
-    never interrupted (the CPU's sums are sequential)."""
-    from test_loading import interrupt_after_measurements
+def test_an_evaluation_is_three_mortar_ensembles_with_the_whole_setup_in_each_member(tmp_path):
+    """An evaluation's runs are the members of one ensemble per mortar test over the setup's seeds; what a
+    run depends on (size, rate, cap, stop, step rule, the mortar fill, the calibration file's values) is
+    in each member's configuration, so a folder is only resumed by the run it was started for."""
+    from warpdem.calibrate import evaluation_specs
+    from warpdem.specimen.mortar import MORTAR_ONLY_SURPLUS
 
-    from warpdem.calibrate import DONE_FILE, JOB_FILE, RunInterrupted, _one_run
-    from warpdem.loading.run import LoadingRun
-
-    def job(name):
-        return {"test": "compression", "seed": 0, "mortar": "MA", "scale": 0.3, "rate_factor": 40.0,
-                "device": "cpu", "max_steps": 3000, "calibration": load_calibration("MA").to_dict(),
-                "stop_strain_factor": 1.25, "out_dir": str(tmp_path / name)}  # fmt: skip
-
-    whole = _one_run(job("whole"))
-    original = LoadingRun.run
-
-    def interrupted_once(self, progress=False):
-        interrupt_after_measurements(self, 4)
-        monkeypatch.setattr(LoadingRun, "run", original)
-        return original(self, progress=progress)
-
-    monkeypatch.setattr(LoadingRun, "run", interrupted_once)
-    with pytest.raises(RunInterrupted, match="interrupted"):
-        _one_run(job("part"))
-    part = tmp_path / "part"
-    assert not (part / DONE_FILE).exists() and (part / JOB_FILE).exists() and (part / "results.h5").exists()
-    monkeypatch.setattr("warpdem.loading.mortar.build_mortar_specimen", None)  # a rebuild would fail here
-    resumed = _one_run(job("part"))
-    assert resumed["status"] == whole["status"] == "finished"
-    assert resumed["peak_mpa"] == whole["peak_mpa"] and resumed["peak_strain"] == whole["peak_strain"]
-    assert (part / DONE_FILE).exists()
+    cal_file = save_calibration(load_calibration("MA"), tmp_path / "calibration.json")
+    setup = CalibrationSetup(mortar="MB", scale=0.3, rate_factor=40.0, seeds=(0, 3), max_steps=5000,
+                             solver={"timestep": "frequency", "safety": 0.4}, device="cpu")  # fmt: skip
+    specs = evaluation_specs(cal_file, setup)
+    assert list(specs) == list(TESTS)
+    for test, spec in specs.items():
+        assert spec.test == f"mortar-{test}" and spec.preset == "MB" and spec.seeds == (0, 3)
+        assert spec.specimen == {"scale": 0.3, "calibration": str(cal_file.resolve()),
+                                 "mortar_surplus": MORTAR_ONLY_SURPLUS}  # fmt: skip
+        assert spec.loading == {"rate_factor": 40.0, "stop_strain_factor": 1.25, "max_steps": 5000}
+        assert spec.solver_options({}).timestep == "frequency" and spec.solver_options({}).safety == 0.4
+        assert spec.device == "cpu" and not spec.usd
+        members = spec.members()
+        assert [m.folder for m in members] == ["seed_0", "seed_3"]
+        assert members[0].config["calibration_values"]["strength_factors"] == dict(
+            sorted(load_calibration("MA").strength_factors.items())
+        )
 
 
-def test_the_timestep_rule_reaches_every_run_and_is_part_of_its_job(tmp_path, monkeypatch):
-    """CalibrationSetup.solver (``--timestep``, ``--timestep-safety``) is what each mortar run steps with;
-    the same setup again reuses the finished runs, another rule runs them again."""
+def _fake_launches(monkeypatch, status="finished", peak=1.0):
+    """Replace the member processes by a record of what they were given: each writes the member.json and
+    summary.json a finished (or ``status``) member leaves."""
+    from warpdem.ensemble import member as member_module
+    from warpdem.ensemble import runner
+
+    launched = []
+
+    def fake_launch(spec, member, root):
+        launched.append((spec.test, member.seed, spec.solver_options(member.params).timestep))
+        folder = Path(root) / member.folder
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "member.json").write_text(json.dumps({"config": member.config, "status": status}))
+        summary = {"status": status, "reached_peak": True, "peak_stress_mpa": peak, "peak_strain": 1e-3,
+                   "particles": 10, "wall_seconds": 2.0, "stop_reason": "1.25 x peak strain"}  # fmt: skip
+        (folder / "summary.json").write_text(json.dumps(summary))
+        return member_module.result_of(member, Path(root))
+
+    monkeypatch.setattr(runner, "launch_member", fake_launch)
+    return launched
+
+
+def test_evaluate_reuses_finished_runs_and_refuses_a_folder_of_another_setup(tmp_path, monkeypatch):
+    """The same evaluation again runs nothing (every member finished); another timestep rule in the same
+    folder is refused by name instead of overwriting the runs there."""
     from warpdem.calibrate import evaluate
+    from warpdem.ensemble import MemberError
 
-    calls = []
-
-    def fake_run(test, mortar, out_dir, *, solver_options, **kwargs):
-        calls.append((test, solver_options.timestep, solver_options.safety))
-        return {"status": "finished", "reached_peak": True, "peak_stress_mpa": 1.0, "peak_strain": 1e-3,
-                "particles": 10, "stop_reason": "1.25 x peak strain"}  # fmt: skip
-
-    monkeypatch.setattr("warpdem.loading.mortar.run_mortar_test", fake_run)
+    launched = _fake_launches(monkeypatch, peak=2.5)
     cal = load_calibration("MA")
-    frequency = CalibrationSetup(seeds=(0,), solver={"timestep": "frequency", "safety": 0.4})
-    evaluate(cal, (0,), setup=frequency, out_root=tmp_path)
-    assert sorted(calls) == sorted((t, "frequency", 0.4) for t in TESTS)
-    evaluate(cal, (0,), setup=frequency, out_root=tmp_path)
-    assert len(calls) == 3  # nothing run again
-    evaluate(cal, (0,), setup=CalibrationSetup(seeds=(0,)), out_root=tmp_path)
-    assert sorted(calls[3:]) == sorted((t, "conservative", 0.5) for t in TESTS)
+    setup = CalibrationSetup(seeds=(0,), workers=1, solver={"timestep": "frequency", "safety": 0.4})
+    seen = []
+    rows = evaluate(cal, setup=setup, out_root=tmp_path, on_run=lambda run, done, total: seen.append(done))
+    assert sorted(launched) == sorted((f"mortar-{t}", 0, "frequency") for t in TESTS)
+    assert rows[0]["seed"] == 0 and all(rows[0][t] == 2.5 for t in TESTS) and seen == [1, 2, 3]
+    assert sorted(r["test"] for r in rows[0]["runs"]) == sorted(TESTS)
+    evaluate(cal, setup=setup, out_root=tmp_path)
+    assert len(launched) == 3  # nothing run again
+    with pytest.raises(MemberError, match="holds a run of"):
+        evaluate(cal, setup=CalibrationSetup(seeds=(0,), workers=1), out_root=tmp_path)
+    assert len(launched) == 3
+
+
+@pytest.mark.parametrize("status, error", [("interrupted", "RunInterrupted"), ("failed", "RunFailed")])
+def test_an_interrupted_or_failed_run_leaves_the_evaluation_without_a_result(
+    tmp_path, monkeypatch, status, error
+):
+    """A run stopped by a signal is no result (RunInterrupted: the next call resumes it); a run whose
+    process failed stops the fit with its folder named (RunFailed), instead of counting as a miss."""
+    import warpdem.calibrate as calibrate_module
+
+    _fake_launches(monkeypatch, status=status)
+    setup = CalibrationSetup(seeds=(0,), workers=1)
+    with pytest.raises(getattr(calibrate_module, error), match="seed 0"):
+        calibrate_module.evaluate(load_calibration("MA"), setup=setup, out_root=tmp_path)
+
+
+def test_calibrate_refuses_workers_with_a_scheduler():
+    with pytest.raises(ValidationError, match="workers applies to local runs"):
+        CalibrationSetup(workers=2, scheduler="tcp://127.0.0.1:8786")

@@ -31,11 +31,11 @@ def test_calibrate_lowers_the_residual(tmp_path, monkeypatch):
     assert (out / "convergence.png").stat().st_size > 0
 
     # The same command again (a calibration cut short and restarted): every run finished with the same
-    # job, so none is repeated, and the fit comes out the same.
+    # configuration, so none is repeated, and the fit comes out the same.
     def no_new_run(*args, **kwargs):
         raise AssertionError("a finished run was repeated")
 
-    monkeypatch.setattr("warpdem.loading.mortar.run_mortar_test", no_new_run)
+    monkeypatch.setattr("warpdem.ensemble.runner.launch_member", no_new_run)
     assert main(argv) == 0
     again = [json.loads(line) for line in (out / "history.jsonl").read_text().splitlines()]
     assert [e["objective"] for e in again] == [e["objective"] for e in history]

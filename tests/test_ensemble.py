@@ -153,11 +153,38 @@ def test_spec_expands_seeds_times_grid_into_member_folders():
             "bond_radius_multiplier = 1.5 with calibration 'MA'; allowed: one of the two",
         ),
         ({"test": "tension", "grid": {"safety": (0.3, 0.3000001)}}, "share the folder name 'safety_0.3'"),
+        ({"test": "mortar-bending", "preset": "MA"},
+         "test = 'mortar-bending'; allowed: tension, compression, mortar-tension"),
+        ({"test": "mortar-tension", "preset": "CA"}, "preset = 'CA'; allowed for mortar-tension: MA, MB"),
+        ({"test": "mortar-shear", "preset": "MA", "fast": True}, "fast = True applies to the concrete tests"),
+        ({"test": "mortar-shear", "preset": "MA", "deterministic": True}, "deterministic = True applies"),
+        ({"test": "mortar-compression", "preset": "MB", "specimen": {"press_margn": 0.1}},
+         "'press_margn' is not a build_mortar_specimen keyword"),
+        ({"test": "mortar-tension", "preset": "MA", "loading": {"platen_glue": "rigid", "max_steps": 0}},
+         "max_steps = 0 is out of range"),
     ],
-)
+)  # fmt: skip
 def test_spec_rejects_bad_input_with_a_named_message(kw, words):
     with pytest.raises(ValidationError, match=words):
         EnsembleSpec(**kw)
+
+
+def test_a_mortar_ensemble_takes_the_mortar_builder_s_keywords_and_the_mortar_loading_defaults():
+    """A mortar test's members are built by build_mortar_specimen (its own keywords and the flat specimen
+    options it passes on) and loaded with the mortar tests' own defaults (tension: platen layer mass x 10
+    and the prism's quasi-static bound), as `warpdem run mortar-tension` does."""
+    from warpdem.ensemble.spec import MORTAR_TESTS
+    from warpdem.loading.mortar import MORTAR_MAX_MEASURE_STRAIN, MORTAR_TEST_NAMES, mortar_loading_options
+
+    assert sorted(MORTAR_TESTS) == sorted(MORTAR_TEST_NAMES)
+    specimen = {"scale": 0.3, "capping_depth": 6e-4, "mortar_surplus": 1.2}
+    spec = EnsembleSpec("mortar-tension", preset="MB", seeds=(2,), specimen=specimen,
+                        loading={"rate_factor": 40.0}, grid={"safety": (0.3, 0.5)})  # fmt: skip
+    assert spec.mortar and [m.folder for m in spec.members()] == ["safety_0.3/seed_2", "safety_0.5/seed_2"]
+    assert spec.members()[0].config["preset"] == "MB"
+    options = mortar_loading_options("mortar-tension", 40.0)
+    assert options.test == "tension" and options.platen_layer_mass_scale == 10.0
+    assert options.max_measure_strain == MORTAR_MAX_MEASURE_STRAIN["tension"]
 
 
 def test_cli_arguments_make_the_spec(monkeypatch):
@@ -595,3 +622,26 @@ def test_an_interrupted_local_member_resumes_to_the_same_results(
     a, b = _series(local_ensemble[1] / "seed_0"), _series(member)
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_a_mortar_ensemble_member_is_the_run_of_warpdem_run_mortar(tmp_path):
+    """`warpdem ensemble mortar-compression --preset MA` (a 12 mm cube, 2,000 steps): its member is the
+    very run `warpdem run mortar-compression` makes of the same seed and options (the CPU's sums are
+    sequential, so the series are identical), and the ensemble's table is that member's summary."""
+    from warpdem.cli import main
+
+    options = ["--scale", "0.3", "--rate-factor", "40", "--max-steps", "2000", "--device", "cpu"]
+    ens = tmp_path / "ens"
+    assert main(["ensemble", "mortar-compression", "--preset", "MA", "--seeds", "1", "--no-usd",
+                 "--workers", "1", *options, "--out", str(ens)]) == 0  # fmt: skip
+    run = tmp_path / "run"
+    direct = ["run", "mortar-compression", "--mortar", "MA", "--seed", "1", *options, "--out", str(run)]
+    assert main(direct) == 0
+    a, b = _series(ens / "seed_1"), _series(run)
+    assert len(a["step"]) > 5
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    member = json.loads((ens / "seed_1" / "summary.json").read_text())
+    assert member["mortar"]["group"] == "MA" and member["steps"] == 2000
+    stats = json.loads((ens / "ensemble.json").read_text())
+    assert stats["points"][0]["metrics"]["max_stress_mpa"]["mean"] == pytest.approx(member["max_stress_mpa"])

@@ -18,8 +18,9 @@ strengths (issue 17; docs/calibration.md).
   an evaluation costs minutes (3 tests x seeds), which rules out the tens of evaluations of a simplex
   search. ``nelder-mead`` — scipy.optimize.minimize(method="Nelder-Mead") on J, for comparison.
 
-:func:`evaluate` is the one place that runs the seeds (serially, or in local processes with
-``workers``); a parallel ensemble runner can replace it.
+:func:`evaluate` is the one place that runs the seeds: each evaluation is three ensembles
+(:mod:`warpdem.ensemble`), one per mortar test over the seed set, whose members run together on local
+processes (``workers``) or on a Dask cluster (``scheduler``), each resumable in its own folder.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from .calibration import STRENGTH_KEYS, Calibration, load_calibration, save_calibration
+from .ensemble.member import FINAL
 from .solver import SolverOptions
 from .specimen.mortar import MORTAR_GROUPS, MORTAR_ONLY_SURPLUS, MORTAR_TARGETS_MPA
 from .validation import ValidationError, require_range
@@ -69,7 +71,10 @@ class CalibrationSetup:
         mortar: "MA" or "MB". scale: specimen scale in (0, 1]. rate_factor: platen speed factor > 0.
         seeds: specimen seeds (>= 1 of them), the same for every evaluation.
         params: fitted names of :data:`PARAM_NAMES`.
-        device: Warp device. workers: local processes for the runs (1: serial).
+        device: Warp device. workers: local member processes at a time (>= 1; ``None``: one per core on
+            the CPU, :data:`~warpdem.ensemble.runner.GPU_MEMBERS_AT_ONCE` on CUDA).
+        scheduler: a Dask scheduler address (``tcp://host:8786``) or ``distributed.Client``: the runs go
+            there instead of to local processes (not part of any run's identity).
         max_steps: cap on the loading steps of each run (``None``: the tests' own stop rule).
         stop_strain_factor: a run stops at this multiple of its peak strain once past the peak (the fit
             needs only the peak; the tests' own 3 x would triple the cost of the shear test).
@@ -83,7 +88,8 @@ class CalibrationSetup:
     seeds: tuple = (0, 1)
     params: tuple = DEFAULT_PARAMS
     device: str = "cpu"
-    workers: int = 1
+    workers: int | None = None
+    scheduler: object = None
     max_steps: int | None = None
     stop_strain_factor: float = 1.25
     solver: dict = dataclasses.field(default_factory=dict)
@@ -98,7 +104,12 @@ class CalibrationSetup:
         bad = [p for p in self.params if p not in PARAM_NAMES]
         if bad or not self.params or len(set(self.params)) != len(self.params):
             raise ValidationError(f"params = {self.params!r}; allowed: distinct names of {list(PARAM_NAMES)}")
-        require_range("workers", self.workers, 1)
+        if self.workers is not None:
+            require_range("workers", self.workers, 1)
+        if self.workers is not None and self.scheduler is not None:
+            raise ValidationError(
+                "workers applies to local runs; with a scheduler the cluster's workers run them"
+            )
         if self.max_steps is not None:
             require_range("max_steps", self.max_steps, 1)
         require_range("stop_strain_factor", self.stop_strain_factor, 1.0, low_inclusive=False)
@@ -128,20 +139,16 @@ def _with(cal: Calibration, params: tuple, x: np.ndarray, name: str) -> Calibrat
                        {k: values[k] for k in STRENGTH_KEYS}, dict(cal.info))  # fmt: skip
 
 
-#: Written into a run's folder once it has finished: the job and its result, so that a calibration run
-#: again into the same --out reuses every finished run of the same job instead of repeating it.
-DONE_FILE = "calibrate_run.json"
-#: Written into a run's folder when it starts: an attempt of this job cut short (Ctrl-C, the end of a
-#: device call) continues from its results.h5 instead of starting again.
-JOB_FILE = "calibrate_job.json"
-#: A run's results.h5 is rewritten this often [s], so an attempt killed outright loses at most this much.
+#: Each mortar run rewrites its results.h5 this often [s], so a run killed outright loses at most this much.
 RUN_CHECKPOINT_SECONDS = 120.0
-#: Statuses that end a run for good; anything else (``interrupted``) is not a result.
-FINAL_STATUSES = ("finished", "not quasi-static", "unstable")
 
 
 class RunInterrupted(Exception):
     """A mortar run stopped before it ended (a signal): its evaluation has no result, the run resumes."""
+
+
+class RunFailed(RuntimeError):
+    """A mortar run's process failed (an exception, a crash, a lost worker after its retries)."""
 
 
 def peak_of(summary: dict) -> float:
@@ -159,93 +166,88 @@ def peak_of(summary: dict) -> float:
     return math.nan
 
 
-def _read_record(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
-        return {}
+def evaluation_specs(calibration_file, setup: CalibrationSetup) -> dict:
+    """The ensembles of one evaluation: {test: EnsembleSpec of ``mortar-<test>`` over ``setup.seeds``},
+    every member with the calibration in ``calibration_file``. What a run depends on (the size, rate, step
+    rule, the mortar fill, the calibration's values) is in its member's configuration, so a folder is
+    resumed only by the run it was started for."""
+    from .ensemble import EnsembleSpec
+
+    loading = {"rate_factor": setup.rate_factor, "stop_strain_factor": setup.stop_strain_factor}
+    if setup.max_steps is not None:
+        loading["max_steps"] = setup.max_steps
+    specimen = {"scale": setup.scale, "calibration": str(calibration_file),
+                "mortar_surplus": MORTAR_ONLY_SURPLUS}  # fmt: skip
+    return {
+        t: EnsembleSpec(
+            f"mortar-{t}",
+            preset=setup.mortar,
+            seeds=setup.seeds,
+            specimen=specimen,
+            loading=loading,
+            solver=dict(setup.solver),
+            device=setup.device,
+            usd=False,
+            checkpoint_minutes=RUN_CHECKPOINT_SECONDS / 60.0,
+        )  # fmt: skip
+        for t in TESTS
+    }
 
 
-def _one_run(job: dict) -> dict:
-    """One mortar test (a top-level function, so a process pool can pickle it). A run that finished
-    before with this very job (:data:`DONE_FILE`) is not repeated; one of this job cut short continues
-    from its results.h5; a folder of another job starts afresh.
+def _run_record(test: str, member) -> dict:
+    """What the fit keeps of one finished member (:class:`~warpdem.ensemble.MemberResult`)."""
+    s = member.summary or {}
+    return {
+        "test": test,
+        "seed": member.seed,
+        "peak_mpa": peak_of(s) if s else math.nan,
+        "reached_peak": bool(s.get("reached_peak")),
+        "peak_strain": s.get("peak_strain"),
+        "status": member.status,
+        "particles": s.get("particles"),
+        "wall_seconds": s.get("wall_seconds"),
+        "folder": str(member.folder),
+    }
+
+
+def evaluate(calibration: Calibration, *, setup: CalibrationSetup, out_root, on_run=None) -> list:
+    """Run the three mortar tests for each seed with ``calibration``; returns per-seed results
+    ``[{"seed", "tension", "compression", "shear" (peaks [MPa]), "runs": [...]}]`` in ``setup.seeds``
+    order.
+
+    The runs are the members of :func:`evaluation_specs` (``out_root/<test>/seed_<n>``; the calibration
+    in ``out_root/calibration.json``), run together by :func:`warpdem.ensemble.runner.run_members`: on
+    ``setup.workers`` local processes or on the Dask cluster of ``setup.scheduler``. Finished runs are
+    reused, interrupted ones resume. ``on_run(run, done, total)`` is called as each run ends (``run``:
+    the fit's record of it).
 
     Raises:
-        RunInterrupted: the run stopped on a signal (its results.h5 is kept for the next attempt).
+        RunInterrupted: a run was stopped by a signal (it resumes on the next call).
+        RunFailed: a run's process failed (its member.log says why).
     """
-    import shutil
+    from .ensemble.runner import Task, run_members
 
-    from .loading.mortar import finish_report, run_mortar_test
-    from .loading.run import RESULTS_FILE, LoadingRun
+    out_root = Path(out_root).resolve()  # member processes and Dask workers get the folders as text
+    out_root.mkdir(parents=True, exist_ok=True)
+    cal_file = save_calibration(calibration, out_root / "calibration.json")
+    specs = evaluation_specs(cal_file, setup)
+    tasks = [Task(spec, m, out_root / t) for t, spec in specs.items() for m in spec.members()]
+    test_of = {t.folder: t.spec.test.removeprefix("mortar-") for t in tasks}
 
-    out = Path(job["out_dir"])
-    record = _read_record(out / DONE_FILE)
-    if record.get("job") == job:
-        return record["result"]
-    t0 = time.perf_counter()
-    if _read_record(out / JOB_FILE).get("job") == job and (out / RESULTS_FILE).exists():
-        run = LoadingRun.resume(out, device=job["device"], checkpoint_seconds=RUN_CHECKPOINT_SECONDS)
-        run.run(progress=False)
-        s = finish_report(out, report=False)
-    else:
-        if out.exists():  # a run of another job
-            shutil.rmtree(out)
-        out.mkdir(parents=True)
-        (out / JOB_FILE).write_text(json.dumps({"job": job}))
-        s = run_mortar_test(
-            job["test"], job["mortar"], job["out_dir"], scale=job["scale"], seed=job["seed"],
-            calibration=Calibration.from_dict(job["calibration"]), rate_factor=job["rate_factor"],
-            device=job["device"], max_steps=job["max_steps"], report=False,
-            checkpoint_seconds=RUN_CHECKPOINT_SECONDS, stop_strain_factor=job["stop_strain_factor"],
-            solver_options=SolverOptions(**job.get("solver", {})),
-        )  # fmt: skip
-    if s["status"] not in FINAL_STATUSES:
-        raise RunInterrupted(f"{job['test']} seed {job['seed']}: {s['status']} ({s.get('stop_reason', '')})")
-    result = {
-        "test": job["test"],
-        "seed": job["seed"],
-        "peak_mpa": peak_of(s),
-        "reached_peak": bool(s.get("reached_peak")),
-        "peak_strain": s["peak_strain"],
-        "status": s["status"],
-        "particles": s["particles"],
-        "wall_seconds": time.perf_counter() - t0,
-    }
-    done = out / DONE_FILE
-    tmp = done.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"job": job, "result": result}))
-    tmp.replace(done)  # atomic: a run killed while writing leaves no half record
-    return result
+    def progress(done, total, member):
+        if on_run is not None:
+            on_run(_run_record(test_of[member.folder], member), done, total)
 
-
-def evaluate(calibration: Calibration, seeds, workers: int = 1, *, setup: CalibrationSetup, out_root) -> list:
-    """Run the three mortar tests for each seed with ``calibration``; returns per-seed results
-    ``[{"seed", "tension", "compression", "shear" (peaks [MPa]), "runs": [...]}]`` in ``seeds`` order.
-
-    ``workers`` > 1 runs the (test, seed) jobs in that many local processes (spawned, each with its own
-    Warp); 1 runs them here, one after another.
-    """
-    jobs = [
-        {"test": t, "seed": int(s), "mortar": setup.mortar, "scale": setup.scale,
-         "rate_factor": setup.rate_factor, "device": setup.device, "max_steps": setup.max_steps,
-         "calibration": calibration.to_dict(), "stop_strain_factor": setup.stop_strain_factor,
-         "mortar_surplus": MORTAR_ONLY_SURPLUS, "out_dir": str(Path(out_root) / f"{t}_s{s}")}
-        for s in seeds for t in TESTS
-    ]  # fmt: skip
-    for job in jobs:  # the solver options only where given: a job at the defaults is one job either way
-        if setup.solver:
-            job["solver"] = dict(setup.solver)
-    if workers > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            runs = list(pool.map(_one_run, jobs))
-    else:
-        runs = [_one_run(j) for j in jobs]
+    members = run_members(tasks, workers=setup.workers, scheduler=setup.scheduler, progress=progress)
+    runs = [_run_record(test_of[m.folder], m) for m in members]
+    for r, m in zip(runs, members, strict=True):
+        if m.status == "interrupted":
+            raise RunInterrupted(f"{r['test']} seed {r['seed']}: {m.stop_reason or 'interrupted'}")
+        if m.error or m.status not in FINAL:
+            raise RunFailed(f"{r['test']} seed {r['seed']} ({m.folder}): {m.error or m.status}; "
+                            f"see {Path(m.folder) / 'member.log'}")  # fmt: skip
     out = []
-    for s in seeds:
+    for s in setup.seeds:
         mine = [r for r in runs if r["seed"] == int(s)]
         row = {"seed": int(s), "runs": mine}
         row.update({r["test"]: r["peak_mpa"] for r in mine})
@@ -289,7 +291,9 @@ def calibrate(
     progress: bool = False,
 ) -> dict:
     """Fit ``setup.params``; write ``calibration.json``, ``history.jsonl``, ``convergence.png`` into
-    ``out_dir``; return the fit: ``history`` (one entry per evaluation), ``best``, file paths."""
+    ``out_dir``; return the fit: ``history`` (one entry per evaluation), ``best``, file paths.
+
+    ``progress``: a line per finished run and per evaluation on stdout."""
     require_range("iterations", iterations, 0)
     if method not in ("broyden", "nelder-mead"):
         raise ValidationError(f"method = {method!r}; allowed: broyden, nelder-mead")
@@ -340,9 +344,15 @@ def calibrate(
         k = len(history)
         cal = _with(start, params, x, setup.mortar)
         t0 = time.perf_counter()
-        per_seed = evaluate(
-            cal, setup.seeds, setup.workers, setup=setup, out_root=out / "runs" / f"eval_{k:02d}"
-        )
+
+        def on_run(run: dict, done: int, total: int):
+            if progress:
+                peak = "no peak" if not math.isfinite(run["peak_mpa"]) else f"{run['peak_mpa']:.2f} MPa"
+                wall = f", {run['wall_seconds']:.0f} s" if run["wall_seconds"] is not None else ""
+                print(f"[calibrate] eval {k}: {run['test']} seed {run['seed']}: {peak} ({run['status']}"
+                      f"{wall}) [{done}/{total}]", flush=True)  # fmt: skip
+
+        per_seed = evaluate(cal, setup=setup, out_root=out / "runs" / f"eval_{k:02d}", on_run=on_run)
         res = residuals(per_seed, targets)
         entry = {
             "evaluation": k,

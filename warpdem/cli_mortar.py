@@ -100,23 +100,29 @@ def cmd_run_mortar(args, wp, device: str) -> int:
 
 def cmd_calibrate(args) -> int:
     """``warpdem calibrate --mortar MA|MB``: fit the bond parameters to the mortar strengths."""
-    from .calibrate import CalibrationSetup, RunInterrupted, calibrate, print_fit
+    from .calibrate import CalibrationSetup, RunFailed, RunInterrupted, calibrate, print_fit
     from .cli_checks import timestep_options
+    from .ensemble import MemberError
     from .validation import ValidationError
 
+    if args.scheduler is not None and args.workers is not None:
+        raise SystemExit("warpdem calibrate: --workers applies to local runs; with --scheduler the "
+                         "cluster's workers run them")  # fmt: skip
     try:
         setup = CalibrationSetup(
             mortar=args.mortar, scale=args.scale, rate_factor=args.rate_factor,
             seeds=tuple(args.seeds), params=tuple(args.params.split(",")), device=args.device,
-            workers=args.workers, max_steps=args.max_steps, solver=timestep_options(args),
+            workers=args.workers, scheduler=args.scheduler, max_steps=args.max_steps,
+            solver=timestep_options(args),
         )  # fmt: skip
         start = check_calibration(args.start, "calibrate")
         fit = calibrate(setup, out_dir=Path(args.out), iterations=args.iterations, start=start,
                         method=args.method, progress=True)  # fmt: skip
-    except ValidationError as exc:
+    except (ValidationError, RunFailed, MemberError) as exc:
         raise SystemExit(f"warpdem calibrate: {exc}") from None
-    except RunInterrupted as exc:
-        print(f"warpdem calibrate: interrupted ({exc}); the same command again goes on: finished runs are "
+    except (RunInterrupted, KeyboardInterrupt) as exc:
+        which = f" ({exc})" if str(exc) else ""
+        print(f"warpdem calibrate: interrupted{which}; the same command again goes on: finished runs are "
               "kept and unfinished ones continue from their results.h5")  # fmt: skip
         return 130
     print(print_fit(fit))
@@ -157,7 +163,15 @@ def add_calibrate_parser(sub):
     p.add_argument("--method", choices=["broyden", "nelder-mead"], default="broyden",
                    help="optimiser (docs/calibration.md; default broyden)")  # fmt: skip
     p.add_argument("--start", default=None, help="calibration to start from (default concrete-CA)")
-    p.add_argument("--workers", type=int, default=1, help="local processes for the runs (default 1)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local run processes at a time (default: one per core on the CPU, 4 on CUDA)",
+    )
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on this Dask scheduler (e.g. tcp://host:8786; pip install 'warpdem[cluster]'); "
+                   "--out must be on a filesystem every worker sees")  # fmt: skip
     p.add_argument("--max-steps", type=int, default=None,
                    help="cap on the loading steps of each run (a run that has not peaked by then reports its "
                    "largest stress; default: no cap)")  # fmt: skip

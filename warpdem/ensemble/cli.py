@@ -61,6 +61,7 @@ def add_parser(sub) -> None:
     )
     from ..cli_mortar import CALIBRATION_HELP
     from ..loading.protocol import PLATEN_GLUES
+    from .spec import MORTAR_PRESETS, TESTS
 
     p = sub.add_parser(
         "ensemble",
@@ -72,10 +73,14 @@ def add_parser(sub) -> None:
         "same command again resumes: finished members are kept, interrupted ones continue. See "
         "docs/ensemble.md.",
     )
-    p.add_argument("test", choices=["tension", "compression"])
+    p.add_argument("test", choices=list(TESTS), help="a concrete test, or a mortar test (preset MA or MB)")
     p.add_argument("--seeds", default="0-2", help="specimen seeds: 0-4, 0,2,5 or 0-2,7 (default 0-2)")
     p.add_argument(
-        "--preset", choices=["CA", "CB"], required=True, help="the paper's group (mix and cylinder)"
+        "--preset",
+        choices=["CA", "CB", *MORTAR_PRESETS],
+        required=True,
+        help="the paper's group: CA, CB (mix and cylinder) for the concrete tests, MA, MB for the mortar "
+        "tests",
     )
     p.add_argument(
         "--grid",
@@ -195,11 +200,20 @@ def spec_from_args(args):
         args.bond_radius_multiplier is not None or "bond_radius_multiplier" in grid
     ):
         raise SystemExit("warpdem ensemble: give --calibration or --bond-radius-multiplier, not both")
-    if args.test != "tension" and args.platen_glue is not None:
+    if args.test not in ("tension", "mortar-tension") and args.platen_glue is not None:
         raise SystemExit("warpdem ensemble: --platen-glue applies to tension (glued platens) only")
     local = args.scheduler is None
     device = _local_device(args.device) if local else args.device
-    if local and device == "cpu" and args.scale is None and args.rate_factor is None and "scale" not in grid:
+    on_cpu = local and device == "cpu"
+    if args.test.startswith("mortar-") and on_cpu and args.rate_factor is None and "rate_factor" not in grid:
+        from ..loading.mortar import CPU_MORTAR_RATE, MORTAR_TEST_NAMES
+
+        args.rate_factor = CPU_MORTAR_RATE[MORTAR_TEST_NAMES[args.test]]
+        print(
+            f"No CUDA device: platen speed x {args.rate_factor:g}, as `warpdem run {args.test}` on a CPU "
+            "(docs/calibration.md gives its measured error)"
+        )
+    elif on_cpu and args.scale is None and args.rate_factor is None and "scale" not in grid:
         if args.fast:
             raise SystemExit(
                 "warpdem ensemble: --fast is the fast setting of the full test (hours on a CPU); "

@@ -39,10 +39,11 @@ from .spec import _NOT_IDENTITY, EnsembleSpec, Member
 
 RECORD_FILE = "member.json"
 LOG_FILE = "member.log"
-#: Member statuses that are final: the member is not run again (an unstable run stays unstable).
-FINAL = ("finished", "unstable")
-#: Exit codes of a member process (as ``warpdem run``'s: 130 interrupted, 2 unstable).
-EXIT_CODES = {"finished": 0, "unstable": 2, "interrupted": 130}
+#: Member statuses that are final: the member is not run again (an unstable run stays unstable, and a
+#: run that failed the quasi-static guard would fail it again).
+FINAL = ("finished", "unstable", "not quasi-static")
+#: Exit codes of a member process (as ``warpdem run``'s: 130 interrupted, 2 unstable, 3 not quasi-static).
+EXIT_CODES = {"finished": 0, "unstable": 2, "not quasi-static": 3, "interrupted": 130}
 
 
 class MemberError(RuntimeError):
@@ -160,6 +161,11 @@ def run_member(spec: EnsembleSpec, member: Member, root) -> str:
         _write_json_atomic(record_path, record)
         try:
             status, reason = _run(spec, member, folder, attempt, record, record_path)
+        except KeyboardInterrupt:  # Ctrl-C before the run's own handler took over (the specimen build)
+            attempt.update(ended=_now(), status="interrupted")
+            record.update(status="interrupted", stop_reason="interrupted before the loading started")
+            _write_json_atomic(record_path, record)
+            return "interrupted"
         except BaseException as exc:
             attempt.update(ended=_now(), status="failed", error=f"{type(exc).__name__}: {exc}")
             record.update(status="failed", stop_reason=attempt["error"])
@@ -174,7 +180,7 @@ def run_member(spec: EnsembleSpec, member: Member, root) -> str:
 def _run(spec: EnsembleSpec, member: Member, folder: Path, attempt: dict, record, record_path):
     import warp as wp
 
-    from ..loading import LoadingOptions, LoadingRun
+    from ..loading import LoadingRun
     from ..loading.report import write_report
     from ..loading.run import RESULTS_FILE
 
@@ -193,45 +199,65 @@ def _run(spec: EnsembleSpec, member: Member, folder: Path, attempt: dict, record
             write_report(folder, usd=spec.usd, quiet=True)
             return "unstable", str(exc)
         attempt["resumed_from_step"] = int(run.state.step)
-    else:
-        from ..specimen.build import build_specimen
+    elif spec.mortar:
+        from ..loading.mortar import prepare_mortar_run
 
         specimen, loading, _ = spec.split(member.params)
-        result = build_specimen(
-            spec.preset,
-            seed=member.seed,
-            device=device,
-            progress=False,
-            deterministic=spec.deterministic,
-            **specimen,
-        )
-        options = LoadingOptions(test=spec.test, **loading)
-        preset = spec.preset if isinstance(spec.preset, str) else "custom"
-        group = spec.preset if isinstance(spec.preset, str) else specimen.get("group")
-        # The keys `warpdem run` keeps (cli.cmd_run), so that `warpdem report` treats both alike.
-        meta = {
-            "device_name": attempt["device"],
-            "scale": specimen.get("scale", 1.0),
-            "seed": member.seed,
-            "fast": spec.fast,
-            "preset": preset,
-            "group": group,
-            "specimen_summary": result.summary,
-            "platen_speed": options.speed,
-            "ensemble_member": member.config,
-        }
-        run = LoadingRun(
-            result.model,
-            result.state,
-            options,
-            folder,
-            spec.solver_options(member.params),
-            meta,
-            checkpoint_seconds=checkpoint_seconds,
-        )
+        specimen = dict(specimen)
+        own = {k: specimen.pop(k) for k in ("scale", "calibration") if k in specimen}
+        run = prepare_mortar_run(
+            spec.test, spec.preset, folder, seed=member.seed, device=device,
+            rate_factor=loading.pop("rate_factor", 1.0), specimen=specimen, **own, **loading,
+            solver_options=spec.solver_options(member.params), checkpoint_seconds=checkpoint_seconds,
+            meta={"device_name": attempt["device"], "ensemble_member": member.config},
+        )  # fmt: skip
+    else:
+        run = _concrete_run(spec, member, folder, device, attempt["device"], checkpoint_seconds)
     progress = run.run(progress=False)
     write_report(folder, usd=spec.usd, quiet=True)
     return progress["status"], progress["stop_reason"]
+
+
+def _concrete_run(
+    spec: EnsembleSpec, member: Member, folder: Path, device: str, device_name: str, checkpoint_seconds: float
+):
+    """A concrete member's specimen (build_specimen) and its LoadingRun, with `warpdem run`'s meta."""
+    from ..loading import LoadingOptions, LoadingRun
+    from ..specimen.build import build_specimen
+
+    specimen, loading, _ = spec.split(member.params)
+    result = build_specimen(
+        spec.preset,
+        seed=member.seed,
+        device=device,
+        progress=False,
+        deterministic=spec.deterministic,
+        **specimen,
+    )
+    options = LoadingOptions(test=spec.test, **loading)
+    preset = spec.preset if isinstance(spec.preset, str) else "custom"
+    group = spec.preset if isinstance(spec.preset, str) else specimen.get("group")
+    # The keys `warpdem run` keeps (cli.cmd_run), so that `warpdem report` treats both alike.
+    meta = {
+        "device_name": device_name,
+        "scale": specimen.get("scale", 1.0),
+        "seed": member.seed,
+        "fast": spec.fast,
+        "preset": preset,
+        "group": group,
+        "specimen_summary": result.summary,
+        "platen_speed": options.speed,
+        "ensemble_member": member.config,
+    }
+    return LoadingRun(
+        result.model,
+        result.state,
+        options,
+        folder,
+        spec.solver_options(member.params),
+        meta,
+        checkpoint_seconds=checkpoint_seconds,
+    )
 
 
 def _watch_launcher(launcher_pid: int) -> None:

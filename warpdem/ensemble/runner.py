@@ -78,22 +78,36 @@ def _member_task(spec: EnsembleSpec, member: Member, root: str) -> MemberResult:
     return result
 
 
-def _run_local(spec, todo, root, workers, on_done):
+@dataclass(frozen=True)
+class Task:
+    """One member to run: its spec, the member and the folder its ``member.folder`` is relative to."""
+
+    spec: EnsembleSpec
+    member: Member
+    root: Path
+
+    @property
+    def folder(self) -> Path:
+        return self.root / self.member.folder
+
+
+def _run_local(tasks: list[Task], workers: int, on_done) -> dict:
     results = {}
     with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="warpdem-member") as pool:
-        futures = {pool.submit(launch_member, spec, m, root): m for m in todo}
+        futures = {pool.submit(launch_member, t.spec, t.member, t.root): t for t in tasks}
         try:
             for future in as_completed(futures):
-                m = futures[future]
+                t = futures[future]
                 try:
-                    results[m.folder] = future.result()
+                    results[t.folder] = future.result()
                 except MemberError as exc:
-                    results[m.folder] = result_of(m, root, error=str(exc))
-                on_done(results[m.folder])
+                    results[t.folder] = result_of(t.member, t.root, error=str(exc))
+                on_done(results[t.folder])
         except KeyboardInterrupt:
-            # The members got the Ctrl-C too: each writes its results.h5 and stops; wait for them.
+            # The members got the Ctrl-C too: each writes its results.h5 and stops; wait for them (the
+            # pool's threads start no queued member after the cancel).
             print(
-                "warpdem ensemble: interrupted; waiting for the members to save their results.h5 ...",
+                "warpdem: interrupted; waiting for the running members to save their results.h5 ...",
                 file=sys.stderr,
             )
             pool.shutdown(wait=True, cancel_futures=True)
@@ -101,7 +115,7 @@ def _run_local(spec, todo, root, workers, on_done):
     return results
 
 
-def _run_dask(spec, todo, root, scheduler, on_done):
+def _run_dask(tasks: list[Task], scheduler, on_done) -> dict:
     try:
         from distributed import Client
         from distributed import as_completed as dask_completed
@@ -112,23 +126,83 @@ def _run_dask(spec, todo, root, scheduler, on_done):
     client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
     try:
         futures = {}
-        for m in todo:
+        for t in tasks:
             # A readable key, unique per submission: Dask treats equal keys as one task.
-            key = f"warpdem-member-{m.folder.replace('/', '-')}-{uuid.uuid4().hex[:8]}"
-            f = client.submit(_member_task, spec, m, str(root), key=key, pure=False, retries=spec.retries)
-            futures[f] = m
+            name = f"{t.root.name}/{t.member.folder}".replace("/", "-")
+            key = f"warpdem-member-{name}-{uuid.uuid4().hex[:8]}"
+            f = client.submit(_member_task, t.spec, t.member, str(t.root), key=key, pure=False,
+                              retries=t.spec.retries)  # fmt: skip
+            futures[f] = t
         results = {}
         for future in dask_completed(list(futures)):
-            m = futures[future]
+            t = futures[future]
             try:
-                results[m.folder] = future.result()
+                results[t.folder] = future.result()
             except Exception as exc:  # MemberError after the retries, KilledWorker, ...
-                results[m.folder] = result_of(m, root, error=f"{type(exc).__name__}: {exc}")
-            on_done(results[m.folder])
+                results[t.folder] = result_of(t.member, t.root, error=f"{type(exc).__name__}: {exc}")
+            on_done(results[t.folder])
         return results
     finally:
         if client is not scheduler:
             client.close()
+
+
+def _check_workers(workers, scheduler) -> None:
+    from ..validation import ValidationError
+
+    if workers is not None and scheduler is not None:
+        raise ValidationError(
+            "workers applies to local runs; with a scheduler the cluster's workers run them"
+        )
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ValidationError(f"workers = {workers!r} is out of range; allowed: an integer >= 1")
+
+
+def run_members(tasks: list[Task], workers: int | None = None, scheduler=None, progress=None) -> list:
+    """Run (or resume) the members of ``tasks``, of one spec or several (the calibrator runs its three
+    mortar tests' seeds at once); return their :class:`~.member.MemberResult` in ``tasks`` order.
+
+    Finished members are not run again; interrupted or killed ones resume from their results.h5. Before
+    anything runs, a folder that holds another configuration's run stops them all.
+
+    Args:
+        tasks: :class:`Task` s; their roots are made absolute (member processes and Dask workers get
+            them as text).
+        workers: local member processes at a time (>= 1); default :func:`default_workers` of the first
+            spec. Not with ``scheduler``.
+        scheduler: a Dask scheduler address or ``distributed.Client``: submit the members there.
+        progress: ``progress(done, total, member_result)`` after each member; ``None``: print a line.
+    """
+    _check_workers(workers, scheduler)
+    tasks = [Task(t.spec, t.member, Path(t.root).resolve()) for t in tasks]
+    total = len(tasks)
+    results: dict[Path, MemberResult] = {}
+    todo = []
+    for t in tasks:
+        check_config(t.folder, read_record(t.folder), t.member)
+        r = result_of(t.member, t.root)
+        if r.status in FINAL:
+            results[t.folder] = r
+        else:
+            todo.append(t)
+    state = {"done": len(results)}
+
+    def on_done(result: MemberResult) -> None:
+        state["done"] += 1
+        if progress is not None:
+            progress(state["done"], total, result)
+        else:
+            _print_progress(state["done"], total, result)
+
+    if results and progress is None:
+        print(f"warpdem ensemble: {len(results)} of {total} members already done")
+    if todo:
+        if scheduler is not None:
+            results.update(_run_dask(todo, scheduler, on_done))
+        else:
+            n = min(workers or default_workers(todo[0].spec), len(todo))
+            results.update(_run_local(todo, n, on_done))
+    return [results[t.folder] for t in tasks]
 
 
 def run_ensemble(
@@ -147,53 +221,14 @@ def run_ensemble(
     Args:
         spec: the ensemble.
         out_dir: its folder (members in ``out_dir/<member folder>``, see :class:`~.spec.Member`).
-        workers: local member processes at a time (>= 1); default :func:`default_workers`. Not with
-            ``scheduler``.
-        scheduler: a Dask scheduler address or ``distributed.Client``: submit the members there.
-        progress: ``progress(done, total, member_result)`` after each member; ``None``: print a line.
+        workers, scheduler, progress: :func:`run_members`.
         curves: read the members' curves for the mean curve and the figure.
     """
-    from ..validation import ValidationError
-
-    if workers is not None and scheduler is not None:
-        raise ValidationError(
-            "workers applies to local runs; with a scheduler the cluster's workers run them"
-        )
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise ValidationError(f"workers = {workers!r} is out of range; allowed: an integer >= 1")
+    _check_workers(workers, scheduler)
     # Absolute: the members (and Dask workers, which must see the same path) get it as text.
     root = Path(out_dir).resolve()
     root.mkdir(parents=True, exist_ok=True)
-    members = spec.members()
-    total = len(members)
-    results: dict[str, MemberResult] = {}
-    todo = []
-    for m in members:
-        # Before anything runs: a folder that holds another configuration's run stops the ensemble.
-        check_config(root / m.folder, read_record(root / m.folder), m)
-        r = result_of(m, root)
-        if r.status in FINAL:
-            results[m.folder] = r
-        else:
-            todo.append(m)
-    state = {"done": len(results)}
-
-    def on_done(result: MemberResult) -> None:
-        state["done"] += 1
-        if progress is not None:
-            progress(state["done"], total, result)
-        else:
-            _print_progress(state["done"], total, result)
-
-    if results and progress is None:
-        print(f"warpdem ensemble: {len(results)} of {total} members already done in {root}")
-    if todo:
-        if scheduler is not None:
-            results.update(_run_dask(spec, todo, root, scheduler, on_done))
-        else:
-            n = min(workers or default_workers(spec), len(todo))
-            results.update(_run_local(spec, todo, root, n, on_done))
-    ordered = [results[m.folder] for m in members]
+    ordered = run_members([Task(spec, m, root) for m in spec.members()], workers, scheduler, progress)
     points = agg.aggregate(ordered, curves=curves)
     agg.write_json(root / "ensemble.json", spec.as_dict(), ordered, points)
     agg.write_csv(root / "ensemble.csv", ordered)

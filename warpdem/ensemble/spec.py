@@ -1,5 +1,11 @@
 """What an ensemble is: :class:`EnsembleSpec` (one test, a preset, seeds and an optional parameter grid)
-and the :class:`Member` runs it expands into, each with its own folder and configuration."""
+and the :class:`Member` runs it expands into, each with its own folder and configuration.
+
+The test is a concrete test (``tension``, ``compression``: a CA/CB specimen of
+:func:`~warpdem.specimen.build.build_specimen`) or a mortar test (``mortar-tension``,
+``mortar-compression``, ``mortar-shear``: a mortar-only specimen of group MA/MB, built by
+:func:`~warpdem.specimen.mortar.build_mortar_specimen`); the calibrator runs its evaluations as ensembles
+of the mortar tests."""
 
 from __future__ import annotations
 
@@ -14,16 +20,33 @@ from pathlib import Path
 
 from ..validation import ValidationError, require_range
 
-TESTS = ("tension", "compression")
+#: The concrete tests (preset CA, CB or a (container, mix) pair).
+CONCRETE_TESTS = ("tension", "compression")
+#: The mortar tests (preset MA or MB), as ``warpdem run`` names them (warpdem.loading.mortar).
+MORTAR_TESTS = ("mortar-tension", "mortar-compression", "mortar-shear")
+TESTS = CONCRETE_TESTS + MORTAR_TESTS
+#: The mortar groups a mortar test's preset names.
+MORTAR_PRESETS = ("MA", "MB")
 #: build_specimen keywords an ensemble sets itself (per member) and so may not be given in ``specimen``.
 _BUILD_RESERVED = ("preset", "seed", "device", "progress", "deterministic")
+#: build_mortar_specimen parameters an ensemble sets itself, or that are not plain values (``plates``:
+#: a ShearPlates; a member's configuration is JSON).
+_MORTAR_RESERVED = ("test", "mortar", "seed", "device", "progress", "plates", "build_options")
 #: SolverOptions fields an ensemble sets itself and so may not be given in ``solver``.
 _SOLVER_RESERVED = ("deterministic",)
 #: Settings that do not change a member's result, so a member may be resumed with other values of them.
 _NOT_IDENTITY = ("device", "checkpoint_minutes", "usd", "retries")
 
 
-def _build_keywords() -> tuple[str, ...]:
+def _build_keywords(test: str = "tension") -> tuple[str, ...]:
+    """The specimen keywords of ``test``: build_specimen's, or for a mortar test build_mortar_specimen's
+    own and the flat specimen options it passes on."""
+    if test in MORTAR_TESTS:
+        from ..specimen.mortar import build_mortar_specimen
+        from ..specimen.options import FLAT_KEYWORDS
+
+        own = [n for n in inspect.signature(build_mortar_specimen).parameters if n not in _MORTAR_RESERVED]
+        return tuple(own) + tuple(n for n in FLAT_KEYWORDS if n not in own and n not in _BUILD_RESERVED)
     from ..specimen.build import build_specimen
 
     names = inspect.signature(build_specimen).parameters
@@ -136,9 +159,11 @@ class EnsembleSpec:
     """N specimen seeds (optionally × a parameter grid) of one loading test.
 
     Attributes:
-        test: ``"tension"`` or ``"compression"``.
-        preset: ``"CA"``/``"CB"``, or a ``(container, mix)`` pair as :func:`~warpdem.specimen.build.
-            build_specimen` takes (small test specimens).
+        test: ``"tension"`` or ``"compression"`` (concrete), or ``"mortar-tension"``,
+            ``"mortar-compression"``, ``"mortar-shear"`` (:data:`MORTAR_TESTS`).
+        preset: concrete: ``"CA"``/``"CB"``, or a ``(container, mix)`` pair as
+            :func:`~warpdem.specimen.build.build_specimen` takes (small test specimens); mortar: the group,
+            ``"MA"``/``"MB"``.
         seeds: specimen seeds, distinct integers >= 0.
         grid: {parameter: values}: every combination of the values is run for every seed. A parameter is
             a key of ``specimen`` (a build_specimen keyword, e.g. ``scale``, ``bond_radius_multiplier``,
@@ -146,17 +171,20 @@ class EnsembleSpec:
             ``platen_glue``) or of ``solver`` (a SolverOptions field, e.g. ``timestep``, ``safety``); its
             grid values replace the base value.
         specimen: build_specimen keywords of every member (``scale`` in (0, 1], ``bond_radius_multiplier``
-            > 0, ``press_margin``, ``mortar_surplus``, ``template_cache``, ``calibration``, ...).
+            > 0, ``press_margin``, ``mortar_surplus``, ``template_cache``, ``calibration``, ...); for a
+            mortar test build_mortar_specimen's (``scale``, ``calibration``, ``capping_depth``,
+            ``mortar_surplus``, ...).
             ``calibration`` is a preset name or a calibration file's path (kept as its absolute path),
             not together with ``bond_radius_multiplier``.
         loading: LoadingOptions fields of every member (``rate_factor``, ``mass_scale``,
             ``platen_layer_mass_scale``, ``platen_glue``, ``max_steps``, ...), checked by LoadingOptions
-            itself.
+            itself; a mortar test adds its own defaults (:func:`~warpdem.loading.mortar.
+            mortar_loading_options`). ``rate_factor`` defaults to 1 (the paper's rate) for every test.
         solver: SolverOptions fields of every member (``timestep``: ``"conservative"`` or ``"frequency"``,
             ``safety`` in (0, 1], ...; not ``deterministic``, which is the spec's own), checked by
             SolverOptions itself; a field not given takes SolverOptions' default, as in ``warpdem run``.
         fast: add the test's ``FAST_SETTING`` (as ``warpdem run --fast``) to every member's LoadingOptions;
-            the fields it sets must not be given in ``loading`` or ``grid``.
+            the fields it sets must not be given in ``loading`` or ``grid``. Concrete tests only.
         device: Warp device of each member: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"`` (CUDA where
             the member runs has it, else the CPU; resolved by the member, so a Dask worker picks its own).
         deterministic: fixed-order sums in the specimen build and the run (bit-reproducible on a GPU).
@@ -184,7 +212,18 @@ class EnsembleSpec:
     def __post_init__(self):
         if self.test not in TESTS:
             raise ValidationError(f"test = {self.test!r}; allowed: {', '.join(TESTS)}")
-        if isinstance(self.preset, str):
+        if self.mortar:
+            if self.preset not in MORTAR_PRESETS:
+                raise ValidationError(
+                    f"preset = {self.preset!r}; allowed for {self.test}: {', '.join(MORTAR_PRESETS)}"
+                )
+            if self.fast:
+                raise ValidationError(f"fast = True applies to the concrete tests, not to {self.test}")
+            if self.deterministic:  # as `warpdem run mortar-*`, which refuses --deterministic
+                raise ValidationError(
+                    f"deterministic = True applies to the concrete tests, not to {self.test}"
+                )
+        elif isinstance(self.preset, str):
             if self.preset not in ("CA", "CB"):
                 raise ValidationError(
                     f"preset = {self.preset!r}; allowed: 'CA', 'CB' or a (container, mix) pair"
@@ -207,10 +246,11 @@ class EnsembleSpec:
             raise ValidationError(f"seeds = {seeds} repeats a seed; allowed: distinct integers >= 0")
         self.seeds = seeds
         self.specimen, self.loading, self.solver = dict(self.specimen), dict(self.loading), dict(self.solver)
-        build, loading, solver = _build_keywords(), _loading_fields(), _solver_fields()
+        build, loading, solver = _build_keywords(self.test), _loading_fields(), _solver_fields()
+        builder = "build_mortar_specimen" if self.mortar else "build_specimen"
         for name in self.specimen:
             if name not in build:
-                raise ValidationError(f"specimen: {name!r} is not a build_specimen keyword; allowed: {build}")
+                raise ValidationError(f"specimen: {name!r} is not a {builder} keyword; allowed: {build}")
         for name in self.loading:
             if name not in loading:
                 raise ValidationError(f"loading: {name!r} is not a LoadingOptions field; allowed: {loading}")
@@ -235,7 +275,7 @@ class EnsembleSpec:
         for name, values in dict(self.grid).items():
             if name not in build and name not in loading and name not in solver:
                 raise ValidationError(
-                    f"grid: {name!r} is neither a build_specimen keyword nor a LoadingOptions or "
+                    f"grid: {name!r} is neither a {builder} keyword nor a LoadingOptions or "
                     "SolverOptions field"
                 )
             values = tuple(values) if isinstance(values, (list, tuple)) else (values,)
@@ -263,6 +303,11 @@ class EnsembleSpec:
         for point in self.points():
             self._check_point(point)
 
+    @property
+    def mortar(self) -> bool:
+        """A mortar test (:data:`MORTAR_TESTS`)."""
+        return self.test in MORTAR_TESTS
+
     # -- expansion ------------------------------------------------------------------------------------
     def points(self) -> list[dict]:
         """The grid points, as {parameter: value} ([{}] without a grid), in the grid's order."""
@@ -272,7 +317,7 @@ class EnsembleSpec:
     def split(self, point: dict) -> tuple[dict, dict, dict]:
         """(build_specimen keywords, LoadingOptions fields, SolverOptions fields but ``deterministic``) at
         a grid point."""
-        build, solver_fields = _build_keywords(), _solver_fields()
+        build, solver_fields = _build_keywords(self.test), _solver_fields()
         specimen, loading, solver = dict(self.specimen), dict(self.loading), dict(self.solver)
         if self.fast:
             from ..loading.protocol import FAST_SETTING
@@ -311,7 +356,12 @@ class EnsembleSpec:
                     f"bond_radius_multiplier = {specimen['bond_radius_multiplier']!r} with calibration "
                     f"{specimen['calibration']!r}; allowed: one of the two (the calibration sets it)"
                 )
-            options = LoadingOptions(test=self.test, **loading)
+            if self.mortar:
+                from ..loading.mortar import mortar_loading_options
+
+                options = mortar_loading_options(self.test, **{"rate_factor": 1.0, **loading})
+            else:
+                options = LoadingOptions(test=self.test, **loading)
             solver = self.solver_options(point)
             # LoadingRun measures between graph blocks: the same check, here once rather than per member
             if options.measure_every is not None and options.measure_every % solver.steps_per_block:

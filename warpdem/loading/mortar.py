@@ -7,7 +7,8 @@ report, like the concrete tests (results.h5, summary.json, figures, USD, resume)
 * ``mortar-shear``: 120 x 40 x 40 mm short beam on two supports, loaded at mid-span (the ``shear``
   protocol); the summary's peak stress is the cohesion c = P_max / (2 b h).
 
-:func:`run_mortar_test` is the library entry (the CLI and the calibrator use it).
+:func:`run_mortar_test` is the library entry (the CLI uses it); :func:`prepare_mortar_run` builds the run
+without running it (an ensemble member, and so the calibrator, runs it itself).
 """
 
 from __future__ import annotations
@@ -18,7 +19,14 @@ from ..specimen.mortar import build_mortar_specimen, mortar_result
 from .protocol import FAST_SETTING, LoadingOptions
 from .run import RESULTS_FILE, LoadingRun
 
-__all__ = ["MORTAR_TEST_NAMES", "CPU_MORTAR_RATE", "run_mortar_test", "mortar_result"]
+__all__ = [
+    "MORTAR_TEST_NAMES",
+    "CPU_MORTAR_RATE",
+    "mortar_loading_options",
+    "prepare_mortar_run",
+    "run_mortar_test",
+    "mortar_result",
+]
 
 #: CLI test name -> protocol test.
 MORTAR_TEST_NAMES = {
@@ -40,42 +48,26 @@ def run_mortar_test(
     mortar: str = "MA",
     out_dir=None,
     *,
-    scale: float = 1.0,
-    seed: int = 0,
-    calibration=None,
-    rate_factor: float | None = None,
-    device="cpu",
-    max_steps: int | None = None,
     progress: bool = False,
     report: bool = True,
-    checkpoint_seconds: float = 180.0,
-    plates=None,
-    meta: dict | None = None,
-    solver_options=None,
-    **options,
+    **kwargs,
 ) -> dict:
     """Build and run one mortar test; returns its summary (``report``: also the figures and USD).
 
     Args:
-        test: ``"compression"``, ``"tension"`` or ``"shear"`` (or the CLI names ``mortar-...``).
-        mortar: ``"MA"`` / ``"MB"``. scale: factor on the specimen's dimensions. seed: specimen seed.
-        calibration: calibration object, preset name or file (``None``: build_specimen's defaults).
-        rate_factor: platen speed factor; ``None``: :data:`CPU_MORTAR_RATE` on a CPU, 1 on CUDA.
-        out_dir: folder of results.h5 etc. (required).
-        plates: :class:`~warpdem.specimen.mortar.ShearPlates` of the shear test.
-        solver_options: :class:`~warpdem.solver.SolverOptions` of the run (timestep rule, safety;
-            ``None``: the solver's defaults).
-        options: more :class:`LoadingOptions` fields. Tension defaults to ``platen_layer_mass_scale`` 10
-            (:data:`~warpdem.loading.protocol.FAST_SETTING`).
+        test, mortar, out_dir and ``kwargs``: :func:`prepare_mortar_run`.
+        progress: the build's and the run's progress bars.
     """
+    run = prepare_mortar_run(test, mortar, out_dir, progress=progress, **kwargs)
+    run.run(progress=progress)
+    return finish_report(out_dir, report)
 
+
+def mortar_loading_options(test: str, rate_factor: float, **options) -> LoadingOptions:
+    """The :class:`LoadingOptions` of a mortar test: ``options`` with the mortar tests' own defaults
+    (tension: ``platen_layer_mass_scale`` 10, as :data:`~warpdem.loading.protocol.FAST_SETTING`; the
+    quasi-static guard's bound :data:`MORTAR_MAX_MEASURE_STRAIN`)."""
     test = MORTAR_TEST_NAMES.get(test, test)
-    if out_dir is None:
-        raise ValueError("run_mortar_test: out_dir is required")
-    if rate_factor is None:
-        rate_factor = 1.0 if str(device).startswith("cuda") else CPU_MORTAR_RATE[test]
-    result = build_mortar_specimen(test, mortar, scale=scale, seed=seed, device=device,
-                                   calibration=calibration, progress=progress, plates=plates)  # fmt: skip
     if test == "tension":
         # The glued platens' 10x stiffer bonds set Δt; the project's fast setting restores it (a 0.7-1 %
         # effect on the concrete's tension peak, FAST_SETTING).
@@ -84,7 +76,53 @@ def run_mortar_test(
     # concrete's (cube 3.0e-3 to 6.2e-3, prism 8.6e-5 to 9.8e-5, beam 3.5e-3 to 4.2e-3 measured,
     # docs/results/mortar_rate_cpu.jsonl): 1/20 of the smallest of each.
     options.setdefault("max_measure_strain", MORTAR_MAX_MEASURE_STRAIN[test])
-    opts = LoadingOptions(test=test, rate_factor=rate_factor, max_steps=max_steps, **options)
+    return LoadingOptions(test=test, rate_factor=rate_factor, **options)
+
+
+def prepare_mortar_run(
+    test: str,
+    mortar: str = "MA",
+    out_dir=None,
+    *,
+    scale: float = 1.0,
+    seed: int = 0,
+    calibration=None,
+    rate_factor: float | None = None,
+    device="cpu",
+    max_steps: int | None = None,
+    progress: bool = False,
+    checkpoint_seconds: float = 180.0,
+    plates=None,
+    meta: dict | None = None,
+    solver_options=None,
+    specimen: dict | None = None,
+    **options,
+) -> LoadingRun:
+    """Build a mortar test's specimen and its :class:`~warpdem.loading.run.LoadingRun` (not yet run).
+
+    Args:
+        test: ``"compression"``, ``"tension"`` or ``"shear"`` (or the CLI names ``mortar-...``).
+        mortar: ``"MA"`` / ``"MB"``. scale: factor on the specimen's dimensions. seed: specimen seed.
+        calibration: calibration object, preset name or file (``None``: build_specimen's defaults).
+        rate_factor: platen speed factor; ``None``: :data:`CPU_MORTAR_RATE` on a CPU, 1 on CUDA.
+        out_dir: folder of results.h5 etc. (required).
+        plates: :class:`~warpdem.specimen.mortar.ShearPlates` of the shear test.
+        meta: more keys of the run's meta (kept in results.h5).
+        solver_options: :class:`~warpdem.solver.SolverOptions` of the run (timestep rule, safety;
+            ``None``: the solver's defaults).
+        specimen: more keywords of :func:`~warpdem.specimen.mortar.build_mortar_specimen`
+            (``mortar_surplus``, ``capping_depth``, ...).
+        options: more :class:`LoadingOptions` fields (:func:`mortar_loading_options`).
+    """
+    test = MORTAR_TEST_NAMES.get(test, test)
+    if out_dir is None:
+        raise ValueError("run_mortar_test: out_dir is required")
+    if rate_factor is None:
+        rate_factor = 1.0 if str(device).startswith("cuda") else CPU_MORTAR_RATE[test]
+    result = build_mortar_specimen(test, mortar, scale=scale, seed=seed, device=device,
+                                   calibration=calibration, progress=progress, plates=plates,
+                                   **(specimen or {}))  # fmt: skip
+    opts = mortar_loading_options(test, rate_factor, max_steps=max_steps, **options)
     info = dict(meta or {})
     info.update(
         preset=f"mortar {mortar}",
@@ -96,12 +134,10 @@ def run_mortar_test(
         specimen_summary=result.summary,
         mortar={"group": mortar, "test": test},
     )
-    run = LoadingRun(
+    return LoadingRun(
         result.model, result.state, opts, out_dir, solver_options, meta=info,
         checkpoint_seconds=checkpoint_seconds,
     )  # fmt: skip
-    run.run(progress=progress)
-    return finish_report(out_dir, report)
 
 
 def finish_report(out_dir, report: bool = True) -> dict:
