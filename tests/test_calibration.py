@@ -288,3 +288,28 @@ def test_an_interrupted_or_failed_run_leaves_the_evaluation_without_a_result(
 def test_calibrate_refuses_workers_with_a_scheduler():
     with pytest.raises(ValidationError, match="workers applies to local runs"):
         CalibrationSetup(workers=2, scheduler="tcp://127.0.0.1:8786")
+
+
+def test_an_evaluation_runs_on_a_dask_cluster(tmp_path):
+    """`warpdem calibrate --scheduler ADDRESS`: an evaluation's three mortar runs (12 mm cube, 12 x 12 x
+    48 mm prism, 36 x 12 x 12 mm beam; 1,500 steps each, before any peak) go to a real LocalCluster and come
+    back as results: each capped run counts with its largest stress (> 0), its member folder holds a whole
+    run, and the same evaluation again runs nothing."""
+    distributed = pytest.importorskip("distributed")
+    from warpdem.calibrate import evaluate
+
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=40)  # fmt: skip
+    with cluster:
+        setup = CalibrationSetup(scale=0.3, rate_factor=40.0, seeds=(0,), max_steps=1500, device="cpu",
+                                 scheduler=cluster.scheduler_address)  # fmt: skip
+        rows = evaluate(load_calibration("MA"), setup=setup, out_root=tmp_path)
+        for run in rows[0]["runs"]:
+            assert run["status"] == "finished" and not run["reached_peak"], run
+            assert run["peak_mpa"] > 0.0 and rows[0][run["test"]] == run["peak_mpa"]
+            folder = Path(run["folder"])
+            assert (folder / "results.h5").exists() and (folder / "member.json").exists()
+        assert sorted(r["test"] for r in rows[0]["runs"]) == sorted(TESTS)
+        again = evaluate(load_calibration("MA"), setup=setup, out_root=tmp_path,
+                         on_run=lambda *a: pytest.fail("a finished run ran again"))  # fmt: skip
+        assert again[0]["tension"] == rows[0]["tension"]
