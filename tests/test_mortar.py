@@ -283,6 +283,30 @@ def test_cli_mortar_test_takes_the_timestep_rule(tmp_path):
               "--out", str(tmp_path / "det")])  # fmt: skip
 
 
+def test_cli_mortar_tension_takes_the_glue_options(tmp_path):
+    """``--platen-glue rigid`` reaches a mortar tension test (its summary keeps it; the spring glue's
+    layer mass x 10 is not added to it), ``--platen-layer-mass-scale`` reaches the options too (rigid glue
+    refuses it, as in the concrete tests), and another mortar test refuses them before it builds anything."""
+    import json
+
+    from warpdem.cli import main
+
+    out = tmp_path / "prism"
+    code = main(["run", "mortar-tension", "--mortar", "MA", "--scale", "0.3", "--rate-factor", "40",
+                 "--max-steps", "100", "--platen-glue", "rigid", "--device", "cpu",
+                 "--out", str(out)])  # fmt: skip
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["platen_glue"] == "rigid" and summary["platen_layer_mass_scale"] == 1.0
+    with pytest.raises(SystemExit, match="platen_layer_mass_scale = 4 needs platen_glue = 'spring'"):
+        main(["run", "mortar-tension", "--mortar", "MA", "--platen-glue", "rigid",
+              "--platen-layer-mass-scale", "4", "--device", "cpu", "--out", str(tmp_path)])  # fmt: skip
+    with pytest.raises(SystemExit, match="platen_glue = 'rigid' applies to"):
+        main(["run", "mortar-shear", "--mortar", "MA", "--platen-glue", "rigid", "--device", "cpu",
+              "--out", str(tmp_path / "beam")])  # fmt: skip
+    assert not (tmp_path / "beam" / "results.h5").exists()
+
+
 def test_cli_mortar_argument_errors(tmp_path, capsys):
     from warpdem.cli import main
 

@@ -28,10 +28,11 @@ def check_calibration(value, command: str):
 def cmd_run_mortar(args, wp, device: str) -> int:
     """``warpdem run mortar-compression|mortar-tension|mortar-shear``: build, load, report."""
     from .cli_checks import timestep_options
-    from .loading.mortar import CPU_MORTAR_RATE, MORTAR_TEST_NAMES, run_mortar_test
+    from .loading.mortar import CPU_MORTAR_RATE, MORTAR_TEST_NAMES, mortar_loading_options, run_mortar_test
     from .loading.report import text_summary, write_report
     from .loading.run import LoadingRun
     from .solver import SolverOptions
+    from .validation import ValidationError
 
     test = MORTAR_TEST_NAMES[args.test]
     out = Path(args.out)
@@ -74,6 +75,13 @@ def cmd_run_mortar(args, wp, device: str) -> int:
                 f"warpdem run: {out / 'results.h5'} exists; use --resume to continue it or --overwrite"
             )
         calibration = check_calibration(args.calibration, "run")
+        # The tension options, as the concrete tests take them (LoadingOptions refuses them elsewhere).
+        glue = {name: getattr(args, name) for name in ("platen_glue", "platen_layer_mass_scale")
+                if getattr(args, name) is not None}  # fmt: skip
+        try:  # before the build: a tension option given to another test is refused at once
+            mortar_loading_options(test, rate, **glue)
+        except ValidationError as exc:
+            raise SystemExit(f"warpdem run: {exc}") from None
         solver_options = SolverOptions(**timestep_options(args))  # checked with the other flags
         d = wp.get_device(device)
         summary = run_mortar_test(
@@ -82,7 +90,7 @@ def cmd_run_mortar(args, wp, device: str) -> int:
             device=device, max_steps=args.max_steps, progress=True, solver_options=solver_options,
             checkpoint_seconds=60.0 * args.checkpoint_minutes,
             mass_scale=1.0 if args.mass_scale is None else args.mass_scale,
-            meta={"device_name": d.name if d.is_cuda else f"cpu ({d.name})"},
+            meta={"device_name": d.name if d.is_cuda else f"cpu ({d.name})"}, **glue,
         )  # fmt: skip
         status = summary["status"]
     print(text_summary(summary))
