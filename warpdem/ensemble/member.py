@@ -185,6 +185,7 @@ def _run(spec: EnsembleSpec, member: Member, folder: Path, attempt: dict, record
     from ..loading.run import RESULTS_FILE
 
     wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # Warp 1.x logs its banner and module loads at INFO
     wp.init()
     device = spec.device
     if device == "auto":
