@@ -92,9 +92,11 @@ def network(path) -> dict:
         "mm_bonds_per_cm3_free_space": round(int(mm.sum()) / (volume * free) * 1e-6, 1),
         "mm_coordination": round(2 * int(mm.sum()) / n_mortar, 2),
         "all_bond_ends_per_mortar_sphere": round(float(ends[mortar].mean()), 2),
-        "bond_shares": {"mortar_mortar": round(int(mm.sum()) / total, 3),
-                        "mortar_fine_aggregate": round(int(mf.sum()) / total, 3),
-                        "itz": round(int(itz.sum()) / total, 3)},  # fmt: skip
+        "bond_shares": {
+            "mortar_mortar": round(int(mm.sum()) / total, 3),
+            "mortar_fine_aggregate": round(int(mf.sum()) / total, 3),
+            "itz": round(int(itz.sum()) / total, 3),
+        },  # fmt: skip
         "interior_mortar_by_gap_to_aggregate": bands,
     }
 

@@ -313,3 +313,22 @@ def test_an_evaluation_runs_on_a_dask_cluster(tmp_path):
         again = evaluate(load_calibration("MA"), setup=setup, out_root=tmp_path,
                          on_run=lambda *a: pytest.fail("a finished run ran again"))  # fmt: skip
         assert again[0]["tension"] == rows[0]["tension"]
+
+
+def test_a_calibration_into_the_folder_of_another_setup_is_refused_before_any_file_changes(
+    tmp_path, monkeypatch
+):
+    """`--out` of a calibration with other seeds (or cap, rate, ...): refused by name before history.jsonl,
+    calibration.json or any run changes; the iterations, workers and device may change freely."""
+    from warpdem.calibrate import calibrate
+
+    launched = _fake_launches(monkeypatch, peak=3.0)
+    setup = CalibrationSetup(seeds=(0,), workers=1, max_steps=1000)
+    calibrate(setup, tmp_path, iterations=0)
+    files = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    with pytest.raises(ValidationError, match=r"another setup: max_steps 1000 \(the folder's\) against 2000; "
+                       r"seeds \[0\] \(the folder's\) against \[0, 1\]"):  # fmt: skip
+        calibrate(dataclasses.replace(setup, seeds=(0, 1), max_steps=2000), tmp_path, iterations=0)
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == files
+    calibrate(dataclasses.replace(setup, workers=2, device="cuda"), tmp_path, iterations=0)
+    assert len(launched) == 3  # the same runs, reused

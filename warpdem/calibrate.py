@@ -194,6 +194,47 @@ def evaluation_specs(calibration_file, setup: CalibrationSetup) -> dict:
     }
 
 
+#: The record of what a calibration in --out fits (:func:`check_setup`).
+SETUP_FILE = "calibrate_setup.json"
+#: CalibrationSetup fields that do not change any run's result, so a calibration may go on with others.
+_SETUP_NOT_IDENTITY = ("workers", "scheduler", "device")
+
+
+def check_setup(out: Path, setup: CalibrationSetup, method: str, start: Calibration) -> None:
+    """Refuse (ValidationError naming the settings) to go on in ``out`` with another calibration than the
+    one started there: another group, seed set, size, rate, step cap, stop rule, timestep rule, fitted
+    parameters, optimiser or start values; else record this one in ``out/calibrate_setup.json``. The
+    iterations, workers, scheduler and device may change (the device is no part of a run's identity:
+    warpdem.ensemble)."""
+    fields = [f.name for f in dataclasses.fields(setup) if f.name not in _SETUP_NOT_IDENTITY]
+    mine = {name: getattr(setup, name) for name in fields}
+    mine.update(method=method, start=_values(start))
+    mine = json.loads(json.dumps(mine))  # tuples as lists: the form the file reads back in
+    path = Path(out) / SETUP_FILE
+    if path.exists():
+        saved = json.loads(path.read_text())
+        differ = [f"{k} {saved.get(k)!r} (the folder's) against {mine.get(k)!r}"
+                  for k in sorted(set(saved) | set(mine)) if saved.get(k) != mine.get(k)]  # fmt: skip
+        if differ:
+            raise ValidationError(
+                f"{out} holds a calibration of another setup: {'; '.join(differ)}; give another --out "
+                "(or the folder's settings)"
+            )
+        return
+    path.write_text(json.dumps(mine, indent=2))
+
+
+def _same_values(a: Calibration, b: Calibration) -> bool:
+    """The same λ̄ and strength factors to 1e-12 (an evaluation's values are recomputed from the stored
+    peaks on every call; another machine's libm may differ in the last bit)."""
+    va, vb = _values(a), _values(b)
+    return (
+        a.group == b.group
+        and va.keys() == vb.keys()
+        and all(math.isclose(va[k], vb[k], rel_tol=1e-12) for k in va)
+    )
+
+
 def _run_record(test: str, member) -> dict:
     """What the fit keeps of one finished member (:class:`~warpdem.ensemble.MemberResult`)."""
     s = member.summary or {}
@@ -229,7 +270,16 @@ def evaluate(calibration: Calibration, *, setup: CalibrationSetup, out_root, on_
 
     out_root = Path(out_root).resolve()  # member processes and Dask workers get the folders as text
     out_root.mkdir(parents=True, exist_ok=True)
-    cal_file = save_calibration(calibration, out_root / "calibration.json")
+    cal_file = out_root / "calibration.json"
+    if not cal_file.exists():
+        save_calibration(calibration, cal_file)
+    elif not _same_values(load_calibration(cal_file), calibration):
+        # The setup is the folder's (check_setup), so the optimiser has proposed other values than it did
+        # there (another warpdem version?): its runs are not this evaluation's.
+        raise ValidationError(
+            f"{cal_file} holds this evaluation's runs at other values ({_values(load_calibration(cal_file))}"
+            f" against {_values(calibration)}); give another --out"
+        )
     specs = evaluation_specs(cal_file, setup)
     tasks = [Task(spec, m, out_root / t) for t, spec in specs.items() for m in spec.members()]
     test_of = {t.folder: t.spec.test.removeprefix("mortar-") for t in tasks}
@@ -243,8 +293,11 @@ def evaluate(calibration: Calibration, *, setup: CalibrationSetup, out_root, on_
     for r, m in zip(runs, members, strict=True):
         if m.status == "interrupted":
             raise RunInterrupted(f"{r['test']} seed {r['seed']}: {m.stop_reason or 'interrupted'}")
-        if m.error or m.status not in FINAL:
-            raise RunFailed(f"{r['test']} seed {r['seed']} ({m.folder}): {m.error or m.status}; "
+        if m.status in FINAL:  # its result is there, whatever came after (a crash at exit, a lost worker)
+            if m.error:
+                print(f"warpdem calibrate: {r['test']} seed {r['seed']} ended {m.status}, then: {m.error}")
+            continue
+        raise RunFailed(f"{r['test']} seed {r['seed']} ({m.folder}): {m.error or m.status}; "
                             f"see {Path(m.folder) / 'member.log'}")  # fmt: skip
     out = []
     for s in setup.seeds:
@@ -306,6 +359,8 @@ def calibrate(
     params = setup.params
     values = _values(start)
     x0 = np.log([values[p] for p in params])
+    # Before any file in --out changes: a folder of another calibration is refused, not overwritten.
+    check_setup(out, setup, method, start)
     history: list = []
     history_file = out / "history.jsonl"
     history_file.write_text("")

@@ -14,6 +14,7 @@ filesystem that every worker sees.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import uuid
@@ -91,6 +92,12 @@ class Task:
         return self.root / self.member.folder
 
 
+def _here(result: MemberResult, task: Task) -> MemberResult:
+    """The result with its folder as this process names it (a Dask worker resolves the path itself, and a
+    link there may name it otherwise)."""
+    return dataclasses.replace(result, folder=task.folder)
+
+
 def _run_local(tasks: list[Task], workers: int, on_done) -> dict:
     results = {}
     with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="warpdem-member") as pool:
@@ -99,7 +106,7 @@ def _run_local(tasks: list[Task], workers: int, on_done) -> dict:
             for future in as_completed(futures):
                 t = futures[future]
                 try:
-                    results[t.folder] = future.result()
+                    results[t.folder] = _here(future.result(), t)
                 except MemberError as exc:
                     results[t.folder] = result_of(t.member, t.root, error=str(exc))
                 on_done(results[t.folder])
@@ -137,7 +144,7 @@ def _run_dask(tasks: list[Task], scheduler, on_done) -> dict:
         for future in dask_completed(list(futures)):
             t = futures[future]
             try:
-                results[t.folder] = future.result()
+                results[t.folder] = _here(future.result(), t)
             except Exception as exc:  # MemberError after the retries, KilledWorker, ...
                 results[t.folder] = result_of(t.member, t.root, error=f"{type(exc).__name__}: {exc}")
             on_done(results[t.folder])
