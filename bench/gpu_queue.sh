@@ -222,7 +222,8 @@ for step in ${STEPS:-calibrate_full ens_CA_compression_freq pred_MA_MB specimen_
         for r in "$work"/cal_$m/runs/eval_*/*/seed_*/summary.json; do  # eval_<k>/<test>/seed_<n>/summary.json
           [ -f "$r" ] || continue
           d=$(dirname "$r"); t=$(dirname "$d"); e=$(dirname "$t")
-          cp "$r" "$ret/cal_${m}_$(basename "$e")_$(basename "$t")_$(basename "$d").json"
+          stem="$ret/cal_${m}_$(basename "$e")_$(basename "$t")_$(basename "$d")"
+          cp "$r" "$stem.json"; cp "$d/member.json" "${stem}_member.json" 2>/dev/null  # config, attempts, device
         done
       done
       if [ "${rcs[0]}" = 0 ] && [ "${rcs[1]}" = 0 ]; then mark $step

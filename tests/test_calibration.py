@@ -266,7 +266,8 @@ def test_evaluate_reuses_finished_runs_and_refuses_a_folder_of_another_setup(tmp
     assert sorted(r["test"] for r in rows[0]["runs"]) == sorted(TESTS)
     evaluate(cal, setup=setup, out_root=tmp_path)
     assert len(launched) == 3  # nothing run again
-    with pytest.raises(MemberError, match="holds a run of"):
+    named = r"holds a run of another configuration: solver \{'timestep': 'frequency'"
+    with pytest.raises(MemberError, match=named):
         evaluate(cal, setup=CalibrationSetup(seeds=(0,), workers=1), out_root=tmp_path)
     assert len(launched) == 3
 

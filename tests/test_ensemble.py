@@ -162,6 +162,8 @@ def test_spec_expands_seeds_times_grid_into_member_folders():
          "'press_margn' is not a build_mortar_specimen keyword"),
         ({"test": "mortar-tension", "preset": "MA", "loading": {"platen_glue": "rigid", "max_steps": 0}},
          "max_steps = 0 is out of range"),
+        ({"test": "mortar-tension", "preset": "MA", "specimen": {"bond_radius_multiplier": 1.2}},
+         "bond_radius_multiplier applies to the concrete tests; a mortar test takes"),
     ],
 )  # fmt: skip
 def test_spec_rejects_bad_input_with_a_named_message(kw, words):
@@ -645,3 +647,33 @@ def test_a_mortar_ensemble_member_is_the_run_of_warpdem_run_mortar(tmp_path):
     assert member["mortar"]["group"] == "MA" and member["steps"] == 2000
     stats = json.loads((ens / "ensemble.json").read_text())
     assert stats["points"][0]["metrics"]["max_stress_mpa"]["mean"] == pytest.approx(member["max_stress_mpa"])
+
+
+def test_a_sigint_to_the_ensemble_process_alone_stops_its_members(tmp_path):
+    """SIGINT to `warpdem ensemble`'s own process only (as `kill -INT PID` sends it; the members run in
+    sessions of their own, so a signal to the terminal's group does not reach them either): the command
+    forwards one SIGINT to the running member, which saves its results.h5 and stops, and exits with 130
+    within seconds instead of waiting for the member's end (a 12 mm mortar cube, 30,000 steps)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "ens"
+    argv = [sys.executable, "-m", "warpdem", "ensemble", "mortar-compression", "--preset", "MA",
+            "--seeds", "0", "--scale", "0.3", "--rate-factor", "40", "--max-steps", "30000",
+            "--checkpoint-minutes", "0.01", "--workers", "1", "--no-usd", "--device", "cpu",
+            "--out", str(out)]  # fmt: skip
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    member = out / "seed_0"
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None and not (member / "results.h5").exists():
+        time.sleep(0.1)
+    assert proc.poll() is None, "the ensemble ended before it could be interrupted"
+    sent = time.time()
+    os.kill(proc.pid, signal.SIGINT)
+    output = proc.communicate(timeout=90)[0].decode(errors="replace")
+    assert proc.returncode == 130, output
+    assert time.time() - sent < 60, "the ensemble waited for its member to end"
+    record = json.loads((member / "member.json").read_text())
+    assert record["status"] == "interrupted" and [a["status"] for a in record["attempts"]] == ["interrupted"]
+    with h5py.File(member / "results.h5", "r") as f:
+        assert 0 < int(f["series"]["step"][-1]) < 30000

@@ -248,6 +248,8 @@ def _run_record(test: str, member) -> dict:
         "particles": s.get("particles"),
         "wall_seconds": s.get("wall_seconds"),
         "folder": str(member.folder),
+        # the device of the attempt that finished it (not part of its identity: a resumed call may differ)
+        "device": member.attempts[-1].get("device") if member.attempts else None,
     }
 
 
@@ -375,7 +377,7 @@ def calibrate(
             "fitted_on": f"warpdem calibrate --mortar {setup.mortar}: mortar tension, compression and "
             f"short-beam shear at scale {setup.scale:g}, platen speed x {setup.rate_factor:g}, "
             f"timestep {solver.timestep} (safety {solver.safety:g}), "
-            f"device {setup.device}",
+            f"device {', '.join(best.get('devices') or [setup.device])}",
             "fitted_params": list(params),
             "method": method,
             "evaluations": len(history),
@@ -420,6 +422,7 @@ def calibrate(
             "scatter": dict(zip(TESTS, res["scatter"].tolist(), strict=True)),
             "objective": objective(res["r"]),
             "wall_seconds": time.perf_counter() - t0,
+            "devices": sorted({r["device"] for row in per_seed for r in row["runs"] if r.get("device")}),
         }
         history.append(entry)
         with history_file.open("a") as f:

@@ -94,13 +94,15 @@ def add_parser(sub) -> None:
         "--scale",
         type=float,
         default=None,
-        help=f"container scale in (0, 1] (default 1; {CPU_REDUCED_SCALE} on this machine's CPU)",
+        help=f"container scale in (0, 1] (default 1; for a concrete test {CPU_REDUCED_SCALE} on this "
+        "machine's CPU)",
     )
     p.add_argument(
         "--rate-factor",
         type=float,
         default=None,
-        help=f"platen speed factor (default 1; {CPU_REDUCED_RATE:g} on this machine's CPU)",
+        help=f"platen speed factor (default 1; on this machine's CPU {CPU_REDUCED_RATE:g} for a concrete "
+        "test, and the rate of `warpdem run` for a mortar test)",
     )
     p.add_argument("--fast", action="store_true", help="the fast setting of `warpdem run --fast`")
     p.add_argument("--mass-scale", type=float, default=None, help="density scaling of all bodies, >= 1")
@@ -290,11 +292,20 @@ def cmd_ensemble(args) -> int:
         f"\n  table  : {out / 'ensemble.csv'}\n  stats  : {out / 'ensemble.json'}\n"
         f"  curves : {out / 'ensemble_curves.png'}"
     )
+    from .member import FINAL
+
     statuses = {m.status for m in result.members}
     if statuses <= {"finished"}:
         return 0
-    left = [f"{m.name} ({m.status})" for m in result.members if m.status != "finished"]
-    print(f"  not finished: {', '.join(left)}; running the same command again resumes them")
+    ended = [f"{m.name} ({m.status})" for m in result.members if m.status in FINAL and m.status != "finished"]
+    if ended:
+        print(f"  left out of the statistics: {', '.join(ended)} (their result: not run again)")
+    left = [f"{m.name} ({m.status})" for m in result.members if m.status not in FINAL]
+    if left:
+        print(f"  not finished: {', '.join(left)}; running the same command again resumes them")
     if "interrupted" in statuses:
         return 130  # as `warpdem run` after Ctrl-C
-    return 2 if statuses <= {"finished", "unstable"} else 1
+    if left:
+        return 1
+    # as `warpdem run`: 2 if a member went unstable, else 3 (a member failed the quasi-static guard)
+    return 2 if "unstable" in statuses else 3

@@ -23,10 +23,12 @@ nothing.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime
 import json
 import os
 import pickle
+import signal
 import socket
 import subprocess
 import sys
@@ -44,6 +46,21 @@ LOG_FILE = "member.log"
 FINAL = ("finished", "unstable", "not quasi-static")
 #: Exit codes of a member process (as ``warpdem run``'s: 130 interrupted, 2 unstable, 3 not quasi-static).
 EXIT_CODES = {"finished": 0, "unstable": 2, "not quasi-static": 3, "interrupted": 130}
+
+
+#: The member process's program: a Ctrl-C while it still imports exits with 130 (interrupted) too.
+_MEMBER_ENTRY = (
+    "try:\n"
+    "    from warpdem.ensemble.member import _member_process\n"
+    "    _member_process()\n"
+    "except KeyboardInterrupt:\n"
+    "    raise SystemExit(130) from None\n"
+)
+#: Member processes this process has started and not yet seen end (interrupt_members signals them).
+_LIVE: set = set()
+_LIVE_LOCK = threading.Lock()
+#: Set by interrupt_members: a member process that starts after it is signalled at once.
+_STOPPING = threading.Event()
 
 
 class MemberError(RuntimeError):
@@ -95,9 +112,12 @@ def check_config(folder: Path, record: dict, member: Member) -> None:
     mine = _identity(member.config)
     if record and "calibration_values" not in record.get("config", {}):
         mine.pop("calibration_values", None)
-    if record and _identity(record.get("config", {})) != mine:
+    theirs = _identity(record.get("config", {})) if record else mine
+    if theirs != mine:
+        differ = [f"{k} {theirs.get(k)!r} (the folder's) against {mine.get(k)!r}"
+                  for k in sorted(set(theirs) | set(mine)) if theirs.get(k) != mine.get(k)]  # fmt: skip
         raise MemberError(
-            f"{folder} holds a run of {record.get('config')}, not of {member.config}; give the ensemble "
+            f"{folder} holds a run of another configuration: {'; '.join(differ)}; give the ensemble "
             "another folder (or remove this one)"
         )
 
@@ -266,7 +286,6 @@ def _watch_launcher(launcher_pid: int) -> None:
     (PR_SET_PDEATHSIG), elsewhere within a second (a polling thread)."""
     if sys.platform.startswith("linux"):
         import ctypes
-        import signal
 
         with contextlib.suppress(OSError, AttributeError):
             ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
@@ -314,27 +333,56 @@ def launch_member(spec: EnsembleSpec, member: Member, root) -> MemberResult:
     if record.get("status") in FINAL:
         return result_of(member, root)
     folder.mkdir(parents=True, exist_ok=True)
-    code = [sys.executable, "-c", "from warpdem.ensemble.member import _member_process; _member_process()"]
+    # A Ctrl-C that comes while the member process is still importing is an interruption too (exit 130).
+    code = [sys.executable, "-c", _MEMBER_ENTRY]
     payload = pickle.dumps((spec, member, str(root), os.getpid()))
     with open(folder / LOG_FILE, "ab") as log:
         log.write(f"--- attempt from pid {os.getpid()} on {socket.gethostname()} at {_now()}\n".encode())
         log.flush()
+        # A session of its own: a Ctrl-C (or a signal to the launcher's process group) reaches the member
+        # once, forwarded by interrupt_members(), whether or not it reached the group; a second SIGINT would
+        # abort the run without saving its results.h5.
         proc = subprocess.Popen(
             code,
             stdin=subprocess.PIPE,
             stdout=log,
             stderr=subprocess.STDOUT,
             env=_child_env(),
+            start_new_session=True,
         )
+        with _LIVE_LOCK:
+            _LIVE.add(proc)
+            if _STOPPING.is_set():  # started while the others were being stopped
+                proc.send_signal(signal.SIGINT)
         try:
             proc.communicate(payload)
-        except BaseException:
-            # Ctrl-C reaches the member too (same process group): let it write results.h5 and stop.
-            proc.wait()
-            raise
+        finally:
+            with _LIVE_LOCK:
+                _LIVE.discard(proc)
     if proc.returncode not in EXIT_CODES.values():
         tail = (folder / LOG_FILE).read_text(errors="replace").strip().splitlines()[-5:]
         raise MemberError(
             f"{member.folder}: the member process exited with {proc.returncode}: " + " | ".join(tail)
         )
-    return result_of(member, root)
+    result = result_of(member, root)
+    if proc.returncode == EXIT_CODES["interrupted"] and result.status not in FINAL + ("interrupted",):
+        result = dataclasses.replace(result, status="interrupted")  # stopped before it wrote a record
+    return result
+
+
+def interrupt_members() -> int:
+    """Send one SIGINT to every member process this process is running, and to any it starts until
+    :func:`clear_interrupt` (each saves its results.h5 at its next measurement and stops); returns how
+    many were running."""
+    with _LIVE_LOCK:
+        _STOPPING.set()
+        live = [p for p in _LIVE if p.poll() is None]
+        for proc in live:
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(signal.SIGINT)
+    return len(live)
+
+
+def clear_interrupt() -> None:
+    """Members may start again (a new ensemble in this process after an interrupted one)."""
+    _STOPPING.clear()

@@ -23,7 +23,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import aggregate as agg
-from .member import FINAL, MemberError, MemberResult, check_config, launch_member, read_record, result_of
+from .member import (
+    FINAL,
+    MemberError,
+    MemberResult,
+    check_config,
+    clear_interrupt,
+    interrupt_members,
+    launch_member,
+    read_record,
+    result_of,
+)
 from .spec import EnsembleSpec, Member
 
 
@@ -99,6 +109,7 @@ def _here(result: MemberResult, task: Task) -> MemberResult:
 
 
 def _run_local(tasks: list[Task], workers: int, on_done) -> dict:
+    clear_interrupt()
     results = {}
     with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="warpdem-member") as pool:
         futures = {pool.submit(launch_member, t.spec, t.member, t.root): t for t in tasks}
@@ -111,13 +122,16 @@ def _run_local(tasks: list[Task], workers: int, on_done) -> dict:
                     results[t.folder] = result_of(t.member, t.root, error=str(exc))
                 on_done(results[t.folder])
         except KeyboardInterrupt:
-            # The members got the Ctrl-C too: each writes its results.h5 and stops; wait for them (the
-            # pool's threads start no queued member after the cancel).
+            # Each running member gets one SIGINT (they run in sessions of their own), writes its
+            # results.h5 and stops; wait for them (the pool's threads start no queued member after the
+            # cancel).
             print(
                 "warpdem: interrupted; waiting for the running members to save their results.h5 ...",
                 file=sys.stderr,
             )
-            pool.shutdown(wait=True, cancel_futures=True)
+            pool.shutdown(wait=False, cancel_futures=True)
+            interrupt_members()
+            pool.shutdown(wait=True)
             raise
     return results
 

@@ -32,6 +32,9 @@ _BUILD_RESERVED = ("preset", "seed", "device", "progress", "deterministic")
 #: build_mortar_specimen parameters an ensemble sets itself, or that are not plain values (``plates``:
 #: a ShearPlates; a member's configuration is JSON).
 _MORTAR_RESERVED = ("test", "mortar", "seed", "device", "progress", "plates", "build_options")
+#: Specimen keywords of the concrete tests only: a mortar test takes λ̄ from its calibration, as
+#: `warpdem run mortar-*` does, and has no aggregate templates to cache.
+_CONCRETE_ONLY = ("bond_radius_multiplier", "template_cache")
 #: SolverOptions fields an ensemble sets itself and so may not be given in ``solver``.
 _SOLVER_RESERVED = ("deterministic",)
 #: Settings that do not change a member's result, so a member may be resumed with other values of them.
@@ -45,8 +48,10 @@ def _build_keywords(test: str = "tension") -> tuple[str, ...]:
         from ..specimen.mortar import build_mortar_specimen
         from ..specimen.options import FLAT_KEYWORDS
 
-        own = [n for n in inspect.signature(build_mortar_specimen).parameters if n not in _MORTAR_RESERVED]
-        return tuple(own) + tuple(n for n in FLAT_KEYWORDS if n not in own and n not in _BUILD_RESERVED)
+        skip = _MORTAR_RESERVED + _CONCRETE_ONLY
+        own = [n for n in inspect.signature(build_mortar_specimen).parameters if n not in skip]
+        skip += _BUILD_RESERVED + tuple(own)
+        return tuple(own) + tuple(n for n in FLAT_KEYWORDS if n not in skip)
     from ..specimen.build import build_specimen
 
     names = inspect.signature(build_specimen).parameters
@@ -219,6 +224,13 @@ class EnsembleSpec:
                 )
             if self.fast:
                 raise ValidationError(f"fast = True applies to the concrete tests, not to {self.test}")
+            for name in _CONCRETE_ONLY:
+                if name in self.specimen or name in self.grid:
+                    raise ValidationError(
+                        f"{name} applies to the concrete tests; a mortar test takes λ̄ from its calibration"
+                        if name == "bond_radius_multiplier"
+                        else f"{name} applies to the concrete tests, not to {self.test}"
+                    )
             if self.deterministic:  # as `warpdem run mortar-*`, which refuses --deterministic
                 raise ValidationError(
                     f"deterministic = True applies to the concrete tests, not to {self.test}"
