@@ -206,9 +206,11 @@ for step in ${STEPS:-calibrate_full ens_CA_compression_freq pred_MA_MB specimen_
       budget=$(( $(left) - 60 )); [ "$budget" -gt 60 ] && [ "$(left)" -gt ${CAL_MIN_LEFT:-120} ] || continue
       pids=()
       for m in MA MB; do
-        echo "== warpdem calibrate --mortar $m at full size, x 1, seeds 0 1, up to $budget s"
-        timeout -s INT -k 50 $budget python -m warpdem calibrate --mortar $m --start $m --scale 1 \
-          --rate-factor 1 --seeds 0 1 --iterations ${CAL_ITERATIONS:-2} --workers 6 --device cuda \
+        # MA starts from the full-size fit at x 20 (CPU, docs/results), MB from its reduced-size preset
+        start=$m; [ $m = MA ] && [ -f docs/results/calibration_ma_cpu_full_x20.json ] && start=docs/results/calibration_ma_cpu_full_x20.json
+        echo "== warpdem calibrate --mortar $m at full size, x 1, seeds 0 1, from $start, up to $budget s"
+        timeout -s INT -k 50 $budget python -m warpdem calibrate --mortar $m --start $start --scale 1 \
+          --rate-factor 1 --seeds 0 1 --iterations ${CAL_ITERATIONS:-1} --workers 6 --device cuda \
           --timestep frequency --timestep-safety 0.5 --out "$work/cal_$m" > "$work/cal_$m.log" 2>&1 &
         pids+=($!)
       done
