@@ -166,6 +166,7 @@ def _local_device(device: str) -> str:
     import warp as wp
 
     wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # Warp 1.x logs its start-up banner at INFO
     wp.init()
     if device == "auto":
         return "cuda" if wp.is_cuda_available() else "cpu"

@@ -75,6 +75,7 @@ def default_workers(spec: EnsembleSpec) -> int:
         import warp as wp
 
         wp.config.quiet = True
+        wp.config.log_level = wp.LOG_WARNING  # Warp 1.x logs its start-up banner at INFO
         wp.init()
         device = "cuda" if wp.is_cuda_available() else "cpu"
     return _cpu_count() if device == "cpu" else GPU_MEMBERS_AT_ONCE
