@@ -300,7 +300,7 @@ def evaluate(calibration: Calibration, *, setup: CalibrationSetup, out_root, on_
                 print(f"warpdem calibrate: {r['test']} seed {r['seed']} ended {m.status}, then: {m.error}")
             continue
         raise RunFailed(f"{r['test']} seed {r['seed']} ({m.folder}): {m.error or m.status}; "
-                            f"see {Path(m.folder) / 'member.log'}")  # fmt: skip
+                        f"see {Path(m.folder) / 'member.log'}")  # fmt: skip
     out = []
     for s in setup.seeds:
         mine = [r for r in runs if r["seed"] == int(s)]
