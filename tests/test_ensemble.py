@@ -651,9 +651,10 @@ def test_a_mortar_ensemble_member_is_the_run_of_warpdem_run_mortar(tmp_path):
 
 def test_a_sigint_to_the_ensemble_process_alone_stops_its_members(tmp_path):
     """SIGINT to `warpdem ensemble`'s own process only (as `kill -INT PID` sends it; the members run in
-    sessions of their own, so a signal to the terminal's group does not reach them either): the command
-    forwards one SIGINT to the running member, which saves its results.h5 and stops, and exits with 130
-    within seconds instead of waiting for the member's end (a 12 mm mortar cube, 30,000 steps)."""
+    process groups of their own, so a signal to the terminal's group does not reach them either): the
+    command forwards one SIGINT to the running member, which saves its results.h5 and stops, and exits
+    with 130 within seconds instead of waiting for the member's end (a 12 mm mortar cube, 30,000
+    steps)."""
     import subprocess
     import sys
 

@@ -339,9 +339,9 @@ def launch_member(spec: EnsembleSpec, member: Member, root) -> MemberResult:
     with open(folder / LOG_FILE, "ab") as log:
         log.write(f"--- attempt from pid {os.getpid()} on {socket.gethostname()} at {_now()}\n".encode())
         log.flush()
-        # A session of its own: a Ctrl-C (or a signal to the launcher's process group) reaches the member
-        # once, forwarded by interrupt_members(), whether or not it reached the group; a second SIGINT would
-        # abort the run without saving its results.h5.
+        # A process group of its own (setsid): a Ctrl-C (or a signal to the launcher's process group)
+        # reaches the member once, forwarded by interrupt_members(), whether or not it reached the group; a
+        # second SIGINT would abort the run without saving its results.h5.
         proc = subprocess.Popen(
             code,
             stdin=subprocess.PIPE,

@@ -123,7 +123,7 @@ def _run_local(tasks: list[Task], workers: int, on_done) -> dict:
                     results[t.folder] = result_of(t.member, t.root, error=str(exc))
                 on_done(results[t.folder])
         except KeyboardInterrupt:
-            # Each running member gets one SIGINT (they run in sessions of their own), writes its
+            # Each running member gets one SIGINT (each runs in a process group of its own), writes its
             # results.h5 and stops; wait for them (the pool's threads start no queued member after the
             # cancel).
             print(
