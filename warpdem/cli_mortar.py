@@ -113,9 +113,6 @@ def cmd_calibrate(args) -> int:
     from .ensemble import MemberError
     from .validation import ValidationError
 
-    if args.scheduler is not None and args.workers is not None:
-        raise SystemExit("warpdem calibrate: --workers applies to local runs; with --scheduler the "
-                         "cluster's workers run them")  # fmt: skip
     try:
         setup = CalibrationSetup(
             mortar=args.mortar, scale=args.scale, rate_factor=args.rate_factor,

@@ -223,8 +223,7 @@ def _run(spec: EnsembleSpec, member: Member, folder: Path, attempt: dict, record
     elif spec.mortar:
         from ..loading.mortar import prepare_mortar_run
 
-        specimen, loading, _ = spec.split(member.params)
-        specimen = dict(specimen)
+        specimen, loading, _ = spec.split(member.params)  # fresh dicts: popped from below
         own = {k: specimen.pop(k) for k in ("scale", "calibration") if k in specimen}
         run = prepare_mortar_run(
             spec.test, spec.preset, folder, seed=member.seed, device=device,
