@@ -146,20 +146,27 @@ def test_a_restored_block_start_gathers_over_its_own_pair_list(device):
     solver = Solver(model, steps_per_block=50, deterministic=True)
     solver.advance(state, 300)
     at_block_start = solver.rebuild_count
-    solver.advance(state, 50)  # 7 blocks; the pairs form in the last ones
+    solver.advance(state, 50)  # the 7th block; the pairs form in it
     nl = solver.neighbours
     end_columns = (nl.column_offsets.numpy().copy(), nl.column_pairs.numpy().copy())
-    assert solver.rebuild_count > at_block_start
+    end_count, end_q = solver.rebuild_count, state.body_q.numpy().copy()
+    assert end_count > at_block_start
     solver.blocks.restore_block(state)  # back to the start of the last block (step 300)
     assert state.step == 300
     restored = (nl.column_offsets.numpy().copy(), nl.column_pairs.numpy().copy())
     nl.build_columns(state)  # the columns of the restored list, built afresh
     np.testing.assert_array_equal(restored[0], nl.column_offsets.numpy())
     np.testing.assert_array_equal(restored[1], nl.column_pairs.numpy())
-    # Restoring rebuilds the columns only, not the pair list, and the block's rebuilds no longer count
-    # (it will be redone).
-    assert solver.rebuild_count == at_block_start
     assert not np.array_equal(end_columns[0], restored[0])  # control: the last block changed the list
+    # The block's own rebuilds no longer count, since it will be redone. A rebuild that the previous
+    # block requested may already be part of the restored start: with graphs but host-decided rebuilds
+    # (CUDA devices that refuse the rebuild inside a graph) it runs before the block's snapshot, and
+    # the redo does not repeat it. Either way the redone block ends where the first try did, and its
+    # rebuilds are counted once.
+    assert at_block_start <= solver.rebuild_count < end_count
+    solver.advance(state, 50)
+    assert solver.rebuild_count == end_count
+    np.testing.assert_array_equal(state.body_q.numpy(), end_q)
 
 
 def test_a_pair_list_copied_into_the_same_state_gets_its_own_columns(device):
