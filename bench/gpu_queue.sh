@@ -5,11 +5,7 @@
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it,
 # and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
-#   steps (STEPS, in order; default): the full-size mortar calibrations MA and MB at x 1, at once, with the
-#          frequency step (calibrate_full; resumed across calls) -> the CA compression test with the
-#          frequency step on seeds 1-4, four at once (ens_CA_compression_freq: the default step, issue 19)
-#          -> CA with the MA fit and CB with the MB fit, compression and tension (pred_MA_MB: issue 17 §3)
-#          -> CA specimen (timed) -> CUDA tests (with two deterministic builds of a
+#   steps (STEPS, in order; default): CA specimen (timed) -> CUDA tests (with two deterministic builds of a
 #          small specimen) -> the conservative and frequency steps at once on one CA specimen, seeds 1, 2, 3
 #          (one seed per call) -> ensembles of five seeds (resumed across calls): CA tension with the
 #          defaults (seeds 1-4), CA compression and tension with --trim random, CB compression and tension
@@ -17,6 +13,9 @@
 #          first; target <= 300 s) -> accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built
 #          --deterministic (its cost) -> bonded blocks of 0.3M and 4M, then 10M particles -> CA specimen
 #          with --press-margin 0.15 (its axial profile).
+#          Also (run on the H200 on 2026-12-22: docs/results/h200_2026-12-22): calibrate_full (the full-size
+#          mortar fits MA and MB at x 1), ens_CA_compression_freq (the frequency step on CA seeds 1-4),
+#          pred_MA_MB (CA with the MA preset, CB with the MB preset, both tests; PRED_SEEDS, default 0).
 #          Also: calibrate_MA, calibrate_MB (seeds 0-2 from concrete-CA, the default step), warpdet, omega, freq_compression, freq_tension, rigid_tension, concurrent, profile,
 #          specimen_CB, compression, tension (measured on the H200 on 2026-12-21: docs/results/h200_2026-12-21).
 #   for short calls: LARGE_MIN_LEFT, SPEC_MIN_LEFT, PROFILE_MIN_LEFT (seconds a step needs to start)
@@ -134,7 +133,7 @@ pair_step() {  # $1 = seed: one CA specimen, compression with the conservative a
 }
 
 # STEPS: the queue in order (default: what is left after the H200 calls of 2026-12-21).
-for step in ${STEPS:-calibrate_full ens_CA_compression_freq pred_MA_MB specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 ens_CA_tension ens_CA_compression_trim ens_CA_tension_trim ens_CB_compression ens_CB_tension large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 ens_CA_tension ens_CA_compression_trim ens_CA_tension_trim ens_CB_compression ens_CB_tension large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -241,15 +240,16 @@ for step in ${STEPS:-calibrate_full ens_CA_compression_freq pred_MA_MB specimen_
       ;;
     pred_MA_MB)
       # the concrete with the full-size mortar fits, nothing tuned on it (issue 17 §3): CA with MA and CB
-      # with MB, compression and tension, seed 0, frequency step; the four runs at once
-      [ -f "$work/done_calibrate_full" ] || continue
+      # with MB, compression and tension, frequency step; the four ensembles at once. The fits of
+      # calibrate_full if this machine ran it, else the presets (the fits of 2026-12-22)
       budget=$(( $(left) - 60 )); [ "$budget" -gt 200 ] || continue
       echo "== CA with MA, CB with MB (compression, tension), up to $budget s"
       pids=(); names=()
       for g in CA:MA CB:MB; do
+        cal=$work/cal_${g#*:}/calibration.json; [ -f "$cal" ] || cal=${g#*:}
         for t in compression tension; do
           timeout -s INT -k 50 $budget python -m warpdem ensemble $t --preset ${g%:*} --seeds ${PRED_SEEDS:-0} \
-            --calibration "$work/cal_${g#*:}/calibration.json" --timestep frequency --timestep-safety 0.5 \
+            --calibration "$cal" --timestep frequency --timestep-safety 0.5 \
             --device cuda --no-usd --checkpoint-minutes 1 --workers 1 --out "$work/pred_${g%:*}_${t}" \
             > "$work/pred_${g%:*}_$t.log" 2>&1 &
           pids+=($!); names+=("${g%:*}_$t")
