@@ -341,3 +341,21 @@ def test_specimen_cli_builds_the_smallest_allowed_specimen(tmp_path, capsys):
     check_stage_in_metres(tmp_path / "ca.usdc", model, state)
     check_stage_in_metres(tmp_path / "ca_aggregates.usdc", model, state, {Phase.AGGREGATE, Phase.PLATEN})
     OutputLock(tmp_path, name=".ca.h5.lock").acquire().release()  # free again: no run holds it
+
+
+def test_a_specimen_file_being_built_is_refused_by_its_name(tmp_path, capsys):
+    """Two builds of one file are refused before any work, and the refusal names the file (a refusal that
+    named the folder read as if the folder were busy, though another file's build there is fine)."""
+    from warpdem.cli import main
+    from warpdem.cli_checks import minimum_scale
+    from warpdem.io.outdir import OutputLock
+
+    out = tmp_path / "ca.h5"
+    args = ["specimen", "--preset", "CA", "--scale", repr(minimum_scale("CA")), "--device", "cpu"]
+    with OutputLock(tmp_path, name=".ca.h5.lock"), pytest.raises(SystemExit) as refused:
+        main([*args, "--out", str(out)])
+    err = f"{refused.value}{capsys.readouterr().err}"
+    assert f"--out {str(out)!r} is in use by another warpdem run" in err and "another file" in err
+    assert not out.exists()
+    with OutputLock(tmp_path, name=".ca.h5.lock"):  # another file of the folder is not held by it
+        OutputLock(tmp_path, name=".cb.h5.lock", target=tmp_path / "cb.h5").acquire().release()

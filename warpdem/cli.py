@@ -149,7 +149,7 @@ def cmd_specimen(args) -> int:
     out = Path(args.out)
     # Before the build: a read-only or full folder used to be found only when the file was written.
     check_writable(out.parent, required_bytes(cli_checks.estimated_particles(args.scale)), "--out folder")
-    lock = OutputLock(out.parent, name=f".{out.name}.lock").acquire()
+    lock = OutputLock(out.parent, name=f".{out.name}.lock", target=out).acquire()
     try:
         return _build_specimen_file(args, out)
     finally:

@@ -92,13 +92,14 @@ class OutputLock:
 
     ``with OutputLock(dir):`` or ``lock = OutputLock(dir).acquire()`` ... ``lock.release()``. ``name``:
     the lock file in ``folder`` (``warpdem specimen`` locks one file's name, so that two specimens can be
-    built side by side in one folder).
+    built side by side in one folder); ``target``: what a refusal names (default: the folder).
     """
 
-    def __init__(self, folder, what: str = "--out", name: str = LOCK_NAME):
+    def __init__(self, folder, what: str = "--out", name: str = LOCK_NAME, target=None):
         self.folder = Path(folder)
         self.path = self.folder / name
         self.what = what
+        self.target = Path(target) if target is not None else self.folder
         self._fd = None
 
     def acquire(self) -> OutputLock:
@@ -113,8 +114,8 @@ class OutputLock:
             if exc.errno in (errno.EWOULDBLOCK, errno.EACCES):
                 raise OutputBusy(
                     errno.EBUSY,
-                    f"{self.what} {str(self.folder)!r} is in use by another warpdem run ({holder}); wait "
-                    "for it to end or choose another folder",
+                    f"{self.what} {str(self.target)!r} is in use by another warpdem run ({holder}); wait "
+                    f"for it to end or choose another {'folder' if self.target == self.folder else 'file'}",
                 ) from None
             raise
         started = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
