@@ -653,14 +653,14 @@ def test_a_sigint_to_the_ensemble_process_alone_stops_its_members(tmp_path):
     """SIGINT to `warpdem ensemble`'s own process only (as `kill -INT PID` sends it; the members run in
     process groups of their own, so a signal to the terminal's group does not reach them either): the
     command forwards one SIGINT to the running member, which saves its results.h5 and stops, and exits
-    with 130 within seconds instead of waiting for the member's end (a 12 mm mortar cube, 30,000
-    steps)."""
+    with 130 within seconds instead of waiting for the member's end (a 12 mm mortar cube at × 5, about
+    110,000 steps: long enough that the member is still running when the signal comes)."""
     import subprocess
     import sys
 
     out = tmp_path / "ens"
     argv = [sys.executable, "-m", "warpdem", "ensemble", "mortar-compression", "--preset", "MA",
-            "--seeds", "0", "--scale", "0.3", "--rate-factor", "40", "--max-steps", "30000",
+            "--seeds", "0", "--scale", "0.3", "--rate-factor", "5", "--max-steps", "200000",
             "--checkpoint-minutes", "0.01", "--workers", "1", "--no-usd", "--device", "cpu",
             "--out", str(out)]  # fmt: skip
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
@@ -677,4 +677,4 @@ def test_a_sigint_to_the_ensemble_process_alone_stops_its_members(tmp_path):
     record = json.loads((member / "member.json").read_text())
     assert record["status"] == "interrupted" and [a["status"] for a in record["attempts"]] == ["interrupted"]
     with h5py.File(member / "results.h5", "r") as f:
-        assert 0 < int(f["series"]["step"][-1]) < 30000
+        assert 0 < int(f["series"]["step"][-1]) < 100_000

@@ -363,3 +363,29 @@ def test_cli_mortar_tests_check_and_lock_their_output_folder(tmp_path):
     held.mkdir()
     with OutputLock(held), pytest.raises(SystemExit, match="lock|in use|another"):
         main(["run", "mortar-shear", "--mortar", "MA", "--device", "cpu", "--out", str(held)])
+
+
+def test_a_run_whose_timestep_outgrows_the_measurement_bound_ends_not_quasi_static(tmp_path):
+    """A 12 mm cube at × 40: the automatic timestep grows as the cube cracks, until one solver block (100
+    steps) strains it by more than the measurement bound. The run then ends as ``not quasi-static`` with
+    exit 3, and its series, summary and figures are written (before, it died with an error and left only
+    the last checkpoint). Control: the bound held at the first timestep, since the run started."""
+    import json
+
+    import h5py
+
+    from warpdem.cli import main
+
+    out = tmp_path / "nq"
+    code = main(["run", "mortar-compression", "--mortar", "MA", "--scale", "0.3", "--rate-factor", "40",
+                 "--max-steps", "30000", "--device", "cpu", "--out", str(out)])  # fmt: skip
+    summary = json.loads((out / "summary.json").read_text())
+    assert code == 3 and summary["status"] == "not quasi-static"
+    assert "one solver block (100 steps) strains the specimen" in summary["stop_reason"]
+    for name in ("stress_strain.png", "cracks_vs_strain.png"):
+        assert (out / name).stat().st_size > 10_000, name
+    with h5py.File(out / "results.h5", "r") as f:
+        steps = f["series"]["step"][...]
+        strain = f["series"]["strain"][...]
+    assert len(steps) > 10 and int(steps[-1]) == summary["steps"] < 30000
+    assert strain[-1] > strain[1] > 0.0  # it loaded the cube before it stopped

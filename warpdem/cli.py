@@ -527,7 +527,9 @@ def _finish_run(args, run, out, lock) -> int:
         print(f"  the run went unstable: {status['stop_reason']}")
         return 2
     if status["status"] == "not quasi-static":
-        print(f"  the result cannot be trusted: {status['stop_reason']}; lower --rate-factor or --mass-scale")
+        reason = status["stop_reason"]
+        hint = "" if "lower the rate factor" in reason else "; lower --rate-factor or --mass-scale"
+        print(f"  the result cannot be trusted: {reason}{hint}")
         return EXIT_NOT_QUASI_STATIC
     return 0
 

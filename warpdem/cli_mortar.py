@@ -103,7 +103,15 @@ def cmd_run_mortar(args, wp, device: str) -> int:
     if status == "interrupted":
         print(f"  interrupted: continue with  warpdem run {args.test} --out {out} --resume")
         return 130
-    return 2 if status == "unstable" else 0
+    if status == "unstable":
+        print(f"  the run went unstable: {summary['stop_reason']}")
+        return 2
+    if status == "not quasi-static":  # the exit codes of warpdem.cli's docstring
+        reason = summary["stop_reason"]
+        hint = "" if "lower the rate factor" in reason else "; lower --rate-factor or --mass-scale"
+        print(f"  the result cannot be trusted: {reason}{hint}")
+        return 3
+    return 0
 
 
 def cmd_calibrate(args) -> int:

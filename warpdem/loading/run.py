@@ -202,8 +202,16 @@ class LoadingRun:
                     break
                 t1 = time.perf_counter()
                 row = self._measure()
-                measure_every = self._refine_interval()
                 self._add_time("advance", t1 - t0)
+                try:
+                    measure_every = self._refine_interval()
+                except NotQuasiStatic as exc:
+                    # The timestep grew until one block strains the specimen beyond the measurement
+                    # bound: the numbers from here on could not be trusted, but those so far are kept,
+                    # judged and written like any other run's (exit 3), not lost to an error.
+                    self._add_time("measure", time.perf_counter() - t1)
+                    self.progress.update(status="not quasi-static", stop_reason=str(exc))
+                    break
                 self._add_time("measure", time.perf_counter() - t1)
                 bar.total = max(bar.n + measure_every, self._estimated_steps())
                 bar.update(measure_every)
