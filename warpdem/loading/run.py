@@ -22,9 +22,10 @@ at once, leaving the last complete file.
 the strain between two measurements by :data:`MAX_MEASURE_STRAIN` (the interval is refined
 automatically when the timestep or the platen speed would exceed it; a run in which a single solver
 block exceeds it at the start is refused with :class:`NotQuasiStatic`, and one whose timestep grows that
-far during the run stops there as ``not quasi-static``, its series kept), and at the end checks the series with
-:func:`warpdem.analysis.quasi_static_check` (kinetic energy against the work, platen imbalance, samples
-to the peak). A run that fails ends with status ``not quasi-static`` and the reasons in ``stop_reason``.
+far during the run stops there as ``not quasi-static``, its series kept), and at the end checks the
+series with :func:`warpdem.analysis.quasi_static_check` (kinetic energy against the work, platen
+imbalance, samples to the peak). A run that fails ends with status ``not quasi-static`` and the reasons
+in ``stop_reason``.
 """
 
 from __future__ import annotations
