@@ -654,7 +654,8 @@ def test_a_sigint_to_the_ensemble_process_alone_stops_its_members(tmp_path):
     process groups of their own, so a signal to the terminal's group does not reach them either): the
     command forwards one SIGINT to the running member, which saves its results.h5 and stops, and exits
     with 130 within seconds instead of waiting for the member's end (a 12 mm mortar cube at × 5, about
-    110,000 steps: long enough that the member is still running when the signal comes)."""
+    110,000 steps: long enough that the member is still running when the signal comes). The command starts
+    with SIGINT ignored, as a shell's background job does (``nohup ... &``): it must take it anyway."""
     import subprocess
     import sys
 
@@ -663,7 +664,8 @@ def test_a_sigint_to_the_ensemble_process_alone_stops_its_members(tmp_path):
             "--seeds", "0", "--scale", "0.3", "--rate-factor", "5", "--max-steps", "200000",
             "--checkpoint-minutes", "0.01", "--workers", "1", "--no-usd", "--device", "cpu",
             "--out", str(out)]  # fmt: skip
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))  # fmt: skip
     member = out / "seed_0"
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None and not (member / "results.h5").exists():

@@ -777,8 +777,12 @@ def main(argv=None) -> int:
     debug = bool(getattr(args, "debug", False))
     try:
         previous = signal.signal(signal.SIGTERM, _term_as_interrupt)
+        # Ctrl-C's KeyboardInterrupt even in a process that started with SIGINT ignored, as a shell starts
+        # its background jobs (`nohup warpdem ensemble ... &`): Python then keeps ignoring it, and `kill
+        # -INT PID` stopped nothing while an ensemble's members ran to their end.
+        previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     except ValueError:  # main() called outside the main thread: signals stay as they are
-        previous = None
+        previous = previous_int = None
     try:
         if getattr(args, "device", "") is None:
             wp = _init_warp()
@@ -807,6 +811,7 @@ def main(argv=None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+            signal.signal(signal.SIGINT, previous_int)
 
 
 if __name__ == "__main__":
