@@ -36,7 +36,8 @@ from .specimen.options import (
 
 #: Set by main(): Warp's own lines ("Module ... load on device 'cpu' took ... ms") only with --verbose.
 _VERBOSE = False
-#: Exit status of a run whose result failed the quasi-static guard.
+#: Exit status of a run whose result failed the quasi-static guard, and of an interrupted command
+#: (warpdem.loading.report.RUN_EXIT_CODES).
 EXIT_NOT_QUASI_STATIC = 3
 EXIT_INTERRUPTED = 130
 
@@ -508,7 +509,7 @@ def _saved_run(path) -> dict:
 
 
 def _finish_run(args, run, out, lock) -> int:
-    from warpdem.loading.report import text_summary, write_report
+    from warpdem.loading.report import print_verdict, text_summary, write_report
 
     status = run.run(progress=True)
     summary = write_report(out)
@@ -520,18 +521,7 @@ def _finish_run(args, run, out, lock) -> int:
     )
     if (out / "loading.usdc").exists():
         print(f"  USD    : {out / 'loading.usdc'} (usdview, Omniverse, Blender)")
-    if status["status"] == "interrupted":
-        print(f"  interrupted: continue with  warpdem run {args.test} --out {out} --resume")
-        return EXIT_INTERRUPTED
-    if status["status"] == "unstable":
-        print(f"  the run went unstable: {status['stop_reason']}")
-        return 2
-    if status["status"] == "not quasi-static":
-        reason = status["stop_reason"]
-        hint = "" if "lower the rate factor" in reason else "; lower --rate-factor or --mass-scale"
-        print(f"  the result cannot be trusted: {reason}{hint}")
-        return EXIT_NOT_QUASI_STATIC
-    return 0
+    return print_verdict(args.test, out, status["status"], status["stop_reason"])
 
 
 def _device_name(wp, device: str) -> str:

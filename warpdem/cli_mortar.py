@@ -29,7 +29,7 @@ def cmd_run_mortar(args, wp, device: str) -> int:
     """``warpdem run mortar-compression|mortar-tension|mortar-shear``: build, load, report."""
     from .cli_checks import timestep_options
     from .loading.mortar import CPU_MORTAR_RATE, MORTAR_TEST_NAMES, mortar_loading_options, run_mortar_test
-    from .loading.report import text_summary, write_report
+    from .loading.report import print_verdict, text_summary, write_report
     from .loading.run import LoadingRun
     from .solver import SolverOptions
     from .validation import ValidationError
@@ -100,18 +100,7 @@ def cmd_run_mortar(args, wp, device: str) -> int:
               f"measured {m['target_mpa']:g} MPa "
               f"(error {100 * m['rel_error']:+.1f} %)")  # fmt: skip
     print(f"  results: {out / 'results.h5'}\n  summary: {out / 'summary.json'}")
-    if status == "interrupted":
-        print(f"  interrupted: continue with  warpdem run {args.test} --out {out} --resume")
-        return 130
-    if status == "unstable":
-        print(f"  the run went unstable: {summary['stop_reason']}")
-        return 2
-    if status == "not quasi-static":  # the exit codes of warpdem.cli's docstring
-        reason = summary["stop_reason"]
-        hint = "" if "lower the rate factor" in reason else "; lower --rate-factor or --mass-scale"
-        print(f"  the result cannot be trusted: {reason}{hint}")
-        return 3
-    return 0
+    return print_verdict(args.test, out, status, summary["stop_reason"])
 
 
 def cmd_calibrate(args) -> int:

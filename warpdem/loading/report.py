@@ -209,6 +209,24 @@ def text_summary(summary: dict) -> str:
 
 
 # -- figures --------------------------------------------------------------------------------------------
+#: ``warpdem run``'s exit status for the status a run ends with (warpdem.cli's docstring).
+RUN_EXIT_CODES = {"finished": 0, "unstable": 2, "not quasi-static": 3, "interrupted": 130}
+
+
+def print_verdict(test: str, out, status: str, stop_reason: str) -> int:
+    """Print what a run's end status asks of its user (how to resume it, why its result cannot be
+    trusted) and return ``warpdem run``'s exit status for it."""
+    if status == "interrupted":
+        print(f"  interrupted: continue with  warpdem run {test} --out {out} --resume")
+    elif status == "unstable":
+        print(f"  the run went unstable: {stop_reason}")
+    elif status == "not quasi-static":
+        # The bound on one solver block's strain already says what to lower; the end-of-run check does not.
+        hint = "" if "lower the rate factor" in stop_reason else "; lower --rate-factor or --mass-scale"
+        print(f"  the result cannot be trusted: {stop_reason}{hint}")
+    return RUN_EXIT_CODES.get(status, 0)
+
+
 def _pyplot():
     import matplotlib
 

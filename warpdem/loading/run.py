@@ -204,17 +204,19 @@ class LoadingRun:
                     break
                 t1 = time.perf_counter()
                 row = self._measure()
-                self._add_time("advance", t1 - t0)
+                outgrown = None
                 try:
                     measure_every = self._refine_interval()
                 except NotQuasiStatic as exc:
                     # The timestep grew until one block strains the specimen beyond the measurement
                     # bound: the numbers from here on could not be trusted, but those so far are kept,
                     # judged and written like any other run's (exit 3), not lost to an error.
-                    self._add_time("measure", time.perf_counter() - t1)
-                    self.progress.update(status="not quasi-static", stop_reason=str(exc))
-                    break
+                    outgrown = str(exc)
+                self._add_time("advance", t1 - t0)
                 self._add_time("measure", time.perf_counter() - t1)
+                if outgrown:
+                    self.progress.update(status="not quasi-static", stop_reason=outgrown)
+                    break
                 bar.total = max(bar.n + measure_every, self._estimated_steps())
                 bar.update(measure_every)
                 stress_mpa, cracks = row["stress"] / 1e6, int(row["cracks_total"])
