@@ -5,9 +5,11 @@
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it,
 # and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
-#   steps (STEPS, in order; default): CA specimen (timed) -> CUDA tests (with two deterministic builds of a
-#          small specimen) -> the conservative and frequency steps at once on one CA specimen, seeds 1, 2, 3
-#          (one seed per call) -> ensembles of five seeds (resumed across calls): CA tension with the
+#   steps (STEPS, in order; default): CUDA tests (with two deterministic builds of a small specimen) ->
+#          the default and the proposed step on the same CA specimens, seeds 0-3 (PAIR_SEEDS), every run at
+#          once, to 1.5 x the peak strain (PAIR_STOP): compression (conservative against frequency 0.5),
+#          then tension (conservative with spring glue against frequency 0.5 with rigid glue) -> CA
+#          specimen (timed) -> ensembles of five seeds (resumed across calls): CA tension with the
 #          defaults (seeds 1-4), CA compression and tension with --trim random, CB compression and tension
 #          -> 1M-particle cube (warm-up on a 30 mm cube
 #          first; target <= 300 s) -> accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built
@@ -16,7 +18,7 @@
 #          Also (run on the H200 on 2026-12-22: docs/results/h200_2026-12-22): calibrate_full (the full-size
 #          mortar fits MA and MB at x 1), ens_CA_compression_freq (the frequency step on CA seeds 1-4),
 #          pred_MA_MB (CA with the MA preset, CB with the MB preset, both tests; PRED_SEEDS, default 0).
-#          Also: calibrate_MA, calibrate_MB (seeds 0-2 from concrete-CA, the default step), warpdet, omega, freq_compression, freq_tension, rigid_tension, concurrent, profile,
+#          Also: freq_pair_s1..3 (one seed per call, to the end of the test), calibrate_MA, calibrate_MB (seeds 0-2 from concrete-CA, the default step), warpdet, omega, freq_compression, freq_tension, rigid_tension, concurrent, profile,
 #          specimen_CB, compression, tension (measured on the H200 on 2026-12-21: docs/results/h200_2026-12-21).
 #   for short calls: LARGE_MIN_LEFT, SPEC_MIN_LEFT, PROFILE_MIN_LEFT (seconds a step needs to start)
 # Usage on the GPU machine:  source .warp/setup.sh; bash bench/gpu_queue.sh "$OUT"
@@ -132,8 +134,60 @@ pair_step() {  # $1 = seed: one CA specimen, compression with the conservative a
   mark "freq_pair_s$s"; pack
 }
 
+pairs_step() {  # $1 = step name, $2 = test, then the seeds: on one CA specimen per seed, the default
+               # step (conservative; spring glue in tension) and the proposed one (frequency 0.5; rigid glue
+               # in tension), every run at once, each ending at PAIR_STOP (default 1.5) x its peak strain
+               # (the peak, its strain and the crack propagation point all come before it). Runs resume on
+               # the next call; a run that ends other than finished (0) or stopped (130) is not retried.
+  local name=$1 test=$2 d s v rc budget pids=() runs=() extra
+  shift 2
+  budget=$(( $(left) - 45 ))
+  [ "$budget" -lt 150 ] && return 1
+  for s in "$@"; do  # one build per seed, each in its own folder (a build locks its folder), at once
+    d=$work/pairs/s$s; mkdir -p "$d"
+    [ -f "$d/CA.h5" ] || timeout 150 python -m warpdem specimen --preset CA --seed "$s" --device cuda \
+      --out "$d/CA.h5" > "$d/specimen.txt" 2>&1 &
+  done
+  wait
+  budget=$(( $(left) - 45 ))
+  echo "== $name: $test, seeds $*, default and proposed step at once, to ${PAIR_STOP:-1.5} x peak strain, up to $budget s"
+  for s in "$@"; do
+    d=$work/pairs/s$s
+    if [ ! -f "$d/CA.h5" ]; then echo "seed $s: no specimen"; tail -c 600 "$d/specimen.txt"; continue; fi
+    cp "$d/CA.json" "$ret/pairs_s${s}_specimen.json" 2>/dev/null
+    for v in default proposed; do
+      [ -f "$d/${test}_$v.ended" ] && continue
+      extra="--timestep conservative"
+      [ $v = proposed ] && extra="--timestep frequency --timestep-safety 0.5"
+      [ $v = proposed ] && [ $test = tension ] && extra="$extra --platen-glue rigid"
+      if [ -f "$d/${test}_$v/results.h5" ]; then
+        args="--resume"
+      else
+        args="--specimen $d/CA.h5 $extra --stop-strain-factor ${PAIR_STOP:-1.5}"
+      fi
+      timeout --preserve-status -s INT -k 40 $budget python -m warpdem run $test --out "$d/${test}_$v" --device cuda \
+        --checkpoint-minutes 1 $args >> "$d/${test}_$v.log" 2>&1 &
+      pids+=($!); runs+=("$s:$v")
+    done
+  done
+  for k in "${!pids[@]}"; do
+    wait "${pids[$k]}"; rc=$?; s=${runs[$k]%:*}; v=${runs[$k]#*:}; d=$work/pairs/s$s
+    echo "-- seed $s $v: rc=$rc"; tail -12 "$d/${test}_$v.log" | grep -E "peak|steps|status|stopped|crack prop" | head -6
+    case $rc in 130|124|137) ;; *) touch "$d/${test}_$v.ended" ;; esac  # else stopped: resumed next call
+    cp "$d/${test}_$v/summary.json" "$ret/pairs_${test}_s${s}_${v}_summary.json" 2>/dev/null
+    python -c "import h5py,sys,numpy as np; f=h5py.File(sys.argv[1]); \
+np.savez_compressed(sys.argv[2], **{k: f['series'][k][...] for k in f['series']})" \
+      "$d/${test}_$v/results.h5" "$ret/pairs_${test}_s${s}_${v}_series.npz" 2>/dev/null
+  done
+  pack
+  for s in "$@"; do for v in default proposed; do
+    [ -f "$work/pairs/s$s/${test}_$v.ended" ] || [ ! -f "$work/pairs/s$s/CA.h5" ] || return 1
+  done; done
+  mark "$name"
+}
+
 # STEPS: the queue in order (default: what is left after the H200 calls of 2026-12-21).
-for step in ${STEPS:-specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 ens_CA_tension ens_CA_compression_trim ens_CA_tension_trim ens_CB_compression ens_CB_tension large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
+for step in ${STEPS:-pytest pairs_compression pairs_tension specimen_CA ens_CA_tension ens_CA_compression_trim ens_CA_tension_trim ens_CB_compression ens_CB_tension large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -184,6 +238,9 @@ for step in ${STEPS:-specimen_CA pytest freq_pair_s1 freq_pair_s2 freq_pair_s3 e
     # the frequency step against the conservative one on the same full-scale specimen (issue 19 §4;
     # docs/accuracy-vs-cost.md): one seed per call
     freq_pair_s1|freq_pair_s2|freq_pair_s3) pair_step ${step#freq_pair_s} || continue ;;
+    # the proposed default step against today's on the same specimens, seeds 0-3 (issue 19 §3, §4 and
+    # targets; docs/accuracy-vs-cost.md): compression, then tension (with rigid glue)
+    pairs_compression|pairs_tension) pairs_step $step ${step#pairs_} ${PAIR_SEEDS:-0 1 2 3} || { pack; exit 0; } ;;
     # the validation table at full scale with the defaults (issue 18 §3; docs/validation.md): CA tension
     # (seed 0 is the H100 run of 2026-12-14) and CB, five seeds each, four members at a time
     ens_CA_tension) ensemble_step $step tension --preset CA --seeds 1-4 || { pack; exit 0; } ;;

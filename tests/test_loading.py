@@ -326,13 +326,14 @@ def test_an_interrupted_run_resumes_to_the_same_results(specimen_file, device, t
 def test_cli_run_and_report_write_every_output(specimen_file, device, tmp_path):
     """`warpdem run compression --specimen` (a short run) then `warpdem report`: summary keys, figures and
     a USD stage whose crack instancer shows the cutaway half of the cracks."""
-    from warpdem.cli import main
+    from warpdem.cli import _saved_run, main
     from warpdem.loading.report import SUMMARY_KEYS
 
     out = tmp_path / "run"
     args = ["run", "compression", "--specimen", str(specimen_file), "--rate-factor", "20", "--device", device,
-            "--out", str(out), "--max-steps", "3000"]  # fmt: skip
+            "--out", str(out), "--max-steps", "3000", "--stop-strain-factor", "1.5"]  # fmt: skip
     assert main(args) == 0
+    assert _saved_run(out / "results.h5")["options"]["stop_strain_factor"] == 1.5  # the flag reached the run
     summary = json.loads((out / "summary.json").read_text())
     assert set(SUMMARY_KEYS) <= set(summary)
     assert summary["test"] == "compression" and summary["steps"] == 3000

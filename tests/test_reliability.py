@@ -292,6 +292,7 @@ def test_ctrl_c_during_the_build_is_one_line(tmp_path, monkeypatch, capsys):
         (["--checkpoint-minutes", "0"], r"--checkpoint-minutes = 0\.0"),
         (["--checkpoint-minutes", "-1"], r"--checkpoint-minutes = -1\.0"),
         (["--max-steps", "0"], r"--max-steps = 0"),
+        (["--stop-strain-factor", "1"], r"--stop-strain-factor = 1\.0 is out of range; allowed: \(1\.0, 100\.0\]"),
         (["--seed", "-1"], r"--seed = -1 is out of range; allowed: \[0, 2147483646\]"),
         (["--seed", "99999999999999999999"], r"--seed = 99999999999999999999"),
         (["--scale", "nan"], r"--scale = nan"),
@@ -458,6 +459,7 @@ def test_short_run_reports_no_peak_and_resume_honours_or_refuses_options(specime
         (["--rate-factor", "40"], r"--rate-factor 40\.0 \(the run's: 20\.0\)"),
         (["--mass-scale", "4"], r"--mass-scale 4\.0 \(the run's: 1\.0\)"),
         (["--deterministic"], r"--deterministic True \(the run's: False\)"),
+        (["--stop-strain-factor", "1.5"], r"--stop-strain-factor 1\.5 \(the run's: 3\.0\)"),
         (["--max-steps", "300"], r"--max-steps = 300 is out of range for this run"),
     ]:
         with pytest.raises(SystemExit, match=words):

@@ -277,9 +277,10 @@ def cmd_run(args) -> int:
     if args.test != "tension" and args.platen_glue is not None:
         raise SystemExit("warpdem run: --platen-glue applies to tension (glued platens) only")
     glue = args.platen_glue or "spring"
+    stop_factor = 3.0 if args.stop_strain_factor is None else args.stop_strain_factor
     options = LoadingOptions(test=args.test, rate_factor=args.rate_factor, max_steps=args.max_steps,
                              mass_scale=mass_scale, platen_layer_mass_scale=layer_scale,
-                             platen_glue=glue)  # fmt: skip
+                             platen_glue=glue, stop_strain_factor=stop_factor)  # fmt: skip
     if particles is None:
         particles = cli_checks.estimated_particles(args.scale)
     # Before anything is built: the folder must take the results, and no other run may be using it.
@@ -712,6 +713,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-steps", type=int, default=None,
         help="stop after this many loading steps; with --resume, extends a run stopped by it",
+    )  # fmt: skip
+    p.add_argument(
+        "--stop-strain-factor", type=float, default=None,
+        help=f"end the test at this multiple of the peak strain, in (1, {cli_checks.MAX_STOP_STRAIN_FACTOR:g}] "
+        "(default 3; below 2 the residual stress at 2 x peak strain is not reached and is null)",
     )  # fmt: skip
     p.add_argument(
         "--checkpoint-minutes", type=float, default=3.0,

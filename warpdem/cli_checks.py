@@ -58,6 +58,8 @@ MAX_SEED = 2**31 - 2
 MAX_CHECKPOINT_MINUTES = 7 * 24 * 60.0
 #: --max-steps: far beyond any test (the full CA tension test takes 2.6 million steps).
 MAX_STEPS = 10**12
+#: --stop-strain-factor: the strain cap (max_strain) ends every test well before 100 x its peak strain.
+MAX_STOP_STRAIN_FACTOR = 100.0
 #: Particles of a full-scale (scale 1) CA/CB specimen: 45,092-45,210 in the builds of docs/results
 #: (specimen_ca_*.json, specimen_cb_*.json), rounded up; a scaled container holds about scale^3 x this.
 FULL_SCALE_PARTICLES = 46_000
@@ -162,6 +164,9 @@ def check_run(args) -> None:
     timestep_options(args)
     if args.max_steps is not None:
         require_range("--max-steps", args.max_steps, 1, MAX_STEPS)
+    if args.stop_strain_factor is not None:
+        require_range("--stop-strain-factor", args.stop_strain_factor, 1.0, MAX_STOP_STRAIN_FACTOR,
+                      low_inclusive=False)  # fmt: skip
     require_range("--checkpoint-minutes", args.checkpoint_minutes, 0.0, MAX_CHECKPOINT_MINUTES,
                   low_inclusive=False)  # fmt: skip
     if args.resume and args.overwrite:
@@ -181,6 +186,7 @@ RESUME_FIXED = {
     "mass_scale": ("--mass-scale", "options", "mass_scale"),
     "platen_layer_mass_scale": ("--platen-layer-mass-scale", "options", "platen_layer_mass_scale"),
     "platen_glue": ("--platen-glue", "options", "platen_glue"),
+    "stop_strain_factor": ("--stop-strain-factor", "options", "stop_strain_factor"),
     "deterministic": ("--deterministic", "solver", "deterministic"),
     "timestep": ("--timestep", "solver", "timestep"),
     "timestep_safety": ("--timestep-safety", "solver", "safety"),

@@ -75,8 +75,10 @@ def cmd_run_mortar(args, wp, device: str) -> int:
                 f"warpdem run: {out / 'results.h5'} exists; use --resume to continue it or --overwrite"
             )
         calibration = check_calibration(args.calibration, "run")
-        # The tension options, as the concrete tests take them (LoadingOptions refuses them elsewhere).
-        glue = {name: getattr(args, name) for name in ("platen_glue", "platen_layer_mass_scale")
+        # The tension options, as the concrete tests take them (LoadingOptions refuses them elsewhere),
+        # and the end of the test.
+        glue = {name: getattr(args, name) for name in ("platen_glue", "platen_layer_mass_scale",
+                                                       "stop_strain_factor")
                 if getattr(args, name) is not None}  # fmt: skip
         try:  # before the build: a tension option given to another test is refused at once
             mortar_loading_options(test, rate, **glue)
