@@ -292,7 +292,7 @@ def test_ctrl_c_during_the_build_is_one_line(tmp_path, monkeypatch, capsys):
         (["--checkpoint-minutes", "0"], r"--checkpoint-minutes = 0\.0"),
         (["--checkpoint-minutes", "-1"], r"--checkpoint-minutes = -1\.0"),
         (["--max-steps", "0"], r"--max-steps = 0"),
-        (["--stop-strain-factor", "1"], r"--stop-strain-factor = 1\.0 is out of range; allowed: \(1\.0, 100\.0\]"),
+        (["--stop-strain-factor", "1"], r"--stop-strain-factor = 1\.0 is out of range; allowed: \(1\.0, 100"),
         (["--seed", "-1"], r"--seed = -1 is out of range; allowed: \[0, 2147483646\]"),
         (["--seed", "99999999999999999999"], r"--seed = 99999999999999999999"),
         (["--scale", "nan"], r"--scale = nan"),

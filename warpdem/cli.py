@@ -716,8 +716,9 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     p.add_argument(
         "--stop-strain-factor", type=float, default=None,
-        help=f"end the test at this multiple of the peak strain, in (1, {cli_checks.MAX_STOP_STRAIN_FACTOR:g}] "
-        "(default 3; below 2 the residual stress at 2 x peak strain is not reached and is null)",
+        help="end the test at this multiple of the peak strain, in "
+        f"(1, {cli_checks.MAX_STOP_STRAIN_FACTOR:g}] (default 3; below 2 the residual stress at 2 x peak "
+        "strain is not reached and is null)",
     )  # fmt: skip
     p.add_argument(
         "--checkpoint-minutes", type=float, default=3.0,
