@@ -57,9 +57,12 @@ def variants(quick: bool) -> list[list[dict]]:
 
 
 def _same_as_fast(test: str, change: dict) -> bool:
-    """A rate change equal to the test's fast setting (compression's is rate x 2): a run already made."""
+    """A run already made: a rate change equal to the test's fast setting (compression's is rate x 2),
+    or the fast setting of a test whose fast setting is its defaults (tension's), the reference."""
     from warpdem.loading import FAST_SETTING
 
+    if change == {"fast": True}:
+        return not FAST_SETTING[test]
     return set(change) == {"rate"} and FAST_SETTING[test] == {"rate_factor": change["rate"]}
 
 
@@ -90,9 +93,8 @@ def run_one(
     import warp as wp
 
     from warpdem.analysis import analyse
-    from warpdem.loading import FAST_SETTING, LoadingOptions, LoadingRun
+    from warpdem.loading import FAST_SETTING, LoadingOptions, LoadingRun, loading_solver_options
     from warpdem.record import load_checkpoint
-    from warpdem.solver import SolverOptions
 
     model, state, _ = load_checkpoint(path, device)
     r_min = float(model.particle_radius.numpy().min())
@@ -104,7 +106,7 @@ def run_one(
         platen_layer_mass_scale=fast.get("platen_layer_mass_scale", 1.0),
         stop_strain_factor=stop_strain_factor,
     )
-    solver_options = SolverOptions(
+    solver_options = loading_solver_options(  # the loading tests' timestep rule at this safety factor
         safety=change.get("safety", 0.5), skin=change.get("skin_factor", 0.2) * r_min
     )
     run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="sweep_"), solver_options,

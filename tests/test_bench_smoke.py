@@ -73,18 +73,22 @@ def test_loading_bench_and_accuracy_sweep_smoke(tmp_path):
     assert omega["specimen"] == str(path) and 0.0 < omega["top_bodies"][0]["share"] <= 1.0
     jsonl = tmp_path / "sweep.jsonl"
     lines = _run("accuracy_sweep.py", "--specimen", str(path), "--device", "cpu", "--test", "tension",
-                 "--reference-rate", "40", "--quick", "--jsonl", str(jsonl))  # fmt: skip
+                 "--reference-rate", "8", "--quick", "--jsonl", str(jsonl))  # fmt: skip
     runs = [x for x in lines if x.get("bench") == "accuracy-sweep"]
-    assert len(runs) == 6 and runs[0]["change"] == {} and runs[0]["peak_stress_mpa_rel_error"] == 0.0
+    # tension's fast setting is its defaults, the reference: not run twice
+    assert [r["change"] for r in runs] == [{}, {"rate": 4.0}, {"mass_scale": 10.0}, {"safety": 0.7},
+                                           {"skin_factor": 0.4}]  # fmt: skip
+    assert runs[0]["peak_stress_mpa_rel_error"] == 0.0
     # a 10x mass scale steps sqrt(10) x longer, so it takes fewer steps; how many fewer also depends on
     # where its peak falls (the run stops at 3 x the peak strain). dt is the one at the end of the run,
     # re-estimated as bonds failed (differently in the two runs): 2 %.
     mass = next(r for r in runs if r["change"] == {"mass_scale": 10.0})
     assert mass["dt"] == pytest.approx(10**0.5 * runs[0]["dt"], rel=0.02)
     assert mass["steps"] < runs[0]["steps"] / 2
-    # the tension fast setting (heavier platen-bonded bodies) takes fewer steps at the same rate
-    fast = next(r for r in runs if r["change"] == {"fast": True})
-    assert fast["rate_factor"] == runs[0]["rate_factor"] and fast["steps"] < runs[0]["steps"] / 1.5
+    # 4x the platen speed: about 4x fewer steps (where the peak falls moves the end: 25 %)
+    rate = next(r for r in runs if r["change"] == {"rate": 4.0})
+    assert rate["rate_factor"] == 4 * runs[0]["rate_factor"]
+    assert rate["steps"] == pytest.approx(runs[0]["steps"] / 4, rel=0.25)
     assert all(r["status"] == "finished" for r in runs)
     _run("accuracy_sweep.py", "--plot", str(tmp_path / "pareto.png"), "--jsonl", str(jsonl))
     assert (tmp_path / "pareto.png").stat().st_size > 10_000

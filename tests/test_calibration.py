@@ -302,8 +302,10 @@ def test_an_evaluation_runs_on_a_dask_cluster(tmp_path):
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                        dashboard_address=None, silence_logs=40)  # fmt: skip
     with cluster:
+        # the conservative step: its 100-step block fits the quasi-static bound at x 40 at this size
         setup = CalibrationSetup(scale=0.3, rate_factor=40.0, seeds=(0,), max_steps=1500, device="cpu",
-                                 scheduler=cluster.scheduler_address)  # fmt: skip
+                                 scheduler=cluster.scheduler_address,
+                                 solver={"timestep": "conservative"})  # fmt: skip
         rows = evaluate(load_calibration("MA"), setup=setup, out_root=tmp_path)
         for run in rows[0]["runs"]:
             assert run["status"] == "finished" and not run["reached_peak"], run

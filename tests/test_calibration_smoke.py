@@ -14,8 +14,10 @@ def test_calibrate_lowers_the_residual(tmp_path, monkeypatch):
     from warpdem.cli import main
 
     out = tmp_path / "cal"
+    # the conservative step: its 100-step block fits the quasi-static bound at x 40 at this size
     argv = ["calibrate", "--mortar", "MA", "--scale", "0.35", "--rate-factor", "40", "--seeds", "0",
-            "--iterations", "1", "--device", "cpu", "--out", str(out)]  # fmt: skip
+            "--iterations", "1", "--device", "cpu", "--out", str(out),
+            "--timestep", "conservative"]  # fmt: skip
     code = main(argv)
     assert code == 0
     history = [json.loads(line) for line in (out / "history.jsonl").read_text().splitlines()]

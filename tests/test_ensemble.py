@@ -32,9 +32,10 @@ def _spec(device, **kw):
     """Two seeds of a short tension test on TINY. Deterministic, so that a killed and resumed member must
     end bit-identical to one that ran through (on any device); 4,000 steps stop it before the peak, which
     is enough for what these tests check (the statistics' maths is checked on its own below)."""
-    loading = {"rate_factor": 40.0, "max_steps": 4000}
+    # The spring glue and the conservative step: the steps that these tests interrupt were sized for them.
+    loading = {"rate_factor": 40.0, "max_steps": 4000, "platen_glue": "spring"}
     options = dict(test="tension", preset=TINY, seeds=(0, 1), loading=loading, device=device,
-                   deterministic=True, usd=False)  # fmt: skip
+                   deterministic=True, usd=False, solver={"timestep": "conservative"})  # fmt: skip
     options.update(kw)
     return EnsembleSpec(**options)
 
@@ -218,9 +219,8 @@ def test_cli_arguments_make_the_spec(monkeypatch):
     assert device == "cpu" and spec.preset == "CB" and spec.seeds == (0, 1, 2, 7)
     assert spec.grid == {"mass_scale": (1.0, 10.0)}
     assert spec.specimen == {"scale": 0.5} and spec.loading == {"rate_factor": 20.0}
-    # --fast adds the test's fast setting to every member (tension: heavier platen-bonded bodies)
-    assert spec.members()[0].config["loading"] == {"rate_factor": 20.0, "platen_layer_mass_scale": 10.0,
-                                                   "mass_scale": 1.0}  # fmt: skip
+    # --fast adds the test's fast setting to every member (tension: none beyond the defaults)
+    assert spec.members()[0].config["loading"] == {"rate_factor": 20.0, "mass_scale": 1.0}
     # on this machine's CPU without --scale/--rate-factor: the reduced test of `warpdem run`
     from warpdem.cli import CPU_REDUCED_RATE, CPU_REDUCED_SCALE
 
@@ -235,6 +235,7 @@ def test_cli_passes_the_timestep_glue_and_calibration_options_into_the_spec():
     every member's configuration; --grid takes SolverOptions fields, and text values for the rule."""
     from warpdem.cli import build_parser
     from warpdem.ensemble.cli import spec_from_args
+    from warpdem.loading import loading_solver_options
     from warpdem.solver import SolverOptions
 
     base = ["ensemble", "tension", "--preset", "CA", "--scale", "0.4", "--device", "cpu", "--out", "X"]
@@ -261,11 +262,11 @@ def test_cli_passes_the_timestep_glue_and_calibration_options_into_the_spec():
                                                "timestep_conservative__safety_0.3/seed_1"]  # fmt: skip
     assert members[-1].config["solver"] == {"timestep": "frequency", "safety": 0.5}
     assert spec.solver_options(members[-1].params).timestep == "frequency"
-    # without the flags: no solver options in the configuration (SolverOptions' defaults, as `warpdem
+    # without the flags: no solver options in the configuration (the loading tests' defaults, as `warpdem
     # run`'s), so members started before the ensemble had these options keep theirs and resume
     spec, _ = spec_from_args(build_parser().parse_args(base))
     assert spec.solver == {} and "solver" not in spec.members()[0].config
-    assert spec.solver_options({}) == SolverOptions()
+    assert spec.solver_options({}) == SolverOptions(timestep="frequency") == loading_solver_options()
 
 
 def test_cli_passes_the_trim_mode_into_the_spec_and_the_grid_keeps_it_as_text():
@@ -632,7 +633,8 @@ def test_a_mortar_ensemble_member_is_the_run_of_warpdem_run_mortar(tmp_path):
     sequential, so the series are identical), and the ensemble's table is that member's summary."""
     from warpdem.cli import main
 
-    options = ["--scale", "0.3", "--rate-factor", "40", "--max-steps", "2000", "--device", "cpu"]
+    options = ["--scale", "0.3", "--rate-factor", "40", "--max-steps", "2000", "--device", "cpu",
+               "--timestep", "conservative"]  # a 100-step block fits the bound at x 40 at this size
     ens = tmp_path / "ens"
     assert main(["ensemble", "mortar-compression", "--preset", "MA", "--seeds", "1", "--no-usd",
                  "--workers", "1", *options, "--out", str(ens)]) == 0  # fmt: skip

@@ -148,7 +148,7 @@ def test_tension_protocol_bonds_the_platens_stronger_and_stiffer(specimen_file, 
 
     model, state = _load(specimen_file, device)
     n = model.bonds.count
-    facts = prepare_specimen(model, state, LoadingOptions(test="tension"))
+    facts = prepare_specimen(model, state, LoadingOptions(test="tension", platen_glue="spring"))
     classes = model.bonds.contact_class.numpy()
     wall = classes == ContactClass.WALL
     assert facts["platen_bonds_added"] == np.count_nonzero(wall) == model.bonds.count - n > 20
@@ -417,7 +417,8 @@ def test_elastic_block_modulus_matches_the_bond_chain_hand_calculation(device, t
 
     n, m = 3, 8
     model, state, bond_model, r = _elastic_column_block(device, n, m)
-    options = LoadingOptions(test="tension", rate_factor=4.0, max_steps=6000, platen_bond_gap=1e-8)
+    options = LoadingOptions(test="tension", rate_factor=4.0, max_steps=6000, platen_bond_gap=1e-8,
+                             platen_glue="spring")  # fmt: skip
     run = LoadingRun(model, state, options, tmp_path)
     run.run(progress=False)
     series, cracks = run.arrays()
@@ -701,7 +702,8 @@ def test_platen_layer_mass_scale_makes_the_platen_bonded_bodies_heavier(specimen
     for factor in (1.0, 10.0):
         model, state = _load(specimen_file, device)
         mass_before = model.body_mass.numpy().copy()
-        facts = prepare_specimen(model, state, LoadingOptions(test="tension", platen_layer_mass_scale=factor))
+        options = LoadingOptions(test="tension", platen_layer_mass_scale=factor, platen_glue="spring")
+        facts = prepare_specimen(model, state, options)
         layer = platen_layer(model, facts["platen_bottom"], facts["platen_top"])
         ratio = model.body_mass.numpy() / mass_before
         assert len(layer) > 0

@@ -235,7 +235,8 @@ def test_cli_mortar_shear_end_to_end(tmp_path):
 
     out = tmp_path / "shear"
     code = main(["run", "mortar-shear", "--mortar", "MA", "--scale", "0.3", "--rate-factor", "40",
-                 "--seed", "3", "--device", "cpu", "--out", str(out)])  # fmt: skip
+                 "--seed", "3", "--device", "cpu", "--out", str(out),
+                 "--timestep", "conservative"])  # fmt: skip
     assert code == 0
     for name in ("results.h5", "summary.json", "stress_strain.png", "cracks_vs_strain.png"):
         assert (out / name).exists(), name
@@ -377,8 +378,10 @@ def test_a_run_whose_timestep_outgrows_the_measurement_bound_ends_not_quasi_stat
     from warpdem.cli import main
 
     out = tmp_path / "nq"
+    # the conservative step, which grows as bonds break
     code = main(["run", "mortar-compression", "--mortar", "MA", "--scale", "0.3", "--rate-factor", "40",
-                 "--max-steps", "30000", "--device", "cpu", "--out", str(out)])  # fmt: skip
+                 "--max-steps", "30000", "--device", "cpu", "--out", str(out),
+                 "--timestep", "conservative"])  # fmt: skip
     summary = json.loads((out / "summary.json").read_text())
     assert code == 3 and summary["status"] == "not quasi-static"
     assert "one solver block (100 steps) strains the specimen" in summary["stop_reason"]

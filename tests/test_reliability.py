@@ -33,6 +33,7 @@ from warpdem.analysis import (
     reached_peak,
 )
 from warpdem.bond_params import EXPERIMENT_CA, empirical_compression_curve
+from warpdem.solver import SolverOptions
 
 wp.config.quiet = True
 
@@ -430,7 +431,8 @@ def test_the_measurement_interval_is_refined_to_bound_the_strain(specimen_file, 
 
     model, state, _ = load_checkpoint(specimen_file, device)
     options = LoadingOptions(test="compression", rate_factor=40.0, mass_scale=4.0, max_steps=1000)
-    run = LoadingRun(model, state, options, tmp_path)
+    # the conservative step, whose 100-step block fits the bound at x 40 on this small specimen
+    run = LoadingRun(model, state, options, tmp_path, SolverOptions(timestep="conservative"))
     run.run(progress=False)
     series, _ = run.arrays()
     every = run.measure_every()
@@ -522,7 +524,8 @@ def test_sigterm_stops_like_ctrl_c_and_a_busy_folder_is_refused(specimen_file, d
     Warp module lines (quiet by default)."""
     out = tmp_path / "term"
     args = ["run", "tension", "--specimen", str(specimen_file), "--rate-factor", "40", "--max-steps",
-            "20000", "--device", device, "--out", str(out), "--checkpoint-minutes", "0.005"]  # fmt: skip
+            "20000", "--device", device, "--out", str(out), "--checkpoint-minutes", "0.005",
+            "--timestep", "conservative", "--platen-glue", "spring"]  # fmt: skip
     proc = subprocess.Popen([sys.executable, "-m", "warpdem", *args], env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
@@ -681,8 +684,12 @@ def test_a_coarsely_sampled_run_ends_not_quasi_static_with_exit_3(specimen_file,
     from warpdem.record import load_checkpoint
 
     model, state, _ = load_checkpoint(specimen_file, device)
-    options = LoadingOptions(test="tension", rate_factor=40.0, measure_every=2000, max_steps=4000)
-    run = LoadingRun(model, state, options, tmp_path)
+    # the spring glue and the conservative step, for which this interval is too coarse and the automatic
+    # one is not
+    conservative = SolverOptions(timestep="conservative")
+    options = LoadingOptions(test="tension", rate_factor=40.0, measure_every=2000, max_steps=4000,
+                             platen_glue="spring")  # fmt: skip
+    run = LoadingRun(model, state, options, tmp_path, conservative)
     tmp_path.mkdir(exist_ok=True)
     status = cli._finish_run(SimpleNamespace(test="tension"), run, tmp_path, OutputLock(tmp_path).acquire())
     assert status == cli.EXIT_NOT_QUASI_STATIC
@@ -694,8 +701,8 @@ def test_a_coarsely_sampled_run_ends_not_quasi_static_with_exit_3(specimen_file,
     assert summary["status"] == "not quasi-static" and not summary["quasi_static"]["ok"]
     # control arm: the same run at the automatic interval passes
     model, state, _ = load_checkpoint(specimen_file, device)
-    fine = LoadingRun(model, state, LoadingOptions(test="tension", rate_factor=40.0, max_steps=4000),
-                      tmp_path / "fine")  # fmt: skip
+    options = LoadingOptions(test="tension", rate_factor=40.0, max_steps=4000, platen_glue="spring")
+    fine = LoadingRun(model, state, options, tmp_path / "fine", conservative)
     assert fine.run(progress=False)["status"] == "finished"
 
 

@@ -372,7 +372,9 @@ def calibrate(
         evaluation, so a calibration cut short keeps its best fit)."""
         best = min(history, key=lambda e: e["objective"])
         best_cal = _with(start, params, np.asarray(best["x"]), setup.mortar)
-        solver = SolverOptions(**setup.solver)
+        from .loading.protocol import loading_solver_options
+
+        solver = loading_solver_options(**setup.solver)  # as the members ran
         info = {
             "fitted_on": f"warpdem calibrate --mortar {setup.mortar}: mortar tension, compression and "
             f"short-beam shear at scale {setup.scale:g}, platen speed x {setup.rate_factor:g}, "

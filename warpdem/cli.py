@@ -248,8 +248,9 @@ def cmd_run(args) -> int:
     if args.fast:
         given = (args.rate_factor, args.mass_scale, args.platen_layer_mass_scale)
         if any(value is not None for value in given):
+            sets = f"sets {', '.join(fast)} itself" if fast else "is the defaults in tension"
             raise SystemExit(
-                f"warpdem run: --fast sets {', '.join(fast)} itself; give either --fast or "
+                f"warpdem run: --fast {sets}; give either --fast or "
                 "--rate-factor / --mass-scale / --platen-layer-mass-scale"
             )
         if reduced and args.preset is not None:
@@ -276,7 +277,7 @@ def cmd_run(args) -> int:
         raise SystemExit("warpdem run: --platen-layer-mass-scale applies to tension (bonded platens) only")
     if args.test != "tension" and args.platen_glue is not None:
         raise SystemExit("warpdem run: --platen-glue applies to tension (glued platens) only")
-    glue = args.platen_glue or "spring"
+    glue = args.platen_glue  # None: LoadingOptions' default (rigid in tension)
     stop_factor = 3.0 if args.stop_strain_factor is None else args.stop_strain_factor
     options = LoadingOptions(test=args.test, rate_factor=args.rate_factor, max_steps=args.max_steps,
                              mass_scale=mass_scale, platen_layer_mass_scale=layer_scale,
@@ -294,8 +295,7 @@ def cmd_run(args) -> int:
 
 def _new_run(args, out, wp, device, options, lock) -> int:
     from warpdem.io.outdir import move_aside
-    from warpdem.loading import LoadingRun
-    from warpdem.solver import SolverOptions
+    from warpdem.loading import LoadingRun, loading_solver_options
 
     if (out / "results.h5").exists() and not args.overwrite:
         raise SystemExit(
@@ -337,8 +337,8 @@ def _new_run(args, out, wp, device, options, lock) -> int:
         meta.update(preset=args.preset, specimen_summary=result.summary)
     meta["group"] = meta.get("preset")
     meta["platen_speed"] = options.speed
-    # Options not given keep SolverOptions' own defaults (as ensemble members do).
-    solver_options = SolverOptions(
+    # Options not given keep the loading tests' defaults (as ensemble members do).
+    solver_options = loading_solver_options(
         deterministic=bool(args.deterministic), **cli_checks.timestep_options(args)
     )
     try:
@@ -678,8 +678,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--fast",
         action="store_true",
         help="the recommended fast setting (peak stress within about 2 %% of the paper rate's): "
-        "compression at platen speed x 2, tension with --platen-layer-mass-scale 10 "
-        "(docs/accuracy-vs-cost.md)",
+        "compression at platen speed x 2; tension: the defaults (rigid glue and the frequency step "
+        "are already its fast setting; docs/accuracy-vs-cost.md)",
     )
     p.add_argument(
         "--platen-layer-mass-scale",
@@ -690,8 +690,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--platen-glue", choices=PLATEN_GLUES, default=None,
-        help="tension: spring (default: stiff platen bonds) or rigid (the glued bodies move with the "
-        "platens; docs/accuracy-vs-cost.md)",
+        help="tension: rigid (default: the glued bodies move with the platens) or spring (stiff platen "
+        "bonds; the default with --platen-layer-mass-scale; docs/accuracy-vs-cost.md)",
     )  # fmt: skip
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
     p.add_argument(

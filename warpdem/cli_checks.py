@@ -26,9 +26,9 @@ RADIUS_MULTIPLIER_HELP = (
 #: --timestep and --timestep-safety, as `warpdem run` (concrete and mortar tests), `warpdem ensemble` and
 #: `warpdem calibrate` take them.
 TIMESTEP_HELP = (
-    "conservative (default: the per-body bound of docs/spec.md §6) or frequency (a fraction of the "
-    "critical step from omega_max, docs/stability.md; 2.3-2.5x fewer steps; on reduced specimens at "
-    "safety 0.5 the compression peak strain came out 11 %% lower: docs/accuracy-vs-cost.md)"
+    "frequency (default: a fraction of the critical step from omega_max, docs/stability.md; 2.5x "
+    "fewer steps than conservative in compression, with the peak within 1 %% on full-scale CA "
+    "specimens: docs/accuracy-vs-cost.md) or conservative (the per-body bound of docs/spec.md §6)"
 )
 TIMESTEP_SAFETY_HELP = "safety factor of the timestep rule, in (0, 1] (default 0.5)"
 

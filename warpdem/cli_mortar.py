@@ -29,9 +29,9 @@ def cmd_run_mortar(args, wp, device: str) -> int:
     """``warpdem run mortar-compression|mortar-tension|mortar-shear``: build, load, report."""
     from .cli_checks import timestep_options
     from .loading.mortar import CPU_MORTAR_RATE, MORTAR_TEST_NAMES, mortar_loading_options, run_mortar_test
+    from .loading.protocol import loading_solver_options
     from .loading.report import print_verdict, text_summary, write_report
     from .loading.run import LoadingRun
-    from .solver import SolverOptions
     from .validation import ValidationError
 
     test = MORTAR_TEST_NAMES[args.test]
@@ -84,7 +84,7 @@ def cmd_run_mortar(args, wp, device: str) -> int:
             mortar_loading_options(test, rate, **glue)
         except ValidationError as exc:
             raise SystemExit(f"warpdem run: {exc}") from None
-        solver_options = SolverOptions(**timestep_options(args))  # checked with the other flags
+        solver_options = loading_solver_options(**timestep_options(args))  # checked with the other flags
         d = wp.get_device(device)
         summary = run_mortar_test(
             test, args.mortar, out, scale=scale, seed=0 if args.seed is None else args.seed,

@@ -114,8 +114,8 @@ def add_parser(sub) -> None:
     )
     p.add_argument(
         "--platen-glue", choices=PLATEN_GLUES, default=None,
-        help="tension: spring (default: stiff platen bonds) or rigid (the glued bodies move with the "
-        "platens), as `warpdem run --platen-glue`",
+        help="tension: rigid (default) or spring (stiff platen bonds; the default with "
+        "--platen-layer-mass-scale), as `warpdem run --platen-glue`",
     )  # fmt: skip
     add_timestep_arguments(p)
     p.add_argument("--bond-radius-multiplier", type=float, default=None, help=RADIUS_MULTIPLIER_HELP)

@@ -187,7 +187,8 @@ class EnsembleSpec:
             mortar_loading_options`). ``rate_factor`` defaults to 1 (the paper's rate) for every test.
         solver: SolverOptions fields of every member (``timestep``: ``"conservative"`` or ``"frequency"``,
             ``safety`` in (0, 1], ...; not ``deterministic``, which is the spec's own), checked by
-            SolverOptions itself; a field not given takes SolverOptions' default, as in ``warpdem run``.
+            SolverOptions itself; a field not given takes the loading tests' default
+            (:func:`~warpdem.loading.protocol.loading_solver_options`), as in ``warpdem run``.
         fast: add the test's ``FAST_SETTING`` (as ``warpdem run --fast``) to every member's LoadingOptions;
             the fields it sets must not be given in ``loading`` or ``grid``. Concrete tests only.
         device: Warp device of each member: ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"`` (CUDA where
@@ -341,9 +342,9 @@ class EnsembleSpec:
 
     def solver_options(self, point: dict):
         """The members' :class:`~warpdem.solver.SolverOptions` at a grid point."""
-        from ..solver.options import SolverOptions
+        from ..loading.protocol import loading_solver_options
 
-        return SolverOptions(deterministic=bool(self.deterministic), **self.split(point)[2])
+        return loading_solver_options(deterministic=bool(self.deterministic), **self.split(point)[2])
 
     def _check_point(self, point: dict) -> None:
         from ..loading.protocol import LoadingOptions

@@ -4,9 +4,11 @@ measurement (:mod:`.protocol`), the checkpointed run (:mod:`.run`), figures and 
 
 from .protocol import (
     FAST_SETTING,
+    LOADING_TIMESTEP,
     LoadingOptions,
     PlatenGauge,
     cross_section,
+    loading_solver_options,
     platen_bodies,
     prepare_specimen,
 )
@@ -14,10 +16,12 @@ from .run import LoadingRun, read_frame, read_results
 
 __all__ = [
     "FAST_SETTING",
+    "LOADING_TIMESTEP",
     "LoadingOptions",
     "LoadingRun",
     "PlatenGauge",
     "cross_section",
+    "loading_solver_options",
     "platen_bodies",
     "prepare_specimen",
     "read_frame",

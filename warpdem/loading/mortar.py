@@ -16,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..specimen.mortar import build_mortar_specimen, mortar_result
-from .protocol import FAST_SETTING, LoadingOptions
+from .protocol import SPRING_GLUE_LAYER_MASS_SCALE, LoadingOptions
 from .run import RESULTS_FILE, LoadingRun
 
 __all__ = [
@@ -66,13 +66,16 @@ def run_mortar_test(
 def mortar_loading_options(test: str, rate_factor: float, **options) -> LoadingOptions:
     """The :class:`LoadingOptions` of a mortar test: ``options`` with the mortar tests' own defaults
     (tension with spring glue: ``platen_layer_mass_scale`` 10, as
-    :data:`~warpdem.loading.protocol.FAST_SETTING`; the quasi-static guard's bound
+    :data:`~warpdem.loading.protocol.SPRING_GLUE_LAYER_MASS_SCALE`; the quasi-static guard's bound
     :data:`MORTAR_MAX_MEASURE_STRAIN`)."""
     test = MORTAR_TEST_NAMES.get(test, test)
-    if test == "tension" and options.get("platen_glue", "spring") != "rigid":
-        # The glued platens' 10x stiffer bonds set Δt; the project's fast setting restores it (a 0.7-1 %
-        # effect on the concrete's tension peak, FAST_SETTING). Rigid glue has no such bonds.
-        options.setdefault("platen_layer_mass_scale", FAST_SETTING["tension"]["platen_layer_mass_scale"])
+    if test == "tension":
+        # The mortar calibrations were fitted with the spring glue: it stays the mortar test's default.
+        options.setdefault("platen_glue", "spring")
+    if test == "tension" and options["platen_glue"] != "rigid":
+        # The glued platens' 10x stiffer bonds set Δt; heavier glued bodies restore it (a 0.7-1 % effect
+        # on the concrete's tension peak, SPRING_GLUE_LAYER_MASS_SCALE). Rigid glue has no such bonds.
+        options.setdefault("platen_layer_mass_scale", SPRING_GLUE_LAYER_MASS_SCALE)
     # The guard's bound is 1/20 of the peak strain, and the mortar specimens' peaks are not the CA
     # concrete's (cube 3.0e-3 to 6.2e-3, prism 8.6e-5 to 9.8e-5, beam 3.5e-3 to 4.2e-3 measured,
     # docs/results/mortar_rate_cpu.jsonl): 1/20 of the smallest of each.

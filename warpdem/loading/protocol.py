@@ -62,24 +62,55 @@ DEFAULT_MEASURE_STRAIN = {"tension": 5.0e-8, "compression": 5.0e-7, "shear": 5.0
 #: The automatic interval never measures more often than this (steps); the interval of docs/results' runs.
 MIN_MEASURE_EVERY = 200
 
+#: The automatic timestep rule of a loading test (SolverOptions.timestep; :func:`loading_solver_options`):
+#: the frequency rule at safety 0.5. Measured against the conservative per-body bound on four full-scale
+#: CA specimens at the paper's rate, each specimen run with both (H100, 2026-12-22; docs/accuracy-vs-
+#: cost.md): compression peak -0.94 +- 0.31 %, peak strain +0.3 +- 3.6 %, crack propagation ratio +1.4
+#: +- 2.1 % in 2.5x fewer steps; tension (with rigid glue) peak -0.7 +- 0.7 % in 6.4x fewer steps. The
+#: generic Solver keeps the conservative bound as its default: it is safe for any scene, and the
+#: frequency rule was measured on bonded specimens.
+LOADING_TIMESTEP = "frequency"
+#: The glue of the tension test when none is given (:func:`default_platen_glue`; measured with the
+#: frequency step above: the crack in the same tenth of the height on every seed).
+DEFAULT_PLATEN_GLUE = "rigid"
+#: Mass factor of the spring glue's platen-bonded bodies in the mortar tension test (their 10x stiffer
+#: bonds set Δt; with the factor it is 2.6-2.7x larger; on the concrete cylinder the peak moved -0.7 % at
+#: x 40, at scale 0.4 -0.8 % at x 40 and +1.0 % at x 10): the basis of the mortar calibrations.
+SPRING_GLUE_LAYER_MASS_SCALE = 10.0
+
 #: The fast settings (``warpdem run --fast``; ``LoadingOptions(test=t, **FAST_SETTING[t])``), one per test,
 #: each chosen to keep the peak stress within the speed issue's 2 % (docs/accuracy-vs-cost.md):
 #:
 #: * compression: platen speed x 2. From the full CA test with the calibrated bonds: 24.29 MPa at x 1
 #:   (H100), 25.78 at x 10 and 26.66 at x 40 (CPU). The error fits 6.1 % per decade of rate: +1.8 % at
 #:   x 2 (+0.7 % if it grows linearly between x 1 and x 10 instead).
-#: * tension: the free bodies bonded to the platens 10x heavier (``platen_layer_mass_scale``). Their
-#:   10x stiffer bonds set the automatic Δt; with the scale it is 2.6-2.7x larger. Measured: peak -0.7 %
-#:   on the full cylinder at x 40; at scale 0.4, -0.8 % at x 40 and +1.0 % at x 10, the same crack
-#:   count. The rate is not raised: the full cylinder gains 1.8 % from x 10 to x 40 (about 3 % per
-#:   decade), so x 2 would add about 1 % on top.
+#: * tension: nothing beyond the defaults. Rigid glue with the frequency step takes about 0.68 million
+#:   steps at the paper's rate, fewer than the spring glue's fast setting (platen-bonded bodies 10x
+#:   heavier) took at the conservative step (1.69 million, H100, 2026-12-14).
 #:
-#: Density scaling by M costs like a rate factor sqrt(M) and is not used on top. Provisional: the H100
-#: sweep of bench/accuracy_sweep.py is to confirm or replace these values.
+#: Density scaling by M costs like a rate factor sqrt(M) and is not used on top.
 FAST_SETTING = {
     "compression": {"rate_factor": 2.0},
-    "tension": {"platen_layer_mass_scale": 10.0},
+    "tension": {},
 }
+
+
+def default_platen_glue(test: str, platen_layer_mass_scale: float = 1.0) -> str:
+    """The glue of a test when none is given: :data:`DEFAULT_PLATEN_GLUE` in tension, unless a
+    ``platen_layer_mass_scale`` other than 1 asks for the spring glue's layer; ``"spring"`` (unused)
+    for the other tests."""
+    if test != "tension" or platen_layer_mass_scale != 1.0:
+        return "spring"
+    return DEFAULT_PLATEN_GLUE
+
+
+def loading_solver_options(**fields):
+    """The :class:`~warpdem.solver.SolverOptions` of a loading test: ``fields`` over the loading tests'
+    timestep rule :data:`LOADING_TIMESTEP` (a ``timestep`` in ``fields`` wins)."""
+    from ..solver.options import SolverOptions
+
+    fields.setdefault("timestep", LOADING_TIMESTEP)
+    return SolverOptions(**fields)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,7 +129,8 @@ class LoadingOptions:
             the specimen bodies within ``platen_bond_gap`` of a platen move with it (kinematic), so no
             stiff glue bond sets the timestep (issue 19 §3: with the frequency timestep a mortar sphere
             glued to a platen sets omega_max, 2.7x the compression test's; docs/accuracy-vs-cost.md
-            compares the two).
+            compares the two). ``None``: :func:`default_platen_glue` (rigid, or spring when
+            ``platen_layer_mass_scale`` is given, since only spring glue has a layer to make heavier).
         platen_bond_gap: platen–specimen pairs within this gap [m] are bonded (tension). Default 0.665 mm,
             a quarter of a mortar diameter: the rough end face of a packed specimen touches a flat platen
             at few points (Φ30 mm test specimen: 7 particles within 0.0665 mm of the top platen, 74
@@ -146,7 +178,7 @@ class LoadingOptions:
     platen_strength_factor: float = 100.0
     platen_stiffness_factor: float = 10.0
     platen_bond_gap: float | None = 0.665e-3
-    platen_glue: str = "spring"
+    platen_glue: str | None = None
     stop_strain_factor: float = 3.0
     peak_drop: float = 0.9
     peak_floor_fraction: float = 0.1
@@ -170,12 +202,15 @@ class LoadingOptions:
         require_range("platen_stiffness_factor", self.platen_stiffness_factor, 0.0, low_inclusive=False)
         if self.platen_bond_gap is not None:
             require_range("platen_bond_gap [m]", self.platen_bond_gap, 0.0)
+        if self.platen_glue is None:  # resolved here, so that a run's saved options name the glue
+            glue = default_platen_glue(self.test, self.platen_layer_mass_scale)
+            object.__setattr__(self, "platen_glue", glue)
         if self.platen_glue not in PLATEN_GLUES:
             raise ValidationError(f"platen_glue = {self.platen_glue!r}; allowed: {', '.join(PLATEN_GLUES)}")
         if self.platen_glue != "spring" and self.test != "tension":
             raise ValidationError(
                 f"platen_glue = {self.platen_glue!r} applies to tension (glued platens) only; allowed for "
-                f"{self.test}: 'spring' (the default, unused)"
+                f"{self.test}: 'spring' (unused)"
             )
         require_range("stop_strain_factor", self.stop_strain_factor, 1.0, low_inclusive=False)
         require_range("peak_drop", self.peak_drop, 0.0, 1.0, low_inclusive=False, high_inclusive=False)

@@ -46,7 +46,7 @@ from ..events import EVENT_FIELDS
 from ..record import load_checkpoint, save_checkpoint
 from ..solver import SimulationError, Solver, SolverOptions
 from ..validation import ValidationError
-from .protocol import MIN_MEASURE_EVERY, LoadingOptions, PlatenGauge, prepare_specimen
+from .protocol import MIN_MEASURE_EVERY, LoadingOptions, PlatenGauge, loading_solver_options, prepare_specimen
 
 SERIES_COLUMNS = (
     "step", "time", "strain", "strain_platen", "stress", "stress_top", "stress_bottom",
@@ -102,7 +102,8 @@ class LoadingRun:
             (platen bonds or friction, platen velocities) unless ``prepared`` is given.
         options: :class:`LoadingOptions`.
         out_dir: folder of ``results.h5``.
-        solver_options: :class:`SolverOptions` of the run (default: the solver's defaults).
+        solver_options: :class:`SolverOptions` of the run (default: :func:`loading_solver_options`, the
+            loading tests' frequency timestep).
         meta: facts to keep with the results (preset, scale, seed, specimen file, ...).
         checkpoint_seconds: wall time between rewrites of ``results.h5``.
         frame_strain: strain between displacement frames; ``None``: 1e-5 tension, 1e-4 compression.
@@ -126,7 +127,7 @@ class LoadingRun:
         self.checkpoint_seconds = float(checkpoint_seconds)
         self.frame_strain = frame_strain or (1e-5 if options.test == "tension" else 1e-4)
         self.specimen = prepared if prepared is not None else prepare_specimen(model, state, options)
-        self.solver_options = solver_options or SolverOptions()
+        self.solver_options = solver_options or loading_solver_options()
         if options.measure_every is not None and options.measure_every % self.solver_options.steps_per_block:
             raise ValueError(
                 f"measure_every = {options.measure_every} must be a multiple of steps_per_block = "
@@ -524,7 +525,9 @@ class LoadingRun:
         if progress["status"] == "unstable":
             raise RuntimeError(f"--resume: the run in {os.fspath(out_dir)!r} went unstable; it cannot go on")
         run = cls(
-            model, state, options, out_dir, SolverOptions(**solver_options), meta,
+            # A file without saved solver options predates the frequency default: its run was conservative.
+            model, state, options, out_dir, SolverOptions(**{"timestep": "conservative", **solver_options}),
+            meta,
             checkpoint_seconds if checkpoint_seconds is not None else saved_seconds, frame_strain,
             prepared=specimen,
         )  # fmt: skip
