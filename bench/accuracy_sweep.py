@@ -1,7 +1,8 @@
 """Error against run time (issue 6 §2): loading tests with cheaper settings against a reference run.
 
 For one specimen and each test (tension, compression), runs the reference (platen speed x
-``--reference-rate``, mass scale 1, safety 0.5, default skin, float64) and then one change at a time:
+``--reference-rate``, mass scale 1, the loading tests' timestep rule at safety 0.5, default skin,
+float64) and then one change at a time:
 
 * loading-rate factor: x 4, 16, 64 (relative to the reference rate);
 * uniform density (mass) scaling: 10, 100 (Δt grows with its square root);

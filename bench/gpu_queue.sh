@@ -5,16 +5,16 @@
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it,
 # and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
-#   steps (STEPS, in order; default): CUDA tests (with two deterministic builds of a small specimen) ->
-#          the default and the proposed step on the same CA specimens, seeds 0-3 (PAIR_SEEDS), every run at
-#          once, to 1.5 x the peak strain (PAIR_STOP): compression (conservative against frequency 0.5),
-#          then tension (conservative with spring glue against frequency 0.5 with rigid glue) -> CA
-#          specimen (timed) -> ensembles of five seeds (resumed across calls): CA tension with the
-#          defaults (seeds 1-4), CA compression and tension with --trim random, CB compression and tension
-#          -> 1M-particle cube (warm-up on a 30 mm cube
-#          first; target <= 300 s) -> accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built
+#   steps (STEPS, in order; default): CA specimen (timed) -> loading benchmark with the kernel profile
+#          (us/step at the defaults; issue 19 §5) -> ensembles of five seeds with the defaults (frequency
+#          step, rigid glue in tension; resumed across calls): CB compression and tension, CA compression
+#          and tension with --trim random -> 1M-particle cube (warm-up on a 30 mm cube first; target
+#          <= 300 s) -> accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built
 #          --deterministic (its cost) -> bonded blocks of 0.3M and 4M, then 10M particles -> CA specimen
 #          with --press-margin 0.15 (its axial profile).
+#          Also (run on the H100 on 2026-12-22: docs/results/h100_2026-12-22): pytest (the CUDA tests),
+#          pairs_compression, pairs_tension (the old and the new default step and glue on the same CA
+#          specimens, seeds 0-3 (PAIR_SEEDS), every run at once, to 1.5 x the peak strain (PAIR_STOP)).
 #          Also (run on the H200 on 2026-12-22: docs/results/h200_2026-12-22): calibrate_full (the full-size
 #          mortar fits MA and MB at x 1), ens_CA_compression_freq (the frequency step on CA seeds 1-4),
 #          pred_MA_MB (CA with the MA preset, CB with the MB preset, both tests; PRED_SEEDS, default 0).
@@ -187,7 +187,7 @@ np.savez_compressed(sys.argv[2], **{k: f['series'][k][...] for k in f['series']}
 }
 
 # STEPS: the queue in order (default: what is left after the H200 calls of 2026-12-21).
-for step in ${STEPS:-pytest pairs_compression pairs_tension specimen_CA ens_CA_tension ens_CA_compression_trim ens_CA_tension_trim ens_CB_compression ens_CB_tension large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA profile ens_CB_compression ens_CB_tension ens_CA_compression_trim ens_CA_tension_trim large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -196,6 +196,7 @@ for step in ${STEPS:-pytest pairs_compression pairs_tension specimen_CA ens_CA_t
     specimen_CAm15) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen CA CAm15 --press-margin 0.15 ;;
     profile)
       [ "$(left)" -gt ${PROFILE_MIN_LEFT:-330} ] || continue
+      [ -f "$work/CA.h5" ] || { echo "== profile: no $work/CA.h5 (step specimen_CA first)"; continue; }
       echo "== loading benchmark with kernel profile (direct launches for the profile)"
       (cd bench && timeout 150 python bench_loading.py --device cuda --specimen "$work/CA.h5" --test compression \
         --test tension --steps 5000 --measure-every 1000 --profile 2>"$work/profile.err" \
@@ -241,8 +242,9 @@ for step in ${STEPS:-pytest pairs_compression pairs_tension specimen_CA ens_CA_t
     # the proposed default step against today's on the same specimens, seeds 0-3 (issue 19 §3, §4 and
     # targets; docs/accuracy-vs-cost.md): compression, then tension (with rigid glue)
     pairs_compression|pairs_tension) pairs_step $step ${step#pairs_} ${PAIR_SEEDS:-0 1 2 3} || { pack; exit 0; } ;;
-    # the validation table at full scale with the defaults (issue 18 §3; docs/validation.md): CA tension
-    # (seed 0 is the H100 run of 2026-12-14) and CB, five seeds each, four members at a time
+    # the validation table at full scale with the defaults (issue 18 §3; docs/validation.md): CB, five seeds
+    # per test, four members at a time (CA tension with the defaults, rigid glue and the frequency step, has
+    # five H200 seeds of 2026-12-21; ens_CA_tension repeats seeds 1-4)
     ens_CA_tension) ensemble_step $step tension --preset CA --seeds 1-4 || { pack; exit 0; } ;;
     ens_CB_compression) ensemble_step $step compression --preset CB --seeds 0-4 || { pack; exit 0; } ;;
     ens_CB_tension) ensemble_step $step tension --preset CB --seeds 0-4 || { pack; exit 0; } ;;

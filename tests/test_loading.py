@@ -673,7 +673,8 @@ def test_the_measurement_record_reads_contact_rows_beyond_its_guess_with_a_secon
 @pytest.mark.parametrize("test", ["compression", "tension"])
 def test_cli_fast_runs_at_the_fast_setting(specimen_file, device, tmp_path, test):
     """`--fast` is the recommended fast setting of each test (FAST_SETTING): compression at a higher
-    platen speed, tension with heavier platen-bonded bodies; the run uses it and the summary says so."""
+    platen speed, tension the defaults (rigid glue, the frequency step); the run uses it and the summary
+    says so."""
     from warpdem.cli import main
     from warpdem.loading import FAST_SETTING
     from warpdem.loading.protocol import DEFAULT_PLATEN_SPEED
@@ -689,6 +690,31 @@ def test_cli_fast_runs_at_the_fast_setting(specimen_file, device, tmp_path, test
     assert summary["platen_layer_mass_scale"] == setting.get("platen_layer_mass_scale", 1.0)
     expected_speed = setting.get("rate_factor", 1.0) * DEFAULT_PLATEN_SPEED[test]
     assert summary["platen_speed_m_per_s"] == pytest.approx(expected_speed, rel=1e-12)
+    from warpdem.cli import _saved_run
+
+    assert _saved_run(out / "results.h5")["solver"]["timestep"] == "frequency"  # the loading default
+    assert summary["platen_glue"] == ("rigid" if test == "tension" else "none")
+
+
+def test_the_loading_defaults_are_the_frequency_step_and_rigid_glue():
+    """The loading tests' defaults (docs/loading.md): the frequency rule, rigid glue in tension (spring
+    glue when a layer mass scale asks for its layer), the spring glue in the mortar tension test (the
+    basis of its calibrations); the generic Solver keeps the conservative rule; an explicit choice wins."""
+    from warpdem.loading import LoadingOptions, loading_solver_options
+    from warpdem.loading.mortar import mortar_loading_options
+    from warpdem.solver import SolverOptions
+
+    assert loading_solver_options().timestep == "frequency" and loading_solver_options().safety == 0.5
+    assert loading_solver_options(timestep="conservative").timestep == "conservative"
+    assert SolverOptions().timestep == "conservative"
+    assert LoadingOptions(test="tension").platen_glue == "rigid"
+    assert LoadingOptions(test="tension", platen_layer_mass_scale=10.0).platen_glue == "spring"
+    assert LoadingOptions(test="tension", platen_glue="spring").platen_glue == "spring"
+    assert LoadingOptions(test="compression").platen_glue == "spring"  # unused there
+    mortar = mortar_loading_options("tension", 20.0)
+    assert (mortar.platen_glue, mortar.platen_layer_mass_scale) == ("spring", 10.0)
+    mortar = mortar_loading_options("tension", 20.0, platen_glue="rigid")
+    assert (mortar.platen_glue, mortar.platen_layer_mass_scale) == ("rigid", 1.0)
 
 
 def test_platen_layer_mass_scale_makes_the_platen_bonded_bodies_heavier(specimen_file, device):

@@ -56,7 +56,7 @@ def timestep_options(args) -> dict:
 MAX_SEED = 2**31 - 2
 #: --checkpoint-minutes: more than a week between rewrites would turn crash protection off.
 MAX_CHECKPOINT_MINUTES = 7 * 24 * 60.0
-#: --max-steps: far beyond any test (the full CA tension test takes 2.6 million steps).
+#: --max-steps: far beyond any test (the full CA tension test took 4.4 million steps, conservative step).
 MAX_STEPS = 10**12
 #: --stop-strain-factor: the strain cap (max_strain) ends every test well before 100 x its peak strain.
 MAX_STOP_STRAIN_FACTOR = 100.0
