@@ -686,13 +686,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--platen-layer-mass-scale",
         type=float,
         default=None,
-        help="tension: mass x this for the bodies bonded to the platens, >= 1 (their stiff bonds set Δt; "
-        "default 1)",
+        help="tension: mass x this for the bodies bonded to the platens by the spring glue, >= 1 (their "
+        "stiff bonds set Δt; default 1, mortar-tension 10; a value other than 1 implies --platen-glue "
+        "spring)",
     )
     p.add_argument(
         "--platen-glue", choices=PLATEN_GLUES, default=None,
         help="tension: rigid (default: the glued bodies move with the platens) or spring (stiff platen "
-        "bonds; the default with --platen-layer-mass-scale; docs/accuracy-vs-cost.md)",
+        "bonds; the default with --platen-layer-mass-scale and for mortar-tension; docs/accuracy-vs-cost.md)",
     )  # fmt: skip
     p.add_argument("--device", default=None, help="Warp device (default: cuda if present, else cpu)")
     p.add_argument(

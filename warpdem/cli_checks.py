@@ -27,8 +27,9 @@ RADIUS_MULTIPLIER_HELP = (
 #: `warpdem calibrate` take them.
 TIMESTEP_HELP = (
     "frequency (default: a fraction of the critical step from omega_max, docs/stability.md; 2.5x "
-    "fewer steps than conservative in compression, with the peak within 1 %% on full-scale CA "
-    "specimens: docs/accuracy-vs-cost.md) or conservative (the per-body bound of docs/spec.md §6)"
+    "fewer steps than conservative in compression, the peak 0.9 %% lower on average on four "
+    "full-scale CA specimens: docs/accuracy-vs-cost.md) or conservative (the per-body bound of "
+    "docs/spec.md §6)"
 )
 TIMESTEP_SAFETY_HELP = "safety factor of the timestep rule, in (0, 1] (default 0.5)"
 

@@ -110,12 +110,13 @@ def add_parser(sub) -> None:
         "--platen-layer-mass-scale",
         type=float,
         default=None,
-        help="tension: mass x this for the bodies bonded to the platens, >= 1",
+        help="tension: mass x this for the bodies bonded to the platens by the spring glue, >= 1 "
+        "(default 1, mortar-tension 10)",
     )
     p.add_argument(
         "--platen-glue", choices=PLATEN_GLUES, default=None,
         help="tension: rigid (default) or spring (stiff platen bonds; the default with "
-        "--platen-layer-mass-scale), as `warpdem run --platen-glue`",
+        "--platen-layer-mass-scale and for mortar-tension), as `warpdem run --platen-glue`",
     )  # fmt: skip
     add_timestep_arguments(p)
     p.add_argument("--bond-radius-multiplier", type=float, default=None, help=RADIUS_MULTIPLIER_HELP)
