@@ -6,9 +6,10 @@
 # and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
 #   steps (STEPS, in order; default): CA specimen (timed) -> loading benchmark with the kernel profile
-#          (us/step at the defaults; issue 19 §5) -> ensembles of five seeds with the defaults (frequency
-#          step, rigid glue in tension; resumed across calls): CB compression and tension, CA compression
-#          and tension with --trim random -> 1M-particle cube (warm-up on a 30 mm cube first; target
+#          (us/step; issue 19 §5; bench_loading.py steps at SolverOptions' conservative rule and takes
+#          LoadingOptions' glue, rigid in tension: not the loading defaults' step) -> ensembles of five
+#          seeds with the defaults (frequency step, rigid glue in tension; resumed across calls): CB
+#          compression and tension, CA compression and tension with --trim random -> 1M-particle cube (warm-up on a 30 mm cube first; target
 #          <= 300 s) -> accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built
 #          --deterministic (its cost) -> bonded blocks of 0.3M and 4M, then 10M particles -> CA specimen
 #          with --press-margin 0.15 (its axial profile).
@@ -134,9 +135,9 @@ pair_step() {  # $1 = seed: one CA specimen, compression with the conservative a
   mark "freq_pair_s$s"; pack
 }
 
-pairs_step() {  # $1 = step name, $2 = test, then the seeds: on one CA specimen per seed, the default
-               # step (conservative; spring glue in tension) and the proposed one (frequency 0.5; rigid glue
-               # in tension), every run at once, each ending at PAIR_STOP (default 1.5) x its peak strain
+pairs_step() {  # $1 = step name, $2 = test, then the seeds: on one CA specimen per seed, the old default
+               # step (conservative; spring glue in tension; files *_default_*) and the new one
+               # (frequency 0.5; rigid glue in tension; *_proposed_*), every run at once, each ending at PAIR_STOP (default 1.5) x its peak strain
                # (the peak, its strain and the crack propagation point all come before it). Runs resume on
                # the next call; a run that ends other than finished (0) or stopped (130) is not retried.
   local name=$1 test=$2 d s v rc budget pids=() runs=() extra
@@ -186,7 +187,7 @@ np.savez_compressed(sys.argv[2], **{k: f['series'][k][...] for k in f['series']}
   mark "$name"
 }
 
-# STEPS: the queue in order (default: what is left after the H200 calls of 2026-12-21).
+# STEPS: the queue in order (default: what is left after the H100 calls of 2026-12-22).
 for step in ${STEPS:-specimen_CA profile ens_CB_compression ens_CB_tension ens_CA_compression_trim ens_CA_tension_trim large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
