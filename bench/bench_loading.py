@@ -26,13 +26,13 @@ from benchlib import common_fields, kernel_profile, specimen_for
 def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate_factor: float,
              profile: bool = False, deterministic: bool = False,
              steps_per_block: int = 100, measure_every: int | None = None) -> dict:  # fmt: skip
-    from warpdem.loading import LoadingOptions, LoadingRun
-    from warpdem.solver import SolverOptions
+    from warpdem.loading import LoadingOptions, LoadingRun, loading_solver_options
 
     options = LoadingOptions(
         test=test, rate_factor=rate_factor, max_steps=warmup, measure_every=measure_every
     )
-    solver_options = SolverOptions(deterministic=deterministic, steps_per_block=steps_per_block)
+    # the loading tests' own defaults (the frequency step; rigid glue in tension), as `warpdem run` steps
+    solver_options = loading_solver_options(deterministic=deterministic, steps_per_block=steps_per_block)
     run = LoadingRun(model, state, options, tempfile.mkdtemp(prefix="bench_loading_"), solver_options,
                      checkpoint_seconds=1e9)  # fmt: skip
     run.run(progress=False)  # warm-up: kernel compilation, graph capture, first rebuilds
@@ -61,6 +61,8 @@ def run_case(model, state, device: str, test: str, steps: int, warmup: int, rate
         bodies=model.body_count,
         measure_every=run.measure_every(),
         steps_per_block=steps_per_block,
+        timestep_rule=run.solver_options.timestep,
+        platen_glue=options.platen_glue if test == "tension" else "none",
         results_write_seconds=write_seconds,
         rate_factor=rate_factor,
         measurements=measurements,

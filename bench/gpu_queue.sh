@@ -5,7 +5,8 @@
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it,
 # and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
-#   steps (STEPS, in order; default): CA specimen (timed) -> loading benchmark with the kernel profile
+#   steps (STEPS, in order; default): CA specimen (timed) -> resume identity (a run stopped after its
+#          peak and resumed in a new process against one straight through) -> loading benchmark with the kernel profile
 #          (us/step; issue 19 §5; bench_loading.py steps at SolverOptions' conservative rule and takes
 #          LoadingOptions' glue, rigid in tension: not the loading defaults' step) -> ensembles of five
 #          seeds with the defaults (frequency step, rigid glue in tension; resumed across calls): CB
@@ -188,7 +189,7 @@ np.savez_compressed(sys.argv[2], **{k: f['series'][k][...] for k in f['series']}
 }
 
 # STEPS: the queue in order (default: what is left after the H100 calls of 2026-12-22).
-for step in ${STEPS:-specimen_CA profile ens_CB_compression ens_CB_tension ens_CA_compression_trim ens_CA_tension_trim large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA resume_identity profile ens_CB_compression ens_CB_tension ens_CA_compression_trim ens_CA_tension_trim large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -219,6 +220,20 @@ for step in ${STEPS:-specimen_CA profile ens_CB_compression ens_CB_tension ens_C
       [ "$(left)" -gt 70 ] || continue
       (cd bench && timeout 60 python bench_engine.py --device cuda --bodies 40000 --steps 1000 --profile \
         2>"$work/engine.err" > "$ret/bench_engine_profile_cuda.jsonl") || tail -c 1500 "$work/engine.err"
+      ;;
+    resume_identity)
+      # Does a resumed run continue exactly (accuracy-vs-cost.md, "The default step": one H100 resume
+      # broke 8,617 bonds in 500 steps)? The CA specimen at x 20, stopped after its peak and resumed in a
+      # new process, against a run straight through: deterministic (must be bit-identical) and atomic.
+      [ "$(left)" -gt 200 ] || continue
+      [ -f "$work/CA.h5" ] || { echo "== resume_identity: no $work/CA.h5"; continue; }
+      echo "== resume identity (CA, x 20, stop at 60,000 of 70,000 steps)"
+      for mode in "" --nondeterministic; do
+        (cd bench && timeout 150 python resume_identity.py --specimen "$work/CA.h5" --device cuda \
+          --out "$work/ri$mode" --rate-factor 20 --stop 60000 --steps 70000 $mode 2>>"$work/ri.err" \
+          | grep '^{' | tee -a "$ret/resume_identity_cuda.jsonl" | cut -c1-600)
+      done
+      mark resume_identity; tail -c 800 "$work/ri.err" | grep -v "^Module"; pack
       ;;
     omega)
       # omega_max of the CA specimen in both loading set-ups against the automatic step, and which bodies

@@ -95,6 +95,13 @@ def test_loading_bench_and_accuracy_sweep_smoke(tmp_path):
     # the markdown table of the docs: one row per run, the reference without errors
     rows = _bench_module("accuracy_sweep").table(runs).splitlines()
     assert len(rows) == len(runs) + 2 and "| reference |" in rows[2] and rows[2].count("—") == 2
+    # resume_identity.py: stopped after the peak and resumed in a new process with the host deciding
+    # rebuilds, so that blocks are replayed from their snapshots (before and after the resume), the run
+    # ends bit-identical to one run straight through (deterministic mode)
+    (line,) = _run("resume_identity.py", "--specimen", str(path), "--device", "cpu", "--out",
+                   str(tmp_path / "resume"), "--host-rebuilds")  # fmt: skip
+    assert line["whole_stats"]["replayed_blocks"] > 0 and line["resumed_stats"]["replayed_blocks"] > 0
+    assert line["series_identical"] and line["state_differ"] == [], line
 
 
 def _bench_module(name: str):
@@ -108,7 +115,7 @@ def _bench_module(name: str):
 def test_accuracy_sweep_runs_what_chooses_the_fast_setting_first():
     """Every test's reference, fast setting, rates and mass scales run before any safety or skin run (a
     sweep cut short by the device budget keeps what chooses --fast); compression's rate x 2 is its fast
-    setting and is not run twice."""
+    setting and tension's fast setting is its defaults (the reference): neither is run twice."""
     sweep = _bench_module("accuracy_sweep")
     order = sweep.run_order(["compression", "tension"], quick=False)
     kinds = [next(iter(change), "reference") for _, change in order]
@@ -117,7 +124,8 @@ def test_accuracy_sweep_runs_what_chooses_the_fast_setting_first():
     assert last_tier1 < first_tier2
     assert ("compression", {"rate": 2.0}) not in order and ("tension", {"rate": 2.0}) in order
     assert order.index(("compression", {})) < order.index(("compression", {"fast": True}))
-    assert len(order) == len(set((t, json.dumps(c, sort_keys=True)) for t, c in order)) == 25
+    assert ("tension", {"fast": True}) not in order
+    assert len(order) == len(set((t, json.dumps(c, sort_keys=True)) for t, c in order)) == 24
 
 
 def test_scaling_plot_reads_bench_lines_and_draws(tmp_path):

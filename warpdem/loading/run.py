@@ -505,7 +505,8 @@ class LoadingRun:
         model, state, solver_options = load_checkpoint(path, device)
         with h5py.File(path, "r") as f:
             run = f["run"]
-            options = LoadingOptions(**json.loads(run.attrs["options"]))
+            # A file saved before the glue was an option was glued with bonds (the spring glue).
+            options = LoadingOptions(**{"platen_glue": "spring", **json.loads(run.attrs["options"])})
             if max_steps is not None:
                 options = dataclasses.replace(options, max_steps=int(max_steps))
             progress = json.loads(run.attrs["progress"])
