@@ -108,6 +108,7 @@ class Solver(SolverQueries):
                 self.blocks.forget_graphs()
             state.neighbour_list_valid = True
         else:
+            nl.build_grid(state)  # its first build outside any graph capture (NeighbourList.build_grid)
             nl.ensure_columns(state)  # derived from the pair list a loaded state carries
         self.forces.fit_pairs(state)
         # Whether the next step must rebuild: normally raised by the last integration, recomputed here so

@@ -166,6 +166,18 @@ class NeighbourList:
         count = self.model.particle_count
         wp.launch(kg.sort_columns, count, [self.column_offsets, self.column_pairs], device=dev)
 
+    def build_grid(self, state: State) -> None:
+        """Build the hash grid from the current positions, leaving the pair list as it is.
+
+        For a state that arrives with a valid list (a checkpoint): without it the process's first grid
+        build would be recorded inside a CUDA graph capture. Measured on an H100 (warp 1.19,
+        bench/resume_identity.py): such a resumed run left the straight run's results at its first
+        block and broke 3x more bonds per measurement. Warp sets the grid's sort scratch memory up on its
+        first build, and memory allocated while a graph is being captured is the graph's, so the likely
+        cause is that scratch memory lost with the failed capture. A fresh run builds its grid outside
+        any capture (in ``build``)."""
+        self.grid.build(state.particle_x, self.cell_size)
+
     def ensure_columns(self, state: State) -> None:
         """Deterministic mode: derive the columns from the pair list a state carries, unless they were
         built for this very list (the same State, and no pair list copied into it since)."""
