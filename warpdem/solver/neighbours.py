@@ -51,6 +51,7 @@ class NeighbourList:
         dim = int(np.clip(round(model.particle_count ** (1.0 / 3.0) * 1.5), 8, 256))
         self.grid = wp.HashGrid(dim, dim, dim, device=dev, dtype=wp.float64)
         self.grid.reserve(model.particle_count)
+        self._grid_built = False  # whether this process has built the grid once (build_grid)
         n = model.particle_count
         self.candidate_counts = wp.zeros(n + 1, dtype=wp.int32, device=dev)
         #: Raised (on the device) by a step whose particles left half the skin: the next step rebuilds.
@@ -131,6 +132,7 @@ class NeighbourList:
         wp.copy(self._old_pair_shear, state.pair_shear)
         wp.copy(state.particle_x_at_build, state.particle_x)
         self.grid.build(state.particle_x, self.cell_size)
+        self._grid_built = True
         bound = self.binder(state)
         if self.features.walls:
             wp.copy(state.wall_point_at_build, state.wall_point)
@@ -175,8 +177,10 @@ class NeighbourList:
         block and broke 3x more bonds per measurement. Warp sets the grid's sort scratch memory up on its
         first build, and memory allocated while a graph is being captured is the graph's, so the likely
         cause is that scratch memory lost with the failed capture. A fresh run builds its grid outside
-        any capture (in ``build``)."""
-        self.grid.build(state.particle_x, self.cell_size)
+        any capture (in ``build``). Once per NeighbourList: later builds reuse what the first set up."""
+        if not self._grid_built:
+            self.grid.build(state.particle_x, self.cell_size)
+            self._grid_built = True
 
     def ensure_columns(self, state: State) -> None:
         """Deterministic mode: derive the columns from the pair list a state carries, unless they were
