@@ -7,8 +7,8 @@
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
 #   steps (STEPS, in order; default): CA specimen (timed) -> resume identity (a run stopped after its
 #          peak and resumed in a new process against one straight through) -> loading benchmark with the kernel profile
-#          (us/step; issue 19 §5; bench_loading.py steps at SolverOptions' conservative rule and takes
-#          LoadingOptions' glue, rigid in tension: not the loading defaults' step) -> ensembles of five
+#          (us/step at the loading defaults, frequency step and rigid glue in tension; issue 19 §5) ->
+#          ensembles of five
 #          seeds with the defaults (frequency step, rigid glue in tension; resumed across calls): CB
 #          compression and tension, CA compression and tension with --trim random -> 1M-particle cube (warm-up on a 30 mm cube first; target
 #          <= 300 s) -> accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built
