@@ -665,7 +665,7 @@ def test_a_sigint_to_the_ensemble_process_alone_stops_its_members(tmp_path):
     argv = [sys.executable, "-m", "warpdem", "ensemble", "mortar-compression", "--preset", "MA",
             "--seeds", "0", "--scale", "0.3", "--rate-factor", "5", "--max-steps", "200000",
             "--checkpoint-minutes", "0.01", "--workers", "1", "--no-usd", "--device", "cpu",
-            "--out", str(out)]  # fmt: skip
+            "--timestep", "conservative", "--out", str(out)]  # the step that sized the run  # fmt: skip
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))  # fmt: skip
     member = out / "seed_0"

@@ -563,8 +563,10 @@ def test_a_second_sigterm_leaves_the_last_good_file_and_exits_cleanly(specimen_f
     while the interpreter is inside one C call are delivered as one, and the run then simply stops at its
     next measurement; two kinds are always two.)"""
     out = tmp_path / "twice"
+    # the conservative step and the spring glue: a run long enough (about 20,000 steps) for the two signals
     args = ["run", "tension", "--specimen", str(specimen_file), "--rate-factor", "40", "--max-steps",
-            "20000", "--device", device, "--out", str(out), "--checkpoint-minutes", "0.005"]  # fmt: skip
+            "20000", "--device", device, "--out", str(out), "--checkpoint-minutes", "0.005",
+            "--timestep", "conservative", "--platen-glue", "spring"]  # fmt: skip
     proc = subprocess.Popen([sys.executable, "-m", "warpdem", *args], env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
