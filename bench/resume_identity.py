@@ -61,8 +61,8 @@ def _compare(whole: Path, resumed: Path, stop: int) -> dict:
     differ = [k for k in sa if not np.array_equal(sa[k][:n], sb[k][:n], equal_nan=True)]
     first = None
     if differ:
-        rows = np.flatnonzero(np.any([~np.isclose(sa[k][:n], sb[k][:n], rtol=0, atol=0, equal_nan=True)
-                                      for k in differ], axis=0))  # fmt: skip
+        same = [(sa[k][:n] == sb[k][:n]) | (np.isnan(sa[k][:n]) & np.isnan(sb[k][:n])) for k in differ]
+        rows = np.flatnonzero(~np.all(same, axis=0))
         first = int(sb["step"][rows[0]]) if rows.size else None
     after = sb["step"][1:] > stop
     jumps_b = np.diff(sb["bonds_broken"])[after]

@@ -278,11 +278,11 @@ def cmd_run(args) -> int:
         raise SystemExit("warpdem run: --platen-layer-mass-scale applies to tension (bonded platens) only")
     if args.test != "tension" and args.platen_glue is not None:
         raise SystemExit("warpdem run: --platen-glue applies to tension (glued platens) only")
-    glue = args.platen_glue  # None: LoadingOptions' default (rigid in tension)
-    stop_factor = 3.0 if args.stop_strain_factor is None else args.stop_strain_factor
+    # A glue or stop factor not given keeps LoadingOptions' default (rigid glue in tension, 3 x ε_p).
+    given = {"stop_strain_factor": args.stop_strain_factor} if args.stop_strain_factor is not None else {}
     options = LoadingOptions(test=args.test, rate_factor=args.rate_factor, max_steps=args.max_steps,
                              mass_scale=mass_scale, platen_layer_mass_scale=layer_scale,
-                             platen_glue=glue, stop_strain_factor=stop_factor)  # fmt: skip
+                             platen_glue=args.platen_glue, **given)  # fmt: skip
     if particles is None:
         particles = cli_checks.estimated_particles(args.scale)
     # Before anything is built: the folder must take the results, and no other run may be using it.

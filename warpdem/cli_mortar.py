@@ -77,11 +77,11 @@ def cmd_run_mortar(args, wp, device: str) -> int:
         calibration = check_calibration(args.calibration, "run")
         # The tension options, as the concrete tests take them (LoadingOptions refuses them elsewhere),
         # and the end of the test.
-        glue = {name: getattr(args, name) for name in ("platen_glue", "platen_layer_mass_scale",
-                                                       "stop_strain_factor")
-                if getattr(args, name) is not None}  # fmt: skip
+        loading_kw = {name: getattr(args, name) for name in ("platen_glue", "platen_layer_mass_scale",
+                                                             "stop_strain_factor")
+                      if getattr(args, name) is not None}  # fmt: skip
         try:  # before the build: a tension option given to another test is refused at once
-            mortar_loading_options(test, rate, **glue)
+            mortar_loading_options(test, rate, **loading_kw)
         except ValidationError as exc:
             raise SystemExit(f"warpdem run: {exc}") from None
         solver_options = loading_solver_options(**timestep_options(args))  # checked with the other flags
@@ -92,7 +92,7 @@ def cmd_run_mortar(args, wp, device: str) -> int:
             device=device, max_steps=args.max_steps, progress=True, solver_options=solver_options,
             checkpoint_seconds=60.0 * args.checkpoint_minutes,
             mass_scale=1.0 if args.mass_scale is None else args.mass_scale,
-            meta={"device_name": d.name if d.is_cuda else f"cpu ({d.name})"}, **glue,
+            meta={"device_name": d.name if d.is_cuda else f"cpu ({d.name})"}, **loading_kw,
         )  # fmt: skip
         status = summary["status"]
     print(text_summary(summary))

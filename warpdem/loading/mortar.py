@@ -72,10 +72,10 @@ def mortar_loading_options(test: str, rate_factor: float, **options) -> LoadingO
     if test == "tension":
         # The mortar calibrations were fitted with the spring glue: it stays the mortar test's default.
         options.setdefault("platen_glue", "spring")
-    if test == "tension" and options["platen_glue"] != "rigid":
-        # The glued platens' 10x stiffer bonds set Δt; heavier glued bodies restore it (a 0.7-1 % effect
-        # on the concrete's tension peak, SPRING_GLUE_LAYER_MASS_SCALE). Rigid glue has no such bonds.
-        options.setdefault("platen_layer_mass_scale", SPRING_GLUE_LAYER_MASS_SCALE)
+        if options["platen_glue"] != "rigid":
+            # The glued platens' 10x stiffer bonds set Δt; heavier glued bodies restore it (a 0.7-1 %
+            # effect on the concrete's tension peak, SPRING_GLUE_LAYER_MASS_SCALE). Rigid glue has none.
+            options.setdefault("platen_layer_mass_scale", SPRING_GLUE_LAYER_MASS_SCALE)
     # The guard's bound is 1/20 of the peak strain, and the mortar specimens' peaks are not the CA
     # concrete's (cube 3.0e-3 to 6.2e-3, prism 8.6e-5 to 9.8e-5, beam 3.5e-3 to 4.2e-3 measured,
     # docs/results/mortar_rate_cpu.jsonl): 1/20 of the smallest of each.

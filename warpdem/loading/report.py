@@ -208,7 +208,6 @@ def text_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
-# -- figures --------------------------------------------------------------------------------------------
 #: ``warpdem run``'s exit status for the status a run ends with (warpdem.cli's docstring).
 RUN_EXIT_CODES = {"finished": 0, "unstable": 2, "not quasi-static": 3, "interrupted": 130}
 
@@ -227,6 +226,7 @@ def print_verdict(test: str, out, status: str, stop_reason: str) -> int:
     return RUN_EXIT_CODES.get(status, 0)
 
 
+# -- figures --------------------------------------------------------------------------------------------
 def _pyplot():
     import matplotlib
 
