@@ -267,7 +267,7 @@ def cmd_run(args) -> int:
             f"platen speed x {args.rate_factor:g}) that finishes in minutes on a CPU. The full test is\n"
             f"  warpdem run {args.test} --preset {args.preset} --scale 1 --rate-factor 1 --out {out}\n"
             "(about 1.1 million steps in compression and 0.7 million in tension for a 45,000-particle "
-            "specimen: 97 s and 49 s on an H200)."
+            "specimen: 83 s and 46 s on an H100)."
         )
     args.scale = 1.0 if args.scale is None else args.scale
     args.rate_factor = 1.0 if args.rate_factor is None else args.rate_factor
