@@ -119,7 +119,8 @@ def plot_peaks(path, sets: list[PeakSet], title: str) -> None:
                 ax.plot(x + 0.18, s.experiment_mpa, "*", color="tab:red", ms=11,
                         label=None if shown_experiment else "experiment")  # fmt: skip
                 shown_experiment = True
-                ax.annotate(f"{100 * s.mean_error:+.1f} %", (x, st["mean"]), xytext=(8, -3),
+                # beside the star, which stands right of the mean
+                ax.annotate(f"{100 * s.mean_error:+.1f} %", (x + 0.18, s.experiment_mpa), xytext=(8, -3),
                             textcoords="offset points", fontsize=7)  # fmt: skip
             elif st["mean"] is not None:
                 ax.annotate("no experiment\nin the spec", (x, st["mean"]), xytext=(8, -6),
