@@ -102,6 +102,18 @@ def test_loading_bench_and_accuracy_sweep_smoke(tmp_path):
                    str(tmp_path / "resume"), "--host-rebuilds")  # fmt: skip
     assert line["whole_stats"]["replayed_blocks"] > 0 and line["resumed_stats"]["replayed_blocks"] > 0
     assert line["series_identical"] and line["state_differ"] == [], line
+    # fast_bodies.py on that run's last state: its census is nested (above the trigger speed is a subset
+    # of above a third of it, of a tenth), every listed body is free and ordered by speed, and the trigger
+    # speed is a quarter of the skin per 100-step block
+    (fast,) = _run("fast_bodies.py", str(tmp_path / "resume" / "whole" / "results.h5"), "--top", "3")
+    assert fast["trigger_speed_m_per_s"] == pytest.approx(0.25 * fast["skin_m"] / (100 * fast["dt"]))
+    counts = [fast[k]["bodies"] for k in ("above_trigger", "above_third", "above_tenth")]
+    assert counts == sorted(counts) and counts[-1] <= fast["free_bodies"]
+    for k in ("above_trigger", "above_third", "above_tenth"):
+        c = fast[k]
+        assert c["free_flight"] <= c["loose"] <= c["bodies"] and c["outside_envelope"] <= c["bodies"]
+    speeds = [b["speed_m_per_s"] for b in fast["fastest"]]
+    assert len(speeds) == 3 and speeds == sorted(speeds, reverse=True) and speeds[0] > 0
 
 
 def _bench_module(name: str):
