@@ -117,11 +117,12 @@ class Clock:
 @wp.struct
 class SkinCheck:
     """The neighbour list's rebuild trigger: a particle farther than ``half_skin`` from where it was at the
-    last rebuild raises ``rebuild[0]``."""
+    last rebuild raises ``rebuild[0]``, unless it has escaped (geometry.has_escaped)."""
 
     x_at_build: wp.array(dtype=wp.vec3d)  # particle centres at the last rebuild [m]
     half_skin: wp.float64  # [m]
     rebuild: wp.array(dtype=wp.int32)  # [1]
+    escape_radius_sq: wp.float64  # [m^2]; inf: no particle escapes
 
 
 @wp.struct

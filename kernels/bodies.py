@@ -19,7 +19,7 @@ import warp as wp
 
 from .arrays import BodyMotion, BodyStatics, Clock, ForceSums, SkinCheck
 from .features import Features, specialised
-from .geometry import SPREAD_WAYS
+from .geometry import SPREAD_WAYS, has_escaped
 from .laws import BODY_CLUMP, BODY_KINEMATIC, HALF, ZERO, free_rotor_step, local_damping
 
 # Key of the first failing body: step * 2^32 + body, reduced by atomic_min; NO_BAD_BODY when none.
@@ -79,7 +79,8 @@ def make_body_kernels(features: Features, module: str) -> SimpleNamespace:
         which saves a clear-forces launch per step (this thread is the last to touch them this step).
 
         Without clumps a body is its particle, so this kernel also asks for the next step's neighbour
-        rebuild when the body has left its skin (with clumps, :func:`update_particle_positions` does).
+        rebuild when the body has left its skin and has not escaped (with clumps,
+        :func:`update_particle_positions` does).
         """
         b = wp.tid()
         dt = clock.dt[0]
@@ -143,7 +144,8 @@ def make_body_kernels(features: Features, module: str) -> SimpleNamespace:
         motion.q[b] = x_new
         if wp.static(not clumps):
             if wp.length(x_new - skin.x_at_build[b]) > skin.half_skin:
-                skin.rebuild[0] = 1
+                if not has_escaped(x_new, v_new, skin.escape_radius_sq):
+                    skin.rebuild[0] = 1
         if wp.static(track_energy):
             # 1/2 m v(n-1/2).v(n+1/2) pairs with the potential at x(n) into the quantity that leap-frog
             # conserves exactly for linear springs (see docs/verification.md, energy-drift).
@@ -203,7 +205,8 @@ def make_body_kernels(features: Features, module: str) -> SimpleNamespace:
         clock: Clock,
     ):
         """World position of each pebble from its body's pose (clump scenes only); asks for the next
-        step's neighbour rebuild when a pebble has left its skin (see grid.skin_exceeded). Also the end
+        step's neighbour rebuild when a pebble that has not escaped has left its skin (see
+        grid.particle_skin_exceeded). Also the end
         of the step (:func:`clock_thread`: nothing here reads the clock or the walls), so that clump
         scenes launch one kernel fewer per step. Launched with max(particles, walls) threads."""
         t = wp.tid()
@@ -212,7 +215,8 @@ def make_body_kernels(features: Features, module: str) -> SimpleNamespace:
             x = motion.q[b] + wp.quat_rotate(motion.rot[b], particle_offset[t])
             particle_x[t] = x
             if wp.length(x - skin.x_at_build[t]) > skin.half_skin:
-                skin.rebuild[0] = 1
+                if not has_escaped(x, motion.v[b], skin.escape_radius_sq):
+                    skin.rebuild[0] = 1
         clock_thread(t, clock, skin)
 
     def critical_timestep(

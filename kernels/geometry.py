@@ -23,6 +23,14 @@ def pair_geometry(particles: ParticleArrays, i: int, j: int):
 
 
 @wp.func
+def has_escaped(x: wp.vec3d, v: wp.vec3d, escape_radius_sq: wp.float64):
+    """Whether a particle at ``x`` [m] moving at ``v`` [m/s] has left the region it can still act in: farther
+    than sqrt(``escape_radius_sq``) from the z axis and moving away from it (SolverOptions.escape_radius;
+    inf: never). Such a particle is no longer listed in pairs nor watched by the skin check."""
+    return x[0] * x[0] + x[1] * x[1] > escape_radius_sq and x[0] * v[0] + x[1] * v[1] > ZERO
+
+
+@wp.func
 def failed_bond_overlap(overlap: wp.float64, overlap0: wp.float64, offset_weight: wp.float64):
     """Overlap [m] a failed bond's linear contact pushes with: beyond ``offset_weight * max(U_n0, 0)``, the
     overlap the pair was bonded at (BondModel.broken_contact_reference: weight 1 "installed", 0 the

@@ -4,7 +4,8 @@ Candidate pairs are stored as a CSR list ordered by the first particle: ``pair_o
 ``pair_offsets[i + 1]`` hold the partners ``j > i`` of particle ``i`` whose gap is below the skin.
 Two passes (count, exclusive scan, fill) make the list deterministic and spatially coherent (it
 follows the particle order, which the builder sorts along a Morton curve), and let a new pair find
-its old shear force by scanning the old row of ``i`` (pair-key matching).
+its old shear force by scanning the old row of ``i`` (pair-key matching). A particle that has escaped
+(geometry.has_escaped: beyond SolverOptions.escape_radius from the axis, moving away) is in no pair.
 
 The grid is built on the float64 positions themselves: warp-lang 1.19's ``wp.HashGrid`` takes
 ``dtype=wp.float64`` and then accepts ``vec3d`` points and queries. (docs/spec.md §8 describes the trap
@@ -20,6 +21,7 @@ import warp as wp
 
 from .arrays import PairArrays, ParticleArrays
 from .features import Features, specialised
+from .geometry import has_escaped
 
 
 @specialised("grid", "clumps", "bonds")
@@ -44,6 +46,22 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
         if wp.length(particle_x[p] - particle_x_at_build[p]) > threshold:
             rebuild[0] = 1
 
+    def particle_skin_exceeded(
+        particle_x: wp.array(dtype=wp.vec3d),
+        particle_x_at_build: wp.array(dtype=wp.vec3d),
+        threshold: wp.float64,
+        particle_body: wp.array(dtype=wp.int32),
+        body_v: wp.array(dtype=wp.vec3d),
+        escape_radius_sq: wp.float64,
+        rebuild: wp.array(dtype=wp.int32),
+    ):
+        """:func:`skin_exceeded` for particles, ignoring those that have escaped (they are in no pair)."""
+        p = wp.tid()
+        x = particle_x[p]
+        if wp.length(x - particle_x_at_build[p]) > threshold:
+            if not has_escaped(x, body_v[particle_body[p]], escape_radius_sq):
+                rebuild[0] = 1
+
     @wp.func(module=module)
     def is_candidate(
         particles: ParticleArrays, i: int, j: int, xi: wp.vec3d, ri: wp.float64, skin: wp.float64
@@ -56,23 +74,34 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
                 return False
         return wp.length(particles.x[j] - xi) < ri + particles.radius[j] + skin
 
+    @wp.func(module=module)
+    def escaped(
+        particles: ParticleArrays, body_v: wp.array(dtype=wp.vec3d), p: int, escape_radius_sq: wp.float64
+    ):
+        """geometry.has_escaped for particle p (its body's velocity)."""
+        return has_escaped(particles.x[p], body_v[particles.body[p]], escape_radius_sq)
+
     def count_candidates(
         grid: wp.uint64,
         particles: ParticleArrays,
         radius_max: wp.float64,
         skin: wp.float64,
+        body_v: wp.array(dtype=wp.vec3d),
+        escape_radius_sq: wp.float64,
         counts: wp.array(dtype=wp.int32),
     ):
-        """Number of partners j > i within gap < skin."""
+        """Number of partners j > i within gap < skin (none for an escaped particle, none escaped)."""
         i = wp.tid()
         xi = particles.x[i]
         ri = particles.radius[i]
-        query = wp.hash_grid_query(grid, xi, ri + radius_max + skin)
-        j = int(0)  # int(...) makes a dynamic variable in Warp (a literal would be a constant)
         n = int(0)
-        while wp.hash_grid_query_next(query, j):
-            if is_candidate(particles, i, j, xi, ri, skin):
-                n += 1
+        if not escaped(particles, body_v, i, escape_radius_sq):
+            query = wp.hash_grid_query(grid, xi, ri + radius_max + skin)
+            j = int(0)  # int(...) makes a dynamic variable in Warp (a literal would be a constant)
+            while wp.hash_grid_query_next(query, j):
+                if is_candidate(particles, i, j, xi, ri, skin):
+                    if not escaped(particles, body_v, j, escape_radius_sq):
+                        n += 1
         counts[i] = n
 
     def fill_candidates(
@@ -80,6 +109,8 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
         particles: ParticleArrays,
         radius_max: wp.float64,
         skin: wp.float64,
+        body_v: wp.array(dtype=wp.vec3d),
+        escape_radius_sq: wp.float64,
         old_pair_offsets: wp.array(dtype=wp.int32),
         old_pair_j: wp.array(dtype=wp.int32),
         old_pair_shear: wp.array(dtype=wp.vec3d),
@@ -98,10 +129,14 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
         old_start = old_pair_offsets[i]
         # The old list may have overflowed (its offsets then run past its buffers): read inside them only.
         old_end = wp.min(old_pair_offsets[i + 1], old_pair_j.shape[0])
+        if escaped(particles, body_v, i, escape_radius_sq):
+            return
         query = wp.hash_grid_query(grid, xi, ri + radius_max + skin)
         j = int(0)
         while wp.hash_grid_query_next(query, j):
-            if is_candidate(particles, i, j, xi, ri, skin):
+            if is_candidate(particles, i, j, xi, ri, skin) and not escaped(
+                particles, body_v, j, escape_radius_sq
+            ):
                 if slot < capacity:
                     shear = wp.vec3d()
                     for s in range(old_start, old_end):
@@ -163,6 +198,7 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
         fn.__name__: wp.kernel(fn, enable_backward=False, module=module)
         for fn in (
             skin_exceeded,
+            particle_skin_exceeded,
             count_candidates,
             fill_candidates,
             count_columns,

@@ -423,3 +423,37 @@ def test_a_moving_wall_far_away_still_meets_the_sphere(device):
     solver.advance(state, 3_000)  # the wall travels 12 mm: it reaches and pushes the sphere
     assert state.body_v.numpy()[model.body_index(s)][0] > 10.0
     assert solver.rebuild_count > 10
+
+
+def test_an_escaped_particle_meets_nothing_and_forces_no_rebuilds(device):
+    """SolverOptions.escape_radius: a sphere fired along x at a resting one 12 mm away. Without an escape
+    radius it hits it and stops (equal masses, no damping: the other takes its momentum), and the skin
+    check rebuilds the list all the way. With a 5 mm escape radius it has escaped before it gets there:
+    it passes through the other, keeps its velocity, and forces no rebuild once past the radius."""
+    outcome = {}
+    for escape in (None, 5e-3):
+        builder = ModelBuilder()
+        m = builder.add_material(MAT)
+        shot = builder.add_sphere((0.0, 0.0, 0.0), R, m, velocity=(5.0, 0.0, 0.0))
+        target = builder.add_sphere((12e-3, 0.0, 0.0), R, m)
+        model = builder.finalize(device)
+        state = model.state()
+        solver = Solver(model, damping=0.0, dt=2e-7, escape_radius=escape)
+        solver.advance(state, 20_000)  # 20 mm of flight
+        v = state.body_v.numpy()
+        outcome[escape] = (v[model.body_index(shot)][0], v[model.body_index(target)][0], solver.rebuild_count)
+    shot_v, target_v, rebuilds = outcome[None]
+    assert shot_v == pytest.approx(0.0, abs=0.05) and target_v == pytest.approx(5.0, rel=0.01)
+    shot_v, target_v, escaped_rebuilds = outcome[5e-3]
+    assert shot_v == 5.0 and target_v == 0.0  # no contact at all: both exactly as they started
+    # rebuilds only while the shot is inside the radius: a quarter of the skin (0.2 R) per rebuild
+    assert escaped_rebuilds <= 5e-3 / (0.25 * 0.2 * R) + 2 < rebuilds
+
+
+def test_an_escape_radius_needs_gravity_along_the_axis():
+    builder = ModelBuilder(gravity=(1.0, 0.0, -9.81))
+    builder.add_sphere((0.0, 0.0, 0.0), R, builder.add_material(MAT))
+    with pytest.raises(ValidationError, match=r"escape_radius = 0.01 m needs gravity along z only"):
+        Solver(builder.finalize("cpu"), escape_radius=0.01)
+    with pytest.raises(ValidationError, match=r"escape_radius \[m\]"):
+        SolverOptions(escape_radius=-1.0)

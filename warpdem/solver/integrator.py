@@ -66,6 +66,7 @@ class Integrator:
             self._skin.x_at_build = state.particle_x_at_build
             self._skin.half_skin = 0.5 * nl.skin
             self._skin.rebuild = nl.rebuild_flag
+            self._skin.escape_radius_sq = nl.escape_radius_sq
         return self._skin
 
     def integrate_bodies(self, bound: Bindings, skin: SkinCheck) -> None:

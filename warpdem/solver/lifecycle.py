@@ -24,6 +24,7 @@ import dataclasses
 import warp as wp
 
 from ..model import Model
+from ..validation import ValidationError
 from .bindings import Absent, Binder, BodySums
 from .blocks import BlockRunner, GraphSupport
 from .forces import ForcePipeline
@@ -52,6 +53,12 @@ class Parts:
 
 def compose(model: Model, options: SolverOptions, graph_support: GraphSupport) -> Parts:
     """Make every part for ``model`` as it is now."""
+    if options.escape_radius is not None and any(float(g) != 0.0 for g in model.gravity[:2]):
+        # A particle escaping under lateral gravity could curve back: only axial gravity keeps it away.
+        raise ValidationError(
+            f"escape_radius = {options.escape_radius} m needs gravity along z only; the model's is "
+            f"{tuple(float(g) for g in model.gravity)} m/s^2"
+        )
     features = dataclasses.replace(
         model.features,
         damping=options.damping > 0.0,
@@ -61,7 +68,7 @@ def compose(model: Model, options: SolverOptions, graph_support: GraphSupport) -
     absent = Absent(model.device)
     sums = BodySums(model, features)
     binder = Binder(model, features, sums)
-    neighbours = NeighbourList(model, features, binder, absent, options.skin)
+    neighbours = NeighbourList(model, features, binder, absent, options.skin, options.escape_radius)
     forces = ForcePipeline(model, features, neighbours, absent)
     integrator = Integrator(model, features, options.damping, sums, neighbours, forces.energy)
     timestep = TimestepEstimator(

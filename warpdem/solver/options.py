@@ -62,6 +62,12 @@ class SolverOptions:
         recover: how many times a block that goes unstable at an automatic step is redone from its
             snapshot at half the step (:mod:`warpdem.solver.recovery`), >= 0; 0 stops at the first
             instability. A fixed ``dt`` is never changed.
+        escape_radius: distance from the z axis [m] beyond which a particle that moves away from the
+            axis has escaped: it is listed in no pair and the skin checks ignore it, so it flies on
+            without forcing neighbour rebuilds (a fragment thrown off a failing specimen would otherwise
+            force one every few hundred steps). Meant for scenes whose bodies all lie within the radius
+            at the start, with no lateral gravity: outside it an escaped particle meets nothing, and its
+            straight path only takes it farther away. ``None``: nothing escapes.
     """
 
     dt: float | None = None
@@ -77,6 +83,7 @@ class SolverOptions:
     ke_jump_factor: float = 1.0e3
     deterministic: bool = False
     recover: int = 3
+    escape_radius: float | None = None
 
     def __post_init__(self):
         if self.dt is not None:
@@ -96,4 +103,6 @@ class SolverOptions:
             require_range("skin [m]", self.skin, low=0.0, low_inclusive=False)
         require_range("steps_per_block", self.steps_per_block, low=1)
         require_range("recover", self.recover, low=0)
+        if self.escape_radius is not None:
+            require_range("escape_radius [m]", self.escape_radius, low=0.0, low_inclusive=False)
         require_range("ke_jump_factor", self.ke_jump_factor, low=1.0, low_inclusive=False)
