@@ -183,6 +183,18 @@ def test_compression_protocol_sets_platen_friction_and_no_platen_bonds(specimen_
     assert np.all(friction[model.particle_phase.numpy() == Phase.PLATEN] == 0.15)
     assert facts["platen_bonds"] == 0
     assert state.body_v.numpy()[facts["platen_top"]][2] == pytest.approx(-2.5e-3)
+    # The escape radius (LoadingOptions.ignore_escaped): two largest radii beyond the specimen particles'
+    # reach from the axis, and nothing has escaped at the start
+    from warpdem.loading.protocol import escaped_particles
+
+    specimen = model.particle_phase.numpy() != Phase.PLATEN
+    x, r = state.particle_x.numpy()[specimen], model.particle_radius.numpy()[specimen]
+    reach = np.hypot(x[:, 0], x[:, 1]) + r
+    assert facts["escape_radius_m"] == pytest.approx(reach.max() + 2.0 * r.max(), rel=1e-12)
+    assert escaped_particles(model, state, facts["escape_radius_m"]) == 0
+    kept = LoadingOptions(test="compression", ignore_escaped=False)
+    off = prepare_specimen(*_load(specimen_file, device), kept)
+    assert off["escape_radius_m"] is None
 
 
 def test_mass_scaling_multiplies_masses_and_the_automatic_step_by_its_square_root(specimen_file, device):
@@ -319,8 +331,11 @@ def test_an_interrupted_run_resumes_to_the_same_results(specimen_file, device, t
     )
     assert 5 * whole.measure_every() not in whole.frames["step"]  # the stop frame would show there
     # The solver counters carry over the resume: the same blocks and rebuilds as the uninterrupted run.
-    for counter in ("blocks", "rebuilds"):
+    for counter in ("blocks", "rebuilds", "escaped_particles"):
         assert resumed.progress["timing"][counter] == whole.progress["timing"][counter], counter
+    # and the escape radius is the specimen's, the same after the resume
+    assert resumed.solver_options.escape_radius == whole.solver_options.escape_radius
+    assert whole.solver_options.escape_radius == whole.specimen["escape_radius_m"] > 0
 
 
 def test_cli_run_and_report_write_every_output(specimen_file, device, tmp_path):

@@ -169,6 +169,12 @@ class LoadingOptions:
             equal to the stiffness factor (10) restores their frequency; they move with the platen
             anyway, so their inertia hardly matters at quasi-static rates (docs/accuracy-vs-cost.md
             gives the measured effect).
+        ignore_escaped: particles thrown off the specimen stop interacting once they are
+            :data:`ESCAPE_MARGIN_RADII` of the largest particle radius outside its starting envelope and
+            move away from its axis (:func:`escape_radius`, SolverOptions.escape_radius) **[choice]**. Out
+            there they can meet only other thrown-off particles, so the test does not see them. A loose
+            mortar sphere flying off at a few m/s otherwise forces a neighbour rebuild every ~150 steps,
+            to the end of a compression test (docs/performance.md).
     """
 
     test: str = "compression"
@@ -190,6 +196,7 @@ class LoadingOptions:
     initial_velocity_field: bool = True
     mass_scale: float = 1.0
     platen_layer_mass_scale: float = 1.0
+    ignore_escaped: bool = True
 
     def __post_init__(self):
         if self.test not in TESTS:
@@ -404,7 +411,35 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
         "platen_layer_bodies": int(len(layer)),
         "platen_glue": options.platen_glue if options.test == "tension" else "none",
         "glued_bodies": int(len(glued[0]) + len(glued[1])),
+        "escape_radius_m": escape_radius(model, state) if options.ignore_escaped else None,
     }
+
+
+#: How far outside the specimen's starting envelope a particle has escaped, in largest particle radii:
+#: two, so that it can touch nothing that is still within the envelope (contact needs a centre distance
+#: below the sum of two radii).
+ESCAPE_MARGIN_RADII = 2.0
+
+
+def escape_radius(model: Model, state: State) -> float:
+    """The escape radius of a loading test [m] (LoadingOptions.ignore_escaped): the specimen particles'
+    largest reach from the z axis now (centre distance plus radius; platens excluded) plus
+    :data:`ESCAPE_MARGIN_RADII` largest particle radii."""
+    specimen = model.particle_phase.numpy() != int(Phase.PLATEN)
+    x = state.particle_x.numpy()[specimen]
+    radius = model.particle_radius.numpy()[specimen]
+    reach = float(np.max(np.hypot(x[:, 0], x[:, 1]) + radius))
+    return reach + ESCAPE_MARGIN_RADII * float(radius.max())
+
+
+def escaped_particles(model: Model, state: State, radius: float | None) -> int:
+    """How many particles have escaped (kernels/geometry.py has_escaped) in ``state``; 0 for ``None``."""
+    if radius is None:
+        return 0
+    x = state.particle_x.numpy()
+    v = state.body_v.numpy()[model.particle_body.numpy()]
+    away = x[:, 0] * v[:, 0] + x[:, 1] * v[:, 1] > 0.0
+    return int(np.count_nonzero((x[:, 0] ** 2 + x[:, 1] ** 2 > radius**2) & away))
 
 
 def glue_rigidly(model: Model, state: State, pairs: np.ndarray, bottom: int, top: int) -> tuple:

@@ -196,6 +196,7 @@ def text_summary(summary: dict) -> str:
             f"measurements {t['measure_seconds']:.1f} s, "
             f"checkpoints {t.get('checkpoint_seconds', 0.0):.1f} s; {t.get('rebuilds', 0)} rebuilds, "
             f"{t.get('replayed_blocks', 0)} of {t.get('blocks', 0)} blocks run twice"
+            + (f"; {t['escaped_particles']} particles escaped" if t.get("escaped_particles") else "")
         )
     e = summary.get("experiment")
     if e:

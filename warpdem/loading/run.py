@@ -46,7 +46,14 @@ from ..events import EVENT_FIELDS
 from ..record import load_checkpoint, save_checkpoint
 from ..solver import SimulationError, Solver, SolverOptions
 from ..validation import ValidationError
-from .protocol import MIN_MEASURE_EVERY, LoadingOptions, PlatenGauge, loading_solver_options, prepare_specimen
+from .protocol import (
+    MIN_MEASURE_EVERY,
+    LoadingOptions,
+    PlatenGauge,
+    escaped_particles,
+    loading_solver_options,
+    prepare_specimen,
+)
 
 SERIES_COLUMNS = (
     "step", "time", "strain", "strain_platen", "stress", "stress_top", "stress_bottom",
@@ -128,6 +135,11 @@ class LoadingRun:
         self.frame_strain = frame_strain or (1e-5 if options.test == "tension" else 1e-4)
         self.specimen = prepared if prepared is not None else prepare_specimen(model, state, options)
         self.solver_options = solver_options or loading_solver_options()
+        # Escaped particles (LoadingOptions.ignore_escaped): the radius is the specimen's, fixed when it was
+        # prepared, and kept by a resume (it is in both the specimen facts and the saved solver options).
+        escape = self.specimen.get("escape_radius_m")
+        if escape is not None and self.solver_options.escape_radius is None:
+            self.solver_options = dataclasses.replace(self.solver_options, escape_radius=escape)
         if options.measure_every is not None and options.measure_every % self.solver_options.steps_per_block:
             raise ValueError(
                 f"measure_every = {options.measure_every} must be a multiple of steps_per_block = "
@@ -363,6 +375,9 @@ class LoadingRun:
         timing["pair_capacity"] = int(self.state.pair_capacity)
         # Unstable blocks redone at half the step, those of the processes before a resume included.
         self.progress["recoveries"] = [dict(r) for r in self.solver.recovery.records]
+        # Particles thrown off the specimen that no longer interact (LoadingOptions.ignore_escaped).
+        radius = self.solver_options.escape_radius
+        timing["escaped_particles"] = escaped_particles(self.model, self.state, radius)
 
     def _on_interrupt(self, signum, frame):
         if self._interrupted:
@@ -542,7 +557,7 @@ class LoadingRun:
         run._counter_base = {
             k: v
             for k, v in progress.get("timing", {}).items()
-            if not k.endswith("_seconds") and k != "pair_capacity"
+            if not k.endswith("_seconds") and k not in ("pair_capacity", "escaped_particles")
         }
         run.gauge.load_state_dict(gauge)
         # The step rule goes on at the safety factor its recoveries left (bit-identical resume).
