@@ -14,7 +14,8 @@ final state (the checkpoint in results.h5) this prints one JSON line per file:
   how many have no intact bond left ("loose"), touch nothing ("free flight") and lie outside the
   specimen's starting envelope (its radius, top and bottom, plus the largest particle diameter);
 * the fastest bodies, each with its speed, pebbles, outward distance from the envelope [mm], intact
-  bonds and contacts.
+  bonds and contacts;
+* the run's escape radius and how many particles have escaped (in no pair, ignored by the skin checks).
 
 A rebuild interval set by a few loose bodies in free flight outside the specimen is time spent on
 particles that no longer touch the test.
@@ -29,7 +30,6 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-from scipy.spatial import cKDTree
 
 #: Steps per block of the loading runs (SolverOptions.steps_per_block's default).
 BLOCK_STEPS = 100
@@ -39,14 +39,23 @@ KINEMATIC = 1
 INTACT = 0
 
 
-def touching_counts(x: np.ndarray, radius: np.ndarray, body: np.ndarray) -> np.ndarray:
-    """Contacts per particle: overlapping pairs of particles of different bodies."""
-    pairs = cKDTree(x).query_pairs(2.0 * radius.max(), output_type="ndarray")
-    if len(pairs) == 0:
-        return np.zeros(len(x), dtype=int)
-    gap = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) - radius[pairs[:, 0]] - radius[pairs[:, 1]]
-    pairs = pairs[(gap < 0.0) & (body[pairs[:, 0]] != body[pairs[:, 1]])]
-    return np.bincount(pairs.ravel(), minlength=len(x))
+def touching_counts(x: np.ndarray, radius: np.ndarray, body: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """Contacts of the particles ``which``: particles of other bodies they overlap (numpy only, by brute
+    force, so that it runs where scipy is not installed; meant for the few fast particles)."""
+    out = np.zeros(len(x), dtype=int)
+    for p in which:
+        gap = np.linalg.norm(x - x[p], axis=1) - radius - radius[p]
+        out[p] = int(np.count_nonzero((gap < 0.0) & (body != body[p])))
+    return out
+
+
+def escaped(x: np.ndarray, v: np.ndarray, radius) -> int:
+    """Particles beyond ``radius`` [m] from the z axis moving away from it (kernels/geometry.py
+    has_escaped); 0 without a radius."""
+    if radius is None:
+        return 0
+    away = x[:, 0] * v[:, 0] + x[:, 1] * v[:, 1] > 0.0
+    return int(np.count_nonzero((x[:, 0] ** 2 + x[:, 1] ** 2 > float(radius) ** 2) & away))
 
 
 def analyse(path: Path, top: int) -> dict:
@@ -66,8 +75,11 @@ def analyse(path: Path, top: int) -> dict:
         bi, bj = m["bonds/i"][...], m["bonds/j"][...]
         options = f["checkpoint"].get("solver_options")
         saved_skin = None if options is None else options.attrs.get("skin")
+        escape = None if options is None else options.attrs.get("escape_radius")
     if isinstance(saved_skin, (bytes, str)):  # None is stored as "none"
         saved_skin = None
+    if isinstance(escape, (bytes, str)):
+        escape = None
     skin = float(saved_skin) if saved_skin is not None else 0.2 * float(radius.min())
     trigger = 0.25 * skin / (BLOCK_STEPS * dt)
     free = (flags & KINEMATIC) == 0
@@ -81,8 +93,10 @@ def analyse(path: Path, top: int) -> dict:
     outward = np.maximum.reduce([np.hypot(x[:, 0], x[:, 1]) - axis, z_low - x[:, 2], x[:, 2] - z_high])
 
     intact = np.bincount(np.r_[bi[status == INTACT], bj[status == INTACT]], minlength=len(x))
-    contacts = touching_counts(x, radius, body)
     bodies = len(mass)
+    fastest = [b for b in np.argsort(-speed) if free[b]][:top]
+    watched = (free & (speed > trigger / 10.0)) | np.isin(np.arange(bodies), fastest)
+    contacts = touching_counts(x, radius, body, np.nonzero(watched[body])[0])
 
     def per_body(values, reduce=np.add):
         out = np.full(bodies, -np.inf) if reduce is np.maximum else np.zeros(bodies)
@@ -103,7 +117,6 @@ def analyse(path: Path, top: int) -> dict:
             "outside_envelope": int((fast & (body_outward > 0.0)).sum()),
         }
 
-    order = [b for b in np.argsort(-speed) if free[b]][:top]
     kinetic = 0.5 * mass * speed**2
     return {
         "bench": "fast-bodies",
@@ -114,6 +127,9 @@ def analyse(path: Path, top: int) -> dict:
         "skin_from": "run" if saved_skin is not None else "default 0.2 x smallest radius",
         "trigger_speed_m_per_s": trigger,
         "free_bodies": int(free.sum()),
+        # particles that escaped (SolverOptions.escape_radius: in no pair, ignored by the skin checks)
+        "escape_radius_m": None if escape is None else float(escape),
+        "escaped_particles": escaped(x, v[body], escape),
         "kinetic_energy_j": float(kinetic[free].sum()),
         "above_trigger": census(trigger),
         "above_third": census(trigger / 3.0),
@@ -131,7 +147,7 @@ def analyse(path: Path, top: int) -> dict:
                 "intact_bonds": int(body_intact[b]),
                 "contacts": int(body_contacts[b]),
             }
-            for b in order
+            for b in fastest
         ],
     }
 

@@ -5,15 +5,17 @@
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it,
 # and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
-#   steps (STEPS, in order; default): CA specimen (timed) -> resume identity (a run stopped after its
-#          peak and resumed in a new process against one straight through) -> loading benchmark with the kernel profile
-#          (us/step at the loading defaults, frequency step and rigid glue in tension; issue 19 §5) ->
-#          ensembles of five
-#          seeds with the defaults (frequency step, rigid glue in tension; resumed across calls): CB
-#          compression and tension, CA compression and tension with --trim random -> 1M-particle cube (warm-up on a 30 mm cube first; target
-#          <= 300 s) -> accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built
-#          --deterministic (its cost) -> bonded blocks of 0.3M and 4M, then 10M particles -> CA specimen
-#          with --press-margin 0.15 (its axial profile).
+#   steps (STEPS, in order; default): CA specimen (timed) -> CA compression alone with the defaults
+#          (escaped particles no longer force rebuilds: against 6,976 rebuilds and 82.7 s before, issue 19's
+#          <= 60 s) -> fast_bodies (what still moves fast in its last state) -> ensembles of five seeds
+#          with the defaults (resumed across calls): CA compression and tension with --trim random (even
+#          ends, issue 18 §1) -> 1M-particle cube (warm-up on a 30 mm cube first; target <= 300 s) ->
+#          accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built --deterministic (its cost)
+#          -> bonded blocks of 0.3M and 4M, then 10M particles -> CA specimen with --press-margin 0.15
+#          (its axial profile).
+#          Also (run on the H100 in a second session on 2026-12-22: docs/results/h100_2026-12-22_pm):
+#          resume_identity (bit-identical with the fix), compression and tension alone (82.7 s, 45.5 s),
+#          profile (us/step at the defaults), ens_CB_compression, ens_CB_tension (five seeds each).
 #          Also (run on the H100 on 2026-12-22: docs/results/h100_2026-12-22): pytest (the CUDA tests),
 #          pairs_compression, pairs_tension (the old and the new default step and glue on the same CA
 #          specimens, seeds 0-3 (PAIR_SEEDS), every run at once, to 1.5 x the peak strain (PAIR_STOP)).
@@ -189,7 +191,7 @@ np.savez_compressed(sys.argv[2], **{k: f['series'][k][...] for k in f['series']}
 }
 
 # STEPS: the queue in order (default: what is left after the H100 calls of 2026-12-22).
-for step in ${STEPS:-specimen_CA resume_identity profile ens_CB_compression ens_CB_tension ens_CA_compression_trim ens_CA_tension_trim large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA compression fast_bodies ens_CA_compression_trim ens_CA_tension_trim large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -247,6 +249,13 @@ for step in ${STEPS:-specimen_CA resume_identity profile ens_CB_compression ens_
       pack
       ;;
     compression|tension) loading $step $step || { pack; exit 0; } ;;
+    fast_bodies)
+      # the bodies fast enough to force rebuilds at the end of the compression run (docs/performance.md)
+      [ -f "$work/ca_compression/results.h5" ] || { echo "== fast_bodies: no compression run"; continue; }
+      python bench/fast_bodies.py "$work/ca_compression/results.h5" > "$ret/fast_bodies_cuda.jsonl" \
+        2>"$work/fast_bodies.err" && mark fast_bodies
+      cut -c1-800 "$ret/fast_bodies_cuda.jsonl"; tail -c 400 "$work/fast_bodies.err"; pack
+      ;;
     fast_compression) loading $step compression --fast || { pack; exit 0; } ;;
     # the frequency timestep at full scale and the paper's rate (docs/accuracy-vs-cost.md): against the
     # conservative runs of docs/results (ca_compression_l16_h100_summary.json, ca_tension_l16_h100_summary.json)
