@@ -266,8 +266,8 @@ def cmd_run(args) -> int:
             f"No CUDA device: running a reduced {args.test} test (specimen scale {args.scale}, "
             f"platen speed x {args.rate_factor:g}) that finishes in minutes on a CPU. The full test is\n"
             f"  warpdem run {args.test} --preset {args.preset} --scale 1 --rate-factor 1 --out {out}\n"
-            "(about 1.1 million steps in compression and 0.7 million in tension for a 45,000-particle "
-            "specimen: 83 s and 46 s on an H100)."
+            "(for CA about 1.1 million steps in compression and 0.7 million in tension, 45,000 particles: "
+            "83 s and 46 s on an H100 after the build)."
         )
     args.scale = 1.0 if args.scale is None else args.scale
     args.rate_factor = 1.0 if args.rate_factor is None else args.rate_factor
