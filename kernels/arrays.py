@@ -122,7 +122,8 @@ class SkinCheck:
     x_at_build: wp.array(dtype=wp.vec3d)  # particle centres at the last rebuild [m]
     half_skin: wp.float64  # [m]
     rebuild: wp.array(dtype=wp.int32)  # [1]
-    escape_radius_sq: wp.float64  # [m^2]; inf: no particle escapes
+    escape_radius: wp.float64  # [m]; inf: no particle escapes
+    particle_radius: wp.array(dtype=wp.float64)  # [m] (the model's)
 
 
 @wp.struct

@@ -144,7 +144,7 @@ def make_body_kernels(features: Features, module: str) -> SimpleNamespace:
         motion.q[b] = x_new
         if wp.static(not clumps):
             if wp.length(x_new - skin.x_at_build[b]) > skin.half_skin:
-                if not has_escaped(x_new, v_new, skin.escape_radius_sq):
+                if not has_escaped(x_new, v_new, skin.particle_radius[b], skin.escape_radius):
                     skin.rebuild[0] = 1
         if wp.static(track_energy):
             # 1/2 m v(n-1/2).v(n+1/2) pairs with the potential at x(n) into the quantity that leap-frog
@@ -215,7 +215,7 @@ def make_body_kernels(features: Features, module: str) -> SimpleNamespace:
             x = motion.q[b] + wp.quat_rotate(motion.rot[b], particle_offset[t])
             particle_x[t] = x
             if wp.length(x - skin.x_at_build[t]) > skin.half_skin:
-                if not has_escaped(x, motion.v[b], skin.escape_radius_sq):
+                if not has_escaped(x, motion.v[b], skin.particle_radius[t], skin.escape_radius):
                     skin.rebuild[0] = 1
         clock_thread(t, clock, skin)
 

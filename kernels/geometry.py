@@ -23,11 +23,13 @@ def pair_geometry(particles: ParticleArrays, i: int, j: int):
 
 
 @wp.func
-def has_escaped(x: wp.vec3d, v: wp.vec3d, escape_radius_sq: wp.float64):
-    """Whether a particle at ``x`` [m] moving at ``v`` [m/s] has left the region it can still act in: farther
-    than sqrt(``escape_radius_sq``) from the z axis and moving away from it (SolverOptions.escape_radius;
-    inf: never). Such a particle is no longer listed in pairs nor watched by the skin check."""
-    return x[0] * x[0] + x[1] * x[1] > escape_radius_sq and x[0] * v[0] + x[1] * v[1] > ZERO
+def has_escaped(x: wp.vec3d, v: wp.vec3d, radius: wp.float64, escape_radius: wp.float64):
+    """Whether a particle of ``radius`` [m] at ``x`` [m] moving at ``v`` [m/s] has left the region it can
+    still act in: its centre farther than ``escape_radius`` + ``radius`` from the z axis (clear of
+    everything within ``escape_radius``), and moving away from the axis (SolverOptions.escape_radius; inf:
+    never). Such a particle is no longer listed in pairs nor watched by the skin check."""
+    reach = escape_radius + radius
+    return x[0] * x[0] + x[1] * x[1] > reach * reach and x[0] * v[0] + x[1] * v[1] > ZERO
 
 
 @wp.func

@@ -51,15 +51,16 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
         particle_x_at_build: wp.array(dtype=wp.vec3d),
         threshold: wp.float64,
         particle_body: wp.array(dtype=wp.int32),
+        particle_radius: wp.array(dtype=wp.float64),
         body_v: wp.array(dtype=wp.vec3d),
-        escape_radius_sq: wp.float64,
+        escape_radius: wp.float64,
         rebuild: wp.array(dtype=wp.int32),
     ):
         """:func:`skin_exceeded` for particles, ignoring those that have escaped (they are in no pair)."""
         p = wp.tid()
         x = particle_x[p]
         if wp.length(x - particle_x_at_build[p]) > threshold:
-            if not has_escaped(x, body_v[particle_body[p]], escape_radius_sq):
+            if not has_escaped(x, body_v[particle_body[p]], particle_radius[p], escape_radius):
                 rebuild[0] = 1
 
     @wp.func(module=module)
@@ -76,10 +77,10 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
 
     @wp.func(module=module)
     def escaped(
-        particles: ParticleArrays, body_v: wp.array(dtype=wp.vec3d), p: int, escape_radius_sq: wp.float64
+        particles: ParticleArrays, body_v: wp.array(dtype=wp.vec3d), p: int, escape_radius: wp.float64
     ):
         """geometry.has_escaped for particle p (its body's velocity)."""
-        return has_escaped(particles.x[p], body_v[particles.body[p]], escape_radius_sq)
+        return has_escaped(particles.x[p], body_v[particles.body[p]], particles.radius[p], escape_radius)
 
     def count_candidates(
         grid: wp.uint64,
@@ -87,7 +88,7 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
         radius_max: wp.float64,
         skin: wp.float64,
         body_v: wp.array(dtype=wp.vec3d),
-        escape_radius_sq: wp.float64,
+        escape_radius: wp.float64,
         counts: wp.array(dtype=wp.int32),
     ):
         """Number of partners j > i within gap < skin (none for an escaped particle, none escaped)."""
@@ -95,12 +96,12 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
         xi = particles.x[i]
         ri = particles.radius[i]
         n = int(0)
-        if not escaped(particles, body_v, i, escape_radius_sq):
+        if not escaped(particles, body_v, i, escape_radius):
             query = wp.hash_grid_query(grid, xi, ri + radius_max + skin)
             j = int(0)  # int(...) makes a dynamic variable in Warp (a literal would be a constant)
             while wp.hash_grid_query_next(query, j):
                 if is_candidate(particles, i, j, xi, ri, skin):
-                    if not escaped(particles, body_v, j, escape_radius_sq):
+                    if not escaped(particles, body_v, j, escape_radius):
                         n += 1
         counts[i] = n
 
@@ -110,7 +111,7 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
         radius_max: wp.float64,
         skin: wp.float64,
         body_v: wp.array(dtype=wp.vec3d),
-        escape_radius_sq: wp.float64,
+        escape_radius: wp.float64,
         old_pair_offsets: wp.array(dtype=wp.int32),
         old_pair_j: wp.array(dtype=wp.int32),
         old_pair_shear: wp.array(dtype=wp.vec3d),
@@ -129,13 +130,13 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
         old_start = old_pair_offsets[i]
         # The old list may have overflowed (its offsets then run past its buffers): read inside them only.
         old_end = wp.min(old_pair_offsets[i + 1], old_pair_j.shape[0])
-        if escaped(particles, body_v, i, escape_radius_sq):
+        if escaped(particles, body_v, i, escape_radius):
             return
         query = wp.hash_grid_query(grid, xi, ri + radius_max + skin)
         j = int(0)
         while wp.hash_grid_query_next(query, j):
             if is_candidate(particles, i, j, xi, ri, skin) and not escaped(
-                particles, body_v, j, escape_radius_sq
+                particles, body_v, j, escape_radius
             ):
                 if slot < capacity:
                     shear = wp.vec3d()

@@ -428,8 +428,9 @@ def test_a_moving_wall_far_away_still_meets_the_sphere(device):
 def test_an_escaped_particle_meets_nothing_and_forces_no_rebuilds(device):
     """SolverOptions.escape_radius: a sphere fired along x at a resting one 12 mm away. Without an escape
     radius it hits it and stops (equal masses, no damping: the other takes its momentum), and the skin
-    check rebuilds the list all the way. With a 5 mm escape radius it has escaped before it gets there:
-    it passes through the other, keeps its velocity, and forces no rebuild once past the radius."""
+    check rebuilds the list all the way. With a 5 mm escape radius it has escaped before it gets there
+    (wholly outside 5 mm): it passes through the other, keeps its velocity, and forces no rebuild after.
+    """
     outcome = {}
     for escape in (None, 5e-3):
         builder = ModelBuilder()
@@ -446,8 +447,8 @@ def test_an_escaped_particle_meets_nothing_and_forces_no_rebuilds(device):
     assert shot_v == pytest.approx(0.0, abs=0.05) and target_v == pytest.approx(5.0, rel=0.01)
     shot_v, target_v, escaped_rebuilds = outcome[5e-3]
     assert shot_v == 5.0 and target_v == 0.0  # no contact at all: both exactly as they started
-    # rebuilds only while the shot is inside the radius: a quarter of the skin (0.2 R) per rebuild
-    assert escaped_rebuilds <= 5e-3 / (0.25 * 0.2 * R) + 2 < rebuilds
+    # rebuilds only until the shot is wholly outside the radius: a quarter of the skin (0.2 R) per rebuild
+    assert escaped_rebuilds <= (5e-3 + R) / (0.25 * 0.2 * R) + 2 < rebuilds
 
 
 def test_an_escape_radius_needs_gravity_along_the_axis():

@@ -183,14 +183,14 @@ def test_compression_protocol_sets_platen_friction_and_no_platen_bonds(specimen_
     assert np.all(friction[model.particle_phase.numpy() == Phase.PLATEN] == 0.15)
     assert facts["platen_bonds"] == 0
     assert state.body_v.numpy()[facts["platen_top"]][2] == pytest.approx(-2.5e-3)
-    # The escape radius (LoadingOptions.ignore_escaped): two largest radii beyond the specimen particles'
+    # The escape radius (LoadingOptions.ignore_escaped): a largest radius beyond the specimen particles'
     # reach from the axis, and nothing has escaped at the start
     from warpdem.loading.protocol import escaped_particles
 
     specimen = model.particle_phase.numpy() != Phase.PLATEN
     x, r = state.particle_x.numpy()[specimen], model.particle_radius.numpy()[specimen]
     reach = np.hypot(x[:, 0], x[:, 1]) + r
-    assert facts["escape_radius_m"] == pytest.approx(reach.max() + 2.0 * r.max(), rel=1e-12)
+    assert facts["escape_radius_m"] == pytest.approx(reach.max() + r.max(), rel=1e-12)
     assert escaped_particles(model, state, facts["escape_radius_m"]) == 0
     kept = LoadingOptions(test="compression", ignore_escaped=False)
     off = prepare_specimen(*_load(specimen_file, device), kept)

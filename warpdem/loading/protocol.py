@@ -169,9 +169,9 @@ class LoadingOptions:
             equal to the stiffness factor (10) restores their frequency; they move with the platen
             anyway, so their inertia hardly matters at quasi-static rates (docs/accuracy-vs-cost.md
             gives the measured effect).
-        ignore_escaped: particles thrown off the specimen stop interacting once they are
-            :data:`ESCAPE_MARGIN_RADII` of the largest particle radius outside its starting envelope and
-            move away from its axis (:func:`escape_radius`, SolverOptions.escape_radius) **[choice]**. Out
+        ignore_escaped: particles thrown off the specimen stop interacting once they are wholly more than
+            :data:`ESCAPE_MARGIN_RADII` largest particle radii outside its starting envelope and move
+            away from its axis (:func:`escape_radius`, SolverOptions.escape_radius) **[choice]**. Out
             there they can meet only other thrown-off particles, so the test does not see them. A loose
             mortar sphere flying off at a few m/s otherwise forces a neighbour rebuild every ~150 steps,
             to the end of a compression test (docs/performance.md).
@@ -415,16 +415,18 @@ def prepare_specimen(model: Model, state: State, options: LoadingOptions) -> dic
     }
 
 
-#: How far outside the specimen's starting envelope a particle has escaped, in largest particle radii:
-#: two, so that it can touch nothing that is still within the envelope (contact needs a centre distance
-#: below the sum of two radii).
-ESCAPE_MARGIN_RADII = 2.0
+#: How far outside the specimen's starting envelope a particle must be, wholly, to have escaped, in largest
+#: particle radii: one (4 mm in the CA presets), room for the specimen's lateral bulge with the escaped
+#: particle still clear of it. Measured: still-bonded particles moved outwards by at most 0.98 mm by 3 x
+#: the peak strain (CA seed 0, full scale, compression at x 20, CPU).
+ESCAPE_MARGIN_RADII = 1.0
 
 
 def escape_radius(model: Model, state: State) -> float:
     """The escape radius of a loading test [m] (LoadingOptions.ignore_escaped): the specimen particles'
     largest reach from the z axis now (centre distance plus radius; platens excluded) plus
-    :data:`ESCAPE_MARGIN_RADII` largest particle radii."""
+    :data:`ESCAPE_MARGIN_RADII` largest particle radii. A particle escapes once its centre is farther than
+    this plus its own radius (kernels/geometry.py has_escaped)."""
     specimen = model.particle_phase.numpy() != int(Phase.PLATEN)
     x = state.particle_x.numpy()[specimen]
     radius = model.particle_radius.numpy()[specimen]
@@ -438,8 +440,9 @@ def escaped_particles(model: Model, state: State, radius: float | None) -> int:
         return 0
     x = state.particle_x.numpy()
     v = state.body_v.numpy()[model.particle_body.numpy()]
+    reach = radius + model.particle_radius.numpy()
     away = x[:, 0] * v[:, 0] + x[:, 1] * v[:, 1] > 0.0
-    return int(np.count_nonzero((x[:, 0] ** 2 + x[:, 1] ** 2 > radius**2) & away))
+    return int(np.count_nonzero((x[:, 0] ** 2 + x[:, 1] ** 2 > reach**2) & away))
 
 
 def glue_rigidly(model: Model, state: State, pairs: np.ndarray, bottom: int, top: int) -> tuple:

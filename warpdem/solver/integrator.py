@@ -66,7 +66,8 @@ class Integrator:
             self._skin.x_at_build = state.particle_x_at_build
             self._skin.half_skin = 0.5 * nl.skin
             self._skin.rebuild = nl.rebuild_flag
-            self._skin.escape_radius_sq = nl.escape_radius_sq
+            self._skin.escape_radius = nl.escape_radius
+            self._skin.particle_radius = self.model.particle_radius
         return self._skin
 
     def integrate_bodies(self, bound: Bindings, skin: SkinCheck) -> None:

@@ -36,8 +36,9 @@ class NeighbourList:
         binder: makes the state's kernel structs.
         absent: stand-ins for absent features' arrays.
         skin: Verlet skin [m]; ``None``: 0.2 x the smallest particle radius.
-        escape_radius: distance from the z axis [m] beyond which a particle moving away from the axis is
-            in no pair and ignored by the skin checks (SolverOptions.escape_radius); ``None``: never.
+        escape_radius: distance from the z axis [m] beyond which a particle (its centre farther than this
+            plus its radius) moving away from the axis is in no pair and ignored by the skin checks
+            (SolverOptions.escape_radius); ``None``: never.
     """
 
     def __init__(self, model: Model, features: Features, binder: Binder, absent: Absent, skin: float | None,
@@ -52,9 +53,8 @@ class NeighbourList:
         r_min = float(model.particle_radius.numpy().min())
         self.skin = float(skin) if skin is not None else 0.2 * r_min
         self.cell_size = 2.0 * model.radius_max + self.skin
-        self.escape_radius = escape_radius
         #: The kernels' form of it (kernels/geometry.py has_escaped): inf when nothing escapes.
-        self.escape_radius_sq = math.inf if escape_radius is None else float(escape_radius) ** 2
+        self.escape_radius = math.inf if escape_radius is None else float(escape_radius)
         dim = int(np.clip(round(model.particle_count ** (1.0 / 3.0) * 1.5), 8, 256))
         self.grid = wp.HashGrid(dim, dim, dim, device=dev, dtype=wp.float64)
         self.grid.reserve(model.particle_count)
@@ -145,7 +145,7 @@ class NeighbourList:
             wp.copy(state.wall_point_at_build, state.wall_point)
             near = [bound.walls, bound.particles, self.skin]
             wp.launch(self._mark_near_walls, m.particle_count, near, device=dev)
-        reach = [self.grid.id, bound.particles, m.radius_max, self.skin, state.body_v, self.escape_radius_sq]
+        reach = [self.grid.id, bound.particles, m.radius_max, self.skin, state.body_v, self.escape_radius]
         wp.launch(kg.count_candidates, m.particle_count, [*reach, self.candidate_counts], device=dev)
         self._exclusive_scan(self.candidate_counts, state.pair_offsets)
         old = [self._old_pair_offsets, self._old_pair_j, self._old_pair_shear]
@@ -226,7 +226,8 @@ class NeighbourList:
         """
         kg = self.grid_kernels
         moved = [state.particle_x, state.particle_x_at_build, self.boundary_fraction * self.skin,
-                 self.model.particle_body, state.body_v, self.escape_radius_sq]  # fmt: skip
+                 self.model.particle_body, self.model.particle_radius, state.body_v,
+                 self.escape_radius]  # fmt: skip
         count = self.model.particle_count
         wp.launch(kg.particle_skin_exceeded, count, [*moved, self.rebuild_flag], device=self.device)
         if self.features.moving_walls:

@@ -62,12 +62,13 @@ class SolverOptions:
         recover: how many times a block that goes unstable at an automatic step is redone from its
             snapshot at half the step (:mod:`warpdem.solver.recovery`), >= 0; 0 stops at the first
             instability. A fixed ``dt`` is never changed.
-        escape_radius: distance from the z axis [m] beyond which a particle that moves away from the
-            axis has escaped: it is listed in no pair and the skin checks ignore it, so it flies on
-            without forcing neighbour rebuilds (a fragment thrown off a failing specimen would otherwise
-            force one every few hundred steps). Meant for scenes whose bodies all lie within the radius
-            at the start, with no lateral gravity: outside it an escaped particle meets nothing, and its
-            straight path only takes it farther away. ``None``: nothing escapes.
+        escape_radius: distance from the z axis [m] beyond which a particle has escaped once it is
+            wholly outside it (its centre farther than this plus its radius) and moves away from the
+            axis: it is listed in no pair and the skin checks ignore it, so it flies on without forcing
+            neighbour rebuilds (a fragment thrown off a failing specimen would otherwise force one every
+            few hundred steps). Meant for scenes whose bodies stay within the radius, with no lateral
+            gravity: an escaped particle can touch nothing inside it, and its straight path only takes
+            it farther away. ``None``: nothing escapes.
     """
 
     dt: float | None = None
