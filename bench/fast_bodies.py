@@ -31,6 +31,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from warpdem.loading.protocol import count_escaped
+
 #: Steps per block of the loading runs (SolverOptions.steps_per_block's default).
 BLOCK_STEPS = 100
 #: BodyFlag.KINEMATIC (warpdem.kernels.enums): the platens.
@@ -47,16 +49,6 @@ def touching_counts(x: np.ndarray, radius: np.ndarray, body: np.ndarray, which: 
         gap = np.linalg.norm(x - x[p], axis=1) - radius - radius[p]
         out[p] = int(np.count_nonzero((gap < 0.0) & (body != body[p])))
     return out
-
-
-def escaped(x: np.ndarray, v: np.ndarray, particle_radius: np.ndarray, radius) -> int:
-    """Particles wholly beyond ``radius`` [m] from the z axis moving away from it (kernels/geometry.py
-    has_escaped); 0 without a radius."""
-    if radius is None:
-        return 0
-    reach = float(radius) + particle_radius
-    away = x[:, 0] * v[:, 0] + x[:, 1] * v[:, 1] > 0.0
-    return int(np.count_nonzero((x[:, 0] ** 2 + x[:, 1] ** 2 > reach**2) & away))
 
 
 def analyse(path: Path, top: int) -> dict:
@@ -130,7 +122,7 @@ def analyse(path: Path, top: int) -> dict:
         "free_bodies": int(free.sum()),
         # particles that escaped (SolverOptions.escape_radius: in no pair, ignored by the skin checks)
         "escape_radius_m": None if escape is None else float(escape),
-        "escaped_particles": escaped(x, v[body], radius, escape),
+        "escaped_particles": count_escaped(x, v[body], radius, escape),
         "kinetic_energy_j": float(kinetic[free].sum()),
         "above_trigger": census(trigger),
         "above_third": census(trigger / 3.0),

@@ -434,15 +434,22 @@ def escape_radius(model: Model, state: State) -> float:
     return reach + ESCAPE_MARGIN_RADII * float(radius.max())
 
 
-def escaped_particles(model: Model, state: State, radius: float | None) -> int:
-    """How many particles have escaped (kernels/geometry.py has_escaped) in ``state``; 0 for ``None``."""
+def count_escaped(x: np.ndarray, v: np.ndarray, particle_radius: np.ndarray, radius: float | None) -> int:
+    """How many particles (centres ``x`` [m], their bodies' velocities ``v`` [m/s], radii [m]) have escaped
+    ``radius`` [m] by the rule of kernels/geometry.py has_escaped, on the host; 0 for ``None``."""
     if radius is None:
         return 0
-    x = state.particle_x.numpy()
-    v = state.body_v.numpy()[model.particle_body.numpy()]
-    reach = radius + model.particle_radius.numpy()
+    reach = float(radius) + particle_radius
     away = x[:, 0] * v[:, 0] + x[:, 1] * v[:, 1] > 0.0
     return int(np.count_nonzero((x[:, 0] ** 2 + x[:, 1] ** 2 > reach**2) & away))
+
+
+def escaped_particles(model: Model, state: State, radius: float | None) -> int:
+    """How many particles of ``state`` have escaped ``radius`` [m] (:func:`count_escaped`)."""
+    if radius is None:
+        return 0
+    v = state.body_v.numpy()[model.particle_body.numpy()]
+    return count_escaped(state.particle_x.numpy(), v, model.particle_radius.numpy(), radius)
 
 
 def glue_rigidly(model: Model, state: State, pairs: np.ndarray, bottom: int, top: int) -> tuple:
