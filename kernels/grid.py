@@ -36,7 +36,8 @@ def make_grid_kernels(features: Features, module: str) -> SimpleNamespace:
         threshold: wp.float64,
         rebuild: wp.array(dtype=wp.int32),
     ):
-        """Ask for a rebuild once any particle has moved more than ``threshold`` [m] since the last one.
+        """Ask for a rebuild once any point has moved more than ``threshold`` [m] since the last one (the
+        solver launches it on the moving walls' points; particles go through particle_skin_exceeded).
 
         With threshold = skin/2, two particles approaching each other by at most skin/2 each cannot
         close a gap larger than the skin, so no contact is missed until this flag fires; the solver
