@@ -47,6 +47,19 @@ def test_mortar_containers_and_bad_names():
         ShearPlates(gap=-1e-3)
 
 
+def test_mortar_only_specimens_keep_the_top_trim_and_the_concrete_trims_at_random():
+    """The mortar-only surplus (1.30) is meant to come off the top; the concrete's default is "random"
+    (docs/specimen.md, "Axial profile"). An explicit press_trim still wins."""
+    from warpdem.specimen.mortar import MORTAR_ONLY_TRIM, mortar_options
+    from warpdem.specimen.options import specimen_options
+
+    assert MORTAR_ONLY_TRIM == "top"
+    for test in MORTAR_TESTS:
+        assert mortar_options(test).press.trim == "top"
+    assert mortar_options("compression", press_trim="random").press.trim == "random"
+    assert specimen_options("CA").press.trim == specimen_options("CB").press.trim == "random"
+
+
 def test_shear_plate_layout_at_full_size():
     geo = ShearPlates().geometry(MORTAR_TESTS["shear"])
     assert geo["load_width_m"] == pytest.approx(0.040)

@@ -233,16 +233,21 @@ def test_trim_modes_remove_the_top_rule_count_of_mortar():
     assert np.all(z[upper_removed] > H * (1 - UPPER_TRIM_FRACTION))
 
 
-def test_small_specimen_random_trim_removes_the_default_count(small):
-    """The same tiny specimen with trim "random": the packing before the trim is the default's, so it
-    removes the same number of mortar spheres and keeps the same mortar count."""
+def test_small_specimen_top_trim_removes_the_default_count(small):
+    """The same tiny specimen with trim "top": the packing before the trim is the default's ("random"),
+    so it removes the same number of mortar spheres and keeps the same mortar count, but not the same
+    spheres. Each summary says which trim made it."""
     res, cache = small
-    rand = build_specimen(SMALL, seed=3, template_cache=cache, progress=False, press_trim="random")
+    top = build_specimen(SMALL, seed=3, template_cache=cache, progress=False, press_trim="top")
+    assert res.summary["press_trim"] == "random" and top.summary["press_trim"] == "top"
     assert res.summary["mortar_removed"] > 0
-    assert rand.summary["mortar_removed"] == res.summary["mortar_removed"]
-    assert rand.summary["mortar"] == res.summary["mortar"]
-    assert rand.summary["fine_aggregates"] == res.summary["fine_aggregates"]
-    assert 0.0 < rand.summary["max_overlap_mm"] < 0.1
+    assert top.summary["mortar_removed"] == res.summary["mortar_removed"]
+    assert top.summary["mortar"] == res.summary["mortar"]
+    assert top.summary["fine_aggregates"] == res.summary["fine_aggregates"]
+    assert 0.0 < top.summary["max_overlap_mm"] < 0.1
+    q_default = res.state.particle_x.numpy()
+    q_top = top.state.particle_x.numpy()
+    assert q_default.shape != q_top.shape or not np.array_equal(q_default, q_top)
 
 
 def test_bad_preset():

@@ -115,6 +115,6 @@ def test_cli_defaults_are_the_option_defaults():
     args = build_parser().parse_args(["specimen", "--preset", "CA", "--out", "x.h5"])
     assert args.press_margin == PressOptions().margin
     assert args.mortar_surplus == PackingOptions().mortar_surplus
-    assert args.press_trim == PressOptions().trim == "top"
+    assert args.press_trim == PressOptions().trim == "random"
     assert args.bond_gap_tolerance == BondingOptions().gap == DEFAULT_BOND_GAP
     assert args.bond_radius_multiplier is None  # the group's, chosen by BondingOptions

@@ -267,7 +267,7 @@ def cmd_run(args) -> int:
             f"platen speed x {args.rate_factor:g}) that finishes in minutes on a CPU. The full test is\n"
             f"  warpdem run {args.test} --preset {args.preset} --scale 1 --rate-factor 1 --out {out}\n"
             "(for CA about 1.1 million steps in compression and 0.7 million in tension, 45,000 particles: "
-            "83 s and 46 s on an H100 after the build)."
+            "73 s and 46 s on an H100 after the build)."
         )
     args.scale = 1.0 if args.scale is None else args.scale
     args.rate_factor = 1.0 if args.rate_factor is None else args.rate_factor

@@ -231,7 +231,7 @@ def build_specimen(
             compaction_damping, settle_tolerance, max_compaction_steps, max_rounds:
             :class:`~warpdem.specimen.options.CompactionOptions`; press_margin, press_speed (lid speed /
             sqrt(g H); 0: no lid), height_tolerance [m], max_press_rounds, press_trim (which mortar
-            spheres the trim removes: ``"top"``, ``"random"``, ``"upper"``):
+            spheres the trim removes: ``"random"``, the default, ``"top"``, ``"upper"``):
             :class:`~warpdem.specimen.options.PressOptions` (units, ranges and defaults there).
         bond_gap_tolerance: the bond gap [m] within which pairs are bonded (and counted in
             ``contacts_per_particle``), ``BondingOptions.gap``; ``None``: its default, 0.05 x mortar

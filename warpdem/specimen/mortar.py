@@ -48,6 +48,7 @@ __all__ = [
     "cap_platens",
     "MORTAR_GROUPS",
     "MORTAR_MIX",
+    "MORTAR_ONLY_TRIM",
     "MORTAR_TARGETS_MPA",
     "MORTAR_TESTS",
     "ShearPlates",
@@ -80,6 +81,12 @@ CAPPING_DEPTH = 1.33e-3
 #: 0.7 MPa (docs/calibration.md, "Filling the container"). 1.30 (0.65 of the volume) fills it at the
 #: compacted density, and the trim takes the rest off the top.
 MORTAR_ONLY_SURPLUS = 1.30
+#: ``press_trim`` of the mortar-only specimens **[choice]**: ``"top"``, not the concrete's ``"random"``.
+#: Their surplus (:data:`MORTAR_ONLY_SURPLUS`) is meant to be taken off the top: drawn at random, about a
+#: quarter of the spheres would go from everywhere and leave the whole packing loose. Without aggregates
+#: nothing stands proud of the trim line, so the top trim does not weaken their top end the way it does
+#: the concrete's (docs/specimen.md, "Axial profile"). The fits MA and MB were made on these specimens.
+MORTAR_ONLY_TRIM = "top"
 #: No aggregate: one sphere component of 0 % (a Mix needs one) and 100 % mortar.
 MORTAR_MIX = Mix((MixComponent("no aggregate", 4.75e-3, 8.0e-3, 0.0, "sphere"),), mortar_percent=100.0)
 
@@ -255,13 +262,15 @@ def mortar_options(
     test's ``plates``, default :class:`ShearPlates`), ``seed``, ``calibration`` (object, preset name or
     file; ``None``: the group's defaults, λ̄ = CALIBRATED_RADIUS_MULTIPLIER and the strengths of Table 4),
     and ``flat`` keywords of :func:`~warpdem.specimen.options.specimen_options` (``mortar_surplus``
-    defaults to :data:`MORTAR_ONLY_SURPLUS`). The container carries the scale, so the options' own
+    defaults to :data:`MORTAR_ONLY_SURPLUS`, ``press_trim`` to :data:`MORTAR_ONLY_TRIM`). The container carries the scale, so the options' own
     ``scale`` is 1."""
     if mortar not in MORTAR_GROUPS:
         raise ValidationError(f"mortar = {mortar!r}; allowed: {', '.join(MORTAR_GROUPS)}")
     container = mortar_container(test, scale)
     if flat.get("mortar_surplus") is None:  # None is "the default" here as everywhere
         flat["mortar_surplus"] = MORTAR_ONLY_SURPLUS
+    if flat.get("press_trim") is None:
+        flat["press_trim"] = MORTAR_ONLY_TRIM
     platens = True
     if test == "shear":
         platens = plates if plates is not None else ShearPlates()

@@ -138,17 +138,20 @@ class PressOptions:
             lid presses again lower by the excess.
         max_rounds: most presses, >= 1.
         trim: which mortar spheres are trimmed, one of :data:`TRIM_MODES`. Each mode removes the same
-            number, N = the mortar spheres whose top is above (1 + margin) x the height. ``"top"``: those
-            N. ``"random"``: N drawn uniformly without replacement among all mortar spheres (from the
-            build's generator: one seed, one choice). ``"upper"``: N drawn among the mortar spheres whose
-            centre is above (1 - :data:`UPPER_TRIM_FRACTION`) x the height (all of them if fewer).
+            number, N = the mortar spheres whose top is above (1 + margin) x the height. ``"random"``
+            (the default): N drawn uniformly without replacement among all mortar spheres (from the
+            build's generator: one seed, one choice). ``"top"``: those N, which leaves the top end short
+            of mortar around the aggregates that stand proud of the trim line (docs/specimen.md, "Axial
+            profile"); the mortar-only specimens keep it (:data:`~warpdem.specimen.mortar.MORTAR_ONLY_TRIM`).
+            ``"upper"``: N drawn among the mortar spheres whose centre is above (1 -
+            :data:`UPPER_TRIM_FRACTION`) x the height (all of them if fewer).
     """
 
     margin: float = 0.03
     speed: float = 0.1
     height_tolerance: float = 0.15e-3
     max_rounds: int = 3
-    trim: str = "top"
+    trim: str = "random"
 
     def __post_init__(self):
         require_range("press.margin", self.margin, *PRESS_MARGIN_RANGE)

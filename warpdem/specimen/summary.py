@@ -171,6 +171,7 @@ def summarize(options, setup, templates: Templates, bodies: Bodies, final: Final
             "fine_aggregate": float(sum(c.volume_percent for c in mix.components if c.kind == "sphere")),
         },
         mortar_removed=pressed.removed,
+        press_trim=options.press.trim,
         locator_column_expansion=expansion,
         compaction_steps=compaction.steps + pressed.steps,
         compaction_rounds=compaction.rounds,
