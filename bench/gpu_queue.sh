@@ -277,6 +277,26 @@ for step in ${STEPS:-specimen_CA compression fast_bodies ens_CA_compression_trim
     # seeds, against the defaults' (validation.md); if they hold, it can become the default (issue 18 §1)
     ens_CA_compression_trim) ensemble_step $step compression --preset CA --seeds 0-4 --trim random || { pack; exit 0; } ;;
     ens_CA_tension_trim) ensemble_step $step tension --preset CA --seeds 0-4 --trim random || { pack; exit 0; } ;;
+    ens_CB_trim)
+      # CB with --trim random (even ends, issue 18 §1), five seeds, compression and tension at once (eight
+      # members on the GPU together); a call cut short resumes both
+      budget=$(( $(left) - 60 )); [ "$budget" -gt 150 ] || continue
+      echo "== CB --trim random, compression and tension ensembles at once, up to $budget s"
+      pids=()
+      for t in compression tension; do
+        timeout -s INT -k 50 $budget python -m warpdem ensemble $t --preset CB --seeds 0-4 --trim random \
+          --device cuda --no-usd --checkpoint-minutes 1 --out "$work/ens_CB_${t}_trim" > "$work/ens_CB_${t}_trim.log" 2>&1 &
+        pids+=($!)
+      done
+      rcs=0; for pid in "${pids[@]}"; do wait "$pid" || rcs=1; done
+      for t in compression tension; do
+        d=$work/ens_CB_${t}_trim; tail -10 "$work/ens_CB_${t}_trim.log"
+        for f in ensemble.json ensemble.csv ensemble_curves.png; do [ -f "$d/$f" ] && cp "$d/$f" "$ret/ens_CB_${t}_trim_$f"; done
+        for m in "$d"/seed_*; do [ -f "$m/summary.json" ] && cp "$m/summary.json" "$ret/ens_CB_${t}_trim_$(basename "$m")_summary.json"; done
+      done
+      [ "$rcs" = 0 ] && mark $step
+      pack
+      ;;
     ens_CA_compression_freq)
       # the frequency step (safety 0.5) at full scale on four more CA seeds: with seed 0 (h200_2026-12-21)
       # five seeds against the five conservative ones of validation.md (issue 19 §4: the default step)
