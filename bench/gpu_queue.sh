@@ -5,14 +5,16 @@
 # test that is still running then is stopped with Ctrl-C (it checkpoints) and the next call resumes it,
 # and the accuracy sweep resumes where it stopped. Everything that comes back is packed into one
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
-#   steps (STEPS, in order; default): CA specimen (timed) -> CA compression alone with the defaults
-#          (escaped particles no longer force rebuilds: against 6,976 rebuilds and 82.7 s before, issue 19's
-#          <= 60 s) -> fast_bodies (what still moves fast in its last state) -> ensembles of five seeds
-#          with the defaults (resumed across calls): CA compression and tension with --trim random (even
-#          ends, issue 18 §1) -> 1M-particle cube (warm-up on a 30 mm cube first; target <= 300 s) ->
+#   steps (STEPS, in order; default): CA specimen (timed; the default trim, random) -> CA compression
+#          alone with the defaults (72.7 s on a --trim top specimen, 2026-12-22 evening; issue 19's <= 60 s)
+#          -> profile (us/step and per-kernel times at the defaults) -> ens_CB_trim (CB --trim random, the
+#          seeds CB_TRIM_SEEDS, default 4: seeds 0-3 ran on 2026-12-22) -> 1M-particle cube (warm-up on a
+#          30 mm cube first; target <= 300 s) ->
 #          accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built --deterministic (its cost)
 #          -> bonded blocks of 0.3M and 4M, then 10M particles -> CA specimen with --press-margin 0.15
 #          (its axial profile).
+#          Also (run on the H100 on the evening of 2026-12-22: docs/results/h100_2026-12-22_eve): compression
+#          and fast_bodies (the escape rule), ens_CA_compression_trim, ens_CA_tension_trim, ens_CB_trim (seeds 0-3).
 #          Also (run on the H100 in a second session on 2026-12-22: docs/results/h100_2026-12-22_pm):
 #          resume_identity (bit-identical with the fix), compression and tension alone (82.7 s, 45.5 s),
 #          profile (us/step at the defaults), ens_CB_compression, ens_CB_tension (five seeds each).
@@ -191,7 +193,7 @@ np.savez_compressed(sys.argv[2], **{k: f['series'][k][...] for k in f['series']}
 }
 
 # STEPS: the queue in order (default: what is left after the H100 calls of 2026-12-22).
-for step in ${STEPS:-specimen_CA compression fast_bodies ens_CA_compression_trim ens_CA_tension_trim large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA compression profile ens_CB_trim large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -278,13 +280,13 @@ for step in ${STEPS:-specimen_CA compression fast_bodies ens_CA_compression_trim
     ens_CA_compression_trim) ensemble_step $step compression --preset CA --seeds 0-4 --trim random || { pack; exit 0; } ;;
     ens_CA_tension_trim) ensemble_step $step tension --preset CA --seeds 0-4 --trim random || { pack; exit 0; } ;;
     ens_CB_trim)
-      # CB with --trim random (even ends, issue 18 §1), five seeds, compression and tension at once (eight
-      # members on the GPU together); a call cut short resumes both
+      # CB with --trim random (even ends, issue 18 §1; now the default), the seeds CB_TRIM_SEEDS (default 4,
+      # the one seed 2026-12-22 left), compression and tension at once; a call cut short resumes both
       budget=$(( $(left) - 60 )); [ "$budget" -gt 150 ] || continue
       echo "== CB --trim random, compression and tension ensembles at once, up to $budget s"
       pids=()
       for t in compression tension; do
-        timeout -s INT -k 50 $budget python -m warpdem ensemble $t --preset CB --seeds 0-4 --trim random \
+        timeout -s INT -k 50 $budget python -m warpdem ensemble $t --preset CB --seeds ${CB_TRIM_SEEDS:-4} --trim random \
           --device cuda --no-usd --checkpoint-minutes 1 --out "$work/ens_CB_${t}_trim" > "$work/ens_CB_${t}_trim.log" 2>&1 &
         pids+=($!)
       done

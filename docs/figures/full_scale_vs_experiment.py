@@ -1,14 +1,17 @@
-"""The validation table at full scale: CA and CB, compression and tension, five seeds each, at the loading
-defaults (frequency step, safety 0.5; rigid platen glue in tension), the paper's platen speed. Draws
-docs/figures/full_scale_peaks.png and prints the table of docs/validation.md ("Full scale, the four tests").
+"""The validation table at full scale: CA and CB, compression and tension, four or five seeds each, at the
+loading defaults (frequency step, safety 0.5; rigid platen glue in tension), the paper's platen speed.
+Draws docs/figures/full_scale_peaks.png from the default specimens (`--trim random`) and prints the two
+tables of docs/validation.md ("Full scale, the four tests"): the default specimens and `--trim top` ones.
 
     python docs/figures/full_scale_vs_experiment.py
 
 Reads warpdem run summaries (copies of summary.json) from docs/results:
-* CA compression: h200_2026-12-21/CA_compression_freq05_s0.json, h200_2026-12-22/CA_compression_freq05_s1-4;
-* CA tension: h200_2026-12-21/CA_tension_rigid_freq05_s0-4;
-* CB compression and tension: h100_2026-12-22_pm/CB_TEST_s0-4
-  (`warpdem ensemble TEST --preset CB --seeds 0-4`).
+* the default specimens (`--trim random`): h100_2026-12-22_eve/PRESET_TEST_trimrandom_sN.json
+  (`warpdem ensemble TEST --preset CA|CB --seeds 0-4 --trim random`; CB seeds 0-3);
+* `--trim top`: CA compression h200_2026-12-21/CA_compression_freq05_s0.json and
+  h200_2026-12-22/CA_compression_freq05_s1-4; CA tension h200_2026-12-21/CA_tension_rigid_freq05_s0-4;
+  CB compression and tension h100_2026-12-22_pm/CB_TEST_s0-4 (`warpdem ensemble TEST --preset CB
+  --seeds 0-4`).
 """
 
 from pathlib import Path
@@ -20,7 +23,14 @@ ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "docs" / "results"
 FIGURE = ROOT / "docs" / "figures" / "full_scale_peaks.png"
 
+#: The default specimens (`--trim random`), H100, 2026-12-22.
 SETS = {
+    (preset, test): [f"h100_2026-12-22_eve/{preset}_{test}_trimrandom_s{s}.json" for s in seeds]
+    for preset, seeds in (("CA", range(5)), ("CB", range(4)))
+    for test in ("compression", "tension")
+}
+#: `--trim top` specimens (H200 and H100, 2026-12-21/22).
+TOP_TRIM_SETS = {
     ("CA", "compression"): ["h200_2026-12-21/CA_compression_freq05_s0.json"]
     + [f"h200_2026-12-22/CA_compression_freq05_s{s}.json" for s in range(1, 5)],
     ("CA", "tension"): [f"h200_2026-12-21/CA_tension_rigid_freq05_s{s}.json" for s in range(5)],
@@ -45,8 +55,10 @@ def _cell(values, fmt: str, scale: float = 1.0) -> str:
     return f"{fmt.format(st['mean'])} ± {fmt.format(st['sd'])}"
 
 
-def main() -> None:
-    summaries = {key: read_summaries([RESULTS / p for p in paths]) for key, paths in SETS.items()}
+def print_table(title: str, sets: dict) -> dict:
+    """Print one markdown table of ``sets`` ({(preset, test): [summary paths]}); return the summaries."""
+    summaries = {key: read_summaries([RESULTS / p for p in paths]) for key, paths in sets.items()}
+    print(f"\n{title}\n")
     print("| preset, test | seeds | device | " + " | ".join(c[1] for c in COLUMNS) + " |")
     print("|---" * (len(COLUMNS) + 3) + "|")
     for (preset, test), runs in summaries.items():
@@ -57,9 +69,15 @@ def main() -> None:
         cells = [_cell([s[c[0]] for _, s in runs], c[2], *c[3:]) for c in COLUMNS]
         seeds = ", ".join(str(s["seed"]) for _, s in runs)
         print(f"| {preset} {test} | {seeds} | {', '.join(devices)} | " + " | ".join(cells) + " |")
+    return summaries
+
+
+def main() -> None:
+    summaries = print_table("default specimens (--trim random)", SETS)
+    print_table("--trim top specimens", TOP_TRIM_SETS)
     sets = peak_sets([run for runs in summaries.values() for run in runs])
-    plot_peaks(FIGURE, sets, "full scale, the paper's platen speed, loading defaults; five seeds per test "
-                             "(CA: H200, CB: H100); docs/validation.md")  # fmt: skip
+    plot_peaks(FIGURE, sets, "full scale, the paper's platen speed, defaults; CA 5 seeds, CB 4; "
+                             "H100; docs/validation.md")  # fmt: skip
     print(f"figure: {FIGURE.relative_to(ROOT)}")
 
 
