@@ -7,7 +7,8 @@
 # tarball, $OUT/gpu6_<n>.tar.gz (the upload returns at most 8 files), after each long step too.
 #   steps (STEPS, in order; default): CA specimen (timed; the default trim, random) -> CA compression
 #          alone with the defaults (72.7 s on a --trim top specimen, 2026-12-22 evening; issue 19's <= 60 s)
-#          -> profile (us/step and per-kernel times at the defaults) -> ens_CB_trim (CB --trim random, the
+#          -> profile (us/step and per-kernel times at the defaults) -> integrate_variants (integrate_bodies
+#          with the clumps' rotor and the partial-sum fold switched off in turn) -> ens_CB_trim (CB --trim random, the
 #          seeds CB_TRIM_SEEDS, default 4: seeds 0-3 ran on 2026-12-22) -> 1M-particle cube (warm-up on a
 #          30 mm cube first; target <= 300 s) ->
 #          accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built --deterministic (its cost)
@@ -193,7 +194,7 @@ np.savez_compressed(sys.argv[2], **{k: f['series'][k][...] for k in f['series']}
 }
 
 # STEPS: the queue in order (default: what is left after the H100 calls of 2026-12-22).
-for step in ${STEPS:-specimen_CA compression profile ens_CB_trim large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA compression profile integrate_variants ens_CB_trim large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -224,6 +225,17 @@ for step in ${STEPS:-specimen_CA compression profile ens_CB_trim large sweep spe
       [ "$(left)" -gt 70 ] || continue
       (cd bench && timeout 60 python bench_engine.py --device cuda --bodies 40000 --steps 1000 --profile \
         2>"$work/engine.err" > "$ret/bench_engine_profile_cuda.jsonl") || tail -c 1500 "$work/engine.err"
+      ;;
+    integrate_variants)
+      # where integrate_bodies' 18.7 us/step goes (issue 19 §5; docs/performance.md): the clumps' rotor and
+      # the crowded bodies' partial sums switched off in turn, on the CA specimen in compression
+      [ "$(left)" -gt 120 ] || continue
+      [ -f "$work/CA.h5" ] || { echo "== integrate_variants: no $work/CA.h5"; continue; }
+      echo "== integrate_bodies with its parts switched off (CA compression)"
+      (cd bench && timeout 100 python integrate_variants.py --device cuda --specimen "$work/CA.h5" \
+        --test compression --steps 1000 2>"$work/iv.err" | grep '^{' > "$ret/integrate_variants_cuda.jsonl") \
+        && mark integrate_variants
+      tail -c 600 "$work/iv.err" | grep -v "^Module"; cut -c1-300 "$ret/integrate_variants_cuda.jsonl"; pack
       ;;
     resume_identity)
       # Does a resumed run continue exactly (accuracy-vs-cost.md, "The default step": one H100 resume
