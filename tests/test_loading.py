@@ -227,17 +227,21 @@ def test_tension_run_is_quasi_static_before_the_peak_and_counts_every_failure(
     within 3 %),
     the stress rises then falls (the stop rule ends the run past 3 x the peak strain), and every crack
     event is a bond that is no longer intact."""
-    from warpdem.loading import LoadingOptions, LoadingRun
+    from warpdem.loading import LoadingOptions, LoadingRun, loading_solver_options
 
     model, state = _load(specimen_file, device)
-    run = LoadingRun(model, state, LoadingOptions(test="tension", rate_factor=40.0), tmp_path)
+    # Blocks and measurements of 50 steps: at x 40 the default 100 give this small specimen 18-20
+    # samples up to its peak, at the quasi-static guard's minimum of 20, so the guard would decide the
+    # run on its sampling alone (measured: 36 samples with 50).
+    options = LoadingOptions(test="tension", rate_factor=40.0, measure_every=50)
+    run = LoadingRun(model, state, options, tmp_path, loading_solver_options(steps_per_block=50))
     progress = run.run(progress=False)
     series, cracks = run.arrays()
     assert progress["status"] == "finished" and "peak strain" in progress["stop_reason"]
     k = int(np.argmax(series["stress"]))
     pre = slice(len(series["stress"]) // 4, k)  # after the start-up wave, before the peak
     # Single-step force samples carry the elastic waves of a x40 rate: the mean imbalance is the check
-    # (measured 0.054, largest sample 0.20); a platen lagging the other would show as a steady offset.
+    # (measured 0.011); a platen lagging the other would show as a steady offset.
     assert np.mean(series["platen_imbalance"][pre]) < 0.10
     np.testing.assert_allclose(series["strain"][pre], series["strain_platen"][pre], rtol=0.03)
     assert series["strain"][-1] >= 3 * series["strain"][k]
@@ -246,7 +250,7 @@ def test_tension_run_is_quasi_static_before_the_peak_and_counts_every_failure(
     failed = final_counts["residual"] + final_counts["broken"]
     assert len(cracks["bond"]) == failed == series["cracks_total"][-1]
     assert series["cracks_tensile"][-1] > series["cracks_shear"][-1]  # tension breaks bonds in tension
-    # The quasi-static guard passes this run (issue 20): measured KE/W 7.6e-4 at the peak, imbalance 0.013.
+    # The quasi-static guard passes this run (issue 20): measured KE/W 2.4e-3 at the peak, imbalance 0.008.
     check = progress["quasi_static"]
     assert check["ok"] and check["ke_work_ratio"] < 0.01 and check["platen_imbalance"] < 0.05
     assert check["samples_to_peak"] == k + 1
