@@ -516,8 +516,14 @@ def test_a_killed_run_resumes_to_the_same_results(specimen_file, device, tmp_pat
 
     base = [sys.executable, "-m", "warpdem", "run", "tension", "--specimen", str(specimen_file), "--device",
             device, "--rate-factor", "40", "--max-steps", "6000", "--deterministic"]  # fmt: skip
+    from warpdem.cli import EXIT_NOT_QUASI_STATIC
+
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([os.getcwd(), os.environ.get("PYTHONPATH", "")])}
-    subprocess.run(base + ["--out", str(tmp_path / "whole")], check=True, capture_output=True, env=env)
+    # The run passes its peak within the 6,000 steps; whether the quasi-static guard passes it (exit 0) or
+    # not (EXIT_NOT_QUASI_STATIC: at x 40 this small specimen peaks within about 20 samples) is the run's
+    # verdict, which the resumed run must repeat.
+    whole = subprocess.run(base + ["--out", str(tmp_path / "whole")], capture_output=True, env=env)
+    assert whole.returncode in (0, EXIT_NOT_QUASI_STATIC), whole.stderr
     killed = tmp_path / "killed"
     proc = subprocess.Popen(base + ["--out", str(killed), "--checkpoint-minutes", "0.005"], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
@@ -534,8 +540,9 @@ def test_a_killed_run_resumes_to_the_same_results(specimen_file, device, tmp_pat
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert 0 < step < 6000
-    resumed = subprocess.run(base[:5] + ["--out", str(killed), "--resume", "--device", device], check=True,
+    resumed = subprocess.run(base[:5] + ["--out", str(killed), "--resume", "--device", device],
                              capture_output=True, env=env, text=True)  # fmt: skip
+    assert resumed.returncode == whole.returncode, resumed.stderr
     # it resumed (from the killed run's last write, at a measurement after the start), not restarted
     line = next(x for x in resumed.stdout.splitlines() if x.startswith("resuming the tension test"))
     assert int(line.rsplit("at step ", 1)[1]) >= step > 0
