@@ -262,8 +262,8 @@ def mortar_options(
     test's ``plates``, default :class:`ShearPlates`), ``seed``, ``calibration`` (object, preset name or
     file; ``None``: the group's defaults, λ̄ = CALIBRATED_RADIUS_MULTIPLIER and the strengths of Table 4),
     and ``flat`` keywords of :func:`~warpdem.specimen.options.specimen_options` (``mortar_surplus``
-    defaults to :data:`MORTAR_ONLY_SURPLUS`, ``press_trim`` to :data:`MORTAR_ONLY_TRIM`). The container carries the scale, so the options' own
-    ``scale`` is 1."""
+    defaults to :data:`MORTAR_ONLY_SURPLUS`, ``press_trim`` to :data:`MORTAR_ONLY_TRIM`). The container
+    carries the scale, so the options' own ``scale`` is 1."""
     if mortar not in MORTAR_GROUPS:
         raise ValidationError(f"mortar = {mortar!r}; allowed: {', '.join(MORTAR_GROUPS)}")
     container = mortar_container(test, scale)
