@@ -8,14 +8,16 @@
 #   steps (STEPS, in order; default): CA specimen (timed; the default trim, random) -> CA compression
 #          alone with the defaults (72.7 s on a --trim top specimen, 2026-12-22 evening; issue 19's <= 60 s)
 #          -> profile (us/step and per-kernel times at the defaults) -> integrate_variants (integrate_bodies
-#          with the clumps' rotor and the partial-sum fold switched off in turn) -> ens_CB_trim (CB --trim random, the
-#          seeds CB_TRIM_SEEDS, default 4: seeds 0-3 ran on 2026-12-22) -> 1M-particle cube (warm-up on a
+#          with the clumps' rotor and the partial-sum fold switched off in turn) -> ens_CB_compression_trim,
+#          ens_CB_tension_trim (CB --trim random, the seeds CB_TRIM_SEEDS, default 4: seeds 0-3 ran on
+#          2026-12-22) -> 1M-particle cube (warm-up on a
 #          30 mm cube first; target <= 300 s) ->
 #          accuracy sweep (stops at 1.3 x the peak strain) -> CA specimen built --deterministic (its cost)
 #          -> bonded blocks of 0.3M and 4M, then 10M particles -> CA specimen with --press-margin 0.15
 #          (its axial profile).
 #          Also (run on the H100 on the evening of 2026-12-22: docs/results/h100_2026-12-22_eve): compression
-#          and fast_bodies (the escape rule), ens_CA_compression_trim, ens_CA_tension_trim, ens_CB_trim (seeds 0-3).
+#          and fast_bodies (the escape rule), ens_CA_compression_trim, ens_CA_tension_trim, and CB --trim random seeds 0-3 (the
+#          two tests' ensembles at once).
 #          Also (run on the H100 in a second session on 2026-12-22: docs/results/h100_2026-12-22_pm):
 #          resume_identity (bit-identical with the fix), compression and tension alone (82.7 s, 45.5 s),
 #          profile (us/step at the defaults), ens_CB_compression, ens_CB_tension (five seeds each).
@@ -194,7 +196,7 @@ np.savez_compressed(sys.argv[2], **{k: f['series'][k][...] for k in f['series']}
 }
 
 # STEPS: the queue in order (default: what is left after the H100 calls of 2026-12-22).
-for step in ${STEPS:-specimen_CA compression profile integrate_variants ens_CB_trim large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
+for step in ${STEPS:-specimen_CA compression profile integrate_variants ens_CB_compression_trim ens_CB_tension_trim large sweep specimen_CAdet scaling scaling10m specimen_CAm15}; do
   done_step $step && continue
   case $step in
     specimen_CA|specimen_CB) [ "$(left)" -gt ${SPEC_MIN_LEFT:-210} ] && specimen ${step#specimen_} ;;
@@ -291,26 +293,12 @@ for step in ${STEPS:-specimen_CA compression profile integrate_variants ens_CB_t
     # seeds, against the defaults' (validation.md); if they hold, it can become the default (issue 18 §1)
     ens_CA_compression_trim) ensemble_step $step compression --preset CA --seeds 0-4 --trim random || { pack; exit 0; } ;;
     ens_CA_tension_trim) ensemble_step $step tension --preset CA --seeds 0-4 --trim random || { pack; exit 0; } ;;
-    ens_CB_trim)
-      # CB with --trim random (even ends, issue 18 §1; now the default), the seeds CB_TRIM_SEEDS (default 4,
-      # the one seed 2026-12-22 left), compression and tension at once; a call cut short resumes both
-      budget=$(( $(left) - 60 )); [ "$budget" -gt 150 ] || continue
-      echo "== CB --trim random, compression and tension ensembles at once, up to $budget s"
-      pids=()
-      for t in compression tension; do
-        timeout -s INT -k 50 $budget python -m warpdem ensemble $t --preset CB --seeds ${CB_TRIM_SEEDS:-4} --trim random \
-          --device cuda --no-usd --checkpoint-minutes 1 --out "$work/ens_CB_${t}_trim" > "$work/ens_CB_${t}_trim.log" 2>&1 &
-        pids+=($!)
-      done
-      rcs=0; for pid in "${pids[@]}"; do wait "$pid" || rcs=1; done
-      for t in compression tension; do
-        d=$work/ens_CB_${t}_trim; tail -10 "$work/ens_CB_${t}_trim.log"
-        for f in ensemble.json ensemble.csv ensemble_curves.png; do [ -f "$d/$f" ] && cp "$d/$f" "$ret/ens_CB_${t}_trim_$f"; done
-        for m in "$d"/seed_*; do [ -f "$m/summary.json" ] && cp "$m/summary.json" "$ret/ens_CB_${t}_trim_$(basename "$m")_summary.json"; done
-      done
-      [ "$rcs" = 0 ] && mark $step
-      pack
-      ;;
+    # CB with --trim random (even ends, issue 18 §1; now the default): the seeds CB_TRIM_SEEDS (default 4;
+    # seeds 0-3 ran on 2026-12-22)
+    ens_CB_compression_trim) ensemble_step $step compression --preset CB --seeds ${CB_TRIM_SEEDS:-4} --trim random \
+      || { pack; exit 0; } ;;
+    ens_CB_tension_trim) ensemble_step $step tension --preset CB --seeds ${CB_TRIM_SEEDS:-4} --trim random \
+      || { pack; exit 0; } ;;
     ens_CA_compression_freq)
       # the frequency step (safety 0.5) at full scale on four more CA seeds: with seed 0 (h200_2026-12-21)
       # five seeds against the five conservative ones of validation.md (issue 19 §4: the default step)
